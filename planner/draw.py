@@ -1,0 +1,52 @@
+"""Pictures of maps, GVDs, LRCGs and plans (OpenCV), for people to look at."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .grid import OccupancyGrid
+from .mapio import atomic_write_bytes
+
+PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
+           (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+
+
+class Canvas:
+    """A scaled picture of a grid; draws map-frame geometry onto it."""
+
+    def __init__(self, grid: OccupancyGrid, max_side_px: int = 1200):
+        self.grid = grid
+        self.scale = max(1.0, min(8.0, max_side_px / max(grid.width, grid.height)))
+        base = np.where(grid.occupied, 60, 245).astype(np.uint8)
+        w, h = int(grid.width * self.scale), int(grid.height * self.scale)
+        self.image = cv2.cvtColor(cv2.resize(base, (w, h), interpolation=cv2.INTER_NEAREST), cv2.COLOR_GRAY2BGR)
+
+    def px(self, xy) -> np.ndarray:
+        row, col = self.grid.xy_to_cell_float(np.asarray(xy, dtype=float))
+        return np.stack([col * self.scale, row * self.scale], axis=-1)
+
+    def polyline(self, pts, colour, thickness=1):
+        p = np.round(self.px(pts)).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(self.image, [p], False, colour[::-1], thickness, cv2.LINE_AA)
+
+    def circle(self, xy, radius_m, colour, thickness=1):
+        c = np.round(self.px(xy)).astype(int)
+        r = max(1, int(round(radius_m / self.grid.resolution_m * self.scale)))
+        cv2.circle(self.image, (int(c[0]), int(c[1])), r, colour[::-1], thickness, cv2.LINE_AA)
+
+    def dot(self, xy, colour, radius_px=3):
+        c = np.round(self.px(xy)).astype(int)
+        cv2.circle(self.image, (int(c[0]), int(c[1])), radius_px, colour[::-1], -1, cv2.LINE_AA)
+
+    def text(self, xy, label, colour=(0, 0, 0)):
+        c = np.round(self.px(xy)).astype(int)
+        cv2.putText(self.image, label, (int(c[0]) + 4, int(c[1]) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour[::-1], 1,
+                    cv2.LINE_AA)
+
+    def save(self, path) -> None:
+        ok, data = cv2.imencode(".png", self.image)
+        if not ok:
+            raise OSError(f"could not encode {path}")
+        atomic_write_bytes(Path(path), data.tobytes())

@@ -1,0 +1,43 @@
+"""Everything the planner derives from one map and one UAV radius, with the time each stage took."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+from .field import ClearanceField
+from .grid import OccupancyGrid
+from .gvd import GvdGraph, build_gvd
+from .lrcg import LRCG
+
+
+@dataclass
+class Environment:
+    """Map, distance field, GVD and the base LRCG, built once and shared by plans."""
+
+    grid: OccupancyGrid
+    field: ClearanceField
+    gvd: GvdGraph
+    lrcg: LRCG
+    timings_s: dict[str, float] = field(default_factory=dict)
+
+    @classmethod
+    def build(cls, grid: OccupancyGrid, uav_radius_m: float, lam: float = 0.6,
+              max_cell_m: float = 0.05) -> "Environment":
+        """Inflate, compute r_M, the GVD and its graph, and the channels (paper section 4.1)."""
+        t0 = time.perf_counter()
+        f = ClearanceField(grid, uav_radius_m, max_cell_m)
+        t1 = time.perf_counter()
+        gvd = build_gvd(f)
+        t2 = time.perf_counter()
+        lrcg = LRCG.from_gvd(gvd, f, lam)
+        t3 = time.perf_counter()
+        timings = {"distance_field_s": t1 - t0, "gvd_graph_s": t2 - t1, "lrcg_s": t3 - t2}
+        return cls(grid, f, gvd, lrcg, timings)
+
+    def sizes(self) -> dict[str, int]:
+        return {
+            "gvd_pixels": int(self.gvd.skeleton.sum()) if self.gvd.skeleton is not None else 0,
+            "vertices": self.lrcg.n_vertices,
+            "edges": len(self.lrcg.edges),
+            "circles": self.lrcg.n_circles(),
+        }

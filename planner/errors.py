@@ -1,0 +1,19 @@
+"""The planner's one exception family: every error names the input that was wrong."""
+
+
+class PlannerError(Exception):
+    """Base of every error the planner raises for bad input or an impossible task."""
+
+
+class MapError(PlannerError):
+    """A map file or array that cannot be used: names the file and the key or line."""
+
+    def __init__(self, source: str, what: str, key: str | None = None):
+        self.source = str(source)
+        self.key = key
+        where = f"{self.source}: {key}: " if key else f"{self.source}: "
+        super().__init__(where + what)
+
+
+class TaskError(PlannerError):
+    """A task that cannot be planned: names the UAV, the field and the coordinate."""

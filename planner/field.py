@@ -1,0 +1,87 @@
+"""The distance field r_M: a certified lower bound of the clearance of any point.
+
+The free space of a UAV of radius ``uav_radius_m`` is the set of points whose distance to every
+occupied cell (a closed square) and to the outside of the map is at least the radius (the map
+border counts as obstacle). ``radius_at`` returns, for any point, a number that is *never larger*
+than that margin, so a disc C(x, r_M(x)) always lies in free space:
+
+* the grid is first split into cells of at most ``max_cell_m`` (coarse maps, such as Moving AI
+  ones read at 0.5 m per cell, would otherwise lose their one-cell corridors);
+* at a cell centre p, with d the distance to the nearest occupied cell *centre* (OpenCV's exact
+  Euclidean transform), every occupied square is at least ``max(d - s/sqrt(2), s/2)`` away
+  (s = cell size), which is the clearance bound before subtracting the radius;
+* the clearance is 1-Lipschitz, so at any point x, ``max_p (c(p) - |x - p|)`` over the four
+  surrounding centres is a lower bound as well.
+
+The bound is at most about 0.3 cells below the true clearance.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from .grid import OccupancyGrid
+
+
+class ClearanceField:
+    """r_M(x) of the inflated map, and the conservative free-cell mask the GVD is built on."""
+
+    def __init__(self, grid: OccupancyGrid, uav_radius_m: float, max_cell_m: float = 0.05):
+        self.grid = grid
+        self.uav_radius_m = float(uav_radius_m)
+        self.factor = max(1, math.ceil(grid.resolution_m / max_cell_m - 1e-9))
+        fine = grid.upsampled(self.factor)
+        self.cell_m = fine.resolution_m
+        # one ring of obstacle cells around the map: the border counts as obstacle
+        padded = np.pad(fine.occupied, 1, constant_values=True)
+        self.shape = padded.shape
+        self._fine = fine
+        free = (~padded).astype(np.uint8)
+        d_centre = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+        s = self.cell_m
+        bound = np.maximum(d_centre * s - s / math.sqrt(2.0), 0.5 * s)
+        #: clearance lower bound at each padded cell centre (metres, minus the UAV radius)
+        self.clearance = np.where(padded, -np.inf, bound - self.uav_radius_m)
+        #: cells whose centre is far enough inside free space that the segment to any 8-neighbour
+        #: in the mask is certified free (each point is within s/sqrt(2) of a centre)
+        self.mask = self.clearance >= s / math.sqrt(2.0)
+
+    # --- pixel <-> map frame for the padded fine grid ------------------------------------------
+    def pixel_to_xy(self, rows, cols) -> np.ndarray:
+        """Map-frame centre of padded fine-grid pixels."""
+        return self._fine.cell_to_xy(np.asarray(rows) - 1, np.asarray(cols) - 1)
+
+    def xy_to_pixel_float(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """Continuous padded-pixel coordinates whose integer points are cell centres."""
+        row, col = self._fine.xy_to_cell_float(xy)
+        return row + 0.5, col + 0.5  # +1 for the pad, -0.5 so that centres are whole numbers
+
+    def xy_to_pixel(self, xy) -> tuple[np.ndarray, np.ndarray]:
+        """The padded pixel whose cell holds each point."""
+        row, col = self.xy_to_pixel_float(xy)
+        return np.floor(row + 0.5).astype(np.int64), np.floor(col + 0.5).astype(np.int64)
+
+    def radius_at(self, xy) -> np.ndarray:
+        """r_M at map-frame points: a lower bound of the free margin (0 where none is certified)."""
+        xy = np.asarray(xy, dtype=float)
+        row, col = self.xy_to_pixel_float(xy)
+        r0 = np.floor(row).astype(np.int64)
+        c0 = np.floor(col).astype(np.int64)
+        best = np.zeros(np.shape(row))
+        h, w = self.shape
+        for dr in (0, 1):
+            for dc in (0, 1):
+                rr, cc = r0 + dr, c0 + dc
+                ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+                rr_c = np.clip(rr, 0, h - 1)
+                cc_c = np.clip(cc, 0, w - 1)
+                dist = np.hypot(row - rr, col - cc) * self.cell_m
+                cand = np.where(ok, self.clearance[rr_c, cc_c] - dist, -np.inf)
+                best = np.maximum(best, cand)
+        return best
+
+    def radius_at_point(self, x: float, y: float) -> float:
+        """``radius_at`` for one point."""
+        return float(self.radius_at(np.array([x, y])))

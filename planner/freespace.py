@@ -1,0 +1,123 @@
+"""The independent free-space judge: exact distances from points and segments to obstacles.
+
+Works on the raw occupancy grid, not on the planner's distance field: the obstacle set is the
+union of the occupied cells as closed squares plus everything outside the map, and a point is
+free for a UAV of radius r when its distance to that set is at least r. Segment-to-square
+distances are computed in closed form, so nothing is sampled.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .grid import OccupancyGrid
+
+
+class FreeSpaceChecker:
+    """Answers 'is this point / segment at least ``uav_radius_m`` from every obstacle?'."""
+
+    def __init__(self, grid: OccupancyGrid, uav_radius_m: float):
+        self.grid = grid
+        self.radius = float(uav_radius_m)
+        occ = np.pad(grid.occupied, 1, constant_values=True)
+        free = ~occ
+        # only occupied cells that touch a free cell can be nearest to a free point
+        near_free = np.zeros_like(occ)
+        near_free[1:, :] |= free[:-1, :]
+        near_free[:-1, :] |= free[1:, :]
+        near_free[:, 1:] |= free[:, :-1]
+        near_free[:, :-1] |= free[:, 1:]
+        rows, cols = np.nonzero(occ & near_free)
+        self._centres = grid.cell_to_xy(rows - 1, cols - 1).reshape(-1, 2)
+        self._tree = cKDTree(self._centres) if len(self._centres) else None
+        self._half = grid.resolution_m / 2.0
+
+    def point_clearance(self, xy) -> np.ndarray:
+        """Distance from points to the obstacle set, minus the UAV radius (<0: in collision)."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        inside = ~self.grid.is_occupied_at(xy)
+        out = np.full(len(xy), -self.radius)
+        if self._tree is None:
+            return out
+        h = self._half
+        search = self.radius + 2 * h * math.sqrt(2.0) + 1e-9
+        for i in np.nonzero(inside)[0]:
+            idx = self._tree.query_ball_point(xy[i], search)
+            if not idx:
+                out[i] = search - self.radius  # at least this far from everything
+                continue
+            c = self._centres[idx]
+            dx = np.maximum(np.abs(xy[i, 0] - c[:, 0]) - h, 0.0)
+            dy = np.maximum(np.abs(xy[i, 1] - c[:, 1]) - h, 0.0)
+            out[i] = float(np.hypot(dx, dy).min()) - self.radius
+        return out
+
+    def segment_clearance(self, a, b) -> float:
+        """Minimum over the segment a-b of the distance to obstacles, minus the UAV radius."""
+        a = np.asarray(a, dtype=float)
+        b = np.asarray(b, dtype=float)
+        ends = self.point_clearance(np.stack([a, b]))
+        if ends.min() < 0 and self.grid.is_occupied_at(np.stack([a, b])).any():
+            return float(ends.min())
+        if self._tree is None:
+            return float(ends.min())
+        length = float(np.hypot(*(b - a)))
+        step = self._half
+        n = max(2, int(math.ceil(length / step)) + 1)
+        samples = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        # every cell whose square comes within radius of the segment has its centre within
+        # radius + half a diagonal of some sample (samples are step apart)
+        search = self.radius + self._half * math.sqrt(2.0) + step / 2 + 1e-9
+        hits = self._tree.query_ball_point(samples, search)
+        idx = sorted({i for lst in hits for i in lst})
+        if not idx:
+            return max(float(ends.min()), search - self.radius)
+        dist = segment_box_distance(a, b, self._centres[idx], self._half)
+        return float(min(dist.min() - self.radius, ends.min()))
+
+    def segment_is_free(self, a, b, tol: float = 1e-9) -> bool:
+        """Whether every point of segment a-b is free."""
+        return self.segment_clearance(a, b) >= -tol
+
+    def polyline_is_free(self, points, tol: float = 1e-9) -> bool:
+        """Whether every segment of a polyline is free (a single point: whether it is free)."""
+        pts = np.asarray(points, dtype=float)
+        if len(pts) == 1:
+            return bool(self.point_clearance(pts)[0] >= -tol)
+        return all(self.segment_is_free(pts[i], pts[i + 1], tol) for i in range(len(pts) - 1))
+
+
+def segment_box_distance(a: np.ndarray, b: np.ndarray, centres: np.ndarray, half: float) -> np.ndarray:
+    """Exact distance from segment a-b to each axis-aligned square (centre, half side)."""
+    lo = centres - half
+    hi = centres + half
+    d = b - a
+    # Liang-Barsky: does the segment enter the box?
+    t0 = np.zeros(len(centres))
+    t1 = np.ones(len(centres))
+    hit = np.ones(len(centres), dtype=bool)
+    for k in (0, 1):
+        if abs(d[k]) < 1e-15:
+            hit &= (a[k] >= lo[:, k]) & (a[k] <= hi[:, k])
+        else:
+            ta = (lo[:, k] - a[k]) / d[k]
+            tb = (hi[:, k] - a[k]) / d[k]
+            t0 = np.maximum(t0, np.minimum(ta, tb))
+            t1 = np.minimum(t1, np.maximum(ta, tb))
+    hit &= t0 <= t1
+
+    def point_box(p):
+        dx = np.maximum(np.maximum(lo[:, 0] - p[0], p[0] - hi[:, 0]), 0.0)
+        dy = np.maximum(np.maximum(lo[:, 1] - p[1], p[1] - hi[:, 1]), 0.0)
+        return np.hypot(dx, dy)
+
+    best = np.minimum(point_box(a), point_box(b))
+    dd = float(d @ d)
+    for cx, cy in ((lo[:, 0], lo[:, 1]), (lo[:, 0], hi[:, 1]), (hi[:, 0], lo[:, 1]), (hi[:, 0], hi[:, 1])):
+        if dd == 0.0:
+            break
+        t = np.clip(((cx - a[0]) * d[0] + (cy - a[1]) * d[1]) / dd, 0.0, 1.0)
+        best = np.minimum(best, np.hypot(a[0] + t * d[0] - cx, a[1] + t * d[1] - cy))
+    return np.where(hit, 0.0, best)

@@ -1,0 +1,183 @@
+"""The locally refinable channel graph (paper section 4.1, eq. 12-16).
+
+Every edge of the GVD graph becomes a *channel*: a sequence of intersecting free discs
+C(x_k, r_M(x_k)) from one vertex to the other. Consecutive centres are certified free
+segments, because x_{k+1} lies inside C(x_k) (eq. 14) or, where the paper's conditions cannot be
+met (a corridor narrower than a couple of cells), the two discs together cover the segment.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .field import ClearanceField
+from .geometry import polyline_length
+from .gvd import GvdGraph
+
+
+@dataclass(frozen=True, eq=False)
+class Channel:
+    """A channel edge: disc centres (N, 2) from vertex ``a`` to vertex ``b`` and their radii."""
+
+    a: int
+    b: int
+    centres: np.ndarray
+    radii: np.ndarray
+
+    @property
+    def length_m(self) -> float:
+        return polyline_length(self.centres)
+
+    def oriented_from(self, v: int) -> tuple[np.ndarray, np.ndarray]:
+        """(centres, radii) read from vertex v to the other end."""
+        if v == self.a:
+            return self.centres, self.radii
+        return self.centres[::-1], self.radii[::-1]
+
+    def other(self, v: int) -> int:
+        return self.b if v == self.a else self.a
+
+
+def construct_channel(chain: np.ndarray, radii: np.ndarray, lam: float) -> np.ndarray:
+    """Indices into ``chain`` of the circle centres chosen by eq. (14)-(16), from chain[0].
+
+    The next point is the nearest one along the chain that is at least
+    ``max(lam r_k, sqrt(r_k^2 - r_n^2))`` away, inside C(x_k), and whose common chord with C(x_k)
+    crosses the segment (eq. 14; we also require the chord not to fall behind x_k, which eq. 14
+    leaves implicit). Where no point qualifies we take the farthest chain point inside C(x_k),
+    or the next chain point, so the construction always ends at the other vertex.
+    """
+    n = len(chain)
+    idx = [0]
+    k = 0
+    step = max(float(np.min(np.hypot(*np.diff(chain, axis=0).T))) if n > 1 else 1.0, 1e-9)
+    while True:
+        xk, rk = chain[k], radii[k]
+        if math.dist(xk, chain[-1]) <= rk or k >= n - 2:
+            idx.append(n - 1)
+            return np.array(idx)
+        hi = min(n - 1, k + 2 + int(3.0 * rk / step))
+        cand = np.arange(k + 1, hi)
+        d = np.hypot(*(chain[cand] - xk).T)
+        rn = radii[cand]
+        ok = (d >= np.maximum(lam * rk, np.sqrt(np.maximum(rk * rk - rn * rn, 0.0)))) & (d <= rk)
+        ok &= d * d >= rn * rn - rk * rk
+        if ok.any():
+            k = int(cand[int(np.argmax(ok))])
+        else:
+            inside = np.nonzero(d <= rk)[0]
+            k = int(cand[inside[-1]]) if len(inside) else k + 1
+        idx.append(k)
+
+
+def union_area(centres: np.ndarray, radii: np.ndarray) -> float:
+    """Area covered by a chain of discs (consecutive overlaps removed; exact for chains)."""
+    area = float(np.sum(np.pi * radii ** 2))
+    for k in range(len(radii) - 1):
+        area -= _lens_area(math.dist(centres[k], centres[k + 1]), radii[k], radii[k + 1])
+    return area
+
+
+def _lens_area(d: float, r1: float, r2: float) -> float:
+    if d >= r1 + r2:
+        return 0.0
+    if d <= abs(r1 - r2):
+        return math.pi * min(r1, r2) ** 2
+    a1 = r1 * r1 * math.acos((d * d + r1 * r1 - r2 * r2) / (2 * d * r1))
+    a2 = r2 * r2 * math.acos((d * d + r2 * r2 - r1 * r1) / (2 * d * r2))
+    tri = 0.5 * math.sqrt(max((-d + r1 + r2) * (d + r1 - r2) * (d - r1 + r2) * (d + r1 + r2), 0.0))
+    return a1 + a2 - tri
+
+
+def build_channel(chain: np.ndarray, field_: ClearanceField, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """The channel of one GVD edge, built from both ends; the one covering more area is kept."""
+    radii = field_.radius_at(chain)
+    fwd = construct_channel(chain, radii, lam)
+    bwd = (len(chain) - 1 - construct_channel(chain[::-1], radii[::-1], lam))[::-1]
+    best = max((fwd, bwd), key=lambda ix: union_area(chain[ix], radii[ix]))
+    return chain[best], radii[best]
+
+
+class LRCG:
+    """The base channel graph: vertices with their free discs, channel edges, adjacency.
+
+    It is built once per map and extended per task (start and goal points, shortcut paths);
+    refinement never changes it (see ``refine.GraphView``).
+    """
+
+    def __init__(self, field_: ClearanceField, lam: float):
+        self.field = field_
+        self.lam = float(lam)
+        self.points: list[np.ndarray] = []
+        self.radii: list[float] = []
+        self.kinds: list[str] = []
+        self.edges: list[Channel] = []
+        self.adj: list[list[tuple[int, int]]] = []  # per vertex: (neighbour, edge id)
+
+    @classmethod
+    def from_gvd(cls, gvd: GvdGraph, field_: ClearanceField, lam: float = 0.6) -> "LRCG":
+        g = cls(field_, lam)
+        for p, kind in zip(gvd.points, gvd.kinds):
+            g.add_vertex(p, kind)
+        for a, b, chain in gvd.edges.values():
+            if a == b:
+                continue
+            centres, radii = build_channel(chain, field_, lam)
+            g.add_edge(a, b, centres, radii)
+        return g
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.points)
+
+    def add_vertex(self, xy, kind: str) -> int:
+        xy = np.asarray(xy, dtype=float)
+        self.points.append(xy)
+        self.radii.append(float(self.field.radius_at(xy)))
+        self.kinds.append(kind)
+        self.adj.append([])
+        return len(self.points) - 1
+
+    def add_edge(self, a: int, b: int, centres, radii=None) -> int:
+        centres = np.asarray(centres, dtype=float).copy()
+        centres[0], centres[-1] = self.points[a], self.points[b]
+        if radii is None:
+            radii = self.field.radius_at(centres)
+        eid = len(self.edges)
+        self.edges.append(Channel(a, b, centres, np.asarray(radii, dtype=float)))
+        self.adj[a].append((b, eid))
+        self.adj[b].append((a, eid))
+        return eid
+
+    def copy(self) -> "LRCG":
+        """A copy that can be extended without touching this graph (channels are shared)."""
+        g = LRCG(self.field, self.lam)
+        g.points = list(self.points)
+        g.radii = list(self.radii)
+        g.kinds = list(self.kinds)
+        g.edges = list(self.edges)
+        g.adj = [list(a) for a in self.adj]
+        return g
+
+    def n_circles(self) -> int:
+        return int(sum(len(e.radii) for e in self.edges))
+
+    def components(self) -> np.ndarray:
+        """Connected-component label of every vertex."""
+        label = np.full(self.n_vertices, -1)
+        comp = 0
+        for s in range(self.n_vertices):
+            if label[s] >= 0:
+                continue
+            stack = [s]
+            label[s] = comp
+            while stack:
+                v = stack.pop()
+                for w, _ in self.adj[v]:
+                    if label[w] < 0:
+                        label[w] = comp
+                        stack.append(w)
+            comp += 1
+        return label

@@ -1,0 +1,201 @@
+"""Reading and writing maps: ROS map_server YAML + PGM/PNG, and Moving AI ``.map`` files."""
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+import yaml
+
+from .errors import MapError
+from .grid import OccupancyGrid
+
+ROS_REQUIRED_KEYS = ("image", "resolution", "origin")
+MOVINGAI_FREE = frozenset(".GS")
+MOVINGAI_BLOCKED = frozenset("@OTW")
+
+
+def load_map(path, resolution_m: float | None = None) -> OccupancyGrid:
+    """Load a map by its file name: ``.yaml``/``.yml`` (ROS) or ``.map`` (Moving AI).
+
+    Moving AI maps carry no scale: ``resolution_m`` says how many metres one cell is.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        return load_ros_map(path)
+    if suffix == ".map":
+        if resolution_m is None:
+            raise MapError(path, "a Moving AI map needs a resolution in metres per cell", "resolution")
+        return load_movingai_map(path, resolution_m)
+    raise MapError(path, "unknown map format: expected a ROS .yaml or a Moving AI .map file")
+
+
+def load_ros_map(yaml_path) -> OccupancyGrid:
+    """Load a ROS map_server map (YAML + PGM/PNG), trinary, scale or raw mode.
+
+    Cells between the free and occupied thresholds (unknown) count as obstacles, as do fully
+    transparent pixels of an image with an alpha channel.
+    """
+    yaml_path = Path(yaml_path)
+    try:
+        text = yaml_path.read_text()
+    except OSError as exc:
+        raise MapError(yaml_path, f"cannot read the map file ({exc.strerror})") from None
+    try:
+        meta = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        line = getattr(getattr(exc, "problem_mark", None), "line", None)
+        where = f"line {line + 1}" if line is not None else None
+        raise MapError(yaml_path, f"not valid YAML: {getattr(exc, 'problem', exc)}", where) from None
+    if not isinstance(meta, dict):
+        raise MapError(yaml_path, "a ROS map YAML must be a mapping of keys")
+    for key in ROS_REQUIRED_KEYS:
+        if key not in meta:
+            raise MapError(yaml_path, "required key is missing", key)
+
+    resolution = _number(meta, "resolution", yaml_path)
+    if resolution <= 0:
+        raise MapError(yaml_path, f"must be > 0, got {resolution}", "resolution")
+    origin = meta["origin"]
+    if not (isinstance(origin, (list, tuple)) and len(origin) in (2, 3)):
+        raise MapError(yaml_path, f"must be [x, y, yaw], got {origin!r}", "origin")
+    try:
+        origin = [float(v) for v in origin]
+    except (TypeError, ValueError):
+        raise MapError(yaml_path, f"must be numbers, got {origin!r}", "origin") from None
+    if not all(math.isfinite(v) for v in origin):
+        raise MapError(yaml_path, f"must be finite, got {origin!r}", "origin")
+    if len(origin) == 3 and abs(origin[2]) > 1e-9:
+        raise MapError(yaml_path, "a rotated map origin (yaw != 0) is not supported; put the rotation "
+                       "in the fleet file's [geo] yaw_deg instead", "origin")
+    negate = int(meta.get("negate", 0))
+    occ_th = _number(meta, "occupied_thresh", yaml_path, default=0.65)
+    free_th = _number(meta, "free_thresh", yaml_path, default=0.196)
+    if not (0.0 <= free_th < occ_th <= 1.0):
+        raise MapError(yaml_path, f"need 0 <= free_thresh < occupied_thresh <= 1, got {free_th} and {occ_th}",
+                       "occupied_thresh")
+    mode = str(meta.get("mode", "trinary")).lower()
+    if mode not in ("trinary", "scale", "raw"):
+        raise MapError(yaml_path, f"must be trinary, scale or raw, got {mode!r}", "mode")
+
+    image_path = Path(str(meta["image"]))
+    if not image_path.is_absolute():
+        image_path = yaml_path.parent / image_path
+    if not image_path.is_file():
+        raise MapError(yaml_path, f"image file {image_path} does not exist", "image")
+    image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    if image is None or image.ndim not in (2, 3) or image.size == 0:
+        raise MapError(yaml_path, f"{image_path} is not an image OpenCV can read", "image")
+    occupied = _occupancy_from_image(image, mode, negate, occ_th, free_th)
+    return OccupancyGrid(occupied, resolution, (origin[0], origin[1]), str(yaml_path))
+
+
+def _number(meta: dict, key: str, path: Path, default: float | None = None) -> float:
+    value = meta.get(key, default)
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise MapError(path, f"must be a number, got {value!r}", key) from None
+    if not math.isfinite(value):
+        raise MapError(path, f"must be finite, got {value!r}", key)
+    return value
+
+
+def _occupancy_from_image(image: np.ndarray, mode: str, negate: int, occ_th: float, free_th: float) -> np.ndarray:
+    alpha = None
+    if image.ndim == 3:
+        if image.shape[2] == 4:
+            alpha = image[:, :, 3]
+            image = image[:, :, :3]
+        gray = image.astype(float).mean(axis=2)  # map_server averages the colour channels
+    else:
+        gray = image.astype(float)
+    max_value = 65535.0 if image.dtype == np.uint16 else 255.0
+    if mode == "raw":
+        # the pixel value is the occupancy in percent; anything else (e.g. 255) is unknown
+        occupied = ~(gray <= free_th * 100.0)
+    else:
+        p = gray / max_value if negate else (max_value - gray) / max_value
+        occupied = ~(p < free_th)  # occupied, and unknown between the thresholds
+    if alpha is not None:
+        occupied |= alpha == 0
+    return occupied
+
+
+def load_movingai_map(path, resolution_m: float) -> OccupancyGrid:
+    """Load a Moving AI benchmark ``.map`` (``type``, ``height``, ``width``, ``map`` header)."""
+    path = Path(path)
+    try:
+        lines = path.read_text().splitlines()
+    except OSError as exc:
+        raise MapError(path, f"cannot read the map file ({exc.strerror})") from None
+    header: dict[str, str] = {}
+    n = 0
+    while n < len(lines) and lines[n].strip().lower() != "map":
+        parts = lines[n].split()
+        if len(parts) != 2:
+            raise MapError(path, f"expected 'key value' in the header, got {lines[n]!r}", f"line {n + 1}")
+        header[parts[0].lower()] = parts[1]
+        n += 1
+    if n == len(lines):
+        raise MapError(path, "no 'map' line ends the header", f"line {n}")
+    for key in ("height", "width"):
+        if key not in header or not header[key].isdigit() or int(header[key]) < 2:
+            raise MapError(path, f"header needs a whole number >= 2, got {header.get(key)!r}", key)
+    height, width = int(header["height"]), int(header["width"])
+    rows = lines[n + 1:n + 1 + height]
+    if len(rows) != height:
+        raise MapError(path, f"expected {height} rows, found {len(rows)}", "height")
+    occupied = np.zeros((height, width), dtype=bool)
+    for r, row in enumerate(rows):
+        row = row.rstrip("\r\n")
+        if len(row) != width:
+            raise MapError(path, f"expected {width} cells, found {len(row)}", f"line {n + 2 + r}")
+        for c, ch in enumerate(row):
+            if ch in MOVINGAI_BLOCKED:
+                occupied[r, c] = True
+            elif ch not in MOVINGAI_FREE:
+                raise MapError(path, f"unknown cell {ch!r} at column {c + 1}", f"line {n + 2 + r}")
+    return OccupancyGrid(occupied, float(resolution_m), (0.0, 0.0), str(path))
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write a file so that readers see either the old or the whole new content."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def save_ros_map(grid: OccupancyGrid, yaml_path) -> None:
+    """Write a grid as a ROS map_server trinary map: ``NAME.yaml`` beside ``NAME.pgm``."""
+    yaml_path = Path(yaml_path)
+    pgm_path = yaml_path.with_suffix(".pgm")
+    image = np.where(grid.occupied, 0, 254).astype(np.uint8)
+    ok, encoded = cv2.imencode(".pgm", image)
+    if not ok:
+        raise MapError(pgm_path, "OpenCV could not encode the image")
+    meta = {
+        "image": pgm_path.name,
+        "mode": "trinary",
+        "resolution": grid.resolution_m,
+        "origin": [grid.origin_m[0], grid.origin_m[1], 0.0],
+        "negate": 0,
+        "occupied_thresh": 0.65,
+        "free_thresh": 0.196,
+    }
+    atomic_write_bytes(pgm_path, encoded.tobytes())
+    atomic_write_bytes(yaml_path, yaml.safe_dump(meta, sort_keys=False).encode())

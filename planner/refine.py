@@ -1,0 +1,220 @@
+"""Channel sub-path homotopy and local refinement (paper eq. 17-33), as cheap overlays.
+
+A constraint-tree node holds a ``GraphView``: the base LRCG plus a small map
+``edge id -> L`` (the refinement state matrix, stored sparsely). The vertices and edges a
+refinement adds depend only on the base graph, the edge and L, so they are built once in a
+shared ``RefinementCache`` and every view that refines the same edge the same way reuses them;
+branching a view copies a dict of a few entries, never the graph.
+
+Choices where the paper is vague (said here so users know):
+* The homotopy parameter of sub-path h is ``u_h = m + (1 - 2m)(h - 1)/(L - 1)`` with a chord
+  margin m (default 0.1) instead of m = 0: the paper's outermost sub-paths run along the chord
+  endpoints, which lie on the boundary of the free discs, i.e. touching obstacles.
+* Extended vertices are also joined to their own parent vertex (the segment lies in the
+  parent's disc), so a UAV standing at a vertex can step aside into a sub-path.
+* The edge from an extended vertex to a neighbour J_N of its parent (eq. 25-26) keeps the
+  paper's shape [extended vertex, channel(parent -> J_N) from its second centre on]; where that
+  second centre is not inside the parent's disc (channel built from J_N's end) the parent itself
+  is kept as the second point, so the edge stays certified.
+* An edge cannot be refined when two consecutive discs of its channel do not cross (no common
+  chord) or when two of its sub-paths would cross (sharp turns can make consecutive chords
+  intersect inside their disc); ``RefinementCache.get`` then returns None and the edge stays
+  as it is.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .geometry import chord, circles_cross, polyline_length, segments_cross
+from .lrcg import LRCG
+
+Vertex = int | tuple  # base vertices are ints; extended ones are ("x", edge, L, h, end)
+
+
+@dataclass(frozen=True, eq=False)
+class Move:
+    """One traversable edge of a view, read from its tail: polyline points and length."""
+
+    to: Vertex
+    points: np.ndarray
+    length_m: float
+    base_edge: int | None  # the base channel it runs along, if it is one (refinable)
+
+
+@dataclass
+class Refinement:
+    """What refining one base edge into L sub-paths adds."""
+
+    edge: int
+    L: int
+    positions: dict = field(default_factory=dict)  # extended vertex -> xy
+    moves: dict = field(default_factory=dict)  # vertex -> list[Move] added at that vertex
+
+
+def chord_fractions(L: int, margin: float) -> np.ndarray:
+    """The homotopy parameters u_1..u_L of L sub-paths (or chord division points)."""
+    if L == 1:
+        return np.array([0.5])
+    return margin + (1.0 - 2.0 * margin) * np.arange(L) / (L - 1)
+
+
+def channel_chords(centres: np.ndarray, radii: np.ndarray):
+    """Left and right chord endpoints z_L, z_R (eq. 17) of a channel, or None if a pair fails."""
+    zl, zr = [], []
+    for k in range(len(radii) - 1):
+        if not circles_cross(centres[k], radii[k], centres[k + 1], radii[k + 1]):
+            return None
+        left, right = chord(centres[k], radii[k], centres[k + 1], radii[k + 1])
+        zl.append(left)
+        zr.append(right)
+    return np.array(zl), np.array(zr)
+
+
+def sub_paths(centres: np.ndarray, radii: np.ndarray, L: int, margin: float = 0.1):
+    """The L sub-paths of a channel with N > 2 discs (eq. 18-22): array (L, N-1, 2), or None."""
+    chords = channel_chords(centres, radii)
+    if chords is None:
+        return None
+    zl, zr = chords
+    u = chord_fractions(L, margin)
+    subs = zl[None, :, :] + u[:, None, None] * (zr - zl)[None, :, :]
+    return subs if not _any_crossing(subs) else None
+
+
+def _any_crossing(subs: np.ndarray) -> bool:
+    """Whether two sub-paths cross (their segments between the same pair of chords meet)."""
+    L, n, _ = subs.shape
+    for k in range(n - 1):
+        for h in range(L):
+            for g in range(h + 1, L):
+                if segments_cross(subs[h, k], subs[h, k + 1], subs[g, k], subs[g, k + 1]):
+                    return True
+    return False
+
+
+class RefinementCache:
+    """Builds each (edge, L) refinement of one base graph once."""
+
+    def __init__(self, base: LRCG, margin: float = 0.1):
+        self.base = base
+        self.margin = margin
+        self._built: dict[tuple[int, int], Refinement | None] = {}
+
+    def get(self, edge: int, L: int) -> Refinement | None:
+        key = (edge, L)
+        if key not in self._built:
+            self._built[key] = self._build(edge, L)
+        return self._built[key]
+
+    def _build(self, eid: int, L: int) -> Refinement | None:
+        g = self.base
+        ch = g.edges[eid]
+        ref = Refinement(eid, L)
+        if len(ch.radii) > 2:
+            subs = sub_paths(ch.centres, ch.radii, L, self.margin)
+            if subs is None:
+                return None
+            for h in range(L):
+                v1, v2 = ("x", eid, L, h, 0), ("x", eid, L, h, 1)
+                ref.positions[v1], ref.positions[v2] = subs[h, 0], subs[h, -1]
+                self._link(ref, v1, v2, subs[h], None)
+                self._join_parent(ref, v1, ch.a, eid)
+                self._join_parent(ref, v2, ch.b, eid)
+        else:
+            chords = channel_chords(ch.centres, ch.radii)
+            if chords is None:
+                return None
+            zl, zr = chords
+            for h, u in enumerate(chord_fractions(L, self.margin)):
+                v = ("x", eid, L, h, 0)
+                ref.positions[v] = zl[0] + u * (zr[0] - zl[0])
+                self._join_parent(ref, v, ch.a, eid)
+                self._join_parent(ref, v, ch.b, eid)
+        return ref
+
+    def _link(self, ref: Refinement, u: Vertex, w: Vertex, points: np.ndarray, base_edge) -> None:
+        length = polyline_length(points)
+        ref.moves.setdefault(u, []).append(Move(w, points, length, base_edge))
+        ref.moves.setdefault(w, []).append(Move(u, points[::-1], length, base_edge))
+
+    def _join_parent(self, ref: Refinement, v: Vertex, parent: int, own_edge: int) -> None:
+        """Edges from extended vertex v to its parent and to the parent's other neighbours."""
+        g = self.base
+        xy = ref.positions[v]
+        p_xy, p_r = g.points[parent], g.radii[parent]
+        self._link(ref, v, parent, np.stack([xy, p_xy]), None)
+        for nb, eid in g.adj[parent]:
+            if eid == own_edge:
+                continue
+            centres, _ = g.edges[eid].oriented_from(parent)
+            if len(centres) > 2 and math.dist(centres[1], p_xy) <= p_r:
+                pts = np.vstack([xy, centres[1:]])
+            else:
+                pts = np.vstack([xy, centres])
+            self._link(ref, v, nb, pts, None)
+
+
+class GraphView:
+    """The LRCG of one constraint-tree node: base graph + refined edges (an overlay)."""
+
+    def __init__(self, base: LRCG, cache: RefinementCache, refined: dict[int, int] | None = None):
+        self.base = base
+        self.cache = cache
+        self.refined: dict[int, int] = dict(refined or {})
+        self._moves: dict[Vertex, list[Move]] = {}
+        self._touching: dict[int, list[Refinement]] = {}
+        self._refs = [r for r in (cache.get(e, L) for e, L in self.refined.items()) if r is not None]
+        for ref in self._refs:
+            for v in ref.moves:
+                if isinstance(v, int):
+                    self._touching.setdefault(v, []).append(ref)
+
+    @property
+    def key(self) -> tuple:
+        return tuple(sorted(self.refined.items()))
+
+    def refine(self, counts: dict[int, int]) -> "GraphView":
+        """A new view with the given edges refined into L sub-paths (refined edges stay as they are)."""
+        new = dict(self.refined)
+        for eid, L in counts.items():
+            if eid not in new and self.cache.get(eid, L) is not None:
+                new[eid] = L
+        if new == self.refined:
+            return self
+        return GraphView(self.base, self.cache, new)
+
+    def position(self, v: Vertex) -> np.ndarray:
+        if isinstance(v, int):
+            return self.base.points[v]
+        return self.cache.get(v[1], v[2]).positions[v]
+
+    def moves(self, v: Vertex) -> list[Move]:
+        """Every edge leaving v in this view."""
+        out = self._moves.get(v)
+        if out is not None:
+            return out
+        if isinstance(v, int):
+            g = self.base
+            out = []
+            for nb, eid in g.adj[v]:
+                centres, _ = g.edges[eid].oriented_from(v)
+                out.append(Move(nb, centres, g.edges[eid].length_m, eid if eid < self.n_refinable else None))
+            for ref in self._touching.get(v, ()):
+                out.extend(ref.moves[v])
+        else:
+            out = list(self.cache.get(v[1], v[2]).moves[v])
+        self._moves[v] = out
+        return out
+
+    @property
+    def n_refinable(self) -> int:
+        return getattr(self.base, "n_refinable_edges", len(self.base.edges))
+
+    def vertices(self):
+        """Every vertex of the view."""
+        yield from range(self.base.n_vertices)
+        for ref in self._refs:
+            yield from ref.positions
