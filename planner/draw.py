@@ -50,3 +50,26 @@ class Canvas:
         if not ok:
             raise OSError(f"could not encode {path}")
         atomic_write_bytes(Path(path), data.tobytes())
+
+
+def draw_environment(env, view=None, max_side_px: int = 1200) -> Canvas:
+    """The map with its GVD (grey), channel discs (light blue), channel centre lines (blue),
+    vertices (red joints, green terminals) and, given a refined view, its sub-paths (green)."""
+    cv = Canvas(env.grid, max_side_px)
+    if env.gvd.skeleton is not None:
+        rows, cols = np.nonzero(env.gvd.skeleton)
+        for p in env.field.pixel_to_xy(rows, cols)[:: max(1, len(rows) // 20000)]:
+            cv.dot(p, (150, 150, 150), 1)
+    for ch in env.lrcg.edges:
+        for c, r in zip(ch.centres, ch.radii):
+            cv.circle(c, r, (190, 210, 255))
+    if view is not None:
+        for ref in view._refs:
+            for moves in ref.moves.values():
+                for m in moves:
+                    cv.polyline(m.points, (40, 170, 40))
+    for ch in env.lrcg.edges:
+        cv.polyline(ch.centres, (30, 60, 220), 2)
+    for p, kind in zip(env.lrcg.points, env.lrcg.kinds):
+        cv.dot(p, (220, 30, 30) if kind == "joint" else (30, 160, 30), 4)
+    return cv

@@ -13,7 +13,7 @@ than that margin, so a disc C(x, r_M(x)) always lies in free space:
 * the clearance is 1-Lipschitz, so at any point x, ``max_p (c(p) - |x - p|)`` over the four
   surrounding centres is a lower bound as well.
 
-The bound is at most about 0.3 cells below the true clearance.
+The bound is at most about 1.5 fine cells (7 cm at 0.05 m) below the true clearance.
 """
 from __future__ import annotations
 
@@ -41,7 +41,8 @@ class ClearanceField:
         free = (~padded).astype(np.uint8)
         d_centre = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
         s = self.cell_m
-        bound = np.maximum(d_centre * s - s / math.sqrt(2.0), 0.5 * s)
+        # OpenCV's transform is float32: 1 micrometre keeps its rounding on the safe side
+        bound = np.maximum(d_centre * s - s / math.sqrt(2.0), 0.5 * s) - 1e-6
         #: clearance lower bound at each padded cell centre (metres, minus the UAV radius)
         self.clearance = np.where(padded, -np.inf, bound - self.uav_radius_m)
         #: cells whose centre is far enough inside free space that the segment to any 8-neighbour

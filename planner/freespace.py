@@ -42,12 +42,11 @@ class FreeSpaceChecker:
         if self._tree is None:
             return out
         h = self._half
-        search = self.radius + 2 * h * math.sqrt(2.0) + 1e-9
+        nearest, _ = self._tree.query(xy)
         for i in np.nonzero(inside)[0]:
-            idx = self._tree.query_ball_point(xy[i], search)
-            if not idx:
-                out[i] = search - self.radius  # at least this far from everything
-                continue
+            # the nearest square is at most (nearest centre - h) away, and a square's centre is
+            # at most h*sqrt(2) further than its square: no other cell can be nearer
+            idx = self._tree.query_ball_point(xy[i], nearest[i] + h * math.sqrt(2.0) + 1e-9)
             c = self._centres[idx]
             dx = np.maximum(np.abs(xy[i, 0] - c[:, 0]) - h, 0.0)
             dy = np.maximum(np.abs(xy[i, 1] - c[:, 1]) - h, 0.0)
@@ -58,24 +57,23 @@ class FreeSpaceChecker:
         """Minimum over the segment a-b of the distance to obstacles, minus the UAV radius."""
         a = np.asarray(a, dtype=float)
         b = np.asarray(b, dtype=float)
-        ends = self.point_clearance(np.stack([a, b]))
-        if ends.min() < 0 and self.grid.is_occupied_at(np.stack([a, b])).any():
-            return float(ends.min())
+        ends = np.stack([a, b])
+        if self.grid.is_occupied_at(ends).any():
+            return -self.radius
         if self._tree is None:
-            return float(ends.min())
+            return math.inf
         length = float(np.hypot(*(b - a)))
         step = self._half
         n = max(2, int(math.ceil(length / step)) + 1)
         samples = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        # every cell whose square comes within radius of the segment has its centre within
-        # radius + half a diagonal of some sample (samples are step apart)
-        search = self.radius + self._half * math.sqrt(2.0) + step / 2 + 1e-9
+        # the nearest square to the segment is nearer than (nearest centre to some sample), and
+        # its centre is within half a step plus half a diagonal of a sample: look no further
+        nearest, _ = self._tree.query(samples)
+        search = float(nearest.min()) + step / 2 + self._half * math.sqrt(2.0) + 1e-9
         hits = self._tree.query_ball_point(samples, search)
-        idx = sorted({i for lst in hits for i in lst})
-        if not idx:
-            return max(float(ends.min()), search - self.radius)
+        idx = np.unique(np.concatenate([np.asarray(h, dtype=np.int64) for h in hits]))
         dist = segment_box_distance(a, b, self._centres[idx], self._half)
-        return float(min(dist.min() - self.radius, ends.min()))
+        return float(dist.min()) - self.radius
 
     def segment_is_free(self, a, b, tol: float = 1e-9) -> bool:
         """Whether every point of segment a-b is free."""

@@ -89,18 +89,20 @@ def _trace(skel: np.ndarray, field_: ClearanceField) -> GvdGraph:
     graph = GvdGraph()
     clearance = field_.clearance
     # one vertex per cluster, placed at its pixel of largest clearance
+    vr, vc = np.nonzero(vertex_mask)
     if nv:
-        idx = np.arange(1, nv + 1)
-        best = ndi.maximum_position(np.where(vertex_mask, clearance, -np.inf), vlabels, idx)
-        is_joint = ndi.maximum(joint, vlabels, idx)
-        for (r, c), j in zip(best, is_joint):
-            graph.add_vertex(field_.pixel_to_xy(r, c), JOINT if j else TERMINAL)
+        lab = vlabels[vr, vc]
+        order = np.lexsort((-clearance[vr, vc], lab))  # by label, best clearance first
+        first = order[np.r_[True, lab[order][1:] != lab[order][:-1]]]
+        is_joint = np.zeros(nv + 1, dtype=bool)
+        np.logical_or.at(is_joint, lab, joint[vr, vc])
+        for i in first:
+            graph.add_vertex(field_.pixel_to_xy(vr[i], vc[i]), JOINT if is_joint[lab[i]] else TERMINAL)
     chains = skel & ~vertex_mask
     clabels, nc = ndi.label(chains, structure=EIGHT)
     h, w = skel.shape
     offsets = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
     # vertex clusters that touch directly: an edge with no chain pixels between
-    vr, vc = np.nonzero(vertex_mask)
     seen_pairs = set()
     for r, c in zip(vr, vc):
         a = vlabels[r, c] - 1
@@ -176,27 +178,19 @@ def _path_back(parent: dict, end) -> list:
 
 
 def _loop_edges(graph: GvdGraph, field_: ClearanceField, v: int, pixset, start, offsets) -> None:
-    """A chain that leaves vertex v and comes back: split it at its far point by a new vertex."""
+    """A chain that leaves vertex v and comes back: split it at its middle by a new vertex."""
     parent = _bfs(pixset, start, offsets)
     if len(parent) < 3:
         return  # a stub of a pixel or two: noise
-    order = list(parent)
-    far = order[-1]
+    far = list(parent)[-1]
     chain = _path_back(parent, far)[::-1]
-    mid = graph.add_vertex(field_.pixel_to_xy(*far), LOOP)
+    if len(chain) < 3:
+        return
+    m = len(chain) // 2
+    mid = graph.add_vertex(field_.pixel_to_xy(*chain[m]), LOOP)
     pts = field_.pixel_to_xy(np.array([p[0] for p in chain]), np.array([p[1] for p in chain]))
-    graph.add_edge(v, mid, np.vstack([graph.points[v], pts]))
-    # the way back: the remaining pixels, traced from the far point
-    rest = (pixset - set(chain)) | {far}
-    parent2 = _bfs(rest, far, offsets)
-    # end where the chain touches v again: the pixel of rest nearest to v's position
-    cand = [p for p in parent2 if p != far] or [far]
-    vp = graph.points[v]
-    xy = field_.pixel_to_xy(np.array([p[0] for p in cand]), np.array([p[1] for p in cand]))
-    end = cand[int(np.argmin(np.hypot(*(xy - vp).T)))]
-    back = _path_back(parent2, end)[::-1]
-    pts = field_.pixel_to_xy(np.array([p[0] for p in back]), np.array([p[1] for p in back]))
-    graph.add_edge(mid, v, np.vstack([pts, graph.points[v]]))
+    graph.add_edge(v, mid, np.vstack([graph.points[v], pts[: m + 1]]))
+    graph.add_edge(mid, v, np.vstack([pts[m:], graph.points[v]]))
 
 
 def chain_length(chain: np.ndarray) -> float:

@@ -25,6 +25,8 @@ class Channel:
     b: int
     centres: np.ndarray
     radii: np.ndarray
+    by_eq14: np.ndarray | None = None  # per step a -> b: chosen by eq. (14) (else covered by its discs)
+    built_from_a: bool = True  # which end eq. (14)-(16) started from
 
     @property
     def length_m(self) -> float:
@@ -40,8 +42,9 @@ class Channel:
         return self.b if v == self.a else self.a
 
 
-def construct_channel(chain: np.ndarray, radii: np.ndarray, lam: float) -> np.ndarray:
-    """Indices into ``chain`` of the circle centres chosen by eq. (14)-(16), from chain[0].
+def construct_channel(chain: np.ndarray, radii: np.ndarray, lam: float) -> tuple[np.ndarray, np.ndarray]:
+    """Indices into ``chain`` of the circle centres chosen by eq. (14)-(16), from chain[0],
+    and for each step whether eq. (14) chose it (False: the final step or a fallback).
 
     The next point is the nearest one along the chain that is at least
     ``max(lam r_k, sqrt(r_k^2 - r_n^2))`` away, inside C(x_k), and whose common chord with C(x_k)
@@ -51,19 +54,22 @@ def construct_channel(chain: np.ndarray, radii: np.ndarray, lam: float) -> np.nd
     """
     n = len(chain)
     idx = [0]
+    by_eq14: list[bool] = []
     k = 0
     step = max(float(np.min(np.hypot(*np.diff(chain, axis=0).T))) if n > 1 else 1.0, 1e-9)
     while True:
         xk, rk = chain[k], radii[k]
         if math.dist(xk, chain[-1]) <= rk or k >= n - 2:
             idx.append(n - 1)
-            return np.array(idx)
+            by_eq14.append(False)
+            return np.array(idx), np.array(by_eq14)
         hi = min(n - 1, k + 2 + int(3.0 * rk / step))
         cand = np.arange(k + 1, hi)
         d = np.hypot(*(chain[cand] - xk).T)
         rn = radii[cand]
         ok = (d >= np.maximum(lam * rk, np.sqrt(np.maximum(rk * rk - rn * rn, 0.0)))) & (d <= rk)
         ok &= d * d >= rn * rn - rk * rk
+        by_eq14.append(bool(ok.any()))
         if ok.any():
             k = int(cand[int(np.argmax(ok))])
         else:
@@ -91,13 +97,20 @@ def _lens_area(d: float, r1: float, r2: float) -> float:
     return a1 + a2 - tri
 
 
-def build_channel(chain: np.ndarray, field_: ClearanceField, lam: float) -> tuple[np.ndarray, np.ndarray]:
-    """The channel of one GVD edge, built from both ends; the one covering more area is kept."""
+def build_channel(chain: np.ndarray, field_: ClearanceField, lam: float):
+    """The channel of one GVD edge, built from both ends; the one covering more area is kept.
+
+    Returns centres, radii and the eq. (14) flag of each step, all read from chain[0], and
+    whether the construction started from chain[0].
+    """
     radii = field_.radius_at(chain)
-    fwd = construct_channel(chain, radii, lam)
-    bwd = (len(chain) - 1 - construct_channel(chain[::-1], radii[::-1], lam))[::-1]
-    best = max((fwd, bwd), key=lambda ix: union_area(chain[ix], radii[ix]))
-    return chain[best], radii[best]
+    fwd, fwd_ok = construct_channel(chain, radii, lam)
+    bwd, bwd_ok = construct_channel(chain[::-1], radii[::-1], lam)
+    bwd, bwd_ok = (len(chain) - 1 - bwd)[::-1], bwd_ok[::-1]
+    area_fwd, area_bwd = union_area(chain[fwd], radii[fwd]), union_area(chain[bwd], radii[bwd])
+    if area_fwd >= area_bwd:
+        return chain[fwd], radii[fwd], fwd_ok, True
+    return chain[bwd], radii[bwd], bwd_ok, False
 
 
 class LRCG:
@@ -124,8 +137,8 @@ class LRCG:
         for a, b, chain in gvd.edges.values():
             if a == b:
                 continue
-            centres, radii = build_channel(chain, field_, lam)
-            g.add_edge(a, b, centres, radii)
+            centres, radii, by_eq14, from_a = build_channel(chain, field_, lam)
+            g.add_edge(a, b, centres, radii, by_eq14, from_a)
         return g
 
     @property
@@ -140,13 +153,13 @@ class LRCG:
         self.adj.append([])
         return len(self.points) - 1
 
-    def add_edge(self, a: int, b: int, centres, radii=None) -> int:
+    def add_edge(self, a: int, b: int, centres, radii=None, by_eq14=None, built_from_a=True) -> int:
         centres = np.asarray(centres, dtype=float).copy()
         centres[0], centres[-1] = self.points[a], self.points[b]
         if radii is None:
             radii = self.field.radius_at(centres)
         eid = len(self.edges)
-        self.edges.append(Channel(a, b, centres, np.asarray(radii, dtype=float)))
+        self.edges.append(Channel(a, b, centres, np.asarray(radii, dtype=float), by_eq14, built_from_a))
         self.adj[a].append((b, eid))
         self.adj[b].append((a, eid))
         return eid

@@ -173,6 +173,7 @@ def atomic_write_bytes(path, data: bytes) -> None:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -180,12 +181,12 @@ def atomic_write_bytes(path, data: bytes) -> None:
         raise
 
 
-def save_ros_map(grid: OccupancyGrid, yaml_path) -> None:
-    """Write a grid as a ROS map_server trinary map: ``NAME.yaml`` beside ``NAME.pgm``."""
+def save_ros_map(grid: OccupancyGrid, yaml_path, image_format: str = ".png") -> None:
+    """Write a grid as a ROS map_server trinary map: ``NAME.yaml`` beside ``NAME.png`` (or .pgm)."""
     yaml_path = Path(yaml_path)
-    pgm_path = yaml_path.with_suffix(".pgm")
+    pgm_path = yaml_path.with_suffix(image_format)
     image = np.where(grid.occupied, 0, 254).astype(np.uint8)
-    ok, encoded = cv2.imencode(".pgm", image)
+    ok, encoded = cv2.imencode(image_format, image)
     if not ok:
         raise MapError(pgm_path, "OpenCV could not encode the image")
     meta = {

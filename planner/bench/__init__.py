@@ -1,0 +1,1 @@
+"""Benchmarks: ``python -m planner.bench build|plan`` (tables on stdout, ``--json`` for raw data)."""

@@ -1,0 +1,54 @@
+"""Shared fixtures: bundled maps and their environments, the public maps in ../shared/maps."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner.environment import Environment
+from planner.grid import OccupancyGrid
+from planner.mapgen import bundled_map_path
+from planner.mapio import load_map
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED_MAPS = REPO.parent / "shared" / "maps"
+
+
+def shared_map(*parts: str) -> Path:
+    """A public map from ../shared/maps, or a skip saying where it was looked for."""
+    path = SHARED_MAPS.joinpath(*parts)
+    if not path.exists():
+        pytest.skip(f"public map {path} is not here (../shared/maps is absent)")
+    return path
+
+
+@pytest.fixture(scope="session")
+def scenario1_grid() -> OccupancyGrid:
+    return load_map(bundled_map_path("scenario1"))
+
+
+@pytest.fixture(scope="session")
+def scenario2_grid() -> OccupancyGrid:
+    return load_map(bundled_map_path("scenario2"))
+
+
+@pytest.fixture(scope="session")
+def scenario1_env(scenario1_grid) -> Environment:
+    return Environment.build(scenario1_grid, 0.15)
+
+
+@pytest.fixture(scope="session")
+def scenario2_env(scenario2_grid) -> Environment:
+    return Environment.build(scenario2_grid, 0.15)
+
+
+def random_blocks_grid(seed: int, n: int = 120, blocks: int = 14, res: float = 0.05) -> OccupancyGrid:
+    """A cluttered map of random rectangles (forest-like), for property tests."""
+    rng = np.random.default_rng(seed)
+    occ = np.zeros((n, n), dtype=bool)
+    for _ in range(blocks):
+        r, c = rng.integers(0, n, 2)
+        h, w = rng.integers(4, n // 5, 2)
+        occ[r:r + h, c:c + w] = True
+    return OccupancyGrid(occ, res, (0.0, 0.0), f"<random {seed}>")

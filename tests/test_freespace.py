@@ -1,0 +1,71 @@
+"""The distance field is a lower bound of the exact clearance; the exact checker is exact."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from planner.field import ClearanceField
+from planner.freespace import FreeSpaceChecker
+from planner.grid import OccupancyGrid
+
+from .conftest import random_blocks_grid
+
+GRIDS = {seed: random_blocks_grid(seed, n=60, blocks=8, res=0.1) for seed in range(4)}
+points = st.tuples(st.floats(0.0, 6.0), st.floats(0.0, 6.0))
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.sampled_from(sorted(GRIDS)), p=points, radius=st.sampled_from([0.0, 0.15, 0.3]))
+def test_radius_never_exceeds_the_exact_clearance(seed, p, radius):
+    grid = GRIDS[seed]
+    field = ClearanceField(grid, radius, max_cell_m=0.05)
+    exact = FreeSpaceChecker(grid, radius)
+    r = float(field.radius_at(np.array(p)))
+    true = exact.point_clearance(np.array(p))[0]
+    assert r >= 0.0
+    assert r == 0.0 or r <= true + 1e-9  # a certified disc never reaches an obstacle
+
+
+def test_radius_is_tight_in_open_space():
+    grid = OccupancyGrid(np.zeros((40, 40), dtype=bool), 0.05)  # 2 m square, border only
+    field = ClearanceField(grid, 0.15)
+    r = float(field.radius_at(np.array([1.0, 1.0])))
+    assert 0.85 - 1.5 * 0.05 <= r <= 0.85  # 1 m to the border, minus the radius, minus < 1.5 cells
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.sampled_from(sorted(GRIDS)), a=points, b=points)
+def test_segment_clearance_matches_dense_sampling(seed, a, b):
+    grid = GRIDS[seed]
+    exact = FreeSpaceChecker(grid, 0.0)
+    a, b = np.array(a), np.array(b)
+    seg = exact.segment_clearance(a, b)
+    t = np.linspace(0, 1, 400)[:, None]
+    sampled = exact.point_clearance(a + t * (b - a))
+    assert seg <= sampled.min() + 1e-9  # never more optimistic than any point on it
+    step = np.hypot(*(b - a)) / 399
+    assert seg >= sampled.min() - step - 1e-9  # and no more pessimistic than the sample spacing
+
+
+def test_segment_through_a_thin_wall_is_not_free():
+    occ = np.zeros((20, 20), dtype=bool)
+    occ[:, 10] = True
+    exact = FreeSpaceChecker(OccupancyGrid(occ, 0.1), 0.05)
+    assert not exact.segment_is_free([0.5, 1.0], [1.5, 1.0])
+    assert exact.segment_is_free([0.5, 1.0], [0.5, 1.5])
+
+
+def test_segment_leaving_the_map_is_not_free():
+    exact = FreeSpaceChecker(OccupancyGrid(np.zeros((10, 10), dtype=bool), 0.1), 0.05)
+    assert not exact.segment_is_free([0.5, 0.5], [1.5, 0.5])
+    assert not exact.segment_is_free([0.5, 0.5], [0.5, 0.98])  # closer than the radius to the edge
+
+
+def test_coarse_maps_keep_one_cell_corridors():
+    # a Moving AI style corridor of one 0.5 m cell: passable for a 0.15 m UAV
+    occ = np.ones((5, 9), dtype=bool)
+    occ[2, :] = False
+    field = ClearanceField(OccupancyGrid(occ, 0.5), 0.15)
+    assert field.factor == 10
+    assert field.radius_at(np.array([2.25, 1.25])) > 0.02
+    assert field.mask[field.xy_to_pixel(np.array([2.25, 1.25]))]
