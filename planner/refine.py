@@ -42,6 +42,11 @@ class Move:
     points: np.ndarray
     length_m: float
     base_edge: int | None  # the base channel it runs along, if it is one (refinable)
+    cum_m: np.ndarray = field(init=False, repr=False)  # distance along the polyline at each point
+
+    def __post_init__(self) -> None:
+        steps = np.hypot(*np.diff(self.points, axis=0).T) if len(self.points) > 1 else np.zeros(0)
+        object.__setattr__(self, "cum_m", np.concatenate([[0.0], np.cumsum(steps)]))
 
 
 @dataclass
@@ -102,6 +107,19 @@ class RefinementCache:
         self.base = base
         self.margin = margin
         self._built: dict[tuple[int, int], Refinement | None] = {}
+        self._base_moves: dict[int, list[Move]] = {}
+
+    def base_moves(self, v: int) -> list[Move]:
+        """The moves of the unrefined graph at base vertex v (only initial edges are refinable)."""
+        out = self._base_moves.get(v)
+        if out is None:
+            g = self.base
+            out = []
+            for nb, eid in g.adj[v]:
+                centres, _ = g.edges[eid].oriented_from(v)
+                out.append(Move(nb, centres, g.edges[eid].length_m, eid if eid < g.initial_edges else None))
+            self._base_moves[v] = out
+        return out
 
     def get(self, edge: int, L: int) -> Refinement | None:
         key = (edge, L)
@@ -197,21 +215,13 @@ class GraphView:
         if out is not None:
             return out
         if isinstance(v, int):
-            g = self.base
-            out = []
-            for nb, eid in g.adj[v]:
-                centres, _ = g.edges[eid].oriented_from(v)
-                out.append(Move(nb, centres, g.edges[eid].length_m, eid if eid < self.n_refinable else None))
+            out = list(self.cache.base_moves(v))
             for ref in self._touching.get(v, ()):
                 out.extend(ref.moves[v])
         else:
             out = list(self.cache.get(v[1], v[2]).moves[v])
         self._moves[v] = out
         return out
-
-    @property
-    def n_refinable(self) -> int:
-        return getattr(self.base, "n_refinable_edges", len(self.base.edges))
 
     def vertices(self):
         """Every vertex of the view."""

@@ -1,0 +1,139 @@
+"""``plan(grid, task, config, deadline)``: the whole LRCG method, one call, a Solution back.
+
+Stages (timed in ``Solution.stats``): environment (distance field, GVD, LRCG; reused when an
+``Environment`` is passed), joining starts and goals to the graph, shortcut-path embedding
+(section 5.3), LRCG-HCBS (5.1), CDPS post-processing (5.2). Bad input raises ``TaskError``
+naming the UAV and the coordinate; running out of time or nodes gives status ``timeout``,
+an exhausted search ``no_solution``: never a hang.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from .attach import CentreIndex, attach_point
+from .environment import Environment
+from .errors import PlannerError, TaskError
+from .freespace import FreeSpaceChecker
+from .grid import OccupancyGrid
+from .hcbs import Hcbs
+from .lowlevel import LowLevel, SearchLimits
+from .refine import GraphView, RefinementCache
+from .solution import NO_SOLUTION, SOLVED, TIMEOUT, Solution
+from .task import Task
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner parameters; the ablations of the paper are ``shortcut_embedding`` (NSE when off)
+    and ``post_processing`` (NPP when off)."""
+
+    lam: float = 0.6  # simplification coefficient lambda of eq. (14)
+    wait_s: float = 0.5  # duration of a wait action in the low level
+    chord_margin: float = 0.1  # sub-paths keep this share of a chord free at each end
+    max_ct_nodes: int = 2000
+    max_expansions: int = 40000  # per low-level search
+    repair_expansions: int = 3000  # per replanning search against the other UAVs' paths
+    shortcut_embedding: bool = True
+    shortcut_paths: int = 3  # bounded-suboptimal channel paths tried per UAV
+    shortcut_suboptimality: float = 1.3
+    post_processing: bool = True
+    cdps_layer_points: int = 5  # points per common chord in CDPS
+    seed: int = 0
+    max_cell_m: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not 0 < self.lam <= 1:
+            raise PlannerError(f"lam must be in (0, 1], got {self.lam}")
+        if self.wait_s <= 0:
+            raise PlannerError(f"wait_s must be > 0, got {self.wait_s}")
+
+
+def validate_points(grid: OccupancyGrid, env: Environment, task: Task, checker: FreeSpaceChecker) -> None:
+    """Every start and goal inside the map, free after inflation, certifiably clear."""
+    for u in task.uavs:
+        for what in ("start", "goal"):
+            p = np.array(getattr(u, what), dtype=float)
+            where = f"UAV {u.name!r}: {what} ({p[0]:.3f}, {p[1]:.3f})"
+            if not grid.contains(p):
+                x0, y0, x1, y1 = grid.bounds_m
+                raise TaskError(f"{where} is outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m")
+            clearance = float(checker.point_clearance(p)[0])
+            if clearance < 0:
+                raise TaskError(f"{where} is in an obstacle once obstacles are inflated by the UAV radius "
+                                f"{task.uav_radius_m} m")
+            if env.field.radius_at(p) <= 0:
+                raise TaskError(f"{where} is only {clearance:.3f} m clear of the inflated obstacles; "
+                                f"too close to plan from (needs about {1.5 * env.field.cell_m:.3f} m)")
+
+
+def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, deadline_s: float = 30.0,
+         env: Environment | None = None) -> Solution:
+    """Plan deconflicted timed paths for every UAV of ``task`` within ``deadline_s`` seconds."""
+    config = config or PlannerConfig()
+    t_begin = time.perf_counter()
+    deadline = t_begin + deadline_s
+    stats: dict = {}
+    if env is None:
+        env = Environment.build(grid, task.uav_radius_m, config.lam, config.max_cell_m)
+        stats.update(env.timings_s)
+    elif abs(env.field.uav_radius_m - task.uav_radius_m) > 1e-12:
+        raise TaskError(f"the environment was built for a UAV radius of {env.field.uav_radius_m} m, "
+                        f"the task has {task.uav_radius_m} m")
+    checker = FreeSpaceChecker(grid, task.uav_radius_m)
+    validate_points(grid, env, task, checker)
+
+    t0 = time.perf_counter()
+    base = env.lrcg.copy()
+    index = CentreIndex(env.lrcg)
+    starts, goals = [], []
+    for u in task.uavs:
+        try:
+            starts.append(attach_point(base, u.start, "start", index))
+            goals.append(attach_point(base, u.goal, "goal", index))
+        except PlannerError as exc:
+            raise TaskError(f"UAV {u.name!r}: {exc}") from None
+    comp = base.components()
+    for u, s, g in zip(task.uavs, starts, goals):
+        if comp[s] != comp[g]:
+            raise TaskError(f"UAV {u.name!r}: goal ({u.goal[0]:.3f}, {u.goal[1]:.3f}) cannot be reached from "
+                            f"start ({u.start[0]:.3f}, {u.start[1]:.3f}): they lie in different free regions")
+    stats["attach_s"] = time.perf_counter() - t0
+
+    limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
+    low = LowLevel(task.speed_m_s, task.d_min_m, limits)
+    if config.shortcut_embedding:
+        from .shortcut import embed_shortcuts
+
+        t0 = time.perf_counter()
+        stats["shortcut_vertices"] = embed_shortcuts(base, starts, goals, config, low)
+        stats["shortcut_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    cache = RefinementCache(base, config.chord_margin)
+    names = [u.name for u in task.uavs]
+    search = Hcbs(GraphView(base, cache), starts, goals, names, task.speed_m_s, task.d_min_m, low,
+                  config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions)
+    result = search.run()
+    stats["hcbs_s"] = time.perf_counter() - t0
+    stats.update(result.stats)
+    if result.status != SOLVED:
+        msg = "out of time or constraint-tree nodes" if result.status == TIMEOUT else "the search space is exhausted"
+        if "failed_uav" in result.stats:
+            msg = f"no path for UAV {result.stats['failed_uav']!r}: {msg}"
+        return Solution(result.status, [], time.perf_counter() - t_begin, stats, message=msg)
+    paths = result.timed
+    stats["cost_before_post_s"] = float(sum(p.arrival_s for p in paths))
+    if config.post_processing:
+        from .cdps import post_process
+
+        t0 = time.perf_counter()
+        paths = post_process(paths, env.field, task, config, result.paths, result.view, deadline)
+        stats["cdps_s"] = time.perf_counter() - t0
+    return Solution(SOLVED, paths, time.perf_counter() - t_begin, stats)

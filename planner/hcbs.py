@@ -1,0 +1,236 @@
+"""LRCG-HCBS, the high level (paper section 5.1, Algorithms 1 and 2).
+
+A best-first search over a constraint tree. Every node holds its own LRCG view (an overlay,
+``refine.GraphView``), its constraints, one path per UAV and the sum of arrival times. The
+three stages of the paper:
+
+1. exploratory search: the root plans every UAV alone on the initial LRCG;
+2. conflict-oriented refinement (Algorithm 2): when a node is expanded, the unrefined initial
+   edges that its conflicts run over are counted (conflict count matrix) and refined into
+   count + 1 >= 2 sub-paths, and the UAVs in those conflicts are replanned in the refined view;
+3. conflict-based search on the refined LRCG: the earliest conflict is split into two children,
+   each forbidding one UAV the other's conflicting trajectory (eq. 35).
+
+Where the paper is vague, we chose (and say so here):
+* Replanning after refinement treats the node's constraints as hard and the other UAVs' current
+  paths as moving obstacles too; a UAV for which no such path is found keeps its old one. The
+  paper replans without the others, which in a refined graph mostly finds the same paths again.
+* A constraint forbids the other UAV's trajectory over the whole edges it was on during the
+  conflict (not just the instants of violation), so a child does not meet the same UAV a
+  moment later; when the other UAV was standing at its goal, forever.
+* Conflicts are found exactly over continuous time (``separation``), not on timestamps.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import logging
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .lowlevel import GraphPath, LowLevel, to_timed_path
+from .refine import GraphView, Vertex
+from .separation import violation_intervals
+from .solution import TimedPath
+from .spacetime import FOREVER_S, SegmentSet
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Conflict:
+    """Two UAVs closer than d_min over [t_from, t_to], and the base edges they were on (eq. 34)."""
+
+    a: int
+    b: int
+    t_from: float
+    t_to: float
+    edges: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """UAV ``agent`` must keep d_min from this trajectory between t_from and t_to (eq. 35)."""
+
+    agent: int
+    t_s: np.ndarray
+    xy_m: np.ndarray
+    t_from: float
+    t_to: float
+
+
+@dataclass
+class CTNode:
+    view: GraphView
+    constraints: tuple[Constraint, ...]
+    paths: list[GraphPath]
+    timed: list[TimedPath]
+    conflicts: dict[tuple[int, int], Conflict]
+    refined_at_expansion: bool = False
+
+    @property
+    def cost(self) -> float:
+        return float(sum(p.arrival_s for p in self.timed))
+
+
+@dataclass
+class HcbsResult:
+    status: str  # solved, no_solution, timeout
+    paths: list[GraphPath] = field(default_factory=list)
+    timed: list[TimedPath] = field(default_factory=list)
+    view: GraphView | None = None
+    stats: dict = field(default_factory=dict)
+
+
+class Hcbs:
+    """One LRCG-HCBS run for a set of UAVs on a prepared graph."""
+
+    def __init__(self, root_view: GraphView, starts: list[Vertex], goals: list[Vertex], names: list[str],
+                 speed: float, d_min: float, lowlevel: LowLevel, max_nodes: int, deadline: float,
+                 land_at_goal: bool = False, repair_expansions: int = 3000):
+        self.root_view = root_view
+        self.starts, self.goals, self.names = starts, goals, names
+        self.speed, self.d_min = speed, d_min
+        self.low = lowlevel
+        self.max_nodes = max_nodes
+        self.deadline = deadline
+        self.land_at_goal = land_at_goal
+        self.repair_expansions = repair_expansions
+        self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
+                      "repairs": 0}
+
+    # --- helpers ---------------------------------------------------------------------------
+    def _plan_one(self, view: GraphView, i: int, constraints, others: list[TimedPath] | None = None):
+        items = [(0, c.t_s, c.xy_m, c.t_from, c.t_to) for c in constraints if c.agent == i]
+        if others:
+            items += [(1 + j, p.t_s, p.xy_m, 0.0, p.arrival_s if self.land_at_goal else FOREVER_S)
+                      for j, p in enumerate(others) if j != i and p is not None]
+        obstacles = SegmentSet.from_trajectories(items)
+        self.stats["low_level_calls"] += 1
+        budget = self.repair_expansions if others else None
+        gp = self.low.search(view, self.starts[i], self.goals[i], obstacles, max_expansions=budget)
+        if gp is None:
+            return None
+        return gp, to_timed_path(self.names[i], gp, view, self.speed)
+
+    def _conflict(self, i: int, j: int, paths: list[GraphPath], timed: list[TimedPath]) -> Conflict | None:
+        a, b = timed[i], timed[j]
+        t_to = min(a.arrival_s, b.arrival_s) if self.land_at_goal else None
+        iv = violation_intervals(a.t_s, a.xy_m, b.t_s, b.xy_m, self.d_min, 0.0, t_to)
+        if not iv:
+            return None
+        t0, t1 = iv[0]
+        edges = tuple(e for gp in (paths[i], paths[j]) for e, s, f in gp.base_edges() if s <= t1 and f >= t0)
+        return Conflict(i, j, t0, t1, edges)
+
+    def _all_conflicts(self, paths, timed) -> dict:
+        out = {}
+        for i in range(len(timed)):
+            for j in range(i + 1, len(timed)):
+                c = self._conflict(i, j, paths, timed)
+                if c is not None:
+                    out[(i, j)] = c
+        return out
+
+    def _update_conflicts(self, conflicts: dict, i: int, paths, timed) -> dict:
+        out = {k: v for k, v in conflicts.items() if i not in k}
+        for j in range(len(timed)):
+            if j != i:
+                c = self._conflict(min(i, j), max(i, j), paths, timed)
+                if c is not None:
+                    out[(min(i, j), max(i, j))] = c
+        return out
+
+    def _constraint_for(self, agent: int, other: int, conflict: Conflict, paths, timed) -> Constraint:
+        """Forbid ``agent`` the other's trajectory over the edges it was on during the conflict."""
+        gp, tp = paths[other], timed[other]
+        t0, t1 = conflict.t_from, conflict.t_to
+        lo, hi = t0, t1
+        for k in range(len(gp.moves)):
+            s, f = gp.times[k], gp.times[k + 1]
+            if s <= t1 and f >= t0:
+                lo, hi = min(lo, s), max(hi, f)
+        if hi >= tp.arrival_s - 1e-9 and not self.land_at_goal:
+            hi = FOREVER_S
+        return Constraint(agent, tp.t_s, tp.xy_m, lo, hi)
+
+    # --- the search ------------------------------------------------------------------------
+    def run(self) -> HcbsResult:
+        n = len(self.starts)
+        paths, timed = [], []
+        for i in range(n):
+            r = self._plan_one(self.root_view, i, ())
+            if r is None:
+                status = "timeout" if time.perf_counter() > self.deadline else "no_solution"
+                return HcbsResult(status, stats={**self.stats, "failed_uav": self.names[i]})
+            paths.append(r[0])
+            timed.append(r[1])
+        root = CTNode(self.root_view, (), paths, timed, self._all_conflicts(paths, timed))
+        self.stats["root_conflicts"] = len(root.conflicts)
+        tie = itertools.count()
+        open_ = [(root.cost, len(root.conflicts), next(tie), root)]
+        self.stats["ct_nodes"] = 1
+        while open_:
+            if time.perf_counter() > self.deadline or self.stats["ct_nodes"] >= self.max_nodes:
+                return HcbsResult("timeout", stats=self.stats)
+            _, _, _, node = heapq.heappop(open_)
+            if not node.conflicts:
+                return self._done(node)
+            self.stats["expanded"] += 1
+            if not node.refined_at_expansion:
+                node = self._refine_and_replan(node)
+                if not node.conflicts:
+                    return self._done(node)
+            conflict = min(node.conflicts.values(), key=lambda c: c.t_from)
+            for agent, other in ((conflict.a, conflict.b), (conflict.b, conflict.a)):
+                c = self._constraint_for(agent, other, conflict, node.paths, node.timed)
+                cons = node.constraints + (c,)
+                r = self._plan_one(node.view, agent, cons)
+                if r is None:
+                    continue
+                paths = list(node.paths)
+                timed = list(node.timed)
+                paths[agent], timed[agent] = r
+                child = CTNode(node.view, cons, paths, timed, self._update_conflicts(node.conflicts, agent, paths, timed))
+                self.stats["ct_nodes"] += 1
+                heapq.heappush(open_, (child.cost, len(child.conflicts), next(tie), child))
+        return HcbsResult("no_solution", stats=self.stats)
+
+    def _refine_and_replan(self, node: CTNode) -> CTNode:
+        """Algorithm 2 on the node's conflicts, then replanning of the UAVs in them."""
+        ccm: dict[int, int] = {}
+        for c in node.conflicts.values():
+            for e in set(c.edges):
+                if e not in node.view.refined:
+                    ccm[e] = ccm.get(e, 0) + 1
+        view = node.view.refine({e: k + 1 for e, k in ccm.items()})
+        if view is not node.view:
+            self.stats["refinements"] += 1
+            self.stats["refined_edges"] = max(self.stats["refined_edges"], len(view.refined))
+        paths, timed = list(node.paths), list(node.timed)
+        conflicts = dict(node.conflicts)
+        order = _by_conflict_count(conflicts)
+        for i in order:
+            if not any(i in k for k in conflicts):
+                continue
+            r = self._plan_one(view, i, node.constraints, others=timed)
+            if r is None:
+                continue
+            self.stats["repairs"] += 1
+            paths[i], timed[i] = r
+            conflicts = self._update_conflicts(conflicts, i, paths, timed)
+        return CTNode(view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
+
+    def _done(self, node: CTNode) -> HcbsResult:
+        self.stats["refined_edges"] = len(node.view.refined)
+        return HcbsResult("solved", node.paths, node.timed, node.view, self.stats)
+
+
+def _by_conflict_count(conflicts: dict) -> list[int]:
+    count: dict[int, int] = {}
+    for a, b in conflicts:
+        count[a] = count.get(a, 0) + 1
+        count[b] = count.get(b, 0) + 1
+    return sorted(count, key=lambda i: -count[i])

@@ -1,0 +1,125 @@
+"""The independent judge of plans: every test and benchmark trusts only this.
+
+``verify(grid, task, solution)`` checks, for every UAV, that the path starts at its start at
+t = 0 and ends at its goal, that time runs forward, that no segment is faster than the speed
+limit, that every segment lies in the free space of the inflated grid (exact segment-to-cell
+distances, ``FreeSpaceChecker``), and for every pair the exact minimum distance over continuous
+time (``separation``). It uses nothing of the planner's graph, field or search.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .freespace import FreeSpaceChecker
+from .grid import OccupancyGrid
+from .separation import min_separation
+from .solution import SOLVED, Solution
+from .task import Task
+
+POS_TOL_M = 1e-6
+SPEED_TOL = 1e-6
+
+
+@dataclass(frozen=True)
+class Violation:
+    """One way the plan is wrong, with where and when."""
+
+    kind: str  # start, goal, time, speed, obstacle, separation, paths, status
+    uav: str
+    detail: str
+    t_s: float | None = None
+    xy_m: tuple[float, float] | None = None
+    other: str | None = None
+
+    def __str__(self) -> str:
+        where = f" at t={self.t_s:.3f} s" if self.t_s is not None else ""
+        if self.xy_m is not None:
+            where += f" ({self.xy_m[0]:.3f}, {self.xy_m[1]:.3f})"
+        who = f"{self.uav} and {self.other}" if self.other else self.uav
+        return f"{self.kind}: {who}{where}: {self.detail}"
+
+
+@dataclass
+class VerifyReport:
+    """The verdict: ok, every violation, and the closest approach of any two UAVs."""
+
+    violations: list[Violation] = field(default_factory=list)
+    min_separation_m: float = math.inf
+    min_separation_pair: tuple[str, str] | None = None
+    min_separation_t_s: float | None = None
+    min_separation_xy_m: tuple[float, float] | None = None
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+    def summary(self) -> str:
+        if self.ok:
+            return f"verified: minimum separation {self.min_separation_m:.3f} m"
+        return f"{len(self.violations)} violation(s); first: {self.violations[0]}"
+
+
+def verify(grid: OccupancyGrid, task: Task, solution: Solution, checker: FreeSpaceChecker | None = None) -> VerifyReport:
+    """Judge ``solution`` against ``task`` on ``grid``."""
+    rep = VerifyReport()
+    if solution.status != SOLVED:
+        rep.violations.append(Violation("status", "-", f"status is {solution.status!r}, not 'solved'"))
+        return rep
+    names = [u.name for u in task.uavs]
+    by_name = {p.name: p for p in solution.paths}
+    if sorted(by_name) != sorted(names) or len(solution.paths) != len(names):
+        rep.violations.append(Violation("paths", "-", f"paths for {sorted(by_name)}, task has {sorted(names)}"))
+        return rep
+    checker = checker or FreeSpaceChecker(grid, task.uav_radius_m)
+    for u in task.uavs:
+        _check_one(rep, checker, task, u, by_name[u.name])
+    paths = [by_name[n] for n in names]
+    for i in range(len(paths)):
+        for j in range(i + 1, len(paths)):
+            a, b = paths[i], paths[j]
+            t_to = min(a.arrival_s, b.arrival_s) if task.land_at_goal else None
+            d, t, pa, pb = min_separation(a.t_s, a.xy_m, b.t_s, b.xy_m, 0.0, t_to)
+            if d < rep.min_separation_m:
+                mid = (pa + pb) / 2
+                rep.min_separation_m, rep.min_separation_pair = d, (a.name, b.name)
+                rep.min_separation_t_s, rep.min_separation_xy_m = t, (float(mid[0]), float(mid[1]))
+            if d < task.d_min_m - POS_TOL_M:
+                rep.violations.append(Violation("separation", a.name, f"{d:.4f} m apart, d_min is {task.d_min_m} m",
+                                                t, (float(pa[0]), float(pa[1])), b.name))
+    return rep
+
+
+def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path) -> None:
+    t, xy = path.t_s, path.xy_m
+    if abs(t[0]) > 1e-9:
+        rep.violations.append(Violation("start", u.name, f"path starts at t={t[0]:.3f} s, not 0", float(t[0])))
+    if math.dist(xy[0], u.start) > POS_TOL_M:
+        rep.violations.append(Violation("start", u.name, f"starts {math.dist(xy[0], u.start):.4f} m from its start",
+                                        0.0, tuple(map(float, xy[0]))))
+    if math.dist(xy[-1], u.goal) > POS_TOL_M:
+        rep.violations.append(Violation("goal", u.name, f"ends {math.dist(xy[-1], u.goal):.4f} m from its goal",
+                                        float(t[-1]), tuple(map(float, xy[-1]))))
+    dt = np.diff(t)
+    step = np.hypot(*np.diff(xy, axis=0).T) if len(t) > 1 else np.zeros(0)
+    for k in np.nonzero(dt <= 0)[0]:
+        if dt[k] < 0 or step[k] > POS_TOL_M:
+            rep.violations.append(Violation("time", u.name, f"time does not run forward between points {k} and {k + 1}",
+                                            float(t[k]), tuple(map(float, xy[k]))))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        speed = np.where(dt > 0, step / dt, 0.0)
+    for k in np.nonzero(speed > task.speed_m_s * (1 + SPEED_TOL) + 1e-9)[0]:
+        rep.violations.append(Violation("speed", u.name, f"{speed[k]:.3f} m/s, limit {task.speed_m_s} m/s",
+                                        float(t[k]), tuple(map(float, xy[k]))))
+    if len(xy) == 1 and checker.point_clearance(xy)[0] < -1e-9:
+        rep.violations.append(Violation("obstacle", u.name, "stands in an obstacle", 0.0, tuple(map(float, xy[0]))))
+    for k in range(len(xy) - 1):
+        if step[k] == 0 and k > 0:
+            continue
+        c = checker.segment_clearance(xy[k], xy[k + 1])
+        if c < -1e-9:
+            rep.violations.append(Violation("obstacle", u.name,
+                                            f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
+                                            float(t[k]), tuple(map(float, xy[k]))))
