@@ -1,7 +1,7 @@
 """The low level of LRCG-HCBS (paper section 5.1.1): Space-Time A* on an LRCG view.
 
-A state is (vertex, arrival time). From a vertex a UAV either waits ``wait_s`` or follows an
-edge at full speed (traversal time = polyline length / speed). A transition is valid only if
+A state is (vertex, arrival time), kept once per safe interval of the vertex (SIPP). From a
+vertex a UAV either waits or follows an edge at full speed (traversal time = polyline length / speed). A transition is valid only if
 its motion keeps at least d_min from every constraint trajectory over the transition's time
 interval, computed in closed form (``spacetime.SegmentSet``), never sampled. The goal test
 also asks that standing at the goal from then on violates no later constraint.
@@ -11,6 +11,7 @@ Obstacles (the constraints of a constraint-tree node, or the other UAVs' paths) 
 """
 from __future__ import annotations
 
+import bisect
 import heapq
 import itertools
 import math
@@ -21,10 +22,11 @@ import numpy as np
 
 from .refine import GraphView, Move, Vertex
 from .solution import TimedPath
-from .spacetime import FOREVER_S, SegmentSet
+from .spacetime import FOREVER_S, SegmentSet, safe_intervals
 
-# states at one vertex less than this apart in time count as one (the earlier one can wait)
-TIME_BUCKET_S = 0.05
+# how often a blocked departure along one edge is retried, ``wait_s`` apart
+MAX_DEPARTURE_TRIES = 60
+
 
 
 @dataclass
@@ -110,64 +112,120 @@ class LowLevel:
 
     def search(self, view: GraphView, start: Vertex, goal: Vertex, obstacles: SegmentSet,
                t_start: float = 0.0, max_expansions: int | None = None) -> GraphPath | None:
-        """The earliest-arriving valid path from start to goal, or None within the budget."""
+        """The earliest-arriving valid path from start to goal, or None within the budget.
+
+        States are (vertex, safe interval) as in SIPP: standing at a vertex is safe over a set
+        of intervals computed in closed form against the obstacles, and only the earliest
+        arrival in each interval is kept. A departure is tried at the arrival time; a blocked one
+        is queued again ``wait_s`` later (lazily, in f order), and one that would arrive while
+        the target is unsafe jumps straight to the target's next safe interval.
+        """
         budget = self.limits.max_expansions if max_expansions is None else max_expansions
         h = self.heuristic(view, goal)
         if start not in h:
             return None
         v_inv = 1.0 / self.speed
         wait = self.limits.wait_s
+        d_min = self.d_min
         finite = obstacles.t1[obstacles.t1 < FOREVER_S]
         last_obstacle = float(finite.max()) if len(finite) else 0.0
-        d_min = self.d_min
-        t_max = t_start + 4.0 * h[start] * v_inv + 2.0 * last_obstacle + 60.0
-        start_xy = view.position(start)
-        if not obstacles.clears(np.array([t_start]), start_xy[None, :], d_min):
+        t_max = t_start + 3.0 * h[start] * v_inv + 1.5 * last_obstacle + 30.0
+        safe_cache: dict[Vertex, list[tuple[float, float]]] = {}
+
+        def safe(v):
+            iv = safe_cache.get(v)
+            if iv is None:
+                iv = safe_intervals(obstacles, view.position(v), d_min)
+                safe_cache[v] = iv
+            return iv
+
+        def interval_at(iv, t):
+            k = bisect.bisect_right(iv, (t, math.inf)) - 1
+            if k >= 0 and iv[k][0] <= t <= iv[k][1]:
+                return k
+            return None
+
+        i0 = interval_at(safe(start), t_start)
+        if i0 is None:
             return None
         tie = itertools.count()
-        heap = [(t_start + h[start] * v_inv, next(tie), t_start, start, None, None)]
-        parents: dict[tuple, tuple] = {}
+        # heap entries: (f, tie, t, vertex, interval, move, tries); move None = an arrival state,
+        # otherwise a departure along ``move`` tried at time t (waiting at the vertex until then)
+        heap = [(t_start + h[start] * v_inv, next(tie), t_start, start, i0, None, 0)]
+        best = {(start, i0): t_start}
+        parents: dict[tuple, tuple] = {(start, i0): (None, None, t_start, t_start)}
         closed = set()
         expansions = 0
+        speed = self.speed
+
+        def depart(state, m, td, tries, end_v):
+            """Try leaving ``state`` along m at td; on a blocked motion, queue a later try."""
+            w = m.to
+            hw = h[w]
+            dur = m.length_m * v_inv
+            iv_w = safe(w)
+            while td <= end_v:
+                ta = td + dur
+                j = interval_at(iv_w, ta)
+                if j is None:  # would arrive while w is unsafe: leave when it is safe again
+                    k = bisect.bisect_right(iv_w, (ta, math.inf))
+                    if k >= len(iv_w):
+                        return
+                    td = max(td, iv_w[k][0] - dur) + 1e-9
+                    continue
+                if (w, j) in closed or best.get((w, j), math.inf) <= ta:
+                    td = max(td, iv_w[j][1] - dur) + 1e-6  # aim for w's next safe interval instead
+                    continue
+                if obstacles.clears_pieces(m.pieces(speed).shifted(td), d_min):
+                    best[(w, j)] = ta
+                    parents[(w, j)] = (state, m, td, ta)
+                    heapq.heappush(heap, (ta + hw * v_inv, next(tie), ta, w, j, None, 0))
+                    td = max(td, iv_w[j][1] - dur) + 1e-6
+                    continue
+                if tries < MAX_DEPARTURE_TRIES and td + wait <= end_v:
+                    heapq.heappush(heap, (td + wait + dur + hw * v_inv, next(tie), td + wait, state[0], state[1],
+                                          m, tries + 1))
+                return
+
         while heap:
-            f, _, t, v, parent, move = heapq.heappop(heap)
-            key = (v, round(t / TIME_BUCKET_S))
-            if key in closed:
-                continue
-            closed.add(key)
-            parents[key] = (parent, move, t)
-            pos = view.position(v)
-            if v == goal and obstacles.clears_standing(pos, t, d_min):
-                return _unwind(parents, key)
+            _, _, t, v, i, move, tries = heapq.heappop(heap)
+            state = (v, i)
             expansions += 1
-            if expansions > budget or (expansions & 255 == 0 and time.perf_counter() > self.limits.deadline):
+            if expansions > budget or (expansions & 63 == 0 and time.perf_counter() > self.limits.deadline):
                 return None
-            if t > t_max:
+            iv_v = safe(v)
+            end_v = min(iv_v[i][1], t_max)
+            if move is not None:
+                depart(state, move, t, tries, end_v)
                 continue
-            tw = t + wait
-            if obstacles.clears(np.array([t, tw]), np.stack([pos, pos]), d_min):
-                heapq.heappush(heap, (tw + h[v] * v_inv, next(tie), tw, v, key, None))
+            if state in closed:
+                continue
+            closed.add(state)
+            if v == goal and iv_v[i][1] >= FOREVER_S:
+                return _unwind(parents, state, view)
             for m in view.moves(v):
-                hv = h.get(m.to)
-                if hv is None:
-                    continue
-                mt, mxy = motion(m, t, self.speed)
-                if (m.to, round(mt[-1] / TIME_BUCKET_S)) in closed:
-                    continue
-                if obstacles.clears(mt, mxy, d_min):
-                    heapq.heappush(heap, (mt[-1] + hv * v_inv, next(tie), float(mt[-1]), m.to, key, m))
+                if m.to in h:
+                    depart(state, m, t, 0, end_v)
         return None
 
 
-def _unwind(parents: dict, key) -> GraphPath:
-    vertices, times, moves = [], [], []
-    while key is not None:
-        parent, move, t = parents[key]
-        vertices.append(key[0])
-        times.append(t)
+def _unwind(parents: dict, state, view: GraphView) -> GraphPath:
+    """Rebuild the path: each step is (wait until the departure, then the move)."""
+    steps = []
+    while state is not None:
+        parent, move, t_depart, t_arrive = parents[state]
+        steps.append((state[0], parent, move, t_depart, t_arrive))
+        state = parent
+    steps.reverse()
+    vertices = [steps[0][0]]
+    times = [steps[0][4]]
+    moves: list = []
+    for v, parent, move, t_depart, t_arrive in steps[1:]:
+        if t_depart > times[-1] + 1e-9:
+            vertices.append(vertices[-1])
+            times.append(t_depart)
+            moves.append(None)
+        vertices.append(v)
+        times.append(t_arrive)
         moves.append(move)
-        key = parent
-    vertices.reverse()
-    times.reverse()
-    moves.reverse()
-    return GraphPath(vertices, times, moves[1:])
+    return GraphPath(vertices, times, moves)

@@ -30,6 +30,7 @@ import numpy as np
 
 from .geometry import chord, circles_cross, polyline_length, segments_cross
 from .lrcg import LRCG
+from .spacetime import Pieces
 
 Vertex = int | tuple  # base vertices are ints; extended ones are ("x", edge, L, h, end)
 
@@ -47,6 +48,15 @@ class Move:
     def __post_init__(self) -> None:
         steps = np.hypot(*np.diff(self.points, axis=0).T) if len(self.points) > 1 else np.zeros(0)
         object.__setattr__(self, "cum_m", np.concatenate([[0.0], np.cumsum(steps)]))
+        object.__setattr__(self, "_pieces", {})
+
+    def pieces(self, speed: float) -> Pieces:
+        """This move at ``speed`` as linear pieces starting at t = 0 (cached)."""
+        p = self._pieces.get(speed)
+        if p is None:
+            p = Pieces.of(self.cum_m / speed, self.points)
+            self._pieces[speed] = p
+        return p
 
 
 @dataclass
