@@ -12,9 +12,11 @@ three stages of the paper:
    each forbidding one UAV the other's conflicting trajectory (eq. 35).
 
 Where the paper is vague, we chose (and say so here):
-* Replanning after refinement treats the node's constraints as hard and the other UAVs' current
-  paths as moving obstacles too; a UAV for which no such path is found keeps its old one. The
-  paper replans without the others, which in a refined graph mostly finds the same paths again.
+* Replanning after refinement is a prioritised repair: the UAVs in no conflict are fixed, and
+  the UAVs in conflicts (most conflicts first) are replanned one after another under the node's
+  constraints, each treating the fixed UAVs and those already replanned as moving obstacles; a
+  UAV for which no such path is found keeps its old one. The paper replans without the others,
+  which in a refined graph mostly finds the same paths again.
 * A constraint forbids the other UAV's trajectory over the whole edges it was on during the
   conflict (not just the instants of violation), so a child does not meet the same UAV a
   moment later; when the other UAV was standing at its goal, forever.
@@ -211,16 +213,19 @@ class Hcbs:
             self.stats["refined_edges"] = max(self.stats["refined_edges"], len(view.refined))
         paths, timed = list(node.paths), list(node.timed)
         conflicts = dict(node.conflicts)
+        # prioritised repair: UAVs without conflicts are fixed; the others are replanned one
+        # after another, each avoiding the fixed ones and those replanned before it
         order = _by_conflict_count(conflicts)
+        pending = set(order)
         for i in order:
-            if not any(i in k for k in conflicts):
-                continue
-            r = self._plan_one(view, i, node.constraints, others=timed)
+            pending.discard(i)
+            others = [None if j in pending else p for j, p in enumerate(timed)]
+            r = self._plan_one(view, i, node.constraints, others=others)
             if r is None:
                 continue
             self.stats["repairs"] += 1
             paths[i], timed[i] = r
-            conflicts = self._update_conflicts(conflicts, i, paths, timed)
+        conflicts = self._all_conflicts(paths, timed)
         return CTNode(view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
 
     def _done(self, node: CTNode) -> HcbsResult:
