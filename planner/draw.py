@@ -73,3 +73,17 @@ def draw_environment(env, view=None, max_side_px: int = 1200) -> Canvas:
     for p, kind in zip(env.lrcg.points, env.lrcg.kinds):
         cv.dot(p, (220, 30, 30) if kind == "joint" else (30, 160, 30), 4)
     return cv
+
+
+def draw_plan(grid: OccupancyGrid, paths, task=None, flown=None, max_side_px: int = 1200) -> Canvas:
+    """Planned paths in colour (start: ring, goal: dot), optionally the flown ones dashed grey."""
+    cv = Canvas(grid, max_side_px)
+    for k, p in enumerate(paths):
+        colour = PALETTE[k % len(PALETTE)]
+        cv.polyline(p.xy_m, colour, 2)
+        cv.circle(p.xy_m[0], 0.12, colour, 2)
+        cv.dot(p.xy_m[-1], colour, 4)
+        cv.text(p.xy_m[0], p.name, colour)
+        if flown is not None and k < len(flown) and flown[k] is not None and len(flown[k]) > 1:
+            cv.polyline(np.asarray(flown[k]), (90, 90, 90), 1)
+    return cv

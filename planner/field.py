@@ -86,3 +86,32 @@ class ClearanceField:
     def radius_at_point(self, x: float, y: float) -> float:
         """``radius_at`` for one point."""
         return float(self.radius_at(np.array([x, y])))
+
+    def certify_segments(self, a, b, max_steps: int = 2000) -> np.ndarray:
+        """Which segments a[i]-b[i] are certified free, by sphere tracing the distance field.
+
+        From a point at distance t along the segment, the disc of radius r_M there is free, so
+        the segment is free up to t + r_M; the march moves there and repeats. A segment is
+        certified when the march reaches its end, refused when a step would be under a
+        micrometre (the segment grazes or enters an obstacle).
+        """
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        b = np.atleast_2d(np.asarray(b, dtype=float))
+        d = b - a
+        length = np.hypot(d[:, 0], d[:, 1])
+        unit = np.divide(d, length[:, None], out=np.zeros_like(d), where=length[:, None] > 0)
+        t = np.zeros(len(a))
+        done = length <= 0
+        ok = done.copy()
+        active = np.nonzero(~done)[0]
+        for _ in range(max_steps):
+            if len(active) == 0:
+                break
+            p = a[active] + unit[active] * t[active, None]
+            r = self.radius_at(p)
+            stuck = r < 1e-6
+            t[active] += r
+            reached = t[active] >= length[active]
+            ok[active[reached & ~stuck]] = True
+            active = active[~(reached | stuck)]
+        return ok

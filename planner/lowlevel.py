@@ -111,7 +111,8 @@ class LowLevel:
         return h
 
     def search(self, view: GraphView, start: Vertex, goal: Vertex, obstacles: SegmentSet,
-               t_start: float = 0.0, max_expansions: int | None = None) -> GraphPath | None:
+               t_start: float = 0.0, max_expansions: int | None = None, h: dict | None = None,
+               accept=None) -> GraphPath | None:
         """The earliest-arriving valid path from start to goal, or None within the budget.
 
         States are (vertex, safe interval) as in SIPP: standing at a vertex is safe over a set
@@ -119,9 +120,13 @@ class LowLevel:
         arrival in each interval is kept. A departure is tried at the arrival time; a blocked one
         is queued again ``wait_s`` later (lazily, in f order), and one that would arrive while
         the target is unsafe jumps straight to the target's next safe interval.
+
+        ``h`` (metres to go, per vertex) replaces the graph-distance heuristic, and
+        ``accept(vertex, t)`` the goal test (CDPS's arrival criterion); both must come together.
         """
         budget = self.limits.max_expansions if max_expansions is None else max_expansions
-        h = self.heuristic(view, goal)
+        if h is None:
+            h = self.heuristic(view, goal)
         if start not in h:
             return None
         v_inv = 1.0 / self.speed
@@ -201,7 +206,7 @@ class LowLevel:
             if state in closed:
                 continue
             closed.add(state)
-            if v == goal and iv_v[i][1] >= FOREVER_S:
+            if (v == goal and iv_v[i][1] >= FOREVER_S) if accept is None else accept(v, t):
                 return _unwind(parents, state, view)
             for m in view.moves(v):
                 if m.to in h:

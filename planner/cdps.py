@@ -1,0 +1,179 @@
+"""Constrained dynamic programming search (paper section 5.2, Algorithm 3, eq. 37-38).
+
+For one UAV's path, the multi-layer optional point set (OPS) is built from the free discs of
+its points: a pair of crossing consecutive discs contributes the L points dividing their common
+chord, a pair that does not cross contributes the two centres (Algorithm 3). Any point of one
+layer sees any point of the next in a straight free segment (Remark 3). A backward dynamic
+programme gives every point its shortest way to the goal, eta_H (eq. 37-38). A Space-Time A*
+over the layers (SIPP-style, other UAVs as moving obstacles) then stops at the first state whose
+travelled part *and* DP tail, flown at full speed and followed by standing at the goal, keep
+d_min from every other UAV: the paper's arrival criterion.
+
+Chord points keep the same margin from the chord ends as the LRCG sub-paths (``chord_margin``):
+the chord ends lie on the disc boundaries, i.e. touch the inflated obstacles.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+
+import numpy as np
+
+from .field import ClearanceField
+from .geometry import chord, circles_cross
+from .lowlevel import GraphPath, LowLevel, SearchLimits
+from .refine import Move, chord_fractions
+from .solution import TimedPath
+from .spacetime import FOREVER_S, Pieces, SegmentSet
+
+log = logging.getLogger(__name__)
+
+
+def dedupe(points: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """The path's points with repeats (waits) removed."""
+    keep = [0]
+    for k in range(1, len(points)):
+        if np.hypot(*(points[k] - points[keep[-1]])) > tol:
+            keep.append(k)
+    return points[keep]
+
+
+def optional_point_set(centres: np.ndarray, radii: np.ndarray, L: int, margin: float) -> list[np.ndarray]:
+    """Algorithm 3: the layers of the OPS of a circle sequence (first and last: start, goal)."""
+    layers = [centres[:1]]
+    u = chord_fractions(L, margin)
+    n = len(centres)
+    last_single = 0  # index of the centre the last single-point layer holds, or -1
+
+    for k in range(1, n):
+        if circles_cross(centres[k - 1], radii[k - 1], centres[k], radii[k]):
+            zl, zr = chord(centres[k - 1], radii[k - 1], centres[k], radii[k])
+            layers.append(zl[None, :] + u[:, None] * (zr - zl)[None, :])
+            last_single = -1
+        else:
+            if last_single != k - 1:
+                layers.append(centres[k - 1:k])
+            layers.append(centres[k:k + 1])
+            last_single = k
+    if last_single != n - 1:
+        layers.append(centres[n - 1:n])
+    return layers
+
+
+def tail_costs(layers: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """eq. (37)-(38): eta_H per point (metres to the goal) and the argmin next point l*."""
+    n = len(layers)
+    eta = [None] * n
+    nxt = [None] * n
+    eta[-1] = np.zeros(len(layers[-1]))
+    for k in range(n - 2, -1, -1):
+        a, b = layers[k], layers[k + 1]
+        cm = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])  # CM_k
+        total = cm + eta[k + 1][None, :]
+        nxt[k] = np.argmin(total, axis=1)
+        eta[k] = total[np.arange(len(a)), nxt[k]]
+    return eta, nxt
+
+
+def dp_path(layers, nxt, k: int, i: int) -> np.ndarray:
+    """The DP tail from point i of layer k to the goal."""
+    pts = [layers[k][i]]
+    for kk in range(k, len(layers) - 1):
+        i = int(nxt[kk][i])
+        pts.append(layers[kk + 1][i])
+    return np.array(pts)
+
+
+class LayerGraph:
+    """The multi-layer optional point graph: forward edges between adjacent layers only."""
+
+    def __init__(self, layers: list[np.ndarray]):
+        self.layers = layers
+        self.key = ("ops", id(self))
+        self._moves: dict[tuple[int, int], list[Move]] = {}
+
+    def position(self, v) -> np.ndarray:
+        return self.layers[v[0]][v[1]]
+
+    def moves(self, v) -> list[Move]:
+        out = self._moves.get(v)
+        if out is None:
+            k, i = v
+            out = []
+            if k + 1 < len(self.layers):
+                p = self.layers[k][i]
+                for j, q in enumerate(self.layers[k + 1]):
+                    out.append(Move((k + 1, j), np.stack([p, q]), float(np.hypot(*(q - p))), None))
+            self._moves[v] = out
+        return out
+
+
+def shortest_through(centres: np.ndarray, radii: np.ndarray, L: int, margin: float) -> np.ndarray:
+    """The unconstrained CDPS path: the DP optimum through the OPS (used by shortcut embedding)."""
+    layers = optional_point_set(centres, radii, L, margin)
+    eta, nxt = tail_costs(layers)
+    return dp_path(layers, nxt, 0, 0)
+
+
+def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet, speed: float, d_min: float,
+                  L: int, margin: float, limits: SearchLimits) -> TimedPath | None:
+    """CDPS of one path against moving obstacles; None when no better path was found."""
+    pts = dedupe(path.xy_m)
+    if len(pts) < 2:
+        return None
+    radii = field_.radius_at(pts)
+    layers = optional_point_set(pts, radii, L, margin)
+    eta, nxt = tail_costs(layers)
+    graph = LayerGraph(layers)
+    h = {(k, i): float(eta[k][i]) for k in range(len(layers)) for i in range(len(layers[k]))}
+    goal = layers[-1][0]
+
+    def accept(v, t) -> bool:
+        tail = dp_path(layers, nxt, *v)
+        if len(tail) > 1:
+            steps = np.hypot(*np.diff(tail, axis=0).T)
+            tt = t + np.concatenate([[0.0], np.cumsum(steps)]) / speed
+            if not obstacles.clears_pieces(Pieces.of(tt, tail), d_min):
+                return False
+            t = float(tt[-1])
+        return obstacles.clears_standing(goal, t, d_min)
+
+    low = LowLevel(speed, d_min, limits)
+    gp = low.search(graph, (0, 0), (len(layers) - 1, 0), obstacles, h=h, accept=accept)
+    if gp is None:
+        return None
+    return _with_tail(path.name, gp, graph, layers, nxt, speed)
+
+
+def _with_tail(name: str, gp: GraphPath, graph: LayerGraph, layers, nxt, speed: float) -> TimedPath:
+    ts = [gp.times[0]]
+    xy = [graph.position(gp.vertices[0])]
+    for k, m in enumerate(gp.moves):
+        ts.append(gp.times[k + 1])
+        xy.append(xy[-1] if m is None else m.points[-1])
+    tail = dp_path(layers, nxt, *gp.vertices[-1])
+    for q in tail[1:]:
+        ts.append(ts[-1] + float(np.hypot(*(q - xy[-1]))) / speed)
+        xy.append(q)
+    return TimedPath(name, np.array(ts), np.array(xy)).simplified()
+
+
+def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, graph_paths, view,
+                 deadline: float) -> list[TimedPath]:
+    """CDPS on every UAV's path in a seeded random order, the others as moving obstacles."""
+    rng = np.random.default_rng(config.seed)
+    paths = list(paths)
+    limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
+    for i in rng.permutation(len(paths)):
+        if time.perf_counter() > deadline:
+            log.info("CDPS stopped by the deadline")
+            break
+        t_end = (lambda p: p.arrival_s) if task.land_at_goal else (lambda p: FOREVER_S)
+        items = [(j, p.t_s, p.xy_m, 0.0, t_end(p)) for j, p in enumerate(paths) if j != i]
+        obstacles = SegmentSet.from_trajectories(items)
+        better = optimise_path(paths[i], field_, obstacles, task.speed_m_s, task.d_min_m,
+                               config.cdps_layer_points, config.chord_margin, limits)
+        if better is not None and better.arrival_s < paths[i].arrival_s - 1e-9:
+            paths[i] = better
+    return paths

@@ -1,0 +1,154 @@
+"""Shortcut-path embedding (paper section 5.3): near-optimal single-UAV paths put into the LRCG.
+
+Channel centre lines run in the middle of corridors, so the best path of a UAV can leave the
+best channel path. For each UAV we take several bounded-suboptimal channel paths (within
+``shortcut_suboptimality`` of the best; found by re-running Dijkstra with the edges of the paths
+found so far made more expensive, a simple stand-in for the focal search the paper cites), run
+the unconstrained CDPS (the DP optimum through their optional point sets) on each, and keep the
+shortest result as the shortcut path. Its points that lie in the free disc of an original
+vertex become new vertices joined to that vertex, and the pieces of the shortcut path between
+them become new edges. The CDPS result is then pulled tight: straight segments that the
+distance field certifies free (sphere tracing) replace runs of points, which lets the path
+cut across open junctions that the chords of narrow circles would keep it out of.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+
+import numpy as np
+
+from .cdps import shortest_through
+from .geometry import polyline_length
+from .lrcg import LRCG
+
+PENALTY = 1.6
+
+
+def _dijkstra(g: LRCG, s: int, t: int, weight: dict) -> list[int] | None:
+    """Edge ids of the shortest s-t path with edge lengths scaled by ``weight``."""
+    dist = {s: 0.0}
+    prev: dict[int, tuple[int, int]] = {}
+    tie = itertools.count()
+    heap = [(0.0, next(tie), s)]
+    while heap:
+        d, _, v = heapq.heappop(heap)
+        if v == t:
+            break
+        if d > dist.get(v, math.inf):
+            continue
+        for w, eid in g.adj[v]:
+            nd = d + g.edges[eid].length_m * weight.get(eid, 1.0)
+            if nd < dist.get(w, math.inf):
+                dist[w] = nd
+                prev[w] = (v, eid)
+                heapq.heappush(heap, (nd, next(tie), w))
+    if t not in dist:
+        return None
+    out = []
+    v = t
+    while v != s:
+        v, eid = prev[v]
+        out.append(eid)
+    return out[::-1]
+
+
+def _polyline(g: LRCG, s: int, edge_ids: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    pts, rad = [g.points[s][None, :]], [np.array([g.radii[s]])]
+    v = s
+    for eid in edge_ids:
+        centres, radii = g.edges[eid].oriented_from(v)
+        pts.append(centres[1:])
+        rad.append(radii[1:])
+        v = g.edges[eid].other(v)
+    return np.vstack(pts), np.concatenate(rad)
+
+
+def channel_paths(g: LRCG, s: int, t: int, k: int, bound: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Up to k distinct channel paths from s to t, each within ``bound`` times the shortest."""
+    weight: dict[int, float] = {}
+    found, seen = [], set()
+    best = None
+    for _ in range(2 * k):
+        ids = _dijkstra(g, s, t, weight)
+        if ids is None:
+            break
+        length = sum(g.edges[e].length_m for e in ids)
+        best = length if best is None else best
+        if length <= bound * best and tuple(ids) not in seen:
+            seen.add(tuple(ids))
+            found.append(_polyline(g, s, ids))
+            if len(found) >= k:
+                break
+        for e in ids:
+            weight[e] = weight.get(e, 1.0) * PENALTY
+    return found
+
+
+def string_pull(field_, pts: np.ndarray, reach: int = 40) -> np.ndarray:
+    """Greedy string pulling with certified segments (sphere tracing the distance field):
+    from each kept point, jump to the farthest of the next ``reach`` points it sees."""
+    out = [0]
+    i = 0
+    n = len(pts)
+    while i < n - 1:
+        cand = np.arange(min(n - 1, i + reach), i + 1, -1)
+        ok = field_.certify_segments(np.repeat(pts[i:i + 1], len(cand), axis=0), pts[cand]) if len(cand) else []
+        hit = np.nonzero(ok)[0]
+        i = int(cand[hit[0]]) if len(hit) else i + 1
+        out.append(i)
+    return pts[out]
+
+
+def shortcut_path(g: LRCG, s: int, t: int, config) -> np.ndarray | None:
+    """The shortest unconstrained CDPS path over the bounded-suboptimal channel paths, pulled
+    tight with certified straight segments."""
+    best, best_len = None, math.inf
+    for centres, radii in channel_paths(g, s, t, config.shortcut_paths, config.shortcut_suboptimality):
+        pts = shortest_through(centres, radii, config.cdps_layer_points, config.chord_margin)
+        pts = string_pull(g.field, pts)
+        length = polyline_length(pts)
+        if length < best_len:
+            best, best_len = pts, length
+    return best
+
+
+def embed(g: LRCG, s: int, t: int, pts: np.ndarray, orig_ids: list[int], originals: np.ndarray,
+          radii: np.ndarray) -> int:
+    """Put a shortcut path into g; returns how many vertices were added."""
+    chain = [s]
+    cut = [0]
+    links: dict[int, int] = {}
+    for k in range(1, len(pts) - 1):
+        d = np.hypot(*(originals - pts[k]).T)
+        seen = np.nonzero(d <= radii)[0]
+        if len(seen):
+            links[k] = orig_ids[int(seen[np.argmin(d[seen])])]
+            cut.append(k)
+    cut.append(len(pts) - 1)
+    added = 0
+    for k in cut[1:-1]:
+        v = g.add_vertex(pts[k], "shortcut")
+        added += 1
+        g.add_edge(v, links[k], np.stack([pts[k], g.points[links[k]]]))
+        chain.append(v)
+    chain.append(t)
+    for a, b, ka, kb in zip(chain[:-1], chain[1:], cut[:-1], cut[1:]):
+        if kb > ka:
+            g.add_edge(a, b, pts[ka:kb + 1])
+    return added
+
+
+def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, low=None) -> int:
+    """Shortcut-path embedding for every UAV; returns the number of vertices added."""
+    orig = [v for v, k in enumerate(g.kinds) if k in ("joint", "terminal", "loop")]
+    originals = np.array([g.points[v] for v in orig]) if orig else np.zeros((0, 2))
+    radii = np.array([g.radii[v] for v in orig]) if orig else np.zeros(0)
+    added = 0
+    paths = [shortcut_path(g, s, t, config) for s, t in zip(starts, goals)]
+    for s, t, pts in zip(starts, goals, paths):
+        if pts is None or len(pts) < 2:
+            continue
+        added += embed(g, s, t, pts, orig, originals, radii)
+    return added
