@@ -108,11 +108,12 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
     low = LowLevel(task.speed_m_s, task.d_min_m, limits)
+    shortcuts = [None] * len(starts)
     if config.shortcut_embedding:
         from .shortcut import embed_shortcuts
 
         t0 = time.perf_counter()
-        stats["shortcut_vertices"] = embed_shortcuts(base, starts, goals, config, low)
+        stats["shortcut_vertices"], shortcuts = embed_shortcuts(base, starts, goals, config)
         stats["shortcut_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -134,6 +135,6 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         from .cdps import post_process
 
         t0 = time.perf_counter()
-        paths = post_process(paths, env.field, task, config, result.paths, result.view, deadline)
+        paths = post_process(paths, env.field, task, config, shortcuts, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
     return Solution(SOLVED, paths, time.perf_counter() - t_begin, stats)

@@ -159,9 +159,14 @@ def _with_tail(name: str, gp: GraphPath, graph: LayerGraph, layers, nxt, speed: 
     return TimedPath(name, np.array(ts), np.array(xy)).simplified()
 
 
-def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, graph_paths, view,
+def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, shortcuts,
                  deadline: float) -> list[TimedPath]:
-    """CDPS on every UAV's path in a seeded random order, the others as moving obstacles."""
+    """CDPS on every UAV's path in a seeded random order, the others as moving obstacles.
+
+    Besides the UAV's own path, its shortcut path (when there is one) seeds a second CDPS: a
+    UAV that HCBS sent round a detour to let another pass can often do better by waiting and
+    then flying its shortest way, which local optimisation of the detour cannot reach.
+    """
     rng = np.random.default_rng(config.seed)
     paths = list(paths)
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
@@ -172,8 +177,12 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, g
         t_end = (lambda p: p.arrival_s) if task.land_at_goal else (lambda p: FOREVER_S)
         items = [(j, p.t_s, p.xy_m, 0.0, t_end(p)) for j, p in enumerate(paths) if j != i]
         obstacles = SegmentSet.from_trajectories(items)
-        better = optimise_path(paths[i], field_, obstacles, task.speed_m_s, task.d_min_m,
-                               config.cdps_layer_points, config.chord_margin, limits)
-        if better is not None and better.arrival_s < paths[i].arrival_s - 1e-9:
-            paths[i] = better
+        seeds = [paths[i]]
+        if shortcuts[i] is not None:
+            seeds.append(TimedPath(paths[i].name, np.arange(len(shortcuts[i]), dtype=float), shortcuts[i]))
+        for seed in seeds:
+            better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m,
+                                   config.cdps_layer_points, config.chord_margin, limits)
+            if better is not None and better.arrival_s < paths[i].arrival_s - 1e-9:
+                paths[i] = better
     return paths

@@ -48,6 +48,7 @@ class ClearanceField:
         #: cells whose centre is far enough inside free space that the segment to any 8-neighbour
         #: in the mask is certified free (each point is within s/sqrt(2) of a centre)
         self.mask = self.clearance >= s / math.sqrt(2.0)
+        self._flat_clearance = self.clearance.ravel()
 
     # --- pixel <-> map frame for the padded fine grid ------------------------------------------
     def pixel_to_xy(self, rows, cols) -> np.ndarray:
@@ -68,20 +69,21 @@ class ClearanceField:
         """r_M at map-frame points: a lower bound of the free margin (0 where none is certified)."""
         xy = np.asarray(xy, dtype=float)
         row, col = self.xy_to_pixel_float(xy)
-        r0 = np.floor(row).astype(np.int64)
-        c0 = np.floor(col).astype(np.int64)
-        best = np.zeros(np.shape(row))
         h, w = self.shape
-        for dr in (0, 1):
-            for dc in (0, 1):
-                rr, cc = r0 + dr, c0 + dc
-                ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
-                rr_c = np.clip(rr, 0, h - 1)
-                cc_c = np.clip(cc, 0, w - 1)
-                dist = np.hypot(row - rr, col - cc) * self.cell_m
-                cand = np.where(ok, self.clearance[rr_c, cc_c] - dist, -np.inf)
-                best = np.maximum(best, cand)
-        return best
+        # points outside the padded grid are outside the map: no clearance there
+        row = np.minimum(np.maximum(row, 0.0), h - 1.000001)
+        col = np.minimum(np.maximum(col, 0.0), w - 1.000001)
+        r0 = row.astype(np.int64)
+        c0 = col.astype(np.int64)
+        fr, fc = row - r0, col - c0
+        flat = self._flat_clearance
+        base = r0 * w + c0
+        s = self.cell_m
+        best = flat[base] - np.sqrt(fr * fr + fc * fc) * s
+        best = np.maximum(best, flat[base + 1] - np.sqrt(fr * fr + (1 - fc) ** 2) * s)
+        best = np.maximum(best, flat[base + w] - np.sqrt((1 - fr) ** 2 + fc * fc) * s)
+        best = np.maximum(best, flat[base + w + 1] - np.sqrt((1 - fr) ** 2 + (1 - fc) ** 2) * s)
+        return np.maximum(best, 0.0)
 
     def radius_at_point(self, x: float, y: float) -> float:
         """``radius_at`` for one point."""

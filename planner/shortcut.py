@@ -8,8 +8,10 @@ the unconstrained CDPS (the DP optimum through their optional point sets) on eac
 shortest result as the shortcut path. Its points that lie in the free disc of an original
 vertex become new vertices joined to that vertex, and the pieces of the shortcut path between
 them become new edges. The CDPS result is then pulled tight: straight segments that the
-distance field certifies free (sphere tracing) replace runs of points, which lets the path
-cut across open junctions that the chords of narrow circles would keep it out of.
+distance field certifies free (sphere tracing) replace runs of points, and an elastic-band pass
+pulls each remaining point towards its neighbours while its segments stay certified, which lets
+the path cut across open junctions and round corners that the chords of narrow circles would
+keep it away from.
 """
 from __future__ import annotations
 
@@ -101,13 +103,44 @@ def string_pull(field_, pts: np.ndarray, reach: int = 40) -> np.ndarray:
     return pts[out]
 
 
+def tighten(field_, pts: np.ndarray, rounds: int = 12) -> np.ndarray:
+    """Pull each interior point towards the segment joining its neighbours (an elastic band),
+    as far as both of its segments stay certified; then drop points that became redundant.
+    Odd and even points move in turn, so each batch of moves is independent."""
+    pts = pts.copy()
+    alphas = np.array([1.0, 0.5, 0.25, 0.125])
+    na = len(alphas)
+    for _ in range(rounds):
+        moved = 0.0
+        for parity in (1, 2):
+            ks = np.arange(parity, len(pts) - 1, 2)
+            if len(ks) == 0:
+                continue
+            target = 0.5 * (pts[ks - 1] + pts[ks + 1])
+            cand = pts[ks][:, None, :] + alphas[None, :, None] * (target - pts[ks])[:, None, :]  # (k, a, 2)
+            prev = np.repeat(pts[ks - 1][:, None, :], na, axis=1)
+            nxt = np.repeat(pts[ks + 1][:, None, :], na, axis=1)
+            flat = cand.reshape(-1, 2)
+            ok = field_.certify_segments(np.vstack([prev.reshape(-1, 2), flat]), np.vstack([flat, nxt.reshape(-1, 2)]))
+            good = (ok[: len(flat)] & ok[len(flat):]).reshape(len(ks), na)
+            has = good.any(axis=1)
+            first = np.argmax(good, axis=1)
+            new = cand[np.arange(len(ks)), first]
+            if has.any():
+                moved = max(moved, float(np.hypot(*(new[has] - pts[ks[has]]).T).max()))
+                pts[ks[has]] = new[has]
+        if moved < 1e-3:
+            break
+    return string_pull(field_, pts)
+
+
 def shortcut_path(g: LRCG, s: int, t: int, config) -> np.ndarray | None:
     """The shortest unconstrained CDPS path over the bounded-suboptimal channel paths, pulled
     tight with certified straight segments."""
     best, best_len = None, math.inf
     for centres, radii in channel_paths(g, s, t, config.shortcut_paths, config.shortcut_suboptimality):
         pts = shortest_through(centres, radii, config.cdps_layer_points, config.chord_margin)
-        pts = string_pull(g.field, pts)
+        pts = tighten(g.field, string_pull(g.field, pts))
         length = polyline_length(pts)
         if length < best_len:
             best, best_len = pts, length
@@ -140,8 +173,9 @@ def embed(g: LRCG, s: int, t: int, pts: np.ndarray, orig_ids: list[int], origina
     return added
 
 
-def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, low=None) -> int:
-    """Shortcut-path embedding for every UAV; returns the number of vertices added."""
+def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config) -> tuple[int, list]:
+    """Shortcut-path embedding for every UAV; returns the number of vertices added and the
+    shortcut path (points, or None) of every UAV."""
     orig = [v for v, k in enumerate(g.kinds) if k in ("joint", "terminal", "loop")]
     originals = np.array([g.points[v] for v in orig]) if orig else np.zeros((0, 2))
     radii = np.array([g.radii[v] for v in orig]) if orig else np.zeros(0)
@@ -151,4 +185,4 @@ def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, low=No
         if pts is None or len(pts) < 2:
             continue
         added += embed(g, s, t, pts, orig, originals, radii)
-    return added
+    return added, paths

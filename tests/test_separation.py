@@ -1,0 +1,81 @@
+"""Closed-form separation between trajectories: the verifier's and the planner's implementations
+agree with each other and with dense sampling."""
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings, strategies as st
+
+from planner.separation import min_separation, violation_intervals
+from planner.spacetime import Pieces, SegmentSet, safe_intervals, unsafe_intervals
+
+coord = st.floats(-5, 5, allow_nan=False)
+
+
+@st.composite
+def trajectory(draw, n_max=5):
+    n = draw(st.integers(1, n_max))
+    dts = draw(st.lists(st.floats(0.1, 3.0), min_size=n - 1, max_size=n - 1))
+    t = np.concatenate([[0.0], np.cumsum(dts)]) if n > 1 else np.array([0.0])
+    xy = np.array([[draw(coord), draw(coord)] for _ in range(n)])
+    return t, xy
+
+
+def sampled_min(ta, xa, tb, xb, t_to):
+    ts = np.linspace(0.0, t_to, 4001)
+    pa = np.stack([np.interp(ts, ta, xa[:, 0]), np.interp(ts, ta, xa[:, 1])], 1)
+    pb = np.stack([np.interp(ts, tb, xb[:, 0]), np.interp(ts, tb, xb[:, 1])], 1)
+    return np.hypot(*(pa - pb).T).min()
+
+
+@settings(max_examples=150, deadline=None)
+@given(a=trajectory(), b=trajectory())
+def test_min_separation_is_exact(a, b):
+    (ta, xa), (tb, xb) = a, b
+    t_to = max(ta[-1], tb[-1], 0.1)
+    d, t, pa, pb = min_separation(ta, xa, tb, xb, 0.0, t_to)
+    s = sampled_min(ta, xa, tb, xb, t_to)
+    assert d <= s + 1e-9  # never misses a closer approach
+    assert d >= s - 10.0 * t_to / 4000 * 2  # and only differs by what sampling can miss
+    assert abs(np.hypot(*(pa - pb)) - d) < 1e-9
+
+
+@settings(max_examples=150, deadline=None)
+@given(a=trajectory(), b=trajectory())
+def test_segment_set_agrees_with_the_verifier(a, b):
+    (ta, xa), (tb, xb) = a, b
+    t_to = max(ta[-1], tb[-1], 0.1)
+    d, *_ = min_separation(ta, xa, tb, xb, 0.0, t_to)
+    seg = SegmentSet.from_trajectories([(0, tb, xb, 0.0, t_to)])
+    # the motion a over [0, t_to], held at its end
+    mt = np.concatenate([ta, [t_to]]) if t_to > ta[-1] else ta
+    mx = np.vstack([xa, xa[-1:]]) if t_to > ta[-1] else xa
+    assert abs(seg.min_distance_pieces(Pieces.of(mt, mx)) - d) < 1e-7
+
+
+def test_crossing_mid_segment_is_caught():
+    # two UAVs cross at t = 0.5 in the middle of one segment each: timestamps alone see 1.41 m
+    ta, xa = np.array([0.0, 1.0]), np.array([[0.0, 0.0], [1.0, 1.0]])
+    tb, xb = np.array([0.0, 1.0]), np.array([[1.0, 0.0], [0.0, 1.0]])
+    d, t, *_ = min_separation(ta, xa, tb, xb)
+    assert d < 1e-12 and abs(t - 0.5) < 1e-12
+    (lo, hi), = violation_intervals(ta, xa, tb, xb, 0.5)
+    assert abs(lo - 0.25) < 1e-9 and abs(hi - 0.75) < 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(b=trajectory(), p=st.tuples(coord, coord), d_min=st.floats(0.2, 2.0))
+def test_safe_intervals_are_exactly_the_safe_times(b, p, d_min):
+    tb, xb = b
+    seg = SegmentSet.from_trajectories([(0, tb, xb, 0.0, tb[-1] + 5.0)])
+    p = np.array(p)
+    unsafe = unsafe_intervals(seg, p, d_min)
+    safe = safe_intervals(seg, p, d_min)
+    for t in np.linspace(0, tb[-1] + 5.0, 300):
+        q = np.array([np.interp(t, tb, xb[:, 0]), np.interp(t, tb, xb[:, 1])])
+        dist = np.hypot(*(q - p))
+        inside_unsafe = any(s < t < e for s, e in unsafe)
+        if dist < d_min - 1e-6:
+            assert inside_unsafe or any(abs(t - s) < 1e-6 or abs(t - e) < 1e-6 for s, e in unsafe)
+        if dist > d_min + 1e-6:
+            assert not inside_unsafe
+            assert any(s - 1e-9 <= t <= e + 1e-9 for s, e in safe)
