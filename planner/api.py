@@ -9,7 +9,6 @@ an exhausted search ``no_solution``: never a hang.
 from __future__ import annotations
 
 import logging
-import math
 import time
 from dataclasses import dataclass
 
@@ -23,7 +22,7 @@ from .grid import OccupancyGrid
 from .hcbs import Hcbs
 from .lowlevel import LowLevel, SearchLimits
 from .refine import GraphView, RefinementCache
-from .solution import NO_SOLUTION, SOLVED, TIMEOUT, Solution
+from .solution import SOLVED, TIMEOUT, Solution
 from .task import Task
 
 log = logging.getLogger(__name__)

@@ -15,7 +15,6 @@ the chord ends lie on the disc boundaries, i.e. touch the inflated obstacles.
 from __future__ import annotations
 
 import logging
-import math
 import time
 
 import numpy as np

@@ -16,7 +16,7 @@ import heapq
 import itertools
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -225,7 +225,7 @@ def _unwind(parents: dict, state, view: GraphView) -> GraphPath:
     vertices = [steps[0][0]]
     times = [steps[0][4]]
     moves: list = []
-    for v, parent, move, t_depart, t_arrive in steps[1:]:
+    for v, _parent, move, t_depart, t_arrive in steps[1:]:
         if t_depart > times[-1] + 1e-9:
             vertices.append(vertices[-1])
             times.append(t_depart)

@@ -23,6 +23,17 @@ MOVES = [(dr, dc) for dr in range(-2, 3) for dc in range(-2, 3)
          if (dr or dc) and math.gcd(abs(dr), abs(dc)) == 1]
 
 
+def _cells_crossed(dr: int, dc: int) -> list[tuple[int, int]]:
+    """Cells next to a move's straight line that must be free for the move to be."""
+    if abs(dr) == 1 and abs(dc) == 1:
+        return [(dr, 0), (0, dc)]
+    if abs(dr) == 2:
+        return [(dr // 2, 0), (dr // 2, dc)]
+    if abs(dc) == 2:
+        return [(0, dc // 2), (dr, dc // 2)]
+    return []
+
+
 class ReferencePlanner:
     """Shortest single-UAV paths on one map for one UAV radius."""
 
@@ -48,12 +59,12 @@ class ReferencePlanner:
             r2, c2 = rows + dr, cols + dc
             ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
             ok[ok] = free[r2[ok], c2[ok]]
-            if abs(dr) == 2 or abs(dc) == 2:  # a knight move must not cut a blocked corner
-                mr, mc = rows + np.sign(dr) * (abs(dr) // 2 or 0), cols + np.sign(dc) * (abs(dc) // 2 or 0)
-                ok2 = ok.copy()
-                ok2[ok] &= free[np.clip(rows[ok] + (dr // 2 if abs(dr) == 2 else 0), 0, h - 1),
-                                np.clip(cols[ok] + (dc // 2 if abs(dc) == 2 else 0), 0, w - 1)]
-                ok = ok2
+            for mr, mc in _cells_crossed(dr, dc):  # no cutting past a blocked cell
+                rr, cc = rows[ok] + mr, cols[ok] + mc
+                inside = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+                sub = np.zeros(int(ok.sum()), dtype=bool)
+                sub[inside] = free[rr[inside], cc[inside]]
+                ok[ok] = sub
             src.append(ids[rows[ok], cols[ok]])
             dst.append(ids[r2[ok], c2[ok]])
             cost.append(np.full(int(ok.sum()), math.hypot(dr, dc) * fine.resolution_m))

@@ -7,7 +7,7 @@ import scipy.ndimage as ndi
 
 from planner.environment import Environment
 from planner.grid import OccupancyGrid
-from planner.gvd import JOINT, TERMINAL
+from planner.gvd import TERMINAL
 
 from .conftest import random_blocks_grid
 

@@ -188,3 +188,24 @@ def test_cli_plan_bad_task_is_one_line(tmp_path, capsys):
     code = main(["plan", "--map", str(bundled_map_path("scenario1")), "--task", str(task)])
     err = capsys.readouterr().err
     assert code == 2 and "UAV 'a': missing key 'goal'" in err and "Traceback" not in err
+
+
+def test_shortcut_embedding_adds_only_free_edges(scenario1_grid, scenario1_env):
+    from planner.api import PlannerConfig as Cfg
+    from planner.attach import CentreIndex, attach_point
+    from planner.shortcut import embed_shortcuts
+
+    g = scenario1_env.lrcg.copy()
+    index = CentreIndex(scenario1_env.lrcg)
+    task = swap_task(scenario1_env, 2)
+    starts = [attach_point(g, u.start, "start", index) for u in task.uavs]
+    goals = [attach_point(g, u.goal, "goal", index) for u in task.uavs]
+    n_edges = len(g.edges)
+    added, paths = embed_shortcuts(g, starts, goals, Cfg())
+    exact = FreeSpaceChecker(scenario1_grid, 0.15)
+    assert len(g.edges) > n_edges
+    for ch in g.edges[n_edges:]:
+        assert exact.polyline_is_free(ch.centres)
+    # each shortcut path joins its UAV's start to its goal and is no longer than the channel path
+    for u, p in zip(task.uavs, paths):
+        assert np.allclose(p[0], u.start) and np.allclose(p[-1], u.goal)

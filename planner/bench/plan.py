@@ -6,12 +6,11 @@ time (``reference.ReferencePlanner``), ignoring the others.
 from __future__ import annotations
 
 import statistics
-import time
 from pathlib import Path
 
 import numpy as np
 
-from ..api import PlannerConfig, plan
+from ..api import plan
 from ..environment import Environment
 from ..mapgen import bundled_map_path
 from ..mapio import load_map
