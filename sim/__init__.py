@@ -1,0 +1,1 @@
+"""A built-in MAVLink vehicle simulator: multicopters that behave like ArduCopter over UDP."""

@@ -1,0 +1,102 @@
+"""A vehicle's UDP port on 127.0.0.1, with fault injection both ways.
+
+The vehicle binds its port and answers whoever last sent to it (as ArduPilot SITL does with a
+UDP server port), so a GCS connects with ``udpout:127.0.0.1:PORT``. Faults: packet loss,
+duplication and reordering (probabilities), latency (seconds), an outage (no packets either
+way between two real times). All random choices come from one seeded generator.
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import random
+import socket
+import time
+from dataclasses import dataclass
+
+
+@dataclass
+class Faults:
+    loss: float = 0.0  # probability a packet is lost, each way
+    duplicate: float = 0.0  # probability a packet arrives twice
+    reorder: float = 0.0  # probability a packet is held back behind the next one
+    latency_s: float = 0.0
+    outage: tuple[float, float] | None = None  # (start, end) in time.monotonic() seconds
+
+    def in_outage(self, now: float) -> bool:
+        return self.outage is not None and self.outage[0] <= now < self.outage[1]
+
+
+class UdpLink:
+    """One socket; ``recv()`` returns datagrams from the GCS, ``send()`` answers it."""
+
+    def __init__(self, port: int, faults: Faults | None = None, seed: int = 0, host: str = "127.0.0.1"):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind((host, port))
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.peer = None
+        self.faults = faults or Faults()
+        self.rng = random.Random(seed)
+        self._out: list = []  # (due, n, data): delayed packets
+        self._in: list = []
+        self._held_out = None
+        self._tie = itertools.count()
+        self.sent = self.received = self.dropped = 0
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def _faulty(self, queue: list, data: bytes, now: float, held_attr: str) -> None:
+        f = self.faults
+        if f.in_outage(now) or self.rng.random() < f.loss:
+            self.dropped += 1
+            return
+        copies = 2 if self.rng.random() < f.duplicate else 1
+        for _ in range(copies):
+            held = getattr(self, held_attr, None)
+            if held is None and self.rng.random() < f.reorder:
+                setattr(self, held_attr, data)  # goes out after the next packet
+                continue
+            heapq.heappush(queue, (now + f.latency_s, next(self._tie), data))
+            if held is not None:
+                heapq.heappush(queue, (now + f.latency_s, next(self._tie), held))
+                setattr(self, held_attr, None)
+
+    def send(self, data: bytes) -> None:
+        self._faulty(self._out, data, time.monotonic(), "_held_out")
+
+    def flush(self) -> None:
+        now = time.monotonic()
+        while self._out and self._out[0][0] <= now:
+            _, _, data = heapq.heappop(self._out)
+            if self.peer is not None:
+                try:
+                    self.sock.sendto(data, self.peer)
+                    self.sent += 1
+                except OSError:
+                    pass
+
+    def recv(self) -> list[bytes]:
+        now = time.monotonic()
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break
+            if self.faults.in_outage(now):
+                self.dropped += 1
+                continue
+            self.peer = addr
+            self._faulty(self._in, data, now, "_held_in")
+        out = []
+        while self._in and self._in[0][0] <= now:
+            out.append(heapq.heappop(self._in)[2])
+            self.received += 1
+        return out
+
+    def close(self) -> None:
+        self.sock.close()

@@ -1,0 +1,156 @@
+"""N simulated vehicles in one process, each on its own UDP port, on one clock.
+
+One thread does everything in order, so vehicles never race each other: read the sockets,
+step the physics up to the clock in fixed steps, send the telemetry streams (at real-time
+rates, like a radio link), retry mission requests, flush the links.
+"""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import select
+import threading
+import time
+from pathlib import Path
+
+import pymap3d
+
+from .clock import SimClock
+from .link import Faults, UdpLink
+from .vehicle import Vehicle, VehicleConfig
+
+log = logging.getLogger(__name__)
+PHYSICS_DT_S = 0.04
+
+
+class SimServer:
+    """Vehicles, their links and the loop that runs them (``start()`` / ``stop()``)."""
+
+    def __init__(self, configs: list[VehicleConfig], clock: SimClock | None = None,
+                 faults: dict[int, Faults] | None = None, seed: int = 0,
+                 log_origin: tuple[float, float, float, float] | None = None):
+        self.clock = clock or SimClock()
+        self.vehicles: list[Vehicle] = []
+        self.links: list[UdpLink] = []
+        for k, cfg in enumerate(configs):
+            link = UdpLink(cfg.port, (faults or {}).get(cfg.sysid), seed + k)
+            cfg.port = link.port  # port 0 means: any free port
+            v = Vehicle(cfg, self.clock, self._sender(link, None))
+            v.send = self._sender(link, v)
+            self.vehicles.append(v)
+            self.links.append(link)
+        self.log_origin = log_origin
+        self._t_phys = self.clock.now()
+        self._due: list[dict[int, float]] = [{} for _ in self.vehicles]
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    @staticmethod
+    def _sender(link: UdpLink, vehicle):
+        def send(msg):
+            link.send(msg.pack(vehicle.mav) if vehicle is not None else msg.pack(None))
+        return send
+
+    @property
+    def ports(self) -> list[int]:
+        return [v.cfg.port for v in self.vehicles]
+
+    def vehicle(self, sysid: int) -> Vehicle:
+        return next(v for v in self.vehicles if v.cfg.sysid == sysid)
+
+    def set_faults(self, sysid: int, faults: Faults) -> None:
+        self.links[self.vehicles.index(self.vehicle(sysid))].faults = faults
+
+    def reboot(self, sysid: int) -> None:
+        """Power-cycle a vehicle: its mission and state are lost."""
+        with self._lock:
+            self.vehicle(sysid).boot()
+
+    # --- the loop -------------------------------------------------------------------------
+    def poll(self) -> None:
+        """One pass of the loop (the thread calls this; tests with a stepped clock may too)."""
+        with self._lock:
+            for v, link in zip(self.vehicles, self.links):
+                for data in link.recv():
+                    try:
+                        msgs = v.mav.parse_buffer(data) or []
+                    except Exception as exc:  # a corrupt datagram: a real vehicle drops it too
+                        log.debug("vehicle %d: bad packet: %s", v.cfg.sysid, exc)
+                        continue
+                    for m in msgs:
+                        if m.get_type() != "BAD_DATA":
+                            v.handle(m)
+            now = self.clock.now()
+            while self._t_phys + PHYSICS_DT_S <= now:
+                for v in self.vehicles:
+                    v.step(PHYSICS_DT_S)
+                self._t_phys += PHYSICS_DT_S
+            real = time.monotonic()
+            for v, due in zip(self.vehicles, self._due):
+                for msg_id, interval_us in v.intervals.items():
+                    if interval_us is None or interval_us <= 0:
+                        continue
+                    if real >= due.get(msg_id, 0.0):
+                        v.send_message(msg_id)
+                        due[msg_id] = real + interval_us / 1e6
+                v.store.tick()
+            for link in self.links:
+                link.flush()
+
+    def _run(self) -> None:
+        socks = [link.sock for link in self.links]
+        while not self._stop.is_set():
+            select.select(socks, [], [], 0.002)
+            try:
+                self.poll()
+            except Exception:  # keep the vehicles alive; the error is logged
+                log.exception("simulator loop error")
+
+    def start(self) -> "SimServer":
+        self._thread = threading.Thread(target=self._run, name="sim", daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread:
+            self._thread.join(5)
+        for link in self.links:
+            link.close()
+
+    def __enter__(self):
+        return self.start()
+
+    def __exit__(self, *exc):
+        self.stop()
+
+    # --- flight logs ----------------------------------------------------------------------
+    def map_xy(self, lat: float, lon: float) -> tuple[float, float]:
+        """Map-frame position of a point, for the log (the log origin's ENU frame rotated by yaw)."""
+        if self.log_origin is None:
+            return (math.nan, math.nan)
+        lat0, lon0, alt0, yaw = self.log_origin
+        e, n, _ = pymap3d.geodetic2enu(lat, lon, alt0, lat0, lon0, alt0)
+        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+        return (c * e + s * n, -s * e + c * n)
+
+    def write_logs(self, directory) -> list[Path]:
+        """One JSON Lines flight log per vehicle: ``vehicle<sysid>.jsonl``."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        out = []
+        with self._lock:
+            for v in self.vehicles:
+                path = directory / f"vehicle{v.cfg.sysid}.jsonl"
+                tmp = path.with_suffix(".jsonl.tmp")
+                with open(tmp, "w") as f:
+                    for t, lat, lon, alt, e, n, mode, seq, armed in v.log:
+                        x, y = self.map_xy(lat, lon)
+                        f.write(json.dumps({"t_s": t, "sysid": v.cfg.sysid, "lat_deg": lat, "lon_deg": lon,
+                                            "alt_rel_m": round(alt, 4), "x_m": x, "y_m": y, "mode": mode,
+                                            "mission_seq": seq, "armed": armed}) + "\n")
+                tmp.replace(path)
+                out.append(path)
+        return out
