@@ -1,8 +1,9 @@
 """N simulated vehicles in one process, each on its own UDP port, on one clock.
 
 One thread does everything in order, so vehicles never race each other: read the sockets,
-step the physics up to the clock in fixed steps, send the telemetry streams (at real-time
-rates, like a radio link), retry mission requests, flush the links.
+step the physics up to the clock in fixed steps, send the telemetry streams (at their rates
+on the vehicle's clock, as an autopilot schedules them, but at most one message of a kind
+every 20 ms of real time), retry mission requests, flush the links.
 """
 from __future__ import annotations
 
@@ -22,6 +23,7 @@ from .vehicle import Vehicle, VehicleConfig
 
 log = logging.getLogger(__name__)
 PHYSICS_DT_S = 0.04
+MIN_REAL_INTERVAL_S = 0.02
 
 
 class SimServer:
@@ -92,9 +94,10 @@ class SimServer:
                 for msg_id, interval_us in v.intervals.items():
                     if interval_us is None or interval_us <= 0:
                         continue
-                    if real >= due.get(msg_id, 0.0):
+                    if now >= due.get(msg_id, (-1.0, 0.0))[0] and real >= due.get(msg_id, (0.0, -1.0))[1]:
                         v.send_message(msg_id)
-                        due[msg_id] = real + interval_us / 1e6
+                        # streams run on the vehicle's clock, but never faster than MIN_REAL_INTERVAL_S
+                        due[msg_id] = (now + interval_us / 1e6, real + MIN_REAL_INTERVAL_S)
                 v.store.tick()
             for link in self.links:
                 link.flush()

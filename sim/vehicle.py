@@ -58,7 +58,7 @@ class Vehicle:
         self.params = {"WPNAV_RADIUS": cfg.wp_radius_m * 100.0, "WPNAV_SPEED": cfg.model.max_speed_m_s * 100.0,
                        "WPNAV_ACCEL": cfg.model.accel_m_s2 * 100.0, "MAV_SYSID": float(cfg.sysid)}
         self.log: list[tuple] = []
-        self.intervals = dict(DEFAULT_INTERVALS_US)  # message id -> microseconds (real time)
+        self.intervals = dict(DEFAULT_INTERVALS_US)  # message id -> microseconds (vehicle time)
         self.gcs = (255, 190)  # who the replies go to (learnt from the GCS's heartbeat)
         self.boot()
 
@@ -77,6 +77,7 @@ class Vehicle:
         self.hold_until = None
         self.delay_until = None
         self.touchdown_at = None
+        self.land_xy = None
         self.speed = self.cfg.model.max_speed_m_s
         self.guided_target = None
         self.last_log_t = -1.0
@@ -302,6 +303,7 @@ class Vehicle:
         self.nav_started = False
         self.hold_until = None
         self.delay_until = None
+        self.land_xy = None
 
     def _complete(self, reached_seq: int) -> None:
         """A NAV item is done: run the DO items after it, report the last seq (coalesced)."""
@@ -364,8 +366,11 @@ class Vehicle:
             if self.hold_until is not None and now >= self.hold_until:
                 self._complete(self.seq)
         elif c == mav.MAV_CMD_NAV_LAND:
-            target = self.enu_of(it.x, it.y, self.state.pos[2]) if (it.x or it.y) else self.state.pos.copy()
-            if math.hypot(*(target[:2] - self.state.pos[:2])) > 0.2 and self.touchdown_at is None:
+            if self.land_xy is None:
+                self.land_xy = self.enu_of(it.x, it.y)[:2] if (it.x or it.y) else self.state.pos[:2].copy()
+            target = np.array([*self.land_xy, self.state.pos[2]])
+            off = math.hypot(*(target[:2] - self.state.pos[:2]))
+            if (off > 0.05 or math.hypot(*self.state.vel[:2]) > 0.1) and self.touchdown_at is None:
                 self.state.step_towards(target, self.speed, self.cfg.model, dt)
             else:
                 self._land_here(dt, now, mission=True)
@@ -412,7 +417,7 @@ STREAMS = {
     mav.MAVLINK_MSG_ID_MISSION_CURRENT: Vehicle.mission_current,
     mav.MAVLINK_MSG_ID_SYSTEM_TIME: Vehicle.system_time,
 }
-#: default stream intervals in microseconds (real time, like a telemetry link)
+#: default stream intervals in microseconds of vehicle time
 DEFAULT_INTERVALS_US = {
     mav.MAVLINK_MSG_ID_HEARTBEAT: 1_000_000, mav.MAVLINK_MSG_ID_SYS_STATUS: 1_000_000,
     mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 200_000, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 200_000,

@@ -1,0 +1,171 @@
+"""One link per vehicle (pymavlink, MAVLink 2, GCS system 255 / component 190).
+
+A reader thread parses everything the vehicle sends, keeps a telemetry cache and hands
+messages to whoever waits for them; sends go out under a lock; a heartbeat goes out every
+second; a watchdog marks the vehicle lost when its heartbeats stop.
+"""
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import threading
+import time
+from dataclasses import dataclass, field
+
+os.environ.setdefault("MAVLINK20", "1")  # pymavlink reads this when it loads its dialect
+from pymavlink import mavutil  # noqa: E402
+from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
+
+from .errors import LinkError  # noqa: E402
+
+log = logging.getLogger(__name__)
+GCS_SYSID, GCS_COMPID = 255, 190
+LOST_AFTER_S = 3.0
+
+
+@dataclass
+class Telemetry:
+    """The latest of what the vehicle said about itself."""
+
+    lat_deg: float | None = None
+    lon_deg: float | None = None
+    alt_rel_m: float | None = None
+    mode: int | None = None
+    armed: bool = False
+    mission_seq: int | None = None
+    last_reached: int | None = None
+    last_heartbeat: float | None = None  # time.monotonic()
+    vehicle_utc_s: float | None = None  # SYSTEM_TIME, with the local time it arrived
+    vehicle_utc_at: float | None = None
+    boot_utc_s: float | None = None  # vehicle UTC at its boot (SYSTEM_TIME unix time - boot time)
+    position_utc_s: float | None = None  # vehicle UTC at which lat/lon/alt were measured
+    status_texts: list[str] = field(default_factory=list)
+
+    def vehicle_utc_now(self, rate: float = 1.0) -> float | None:
+        """The vehicle's UTC now, extrapolated from its last SYSTEM_TIME at ``rate`` (its clock
+        runs ``rate`` times wall time in a sped-up simulation)."""
+        if self.vehicle_utc_s is None:
+            return None
+        return self.vehicle_utc_s + (time.monotonic() - self.vehicle_utc_at) * rate
+
+
+class VehicleLink:
+    """A connection to one vehicle, its reader thread and telemetry cache."""
+
+    def __init__(self, name: str, url: str, sysid: int):
+        self.name, self.url, self.sysid = name, url, sysid
+        self.telemetry = Telemetry()
+        self._send_lock = threading.Lock()
+        self._waiters: list[tuple[set, queue.Queue]] = []
+        self._waiters_lock = threading.Lock()
+        self._stop = threading.Event()
+        self.clock_rate = 1.0
+        self._utc_samples: list[tuple[float, float]] = []
+        try:
+            self.conn = mavutil.mavlink_connection(url, source_system=GCS_SYSID, source_component=GCS_COMPID,
+                                                   autoreconnect=True, dialect="ardupilotmega")
+        except Exception as exc:  # pymavlink raises many kinds for a bad endpoint
+            raise LinkError(name, url, f"cannot open the link ({exc})") from None
+        self.conn.mav.robust_parsing = True
+        self._threads = [threading.Thread(target=self._read, name=f"link-{name}", daemon=True),
+                         threading.Thread(target=self._beat, name=f"hb-{name}", daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    # --- sending ------------------------------------------------------------------------
+    def send(self, builder, *args) -> None:
+        """Send ``conn.mav.<builder>_send(*args)`` under the link's lock."""
+        with self._send_lock:
+            getattr(self.conn.mav, builder + "_send")(*args)
+
+    def _beat(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+            except OSError as exc:
+                log.debug("%s: heartbeat not sent: %s", self.name, exc)
+            self._stop.wait(1.0)
+
+    # --- receiving ----------------------------------------------------------------------
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            try:
+                msg = self.conn.recv_match(blocking=True, timeout=0.2)
+            except Exception as exc:  # a broken datagram or a closed socket
+                if self._stop.is_set():
+                    return
+                log.debug("%s: read error: %s", self.name, exc)
+                continue
+            if msg is None or msg.get_type() == "BAD_DATA":
+                continue
+            if msg.get_srcSystem() != self.sysid:
+                continue
+            self._cache(msg)
+            with self._waiters_lock:
+                for types, q in self._waiters:
+                    if msg.get_type() in types:
+                        q.put(msg)
+
+    def _cache(self, msg) -> None:
+        t = self.telemetry
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            t.last_heartbeat = time.monotonic()
+            t.mode = msg.custom_mode
+            t.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "GLOBAL_POSITION_INT":
+            t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
+            if t.boot_utc_s is not None:
+                t.position_utc_s = t.boot_utc_s + msg.time_boot_ms / 1000.0
+        elif kind == "MISSION_CURRENT":
+            t.mission_seq = msg.seq
+        elif kind == "MISSION_ITEM_REACHED":
+            t.last_reached = msg.seq
+        elif kind == "SYSTEM_TIME" and msg.time_unix_usec:
+            now = time.monotonic()
+            t.vehicle_utc_s, t.vehicle_utc_at = msg.time_unix_usec / 1e6, now
+            t.boot_utc_s = t.vehicle_utc_s - msg.time_boot_ms / 1000.0
+            self._utc_samples.append((now, t.vehicle_utc_s))
+            self._utc_samples = self._utc_samples[-20:]
+            (a0, u0), (a1, u1) = self._utc_samples[0], self._utc_samples[-1]
+            if a1 - a0 > 1.0:
+                self.clock_rate = max(0.01, (u1 - u0) / (a1 - a0))
+        elif kind == "STATUSTEXT":
+            t.status_texts = (t.status_texts + [msg.text])[-20:]
+
+    def subscribe(self, *types: str) -> queue.Queue:
+        q: queue.Queue = queue.Queue()
+        with self._waiters_lock:
+            self._waiters.append((set(types), q))
+        return q
+
+    def unsubscribe(self, q: queue.Queue) -> None:
+        with self._waiters_lock:
+            self._waiters = [(t, x) for t, x in self._waiters if x is not q]
+
+    @property
+    def lost(self) -> bool:
+        """The watchdog: no heartbeat for LOST_AFTER_S."""
+        hb = self.telemetry.last_heartbeat
+        return hb is None or time.monotonic() - hb > LOST_AFTER_S
+
+    def wait_heartbeat(self, timeout_s: float) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            if not self.lost:
+                return
+            time.sleep(0.05)
+        raise LinkError(self.name, self.url, f"no HEARTBEAT from system {self.sysid} within {timeout_s:g} s")
+
+    def vehicle_utc_now(self) -> float | None:
+        return self.telemetry.vehicle_utc_now(self.clock_rate)
+
+    def close(self) -> None:
+        self._stop.set()
+        for t in self._threads:
+            t.join(1.0)
+        try:
+            self.conn.close()
+        except OSError:
+            pass

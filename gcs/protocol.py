@@ -1,0 +1,238 @@
+"""The GCS side of the MAVLink mission protocol and of commands, for one vehicle.
+
+Upload: MISSION_COUNT, then answer every MISSION_REQUEST_INT *and* MISSION_REQUEST (ArduCopter
+asks with the deprecated one) with MISSION_ITEM_INT, in any order and as often as asked, until
+MISSION_ACK. A request that does not come within ``timeout_s`` (1.5 s) repeats the last
+message, up to ``retries`` (5) times. NO_SPACE right after boot (ArduCopter is not ready) is
+retried after a pause; any other result is an error that names it. INVALID_SEQUENCE during an
+upload is not fatal: ArduCopter sends it for a duplicated item and then asks again.
+
+Download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_REQUEST_INT per item, with the
+same timeouts, and a final MISSION_ACK. Verify compares the read-back with what was sent,
+item by item, as the firmware normalises it (home at 0; whole-second holds; ArduCopter drops
+the acceptance radius and stores LAND's param4 as 1). QGroundControl skips this check.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import queue
+import time
+from dataclasses import replace
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from mission_io.items import MissionItem
+
+from .errors import CommandFailed, LinkError, MissionRejected, VerifyFailed
+from .link import VehicleLink
+
+log = logging.getLogger(__name__)
+TIMEOUT_S = 1.5
+RETRIES = 5
+NO_SPACE_RETRIES = 20
+MISSION = mav.MAV_MISSION_TYPE_MISSION
+
+
+def upload(link: VehicleLink, items: list[MissionItem], timeout_s: float = TIMEOUT_S, retries: int = RETRIES,
+           progress=None) -> None:
+    """Upload a mission (item 0 is the home placeholder); raises with the vehicle's result."""
+    for attempt in range(NO_SPACE_RETRIES):
+        try:
+            return _upload_once(link, items, timeout_s, retries, progress)
+        except MissionRejected as exc:
+            if exc.result != mav.MAV_MISSION_NO_SPACE or attempt == NO_SPACE_RETRIES - 1 or len(items) > 700:
+                raise
+            log.info("%s: vehicle not ready for a mission yet (NO_SPACE); retrying", link.name)
+            time.sleep(1.0)
+
+
+def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None:
+    q = link.subscribe("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
+    try:
+        count = len(items)
+        last = ("mission_count", link.sysid, 1, count, MISSION)
+        link.send(*last)
+        misses = 0
+        sent_max = -1
+        while True:
+            try:
+                msg = q.get(timeout=timeout_s)
+            except queue.Empty:
+                misses += 1
+                if misses > retries:
+                    what = "MISSION_REQUEST" if sent_max < 0 else f"a request after item {sent_max} or MISSION_ACK"
+                    raise LinkError(link.name, link.url, f"no {what} after {retries} retries of {timeout_s} s") from None
+                link.send(*last)
+                continue
+            if getattr(msg, "mission_type", MISSION) != MISSION:
+                continue
+            if msg.get_type() == "MISSION_ACK":
+                if msg.type == mav.MAV_MISSION_ACCEPTED and sent_max >= count - 1:
+                    if progress:
+                        progress(count, count)
+                    return
+                if msg.type == mav.MAV_MISSION_INVALID_SEQUENCE:
+                    continue  # a duplicate of ours arrived late; the vehicle asks again
+                if msg.type == mav.MAV_MISSION_ACCEPTED:
+                    continue  # a stale ACK of an earlier operation
+                raise MissionRejected(link.name, link.url, msg.type, "mission upload")
+            seq = msg.seq
+            if not 0 <= seq < count:
+                continue
+            misses = 0
+            it = items[seq]
+            last = ("mission_item_int", link.sysid, 1, seq, it.frame, it.command, 1 if seq == 0 else 0,
+                    it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, MISSION)
+            link.send(*last)
+            sent_max = max(sent_max, seq)
+            if progress:
+                progress(sent_max + 1, count)
+    finally:
+        link.unsubscribe(q)
+
+
+def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RETRIES) -> list[MissionItem]:
+    """Read the vehicle's mission back."""
+    q = link.subscribe("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK")
+    try:
+        count = None
+        for _ in range(retries + 1):
+            link.send("mission_request_list", link.sysid, 1, MISSION)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                try:
+                    msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
+                except queue.Empty:
+                    break
+                if msg.get_type() == "MISSION_COUNT" and getattr(msg, "mission_type", MISSION) == MISSION:
+                    count = msg.count
+                    break
+            if count is not None:
+                break
+        if count is None:
+            raise LinkError(link.name, link.url, f"no MISSION_COUNT after {retries} retries of {timeout_s} s")
+        items: list[MissionItem] = []
+        for seq in range(count):
+            got = None
+            for _ in range(retries + 1):
+                link.send("mission_request_int", link.sysid, 1, seq, MISSION)
+                deadline = time.monotonic() + timeout_s
+                while time.monotonic() < deadline:
+                    try:
+                        msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
+                    except queue.Empty:
+                        break
+                    if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == seq:
+                        got = msg
+                        break
+                if got is not None:
+                    break
+            if got is None:
+                raise LinkError(link.name, link.url, f"no MISSION_ITEM_INT {seq} after {retries} retries of {timeout_s} s")
+            items.append(MissionItem(got.seq, got.frame, got.command, got.current, got.autocontinue, got.param1,
+                                     got.param2, got.param3, got.param4, got.x, got.y, got.z,
+                                     getattr(got, "mission_type", MISSION)))
+        link.send("mission_ack", link.sysid, 1, mav.MAV_MISSION_ACCEPTED, MISSION)
+        return items
+    finally:
+        link.unsubscribe(q)
+
+
+def as_stored(it: MissionItem) -> MissionItem:
+    """What ArduCopter keeps of an item (so that read-back can be compared)."""
+    if it.command == mav.MAV_CMD_NAV_WAYPOINT:
+        return replace(it, param1=float(int(max(0.0, it.param1))), param2=0.0, current=0)
+    if it.command == mav.MAV_CMD_NAV_LAND:
+        return replace(it, param4=1.0, current=0)
+    return replace(it, current=0)
+
+
+def _float_eq(a: float, b: float) -> bool:
+    if math.isnan(a) or math.isnan(b):
+        return math.isnan(a) and math.isnan(b)
+    return abs(a - b) <= 1e-4 * max(1.0, abs(a))  # MAVLink carries float32
+
+
+def compare(sent: list[MissionItem], got: list[MissionItem]) -> str | None:
+    """None if the vehicle holds the mission, else what differs first."""
+    if len(sent) != len(got):
+        return f"{len(got)} items on the vehicle, {len(sent)} sent"
+    for a, b in zip(sent[1:], got[1:]):  # item 0 is the vehicle's home
+        a = as_stored(a)
+        for f in ("command", "frame", "autocontinue", "x", "y"):
+            if getattr(a, f) != getattr(b, f):
+                return f"item {a.seq} ({a.name}): {f} is {getattr(b, f)}, sent {getattr(a, f)}"
+        for f in ("param1", "param2", "param3", "param4", "z"):
+            if not _float_eq(getattr(a, f), getattr(b, f)):
+                return f"item {a.seq} ({a.name}): {f} is {getattr(b, f)}, sent {getattr(a, f)}"
+    return None
+
+
+def verify(link: VehicleLink, sent: list[MissionItem]) -> None:
+    diff = compare(sent, download(link))
+    if diff:
+        raise VerifyFailed(link.name, link.url, diff)
+
+
+def clear(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RETRIES) -> None:
+    q = link.subscribe("MISSION_ACK")
+    try:
+        for _ in range(retries + 1):
+            link.send("mission_clear_all", link.sysid, 1, MISSION)
+            try:
+                msg = q.get(timeout=timeout_s)
+            except queue.Empty:
+                continue
+            if msg.type == mav.MAV_MISSION_ACCEPTED:
+                return
+            raise MissionRejected(link.name, link.url, msg.type, "mission clear")
+        raise LinkError(link.name, link.url, f"no MISSION_ACK to MISSION_CLEAR_ALL after {retries} retries")
+    finally:
+        link.unsubscribe(q)
+
+
+def command(link: VehicleLink, cmd: int, *params: float, name: str | None = None, timeout_s: float = TIMEOUT_S,
+            retries: int = RETRIES) -> None:
+    """COMMAND_LONG with retries until its COMMAND_ACK; raises unless ACCEPTED."""
+    p = list(params) + [0.0] * (7 - len(params))
+    label = name or f"MAV_CMD {cmd}"
+    q = link.subscribe("COMMAND_ACK")
+    try:
+        for confirmation in range(retries + 1):
+            link.send("command_long", link.sysid, 1, cmd, confirmation, *p)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                try:
+                    msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
+                except queue.Empty:
+                    break
+                if msg.command != cmd:
+                    continue
+                if msg.result == mav.MAV_RESULT_ACCEPTED:
+                    return
+                if msg.result == mav.MAV_RESULT_IN_PROGRESS:
+                    continue
+                raise CommandFailed(link.name, link.url, label, msg.result)
+        raise CommandFailed(link.name, link.url, label, None)
+    finally:
+        link.unsubscribe(q)
+
+
+def set_param(link: VehicleLink, name: str, value: float, timeout_s: float = TIMEOUT_S, retries: int = RETRIES) -> None:
+    q = link.subscribe("PARAM_VALUE")
+    try:
+        for _ in range(retries + 1):
+            link.send("param_set", link.sysid, 1, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32)
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                try:
+                    msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
+                except queue.Empty:
+                    break
+                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+                if pid.rstrip("\x00") == name and abs(msg.param_value - value) < 1e-3 * max(1, abs(value)):
+                    return
+        raise LinkError(link.name, link.url, f"parameter {name} was not confirmed")
+    finally:
+        link.unsubscribe(q)
