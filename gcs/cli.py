@@ -102,8 +102,6 @@ def cmd_status(args) -> int:
     fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         results = fl.connect(args.heartbeat_timeout)
-        from .link import mav
-
         for v in fleet.vehicles:
             r = results[v.name]
             if not r.ok:

@@ -114,7 +114,8 @@ class FleetLinks:
             except CommandFailed:
                 if time.monotonic() > deadline:
                     texts = "; ".join(link.telemetry.status_texts[-2:])
-                    raise CommandFailed(name, link.url, f"arm (pre-arm checks: {texts})", mav.MAV_RESULT_FAILED)
+                    raise CommandFailed(name, link.url, f"arm (pre-arm checks: {texts})",
+                                        mav.MAV_RESULT_FAILED) from None
                 time.sleep(0.5)
         protocol.command(link, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, 0, 0, spec.alt_rel_m, name="takeoff")
         deadline = time.monotonic() + 60.0

@@ -7,8 +7,10 @@ message, up to ``retries`` (5) times. NO_SPACE right after boot (ArduCopter is n
 retried after a pause; any other result is an error that names it. INVALID_SEQUENCE during an
 upload is not fatal: ArduCopter sends it for a duplicated item and then asks again.
 
-Download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_REQUEST_INT per item, with the
-same timeouts, and a final MISSION_ACK. Verify compares the read-back with what was sent,
+Download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_REQUEST_INT per item, a few
+outstanding at a time (ArduPilot answers each request on its own), a lost one asked for again
+after 0.3 s, the whole failing only when nothing arrives for the 1.5 s x 5 retries; then a
+final MISSION_ACK. Verify compares the read-back with what was sent,
 item by item, as the firmware normalises it (home at 0; whole-second holds; ArduCopter drops
 the acceptance radius and stores LAND's param4 as 1). QGroundControl skips this check.
 """
@@ -31,6 +33,8 @@ log = logging.getLogger(__name__)
 TIMEOUT_S = 1.5
 RETRIES = 5
 NO_SPACE_RETRIES = 20
+WINDOW = 8  # download requests outstanding at once
+REREQUEST_S = 0.3
 MISSION = mav.MAV_MISSION_TYPE_MISSION
 
 
@@ -61,6 +65,8 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
             except queue.Empty:
                 misses += 1
                 if misses > retries:
+                    if sent_max == count - 1 and compare(items, download(link, timeout_s, retries)) is None:
+                        return  # every item went out and the vehicle holds them: only the ACK was lost
                     what = "MISSION_REQUEST" if sent_max < 0 else f"a request after item {sent_max} or MISSION_ACK"
                     raise LinkError(link.name, link.url, f"no {what} after {retries} retries of {timeout_s} s") from None
                 link.send(*last)
@@ -112,27 +118,31 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
                 break
         if count is None:
             raise LinkError(link.name, link.url, f"no MISSION_COUNT after {retries} retries of {timeout_s} s")
-        items: list[MissionItem] = []
-        for seq in range(count):
-            got = None
-            for _ in range(retries + 1):
-                link.send("mission_request_int", link.sysid, 1, seq, MISSION)
-                deadline = time.monotonic() + timeout_s
-                while time.monotonic() < deadline:
-                    try:
-                        msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
-                    except queue.Empty:
-                        break
-                    if msg.get_type() == "MISSION_ITEM_INT" and msg.seq == seq:
-                        got = msg
-                        break
-                if got is not None:
-                    break
-            if got is None:
-                raise LinkError(link.name, link.url, f"no MISSION_ITEM_INT {seq} after {retries} retries of {timeout_s} s")
-            items.append(MissionItem(got.seq, got.frame, got.command, got.current, got.autocontinue, got.param1,
-                                     got.param2, got.param3, got.param4, got.x, got.y, got.z,
-                                     getattr(got, "mission_type", MISSION)))
+        # requests go out WINDOW at a time; a missing item is asked for again after
+        # REREQUEST_S, and the download fails when nothing new arrives for timeout_s x retries
+        got: dict[int, object] = {}
+        asked: dict[int, float] = {}
+        last_progress = time.monotonic()
+        while len(got) < count:
+            now = time.monotonic()
+            missing = [k for k in range(count) if k not in got]
+            for k in missing[:WINDOW]:
+                if now - asked.get(k, -1e9) > REREQUEST_S:
+                    link.send("mission_request_int", link.sysid, 1, k, MISSION)
+                    asked[k] = now
+            try:
+                msg = q.get(timeout=REREQUEST_S)
+            except queue.Empty:
+                if time.monotonic() - last_progress > timeout_s * (retries + 1):
+                    raise LinkError(link.name, link.url, f"no MISSION_ITEM_INT {missing[0]} after {retries} "
+                                                         f"retries of {timeout_s} s") from None
+                continue
+            if msg.get_type() == "MISSION_ITEM_INT" and 0 <= msg.seq < count and msg.seq not in got:
+                got[msg.seq] = msg
+                last_progress = time.monotonic()
+        items = [MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
+                             m.param4, m.x, m.y, m.z, getattr(m, "mission_type", MISSION))
+                 for m in (got[k] for k in range(count))]
         link.send("mission_ack", link.sysid, 1, mav.MAV_MISSION_ACCEPTED, MISSION)
         return items
     finally:

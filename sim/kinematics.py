@@ -31,14 +31,15 @@ class CopterState:
     vel: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
     def step_towards(self, target: np.ndarray, speed: float, model: CopterModel, dt: float,
-                     brake: bool = True, v_down: float | None = None) -> float:
+                     brake: bool = True, v_down: float | None = None, v_end: float = 0.0) -> float:
         """Advance dt towards target at up to ``speed`` (horizontal); returns the remaining
-        horizontal distance. ``brake=False`` keeps full speed through the target (blending)."""
+        horizontal distance. With ``brake`` the vehicle slows so as to pass the target at
+        ``v_end`` (0: stop there), as the position controller does into a corner."""
         d = target[:2] - self.pos[:2]
         dist = math.hypot(d[0], d[1])
         v_want = min(speed, model.max_speed_m_s)
         if brake:
-            v_want = min(v_want, math.sqrt(2.0 * model.accel_m_s2 * dist))
+            v_want = min(v_want, math.sqrt(v_end * v_end + 2.0 * model.accel_m_s2 * dist))
         desired = d / dist * v_want if dist > 1e-9 else np.zeros(2)
         dv = desired - self.vel[:2]
         n = math.hypot(dv[0], dv[1])

@@ -50,6 +50,7 @@ class MissionStore:
         self.v = vehicle
         self.items: list[Item] = []
         self.upload = None  # (count, next seq, last request time, started)
+        self.completed: int | None = None  # item count of the last upload that was accepted
 
     def count(self) -> int:
         return len(self.items)
@@ -125,6 +126,7 @@ class MissionStore:
             self._ack(mav.MAV_MISSION_ACCEPTED)
             return
         now = time.monotonic()
+        self.completed = None
         self.upload = {"count": count, "next": 0, "asked": now, "last_item": now}
         self.items = [self._home()]
         self._request(0)
@@ -132,7 +134,10 @@ class MissionStore:
     def _item(self, msg, float_form: bool) -> None:
         up = self.upload
         if up is None:
-            return  # nothing was asked for (a late duplicate)
+            # the GCS did not hear our ACK and repeats the last item: ACK again (MAVLink spec)
+            if self.completed is not None and int(msg.seq) == self.completed - 1:
+                self._ack(mav.MAV_MISSION_ACCEPTED)
+            return
         if getattr(msg, "mission_type", 0) != mav.MAV_MISSION_TYPE_MISSION:
             return
         seq = int(msg.seq)
@@ -169,6 +174,7 @@ class MissionStore:
         up["next"] += 1
         if up["next"] >= up["count"]:
             self.upload = None
+            self.completed = up["count"]
             self.v.seq = 1
             self._ack(mav.MAV_MISSION_ACCEPTED)
         else:

@@ -149,7 +149,7 @@ class SimServer:
                 path = directory / f"vehicle{v.cfg.sysid}.jsonl"
                 tmp = path.with_suffix(".jsonl.tmp")
                 with open(tmp, "w") as f:
-                    for t, lat, lon, alt, e, n, mode, seq, armed in v.log:
+                    for t, lat, lon, alt, _e, _n, mode, seq, armed in v.log:
                         x, y = self.map_xy(lat, lon)
                         f.write(json.dumps({"t_s": t, "sysid": v.cfg.sysid, "lat_deg": lat, "lon_deg": lon,
                                             "alt_rel_m": round(alt, 4), "x_m": x, "y_m": y, "mode": mode,

@@ -341,9 +341,16 @@ class Vehicle:
         elif c == mav.MAV_CMD_NAV_WAYPOINT:
             target = self.enu_of(it.x, it.y, float(it.z))
             hold = it.param1
-            last_nav = not any(x.command in NAV_COMMANDS for x in items[self.seq + 1:])
-            remaining = self.state.step_towards(target, self.speed, self.cfg.model, dt,
-                                                brake=hold > 0 or last_nav)
+            nxt = next((x for x in items[self.seq + 1:] if x.command in NAV_COMMANDS), None)
+            v_end = 0.0
+            if hold <= 0 and nxt is not None and nxt.command == mav.MAV_CMD_NAV_WAYPOINT:
+                # blend through the corner at a speed that shrinks with the turn (S-curves)
+                here = target[:2] - self.state.pos[:2]
+                there = self.enu_of(nxt.x, nxt.y)[:2] - target[:2]
+                n1, n2 = math.hypot(*here), math.hypot(*there)
+                if n1 > 1e-6 and n2 > 1e-6:
+                    v_end = self.speed * max(0.0, float(np.dot(here, there)) / (n1 * n2))
+            remaining = self.state.step_towards(target, self.speed, self.cfg.model, dt, brake=True, v_end=v_end)
             dist3 = math.hypot(remaining, target[2] - self.state.pos[2])
             if self.hold_until is None and dist3 <= self.cfg.wp_radius_m:
                 if hold <= 0:

@@ -1,0 +1,322 @@
+"""The simulator as a vehicle: driven by pymavlink over real sockets, and by MAVSDK."""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from sim.flightlog import FlightLog, arrival_time, min_separation, read_log
+from sim.link import Faults
+
+from .simtools import client, fresh, latlon_e7, recv, start_sim
+
+C = mav
+
+
+def mission_items():
+    """home, takeoff 3 m, speed 2 m/s, waypoint 10 m east, waypoint with 1.5 s hold, land."""
+    return [(C.MAV_FRAME_GLOBAL, 16, 0, 0, *latlon_e7(0, 0), 488.0),
+            (3, 22, 0, 0, *latlon_e7(0, 0), 3.0),
+            (2, 178, 1, 2.0, 0, 0, 0.0),
+            (3, 16, 0, 0.5, *latlon_e7(10, 0), 3.0),
+            (3, 16, 1.5, 0, *latlon_e7(10, 10), 3.0),
+            (3, 21, 0, 0, *latlon_e7(10, 10), 0.0)]
+
+
+def upload_raw(c, items, sysid=1, answer=True):
+    c.mav.mission_count_send(sysid, 1, len(items), 0)
+    requests = []
+    while True:
+        m = recv(c, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 3.0)
+        if m is None or m.get_type() == "MISSION_ACK":
+            return m, requests
+        requests.append(m.get_type())
+        if not answer:
+            return None, requests
+        fr, cmd, p1, p2, x, y, z = items[m.seq]
+        c.mav.mission_item_int_send(sysid, 1, m.seq, fr, cmd, 0, 1, p1, p2, 0, 0, x, y, z, 0)
+
+
+def download_raw(c, sysid=1):
+    c.mav.mission_request_list_send(sysid, 1, 0)
+    cnt = recv(c, "MISSION_COUNT")
+    out = []
+    for seq in range(cnt.count):
+        c.mav.mission_request_int_send(sysid, 1, seq, 0)
+        out.append(recv(c, "MISSION_ITEM_INT", cond=lambda m, s=seq: m.seq == s))
+    c.mav.mission_ack_send(sysid, 1, 0, 0)
+    return out
+
+
+@pytest.fixture
+def sim():
+    s = start_sim(1)
+    time.sleep(0.1)
+    yield s
+    s.stop()
+
+
+def test_heartbeat_and_streams_look_like_arducopter(sim):
+    c = client(sim.ports[0])
+    hb = recv(c, "HEARTBEAT")
+    assert hb.type == C.MAV_TYPE_QUADROTOR and hb.autopilot == C.MAV_AUTOPILOT_ARDUPILOTMEGA
+    for kind in ("SYS_STATUS", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "VFR_HUD", "MISSION_CURRENT",
+                 "SYSTEM_TIME"):
+        assert recv(c, kind) is not None, kind
+    c.mav.command_long_send(1, 1, C.MAV_CMD_REQUEST_MESSAGE, 0, C.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+    av = recv(c, "AUTOPILOT_VERSION")
+    assert av.capabilities & C.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+
+
+def test_system_time_runs_at_the_speedup(sim):
+    c = client(sim.ports[0])
+    a = fresh(c, "SYSTEM_TIME")
+    t = time.monotonic()
+    time.sleep(1.0)
+    b = fresh(c, "SYSTEM_TIME")
+    rate = (b.time_unix_usec - a.time_unix_usec) / 1e6 / (time.monotonic() - t)
+    assert 15 < rate < 25  # 20x, give or take the message spacing
+
+
+def test_upload_is_answered_with_mission_request_and_read_back_as_arducopter_stores_it(sim):
+    c = client(sim.ports[0])
+    time.sleep(0.1)
+    ack, requests = upload_raw(c, mission_items())
+    assert ack.type == C.MAV_MISSION_ACCEPTED
+    assert set(requests) == {"MISSION_REQUEST"}  # the deprecated form, as ArduCopter
+    back = download_raw(c)
+    assert len(back) == 6
+    assert (back[0].x, back[0].y) == latlon_e7(0, 0) and back[0].frame == C.MAV_FRAME_GLOBAL  # home
+    assert back[3].param2 == 0.0  # acceptance radius dropped
+    assert back[4].param1 == 1.0  # hold stored as whole seconds
+    assert back[5].param4 == 1.0  # LAND read back with param4 = 1
+
+
+def test_px4_style_requests_int():
+    s = start_sim(1, request_int=True)
+    try:
+        c = client(s.ports[0])
+        time.sleep(0.1)
+        ack, requests = upload_raw(c, mission_items())
+        assert ack.type == 0 and set(requests) == {"MISSION_REQUEST_INT"}
+    finally:
+        s.stop()
+
+
+def test_upload_right_after_boot_gets_no_space():
+    s = start_sim(1, readiness_s=5.0, speedup=1.0)
+    try:
+        c = client(s.ports[0])
+        ack, _ = upload_raw(c, mission_items())
+        assert ack.type == C.MAV_MISSION_NO_SPACE
+    finally:
+        s.stop()
+
+
+@pytest.mark.parametrize("bad,result", [
+    ((3, 31337, 0, 0, 0, 0, 3.0), C.MAV_MISSION_UNSUPPORTED),
+    ((C.MAV_FRAME_LOCAL_NED, 16, 0, 0, 0, 0, 3.0), C.MAV_MISSION_UNSUPPORTED_FRAME),
+    ((3, 16, math.nan, 0, 0, 0, 3.0), C.MAV_MISSION_INVALID_PARAM1),
+])
+def test_mission_ack_errors(sim, bad, result):
+    c = client(sim.ports[0])
+    time.sleep(0.1)
+    items = mission_items()
+    items[3] = (*bad[:4], *latlon_e7(5, 0), bad[6]) if bad[4] == 0 and bad[0] != C.MAV_FRAME_LOCAL_NED else bad
+    ack, _ = upload_raw(c, items)
+    assert ack.type == result
+    # uploads are not atomic: the items before the bad one stay
+    assert len(download_raw(c)) == 3
+
+
+def test_wrong_sequence_gets_invalid_sequence_and_is_asked_again(sim):
+    c = client(sim.ports[0])
+    time.sleep(0.1)
+    c.mav.mission_count_send(1, 1, 3, 0)
+    first = recv(c, "MISSION_REQUEST")
+    assert first.seq == 0
+    c.mav.mission_item_int_send(1, 1, 2, 3, 16, 0, 1, 0, 0, 0, 0, 0, 0, 3.0, 0)  # out of order
+    ack = recv(c, "MISSION_ACK")
+    again = recv(c, "MISSION_REQUEST")
+    assert ack.type == C.MAV_MISSION_INVALID_SEQUENCE and again.seq == 0
+
+
+def test_too_many_items_is_no_space(sim):
+    c = client(sim.ports[0])
+    time.sleep(0.1)
+    c.mav.mission_count_send(1, 1, 5000, 0)
+    assert recv(c, "MISSION_ACK").type == C.MAV_MISSION_NO_SPACE
+
+
+def test_clear_all_keeps_home_only(sim):
+    c = client(sim.ports[0])
+    time.sleep(0.1)
+    upload_raw(c, mission_items())
+    c.mav.mission_clear_all_send(1, 1, 0)
+    assert recv(c, "MISSION_ACK").type == 0
+    assert len(download_raw(c)) == 1
+
+
+def test_messages_for_another_system_are_ignored(sim):
+    c = client(sim.ports[0])
+    c.mav.mission_request_list_send(7, 1, 0)
+    assert recv(c, "MISSION_COUNT", timeout=1.0) is None
+
+
+def test_arming_is_refused_until_ready_and_without_a_mission_in_auto():
+    s = start_sim(1, readiness_s=200.0, speedup=1.0)
+    try:
+        c = client(s.ports[0])
+        c.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack, texts = ack_and_texts(c, 400)
+        assert ack.result == C.MAV_RESULT_FAILED
+        assert any("PreArm" in t for t in texts)
+    finally:
+        s.stop()
+    s = start_sim(1)
+    try:
+        c = client(s.ports[0])
+        time.sleep(0.2)
+        c.mav.command_long_send(1, 1, 176, 0, 1, 3, 0, 0, 0, 0, 0)  # AUTO, no mission
+        recv(c, "COMMAND_ACK")
+        c.mav.command_long_send(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)
+        ack, texts = ack_and_texts(c, 400)
+        assert ack.result == C.MAV_RESULT_FAILED
+        assert any("mission" in t.lower() for t in texts)
+    finally:
+        s.stop()
+
+
+def ack_and_texts(c, command):
+    texts = []
+    while True:
+        m = recv(c, ["COMMAND_ACK", "STATUSTEXT"])
+        assert m is not None, "no COMMAND_ACK"
+        if m.get_type() == "STATUSTEXT":
+            texts.append(m.text)
+        elif m.command == command:
+            return m, texts
+
+
+def fly(c, sim):
+    for cmd in ((176, 1, 4), (400, 1, 0)):
+        c.mav.command_long_send(1, 1, cmd[0], 0, cmd[1], cmd[2], 0, 0, 0, 0, 0)
+        assert recv(c, "COMMAND_ACK", cond=lambda m, k=cmd[0]: m.command == k).result == 0
+    c.mav.command_long_send(1, 1, 176, 0, 1, 3, 0, 0, 0, 0, 0)
+    c.mav.command_long_send(1, 1, 300, 0, 0, 0, 0, 0, 0, 0, 0)
+
+
+def test_flies_a_mission_like_arducopter(sim):
+    c = client(sim.ports[0])
+    time.sleep(0.1)
+    upload_raw(c, mission_items())
+    t_start = sim.clock.now()
+    fly(c, sim)
+    reached = []
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        m = recv(c, ["MISSION_ITEM_REACHED", "HEARTBEAT"], 1.0)
+        if m is None:
+            continue
+        if m.get_type() == "MISSION_ITEM_REACHED":
+            reached.append((m.seq, sim.clock.now() - t_start))
+        elif reached and not m.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED:
+            break
+    seqs = [s for s, _ in reached]
+    assert seqs == [2, 3, 4]  # TAKEOFF + DO_CHANGE_SPEED coalesced into 2; LAND never reported
+    t = dict(reached)
+    # ideal: 10 m at 2 m/s = 5 s per leg. ArduCopter-like: a waypoint completes on entering the
+    # 2 m WPNAV_RADIUS (the 0.5 m acceptance radius is ignored), 1 s earlier at 2 m/s; the start
+    # from rest costs v / (2 a) = 0.4 s; the 1.5 s hold is stored as 1 s and starts in the radius
+    assert 5.0 - 1.0 - 0.3 <= t[3] - t[2] <= 5.0 - 1.0 + 0.4 + 0.3
+    assert 5.0 + 1.0 - 1.0 - 0.3 <= t[4] - t[3] <= 5.0 + 1.0 + 0.4
+    time.sleep(0.1)  # the log samples every 0.1 s of vehicle time: let it record the disarm
+    log = sim.vehicles[0].log
+    final = np.array(log[-1][4:6])
+    assert np.hypot(*(final - [10.0, 10.0])) < 0.1  # landed at the LAND point
+    assert log[-1][8] is False  # disarmed after landing
+
+
+def test_uploads_survive_20_percent_loss():
+    from gcs import protocol
+    from gcs.link import VehicleLink
+    from mission_io.items import MissionItem
+
+    s = start_sim(1, faults={1: Faults(loss=0.2, duplicate=0.05, reorder=0.05)}, seed=3)
+    link = VehicleLink("v1", f"udpout:127.0.0.1:{s.ports[0]}", 1)
+    try:
+        link.wait_heartbeat(5)
+        items = [MissionItem(k, fr, cmd, 0, 1, p1, p2, 0, math.nan if cmd == 16 and k else 0, x, y, z)
+                 for k, (fr, cmd, p1, p2, x, y, z) in enumerate(mission_items() * 2)]
+        items = [it.with_seq(k) for k, it in enumerate(items)]
+        protocol.upload(link, items)
+        protocol.verify(link, items)
+    finally:
+        link.close()
+        s.stop()
+
+
+def test_reboot_loses_the_mission(sim):
+    c = client(sim.ports[0])
+    time.sleep(0.1)
+    upload_raw(c, mission_items())
+    sim.reboot(1)
+    time.sleep(0.1)
+    assert len(download_raw(c)) == 1
+
+
+def test_flight_log_separation_is_exact_between_samples(tmp_path):
+    t = np.array([0.0, 1.0])
+    a = FlightLog(1, t, np.array([[0.0, 0.0], [1.0, 1.0]]), np.ones(2), np.ones(2, bool))
+    b = FlightLog(2, t, np.array([[1.0, 0.0], [0.0, 1.0]]), np.ones(2), np.ones(2, bool))
+    d, when, i, j, where = min_separation([a, b])
+    assert d < 1e-12 and abs(when - 0.5) < 1e-12 and (i, j) == (1, 2)
+    assert arrival_time(a, (1.0, 1.0), 0.1) == 1.0
+
+
+def test_flight_logs_are_written_and_read(sim, tmp_path):
+    time.sleep(0.3)
+    paths = sim.write_logs(tmp_path)
+    lg = read_log(paths[0])
+    assert lg.sysid == 1 and len(lg.t_s) > 2 and np.all(np.diff(lg.t_s) > 0)
+    assert np.allclose(lg.xy_m[0], [0.0, 0.0], atol=1e-6)
+
+
+def test_mavsdk_sees_two_vehicles_uploads_downloads_and_starts_one():
+    pytest.importorskip("mavsdk")
+    from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+    from mavsdk.plugins.action import Action
+    from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
+
+    s = start_sim(2)
+    sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    try:
+        for port in s.ports:
+            assert sdk.add_any_connection(f"udpout://127.0.0.1:{port}") == ConnectionResult.SUCCESS
+        deadline = time.monotonic() + 15
+        while time.monotonic() < deadline and len([x for x in sdk.get_systems() if x.is_connected()]) < 2:
+            time.sleep(0.1)
+        systems = [x for x in sdk.get_systems() if x.is_connected()]
+        assert sorted(x.get_system_id() for x in systems) == [1, 2]
+        time.sleep(0.3)
+        for system in systems:
+            items = [MissionItem(k, fr, cmd, 1 if k == 0 else 0, 1, p1, p2, 0.0, 0.0, x, y, z, 0)
+                     for k, (fr, cmd, p1, p2, x, y, z) in enumerate(mission_items())]
+            raw = MissionRaw(system)
+            raw.upload_mission(items)
+            back = raw.download_mission()
+            assert [it.command for it in back] == [it.command for it in items]
+        one = systems[0]
+        Action(one).arm()
+        MissionRaw(one).start_mission()
+        vehicle = s.vehicle(one.get_system_id())
+        deadline = time.monotonic() + 5
+        while time.monotonic() < deadline and vehicle.state.pos[2] < 1.0:
+            time.sleep(0.05)
+        assert vehicle.armed and vehicle.state.pos[2] >= 1.0, "MAVSDK started the mission: the vehicle climbs"
+    finally:
+        sdk.destroy()
+        s.stop()
