@@ -36,7 +36,32 @@ def _progress(name: str, k: int, n: int) -> None:
         print(f"  {name}: {n}/{n} items sent", flush=True)
 
 
+def cmd_daemon(args) -> int:
+    from .daemon import serve
+
+    return serve(load_fleet(args.fleet), args.host, args.port, args.token)
+
+
+def _via_daemon(args, steps) -> int:
+    """Run CLI steps against a daemon: steps are (method, path, label)."""
+    from .daemon import call
+
+    code = 0
+    for method, path, label in steps:
+        result = call(args.daemon, method, path, args.token)
+        print(f"{label}:")
+        items = result.items() if isinstance(result, dict) else enumerate(result)
+        for k, v in items:
+            print(f"  {k}: {v}")
+            if isinstance(v, dict) and v.get("ok") is False:
+                code = 4
+    return code
+
+
 def cmd_plan_and_upload(args) -> int:
+    if args.daemon:
+        steps = [("POST", "/plan", "plan"), ("POST", "/upload", "upload")]
+        return _via_daemon(args, steps + ([("POST", "/start", "start")] if args.start else []))
     fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         print(f"connecting to {len(fleet.vehicles)} vehicle(s)")
@@ -99,6 +124,8 @@ def cmd_export(args) -> int:
 
 
 def cmd_status(args) -> int:
+    if args.daemon:
+        return _via_daemon(args, [("GET", "/vehicles", "vehicles")])
     fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         results = fl.connect(args.heartbeat_timeout)
@@ -116,6 +143,8 @@ def cmd_status(args) -> int:
 
 
 def cmd_abort(args) -> int:
+    if args.daemon:
+        return _via_daemon(args, [("POST", f"/abort?mode={'rtl' if args.rtl else 'loiter'}", "abort")])
     fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         fl.connect(args.heartbeat_timeout)
@@ -125,6 +154,8 @@ def cmd_abort(args) -> int:
 
 def cmd_start(args) -> int:
     """Start vehicles that already hold their missions (read back, T0 refreshed)."""
+    if args.daemon:
+        return _via_daemon(args, [("POST", "/start", "start")])
     fleet = load_fleet(args.fleet)
     from mission_io.items import Mission
 
@@ -172,6 +203,14 @@ def build_parser() -> argparse.ArgumentParser:
     fleet_cmd("start", "start vehicles that hold their missions, together", cmd_start)
     c = fleet_cmd("abort", "every vehicle to LOITER (or RTL) at once", cmd_abort)
     c.add_argument("--rtl", action="store_true")
+    c = fleet_cmd("daemon", "keep the links and serve the JSON HTTP API", cmd_daemon)
+    c.add_argument("--host", default="127.0.0.1")
+    c.add_argument("--port", type=int, default=8765)
+    c.add_argument("--token", default=None, help="required when binding to a non-loopback address")
+    for name in ("status", "start", "abort", "plan-and-upload"):
+        sub.choices[name].add_argument("--daemon", default=None, metavar="URL",
+                                       help="talk to a running gcs daemon instead of the vehicles")
+        sub.choices[name].add_argument("--token", default=None)
     c = sub.add_parser("demo", help="the whole loop against the built-in simulator, on the bundled defaults")
     c.add_argument("--out", type=Path, default=Path("gcs-demo"))
     c.add_argument("--speedup", type=float, default=10.0)

@@ -1,0 +1,61 @@
+"""The daemon's JSON HTTP API, on loopback, in front of simulated vehicles."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from gcs.daemon import DaemonThread, GroundStation, call, check_bind, create_app
+from gcs.demo import DEMO_FLEET, sim_for_fleet
+from gcs.errors import GcsError
+from mission_io.fleet import load_fleet
+
+
+@pytest.fixture(scope="module")
+def daemon():
+    server = sim_for_fleet(load_fleet(DEMO_FLEET), speedup=10.0).start()
+    station = GroundStation(server.fleet)
+    api = DaemonThread(create_app(station, token="s3cret")).start()
+    yield api.url
+    api.stop()
+    station.close()
+    server.stop()
+
+
+def test_requests_without_the_token_are_refused(daemon):
+    with pytest.raises(GcsError, match="401"):
+        call(daemon, "GET", "/vehicles")
+
+
+def test_vehicles_plan_upload_mission_files(daemon):
+    vehicles = call(daemon, "GET", "/vehicles", "s3cret")
+    assert [v["name"] for v in vehicles] == [f"uav{i}" for i in range(1, 9)] and all(v["connected"] for v in vehicles)
+    with pytest.raises(GcsError, match="409: no plan yet"):
+        call(daemon, "POST", "/upload", "s3cret")
+    plan = call(daemon, "POST", "/plan", "s3cret")
+    assert plan["status"] == "solved" and plan["min_separation_m"] >= 0.5
+    up = call(daemon, "POST", "/upload", "s3cret")
+    assert all(r["ok"] for r in up.values())
+    status = call(daemon, "GET", "/mission", "s3cret")
+    assert all(status[f"uav{i}"]["holds_mission"] for i in range(1, 9))
+    doc = json.loads(call(daemon, "GET", "/files/uav1.plan", "s3cret"))
+    assert doc["fileType"] == "Plan"
+    assert call(daemon, "GET", "/files/uav1.waypoints", "s3cret").startswith("QGC WPL 110")
+    with pytest.raises(GcsError, match="404"):
+        call(daemon, "GET", "/files/nobody.plan", "s3cret")
+    with pytest.raises(GcsError, match="409: abort mode"):
+        call(daemon, "POST", "/abort?mode=dance", "s3cret")
+
+
+def test_cli_talks_to_the_daemon(daemon, capsys):
+    from gcs.cli import main
+
+    assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--token", "s3cret"]) == 0
+    assert "uav8" in capsys.readouterr().out
+
+
+def test_binding_beyond_loopback_needs_a_token():
+    check_bind("127.0.0.1", None)
+    with pytest.raises(GcsError, match="give a --token"):
+        check_bind("0.0.0.0", None)
+    check_bind("0.0.0.0", "t")
