@@ -142,7 +142,7 @@ class FleetLinks:
         ready = [n for n in names if results[n].ok]
         if not ready:
             return math.nan, results
-        t0 = self.common_start_time(margin_real_s=3.0 + 0.5 * len(ready) / 8)
+        t0 = self.common_start_time(margin_real_s=4.0 + 0.5 * len(ready) / 8)
         timed = {n: with_start_time(missions[n], t0) for n in ready}
         up = self.upload_and_verify(timed, ready)
         for n in ready:
@@ -154,6 +154,9 @@ class FleetLinks:
             link = self.links[name]
             protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, AUTO, name="set mode AUTO")
             protocol.command(link, mav.MAV_CMD_MISSION_START, 0, 0, name="mission start")
+            late = (link.vehicle_utc_now() or 0.0) - t0
+            if late > 0:  # it will start late: the others do not wait for it
+                raise GcsError(f"vehicle {name!r} ({link.url}): started {late:.1f} s after the common start time")
         for n, r in parallel(auto, go).items():
             if not r.ok:
                 results[n] = r

@@ -32,9 +32,10 @@ def plan(fleet):
 
 
 def test_eight_vehicles_fly_the_plan_apart_and_on_time(fleet, plan, tmp_path):
-    # 10x: the schedule keeper closes its loop over real sockets and threads; much faster than
-    # that and its latency, in vehicle seconds, grows larger than the errors it corrects
-    server = sim_for_fleet(fleet, speedup=10.0).start()
+    # 5x: the schedule keeper closes its loop over real sockets and threads; much faster than
+    # that (on a loaded 2-core machine) and its latency, in vehicle seconds, grows larger than
+    # the errors it corrects
+    server = sim_for_fleet(fleet, speedup=5.0).start()
     try:
         sim_fleet = server.fleet
         with FleetLinks(sim_fleet) as fl:

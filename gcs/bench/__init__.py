@@ -1,0 +1,1 @@
+"""GCS benchmarks: ``python -m gcs.bench upload``."""
