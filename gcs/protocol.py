@@ -2,10 +2,13 @@
 
 Upload: MISSION_COUNT, then answer every MISSION_REQUEST_INT *and* MISSION_REQUEST (ArduCopter
 asks with the deprecated one) with MISSION_ITEM_INT, in any order and as often as asked, until
-MISSION_ACK. A request that does not come within ``timeout_s`` (1.5 s) repeats the last
-message, up to ``retries`` (5) times. NO_SPACE right after boot (ArduCopter is not ready) is
-retried after a pause; any other result is an error that names it. INVALID_SEQUENCE during an
-upload is not fatal: ArduCopter sends it for a duplicated item and then asks again.
+MISSION_ACK. Our last message is repeated when the vehicle stays silent for 0.25 s (at 20 %
+loss that recovers four times faster than waiting for the vehicle's own re-request), and the
+vehicle is given up on after ``retries`` (5) protocol timeouts of ``timeout_s`` (1.5 s) without
+progress. If only the final ACK is missing, the mission is read back and accepted when it is
+complete. NO_SPACE right after boot (ArduCopter is not ready) is retried after a pause; any
+other result is an error that names it. INVALID_SEQUENCE during an upload is not fatal:
+ArduCopter sends it for a duplicated item and then asks again.
 
 Download: MISSION_REQUEST_LIST -> MISSION_COUNT, then MISSION_REQUEST_INT per item, a few
 outstanding at a time (ArduPilot answers each request on its own), a lost one asked for again
@@ -34,6 +37,7 @@ TIMEOUT_S = 1.5
 RETRIES = 5
 NO_SPACE_RETRIES = 20
 WINDOW = 8  # download requests outstanding at once
+RESEND_S = 0.25  # an unanswered message is sent again this soon
 REREQUEST_S = 0.3
 MISSION = mav.MAV_MISSION_TYPE_MISSION
 
@@ -57,14 +61,15 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
         count = len(items)
         last = ("mission_count", link.sysid, 1, count, MISSION)
         link.send(*last)
-        misses = 0
         sent_max = -1
+        progress_at = time.monotonic()
         while True:
+            # our last message may be lost: repeat it every RESEND_S; the vehicle is given up
+            # on only when nothing new arrives for the protocol's timeout_s x retries
             try:
-                msg = q.get(timeout=timeout_s)
+                msg = q.get(timeout=RESEND_S)
             except queue.Empty:
-                misses += 1
-                if misses > retries:
+                if time.monotonic() - progress_at > timeout_s * (retries + 1):
                     if sent_max == count - 1 and compare(items, download(link, timeout_s, retries)) is None:
                         return  # every item went out and the vehicle holds them: only the ACK was lost
                     what = "MISSION_REQUEST" if sent_max < 0 else f"a request after item {sent_max} or MISSION_ACK"
@@ -86,7 +91,8 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
             seq = msg.seq
             if not 0 <= seq < count:
                 continue
-            misses = 0
+            if seq > sent_max:
+                progress_at = time.monotonic()
             it = items[seq]
             last = ("mission_item_int", link.sysid, 1, seq, it.frame, it.command, 1 if seq == 0 else 0,
                     it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, MISSION)
