@@ -155,3 +155,20 @@ def test_cli_export_waypoints(tmp_path):
 
     assert main(["export", "--fleet", str(DEMO_FLEET), "--format", "waypoints", "--out", str(tmp_path)]) == 0
     assert sorted(p.name for p in tmp_path.glob("*.waypoints")) == [f"uav{i}.waypoints" for i in range(1, 9)]
+
+
+def test_a_start_from_telemetry_is_the_vehicles_position(fleet, tmp_path, capsys):
+    from gcs.cli import main
+
+    server = sim_for_fleet(fleet, speedup=10.0).start()
+    try:
+        path = _fleet_file(tmp_path, server)
+        text = open(path).read()
+        first_start = re.search(r'start = \[[^\]]+\]', text).group(0)
+        open(path, "w").write(text.replace(first_start, 'start = "telemetry"', 1))
+        code = main(["plan-and-upload", "--fleet", path])
+        out = capsys.readouterr().out
+        assert code == 0, out
+        assert out.count("holds the verified mission") == 8
+    finally:
+        server.stop()

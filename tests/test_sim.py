@@ -11,7 +11,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sim.flightlog import FlightLog, arrival_time, min_separation, read_log
 from sim.link import Faults
 
-from .simtools import client, fresh, latlon_e7, recv, start_sim
+from .simtools import HOME as HOME_, client, fresh, latlon_e7, recv, start_sim
 
 C = mav
 
@@ -319,4 +319,55 @@ def test_mavsdk_sees_two_vehicles_uploads_downloads_and_starts_one():
         assert vehicle.armed and vehicle.state.pos[2] >= 1.0, "MAVSDK started the mission: the vehicle climbs"
     finally:
         sdk.destroy()
+        s.stop()
+
+
+def test_stepped_clock_moves_only_when_advanced():
+    import pymap3d
+
+    from sim.clock import SimClock
+    from sim.server import SimServer
+    from sim.vehicle import VehicleConfig
+
+    lat, lon, _ = pymap3d.enu2geodetic(0, 0, 0, *HOME_)
+    clock = SimClock(stepped=True)
+    s = SimServer([VehicleConfig(1, 0, float(lat), float(lon), HOME_[2], readiness_s=0.0, upload_grace_s=0.0)],
+                  clock).start()
+    try:
+        c = client(s.ports[0])
+        for cmd in ((176, 1, 4), (400, 1, 0)):
+            c.mav.command_long_send(1, 1, cmd[0], 0, cmd[1], cmd[2], 0, 0, 0, 0, 0)
+            assert recv(c, "COMMAND_ACK", cond=lambda m, k=cmd[0]: m.command == k).result == 0
+        c.mav.command_long_send(1, 1, 22, 0, 0, 0, 0, 0, 0, 0, 5.0)
+        assert recv(c, "COMMAND_ACK", cond=lambda m: m.command == 22).result == 0
+        time.sleep(0.3)
+        v = s.vehicle(1)
+        assert v.state.pos[2] == 0.0  # no simulated time has passed
+        for _ in range(100):
+            clock.advance(0.1)
+            time.sleep(0.002)
+        deadline = time.monotonic() + 2
+        while time.monotonic() < deadline and v.state.pos[2] < 4.9:
+            time.sleep(0.01)
+        assert 4.9 <= v.state.pos[2] <= 5.05
+    finally:
+        s.stop()
+
+
+def test_a_link_outage_silences_the_vehicle_and_it_comes_back():
+    from gcs.link import VehicleLink
+
+    s = start_sim(1, speedup=1.0)
+    link = VehicleLink("v1", f"udpout:127.0.0.1:{s.ports[0]}", 1)
+    try:
+        link.wait_heartbeat(5)
+        now = time.monotonic()
+        s.set_faults(1, Faults(outage=(now, now + 4.0)))
+        time.sleep(3.6)
+        assert link.lost, "the watchdog marks a silent vehicle lost"
+        time.sleep(1.5)
+        link.wait_heartbeat(3)
+        assert not link.lost
+    finally:
+        link.close()
         s.stop()
