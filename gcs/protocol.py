@@ -42,6 +42,21 @@ REREQUEST_S = 0.3
 MISSION = mav.MAV_MISSION_TYPE_MISSION
 
 
+def _first(q: queue.Queue, accept, timeout_s: float):
+    """The first message from q that ``accept`` likes within timeout_s, or None."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        try:
+            msg = q.get(timeout=left)
+        except queue.Empty:
+            return None
+        if accept(msg):
+            return msg
+
+
 def upload(link: VehicleLink, items: list[MissionItem], timeout_s: float = TIMEOUT_S, retries: int = RETRIES,
            progress=None) -> None:
     """Upload a mission (item 0 is the home placeholder); raises with the vehicle's result."""
@@ -111,16 +126,10 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
         count = None
         for _ in range(retries + 1):
             link.send("mission_request_list", link.sysid, 1, MISSION)
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                try:
-                    msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
-                except queue.Empty:
-                    break
-                if msg.get_type() == "MISSION_COUNT" and getattr(msg, "mission_type", MISSION) == MISSION:
-                    count = msg.count
-                    break
-            if count is not None:
+            msg = _first(q, lambda m: m.get_type() == "MISSION_COUNT" and getattr(m, "mission_type", MISSION) == MISSION,
+                         timeout_s)
+            if msg is not None:
+                count = msg.count
                 break
         if count is None:
             raise LinkError(link.name, link.url, f"no MISSION_COUNT after {retries} retries of {timeout_s} s")
@@ -196,9 +205,8 @@ def clear(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RETRIE
     try:
         for _ in range(retries + 1):
             link.send("mission_clear_all", link.sysid, 1, MISSION)
-            try:
-                msg = q.get(timeout=timeout_s)
-            except queue.Empty:
+            msg = _first(q, lambda m: getattr(m, "mission_type", MISSION) == MISSION, timeout_s)
+            if msg is None:
                 continue
             if msg.type == mav.MAV_MISSION_ACCEPTED:
                 return
@@ -217,19 +225,12 @@ def command(link: VehicleLink, cmd: int, *params: float, name: str | None = None
     try:
         for confirmation in range(retries + 1):
             link.send("command_long", link.sysid, 1, cmd, confirmation, *p)
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                try:
-                    msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
-                except queue.Empty:
-                    break
-                if msg.command != cmd:
-                    continue
-                if msg.result == mav.MAV_RESULT_ACCEPTED:
-                    return
-                if msg.result == mav.MAV_RESULT_IN_PROGRESS:
-                    continue
-                raise CommandFailed(link.name, link.url, label, msg.result)
+            msg = _first(q, lambda m: m.command == cmd and m.result != mav.MAV_RESULT_IN_PROGRESS, timeout_s)
+            if msg is None:
+                continue
+            if msg.result == mav.MAV_RESULT_ACCEPTED:
+                return
+            raise CommandFailed(link.name, link.url, label, msg.result)
         raise CommandFailed(link.name, link.url, label, None)
     finally:
         link.unsubscribe(q)
@@ -238,17 +239,14 @@ def command(link: VehicleLink, cmd: int, *params: float, name: str | None = None
 def set_param(link: VehicleLink, name: str, value: float, timeout_s: float = TIMEOUT_S, retries: int = RETRIES) -> None:
     q = link.subscribe("PARAM_VALUE")
     try:
+        def confirms(m) -> bool:
+            pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
+            return pid.rstrip("\x00") == name and abs(m.param_value - value) < 1e-3 * max(1, abs(value))
+
         for _ in range(retries + 1):
             link.send("param_set", link.sysid, 1, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32)
-            deadline = time.monotonic() + timeout_s
-            while time.monotonic() < deadline:
-                try:
-                    msg = q.get(timeout=max(0.01, deadline - time.monotonic()))
-                except queue.Empty:
-                    break
-                pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-                if pid.rstrip("\x00") == name and abs(msg.param_value - value) < 1e-3 * max(1, abs(value)):
-                    return
+            if _first(q, confirms, timeout_s) is not None:
+                return
         raise LinkError(link.name, link.url, f"parameter {name} was not confirmed")
     finally:
         link.unsubscribe(q)

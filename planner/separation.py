@@ -13,7 +13,15 @@ import math
 import numpy as np
 
 
-def _relative(ta, xa, tb, xb, t_from: float, t_to: float):
+def _relative(ta, xa, tb, xb, t_from: float, t_to: float | None):
+    """Both trajectories at the union of their breakpoints within [t_from, t_to] (t_to defaults
+    to the later end time); returns times, positions of a, positions of b."""
+    ta = np.asarray(ta, dtype=float)
+    tb = np.asarray(tb, dtype=float)
+    xa = np.asarray(xa, dtype=float).reshape(-1, 2)
+    xb = np.asarray(xb, dtype=float).reshape(-1, 2)
+    if t_to is None:
+        t_to = max(float(ta[-1]), float(tb[-1]), t_from)
     times = np.union1d(ta, tb)
     times = times[(times > t_from) & (times < t_to)]
     times = np.concatenate([[t_from], times, [t_to]]) if t_to > t_from else np.array([t_from])
@@ -27,12 +35,6 @@ def min_separation(ta, xa, tb, xb, t_from: float = 0.0, t_to: float | None = Non
 
     ``t_to`` defaults to the later of the two end times (after which nothing moves).
     """
-    ta = np.asarray(ta, dtype=float)
-    tb = np.asarray(tb, dtype=float)
-    xa = np.asarray(xa, dtype=float).reshape(-1, 2)
-    xb = np.asarray(xb, dtype=float).reshape(-1, 2)
-    if t_to is None:
-        t_to = max(float(ta[-1]), float(tb[-1]), t_from)
     times, pa, pb = _relative(ta, xa, tb, xb, t_from, t_to)
     d = pa - pb
     if len(times) == 1:
@@ -55,12 +57,6 @@ def min_separation(ta, xa, tb, xb, t_from: float = 0.0, t_to: float | None = Non
 def violation_intervals(ta, xa, tb, xb, d_min: float, t_from: float = 0.0, t_to: float | None = None,
                         tol: float = 1e-9) -> list[tuple[float, float]]:
     """The time intervals over which the two are closer than ``d_min - tol`` (merged, sorted)."""
-    ta = np.asarray(ta, dtype=float)
-    tb = np.asarray(tb, dtype=float)
-    xa = np.asarray(xa, dtype=float).reshape(-1, 2)
-    xb = np.asarray(xb, dtype=float).reshape(-1, 2)
-    if t_to is None:
-        t_to = max(float(ta[-1]), float(tb[-1]), t_from)
     times, pa, pb = _relative(ta, xa, tb, xb, t_from, t_to)
     d = pa - pb
     lim = d_min - tol

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import re
-import socket
 import time
 
 import pytest
@@ -13,6 +12,8 @@ from gcs.planning import plan_fleet
 from mission_io.fleet import load_fleet
 from sim.flightlog import arrival_time, min_separation, read_log
 from sim.link import Faults
+
+from .test_mavsdk_crosscheck import free_udp_port as free_port
 
 #: The arrival-time bound: a copter accelerating at 2.5 m/s^2 loses v / (2 a) = 0.2 s at each
 #: start from rest and at each whole-second hold it starts inside the waypoint radius; the
@@ -68,14 +69,6 @@ def test_uploads_verify_through_lossy_duplicating_links(fleet, plan):
             assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
     finally:
         server.stop()
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def test_a_vehicle_that_never_answers_is_named_and_the_others_carry_on(fleet, plan):
