@@ -5,7 +5,7 @@ uploads and verifies, starts them together, keeps them on schedule, and reports 
 upload times, the separation actually flown (from the flight logs) and each vehicle's arrival
 error; it writes the .plan files, the flight logs and a PNG of planned and flown paths.
 
-Arrival error: the time a vehicle comes within 0.3 m of its goal and stays, minus its planned
+Arrival error: the time a vehicle comes within 0.1 m of its goal and stays, minus its planned
 arrival. A copter that accelerates at 2.5 m/s^2 loses about v / (2 a) = 0.2 s at every start
 from rest and the schedule keeper wins most of it back, so a few tenths of a second are
 expected; the bound the tests use is documented there.
@@ -119,7 +119,7 @@ def run(args) -> int:
     flown = []
     for v, lg, p in zip(fleet.vehicles, logs, [fp.solution.paths[[u.name for u in fp.task.uavs].index(v.name)]
                                                for v in fleet.vehicles]):
-        arr = arrival_time(lg, v.goal)
+        arr = arrival_time(lg, v.goal, 0.1)
         err = (arr - t0_sim - p.arrival_s) if arr is not None else math.nan
         errors.append(err)
         flown.append(lg.xy_m[lg.alt_rel_m > 0.3])

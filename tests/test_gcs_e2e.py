@@ -53,7 +53,7 @@ def test_eight_vehicles_fly_the_plan_apart_and_on_time(fleet, plan, tmp_path):
     t0_sim = t0 - server.clock.start_utc_s
     planned = {p.name: p for p in plan.solution.paths}
     for v, lg in zip(fleet.vehicles, logs):
-        arr = arrival_time(lg, v.goal, 0.3)
+        arr = arrival_time(lg, v.goal, 0.1)
         assert arr is not None, f"{v.name} did not reach its goal"
         assert abs(arr - t0_sim - planned[v.name].arrival_s) <= ARRIVAL_BOUND_S, v.name
         assert not lg.armed[-1], f"{v.name} landed and disarmed"
