@@ -124,13 +124,13 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
     q = link.subscribe("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK")
     try:
         count = None
-        for _ in range(retries + 1):
+        give_up = time.monotonic() + timeout_s * (retries + 1)
+        while count is None and time.monotonic() < give_up:
             link.send("mission_request_list", link.sysid, 1, MISSION)
             msg = _first(q, lambda m: m.get_type() == "MISSION_COUNT" and getattr(m, "mission_type", MISSION) == MISSION,
-                         timeout_s)
+                         REREQUEST_S)
             if msg is not None:
                 count = msg.count
-                break
         if count is None:
             raise LinkError(link.name, link.url, f"no MISSION_COUNT after {retries} retries of {timeout_s} s")
         # requests go out WINDOW at a time; a missing item is asked for again after
