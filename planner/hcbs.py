@@ -104,11 +104,18 @@ class Hcbs:
                       "repairs": 0}
 
     # --- helpers ---------------------------------------------------------------------------
-    def _plan_one(self, view: GraphView, i: int, constraints, others: list[TimedPath] | None = None):
+    def _plan_one(self, view: GraphView, i: int, constraints, others: list[TimedPath] | None = None,
+                  starting: list[TimedPath] | None = None):
+        """Plan UAV i under its constraints; ``others`` are moving obstacles for their whole
+        flight, ``starting`` only until they have left their start (they are replanned later,
+        but cannot be anywhere else at t = 0)."""
         items = [(0, c.t_s, c.xy_m, c.t_from, c.t_to) for c in constraints if c.agent == i]
         if others:
             items += [(1 + j, p.t_s, p.xy_m, 0.0, p.arrival_s if self.land_at_goal else FOREVER_S)
                       for j, p in enumerate(others) if j != i and p is not None]
+        for j, p in enumerate(starting or ()):
+            if j != i and p is not None:
+                items.append((1 + j, p.t_s, p.xy_m, 0.0, _leaves_start(p, self.d_min)))
         obstacles = SegmentSet.from_trajectories(items)
         self.stats["low_level_calls"] += 1
         budget = self.repair_expansions if others else None
@@ -215,12 +222,13 @@ class Hcbs:
         conflicts = dict(node.conflicts)
         # prioritised repair: UAVs without conflicts are fixed; the others are replanned one
         # after another, each avoiding the fixed ones and those replanned before it
-        order = _by_conflict_count(conflicts)
+        order = self._repair_order(conflicts, timed)
         pending = set(order)
         for i in order:
             pending.discard(i)
             others = [None if j in pending else p for j, p in enumerate(timed)]
-            r = self._plan_one(view, i, node.constraints, others=others)
+            starting = [p if j in pending else None for j, p in enumerate(timed)]
+            r = self._plan_one(view, i, node.constraints, others=others, starting=starting)
             if r is None:
                 continue
             self.stats["repairs"] += 1
@@ -228,9 +236,34 @@ class Hcbs:
         conflicts = self._all_conflicts(paths, timed)
         return CTNode(view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
 
+    def _repair_order(self, conflicts: dict, timed: list[TimedPath]) -> list[int]:
+        """UAVs in conflicts, those whose goal others still need to pass last (they are the ones
+        that can wait before arriving), the most conflicted first among equals."""
+        agents = _by_conflict_count(conflicts)
+        rank = {a: k for k, a in enumerate(agents)}
+
+        def blocks(i: int) -> int:
+            goal, t_arr = timed[i].xy_m[-1], timed[i].arrival_s
+            n = 0
+            for j, p in enumerate(timed):
+                if j == i:
+                    continue
+                later = p.t_s >= t_arr
+                if later.any() and np.hypot(*(p.xy_m[later] - goal).T).min() < 2 * self.d_min:
+                    n += 1
+            return n
+
+        return sorted(agents, key=lambda a: (blocks(a), rank[a]))
+
     def _done(self, node: CTNode) -> HcbsResult:
         self.stats["refined_edges"] = len(node.view.refined)
         return HcbsResult("solved", node.paths, node.timed, node.view, self.stats)
+
+
+def _leaves_start(p: TimedPath, d_min: float) -> float:
+    """When a UAV is first d_min away from its start (its arrival if it never is)."""
+    away = np.nonzero(np.hypot(*(p.xy_m - p.xy_m[0]).T) >= d_min)[0]
+    return float(p.t_s[away[0]]) if len(away) else p.arrival_s
 
 
 def _by_conflict_count(conflicts: dict) -> list[int]:
