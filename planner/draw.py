@@ -64,7 +64,7 @@ def draw_environment(env, view=None, max_side_px: int = 1200) -> Canvas:
         for c, r in zip(ch.centres, ch.radii):
             cv.circle(c, r, (190, 210, 255))
     if view is not None:
-        for ref in view._refs:
+        for ref in view.refinements():
             for moves in ref.moves.values():
                 for m in moves:
                     cv.polyline(m.points, (40, 170, 40))

@@ -85,10 +85,6 @@ class ClearanceField:
         best = np.maximum(best, flat[base + w + 1] - np.sqrt((1 - fr) ** 2 + (1 - fc) ** 2) * s)
         return np.maximum(best, 0.0)
 
-    def radius_at_point(self, x: float, y: float) -> float:
-        """``radius_at`` for one point."""
-        return float(self.radius_at(np.array([x, y])))
-
     def certify_segments(self, a, b, max_steps: int = 2000) -> np.ndarray:
         """Which segments a[i]-b[i] are certified free, by sphere tracing the distance field.
 

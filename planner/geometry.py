@@ -1,4 +1,4 @@
-"""Small plane-geometry helpers: circle chords, segment tests, free-segment certificates."""
+"""Small plane-geometry helpers: circle chords and segment tests."""
 from __future__ import annotations
 
 import math
@@ -36,17 +36,6 @@ def chord(x1, r1: float, x2, r2: float) -> tuple[np.ndarray, np.ndarray]:
     return foot + h * left, foot - h * left
 
 
-def chord_foot_between(x1, r1: float, x2, r2: float) -> bool:
-    """Whether the common chord crosses the segment x1-x2 (eq. 14's second condition, both ways)."""
-    d2 = float(np.sum((np.asarray(x2) - np.asarray(x1)) ** 2))
-    return d2 >= r1 * r1 - r2 * r2 and d2 >= r2 * r2 - r1 * r1
-
-
-def segment_certified(a, ra: float, b, rb: float) -> bool:
-    """A segment whose ends carry free discs of radius ra, rb is free if the discs cover it."""
-    return math.dist(a, b) <= ra + rb
-
-
 def segments_cross(p1, p2, q1, q2) -> bool:
     """Whether segments p1-p2 and q1-q2 properly intersect (touching ends do not count)."""
     d1 = cross2(np.subtract(p2, p1), np.subtract(q1, p1))
@@ -61,10 +50,3 @@ def polyline_length(points) -> float:
     if len(pts) < 2:
         return 0.0
     return float(np.hypot(*np.diff(pts, axis=0).T).sum())
-
-
-def convex_quad(p0, p1, p2, p3) -> bool:
-    """Whether the quadrilateral p0 p1 p2 p3 (in that order) is convex and not self-crossing."""
-    pts = [np.asarray(p) for p in (p0, p1, p2, p3)]
-    signs = [float(cross2(pts[(i + 1) % 4] - pts[i], pts[(i + 2) % 4] - pts[(i + 1) % 4])) for i in range(4)]
-    return all(s > 0 for s in signs) or all(s < 0 for s in signs)

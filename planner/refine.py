@@ -214,6 +214,10 @@ class GraphView:
             return self
         return GraphView(self.base, self.cache, new)
 
+    def refinements(self) -> list[Refinement]:
+        """The refinements this view adds to the base graph."""
+        return list(self._refs)
+
     def position(self, v: Vertex) -> np.ndarray:
         if isinstance(v, int):
             return self.base.points[v]
@@ -232,9 +236,3 @@ class GraphView:
             out = list(self.cache.get(v[1], v[2]).moves[v])
         self._moves[v] = out
         return out
-
-    def vertices(self):
-        """Every vertex of the view."""
-        yield from range(self.base.n_vertices)
-        for ref in self._refs:
-            yield from ref.positions

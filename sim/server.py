@@ -38,8 +38,8 @@ class SimServer:
         for k, cfg in enumerate(configs):
             link = UdpLink(cfg.port, (faults or {}).get(cfg.sysid), seed + k)
             cfg.port = link.port  # port 0 means: any free port
-            v = Vehicle(cfg, self.clock, self._sender(link, None))
-            v.send = self._sender(link, v)
+            v = Vehicle(cfg, self.clock, send=None)
+            v.send = self._sender(link, v)  # the vehicle's codec numbers and signs what it sends
             self.vehicles.append(v)
             self.links.append(link)
         self.log_origin = log_origin
@@ -52,7 +52,7 @@ class SimServer:
     @staticmethod
     def _sender(link: UdpLink, vehicle):
         def send(msg):
-            link.send(msg.pack(vehicle.mav) if vehicle is not None else msg.pack(None))
+            link.send(msg.pack(vehicle.mav))
         return send
 
     @property

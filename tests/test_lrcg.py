@@ -115,7 +115,7 @@ def test_refining_a_view_leaves_the_base_and_other_views_alone(scenario1_env):
     a = base.edges[0].a
     assert len(child.moves(a)) > len(root.moves(a))
     # the refinement is built once and shared by every view that refines edge 0 into 3
-    assert child._refs[0] is grandchild._refs[0]
+    assert child.refinements()[0] is grandchild.refinements()[0]
 
 
 def test_refinement_state_is_kept_once_per_edge(scenario1_env):
