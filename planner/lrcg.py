@@ -128,9 +128,11 @@ class LRCG:
         self.kinds: list[str] = []
         self.edges: list[Channel] = []
         self.adj: list[list[tuple[int, int]]] = []  # per vertex: (neighbour, edge id)
-        #: edges [0, initial_edges) are the map's channels; later ones (starts, goals, shortcut
-        #: paths) are never refined (Algorithm 2 refines edges between initial vertices only)
-        self.initial_edges = 0
+        #: edges conflict-oriented refinement may refine: the map's channels and the embedded
+        #: shortcut paths (Algorithm 2 names the initial edges; shortcut edges are channels too,
+        #: and without refining them two UAVs on one shortcut could never pass side by side).
+        #: Edges that join a start or goal to the graph are not refined.
+        self.refinable: set[int] = set()
 
     @classmethod
     def from_gvd(cls, gvd: GvdGraph, field_: ClearanceField, lam: float = 0.6) -> "LRCG":
@@ -142,7 +144,7 @@ class LRCG:
                 continue
             centres, radii, by_eq14, from_a = build_channel(chain, field_, lam)
             g.add_edge(a, b, centres, radii, by_eq14, from_a)
-        g.initial_edges = len(g.edges)
+        g.refinable = set(range(len(g.edges)))
         return g
 
     @property
@@ -176,7 +178,7 @@ class LRCG:
         g.kinds = list(self.kinds)
         g.edges = list(self.edges)
         g.adj = [list(a) for a in self.adj]
-        g.initial_edges = self.initial_edges
+        g.refinable = set(self.refinable)
         return g
 
     def n_circles(self) -> int:

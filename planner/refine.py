@@ -120,14 +120,14 @@ class RefinementCache:
         self._base_moves: dict[int, list[Move]] = {}
 
     def base_moves(self, v: int) -> list[Move]:
-        """The moves of the unrefined graph at base vertex v (only initial edges are refinable)."""
+        """The moves of the unrefined graph at base vertex v (``base_edge`` set where refinable)."""
         out = self._base_moves.get(v)
         if out is None:
             g = self.base
             out = []
             for nb, eid in g.adj[v]:
                 centres, _ = g.edges[eid].oriented_from(v)
-                out.append(Move(nb, centres, g.edges[eid].length_m, eid if eid < g.initial_edges else None))
+                out.append(Move(nb, centres, g.edges[eid].length_m, eid if eid in g.refinable else None))
             self._base_moves[v] = out
         return out
 
