@@ -3,9 +3,10 @@
 The sum over UAVs of each one's own shortest path time (ignoring the others) bounds the sum of
 arrival times from below. We compute each shortest path on the exact free space: Dijkstra on
 the 16-connected grid of cells whose centre the exact checker finds free, then string-pulled
-with exact segment checks (``FreeSpaceChecker``). That is within about 1 % of the true
-any-angle optimum (a string-pulled grid path can be slightly longer, never shorter than free
-space allows), so "ratio to the bound" overstates the planner's excess by at most that much.
+with exact segment checks (``FreeSpaceChecker``). A string-pulled grid path is close to the
+any-angle optimum but can be slightly longer (never shorter than free space allows), so the
+"bound" is an estimate and "ratio to the bound" errs slightly in the planner's favour; it is
+not a proven lower bound.
 """
 from __future__ import annotations
 
