@@ -21,7 +21,7 @@ from planner.verify import VerifyReport, verify
 from .errors import GcsError
 
 CONFIG_KEYS = ("lam", "seed", "wait_s", "shortcut_embedding", "post_processing", "max_ct_nodes")
-TRACKING_MARGIN_M = 0.25
+TRACKING_MARGIN_M = 0.35
 
 
 @dataclass

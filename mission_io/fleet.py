@@ -14,7 +14,7 @@ alt_amsl_m = 488.0
 yaw_deg = 0.0                 # direction of the map's +x axis, counter-clockwise from east
 [planner]                     # optional: lam, seed, time_limit_s, wait_s, shortcut_embedding, post_processing
 lam = 0.6
-tracking_margin_m = 0.25      # planned separation = d_min + this, for what real flight adds
+tracking_margin_m = 0.35      # planned separation = d_min + this, for what real flight adds
 [[uav]]
 name = "uav1"
 url = "udpin:127.0.0.1:14550" # a pymavlink connection string: udpin:, udpout:, tcp:, or a serial device

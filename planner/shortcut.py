@@ -136,15 +136,15 @@ def tighten(field_, pts: np.ndarray, rounds: int = 12) -> np.ndarray:
 
 def shortcut_path(g: LRCG, s: int, t: int, config) -> np.ndarray | None:
     """The shortest unconstrained CDPS path over the bounded-suboptimal channel paths, pulled
-    tight with certified straight segments."""
+    tight with certified straight segments (the elastic band only on the winner: it is the
+    costly part and does not change which candidate is shortest by much)."""
     best, best_len = None, math.inf
     for centres, radii in channel_paths(g, s, t, config.shortcut_paths, config.shortcut_suboptimality):
-        pts = shortest_through(centres, radii, config.cdps_layer_points, config.chord_margin)
-        pts = tighten(g.field, string_pull(g.field, pts))
+        pts = string_pull(g.field, shortest_through(centres, radii, config.cdps_layer_points, config.chord_margin))
         length = polyline_length(pts)
         if length < best_len:
             best, best_len = pts, length
-    return best
+    return tighten(g.field, best) if best is not None else None
 
 
 def embed(g: LRCG, s: int, t: int, pts: np.ndarray, orig_ids: list[int], originals: np.ndarray,
@@ -198,6 +198,8 @@ def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config) -> tup
     originals = np.array([g.points[v] for v in orig]) if orig else np.zeros((0, 2))
     radii = np.array([g.radii[v] for v in orig]) if orig else np.zeros(0)
     added = 0
+    # (UAVs that swap places could share one shortcut flown both ways, but then they meet head
+    # on along one line and the repair sends one round a detour: each computes its own)
     paths = [shortcut_path(g, s, t, config) for s, t in zip(starts, goals)]
     for s, t, pts in zip(starts, goals, paths):
         if pts is None or len(pts) < 2:

@@ -20,6 +20,12 @@ def trajectory(draw, n_max=5):
     return t, xy
 
 
+def _max_speed(t, xy):
+    if len(t) < 2:
+        return 0.0
+    return float((np.hypot(*np.diff(xy, axis=0).T) / np.diff(t)).max())
+
+
 def sampled_min(ta, xa, tb, xb, t_to):
     ts = np.linspace(0.0, t_to, 4001)
     pa = np.stack([np.interp(ts, ta, xa[:, 0]), np.interp(ts, ta, xa[:, 1])], 1)
@@ -35,7 +41,9 @@ def test_min_separation_is_exact(a, b):
     d, t, pa, pb = min_separation(ta, xa, tb, xb, 0.0, t_to)
     s = sampled_min(ta, xa, tb, xb, t_to)
     assert d <= s + 1e-9  # never misses a closer approach
-    assert d >= s - 10.0 * t_to / 4000 * 2  # and only differs by what sampling can miss
+    # and is no further below the samples than relative motion covers in half a sample spacing
+    speed = max(_max_speed(ta, xa), 0.0) + max(_max_speed(tb, xb), 0.0)
+    assert d >= s - speed * (t_to / 4000) / 2 - 1e-9
     assert abs(np.hypot(*(pa - pb)) - d) < 1e-9
 
 
