@@ -22,6 +22,7 @@ from .errors import GcsError
 
 CONFIG_KEYS = ("lam", "seed", "wait_s", "shortcut_embedding", "post_processing", "max_ct_nodes")
 TRACKING_MARGIN_M = 0.35
+STRAIGHT_TOL_M = 0.05
 
 
 @dataclass
@@ -51,7 +52,10 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     task = required
     if not report.ok:
         raise GcsError(f"planning failed: the plan does not verify: {report.summary()}")
-    missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s or float(int(time.time()) + 3600))
+    # waypoints within 5 cm of a steady straight motion are merged: each one costs a real copter
+    # time (blending, corner slow-down); 5 cm is well inside the tracking margin
+    missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s or float(int(time.time()) + 3600),
+                              straight_tol_m=STRAIGHT_TOL_M)
     return FleetPlan(grid, task, sol, report, missions, encoded_min_separation(missions, fleet))
 
 

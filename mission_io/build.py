@@ -44,6 +44,7 @@ from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FR
 END_ACTIONS = ("hover", "land", "rtl")
 TIME_TOL_S = 1e-3  # a leg flown at the previous speed may miss its time by this much
 QUANTISATION_TOL_M = 0.01  # a waypoint stays this close to the planned point
+STRAIGHT_TOL_M = 0.01  # breakpoints this close to a straight, steady motion are merged
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,7 @@ class MissionOptions:
     max_speed_m_s: float = 1.05  # the vehicle's limit (see ``build_mission``)
     hold_resolution_s: float = 1.0  # ArduCopter stores holds in whole seconds; 0: exact
     acceptance_radius_m: float = 0.0  # ArduCopter ignores it; PX4 honours it
+    straight_tol_m: float = STRAIGHT_TOL_M  # breakpoints this close to a steady straight motion merge
     vehicle_speed_tol: float = 1e-6
 
     def __post_init__(self) -> None:
@@ -68,11 +70,40 @@ class MissionOptions:
             raise MissionFormatError("mission options", "start", "give start_utc_s or start_delay_s, not both")
 
 
-def legs_of(path: TimedPath, hold_resolution_s: float) -> list[tuple[np.ndarray, float, float]]:
+def merge_straight(path: TimedPath, tol_m: float = STRAIGHT_TOL_M, speed_m_s: float = 1.0) -> TimedPath:
+    """Drop breakpoints that lie within ``tol_m`` of the straight, constant-speed motion between
+    their neighbours (Douglas-Peucker in space-time, time scaled by ``speed_m_s``): a planned
+    path that follows many small channel discs would otherwise become dozens of waypoints, and
+    every waypoint costs a real copter time. Positions and times move by at most tol_m (and
+    tol_m / speed)."""
+    t, xy = path.t_s, path.xy_m
+    if len(t) < 3:
+        return path
+    pts = np.column_stack([xy, t * speed_m_s])
+    keep = np.zeros(len(t), dtype=bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, len(t) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        seg = pts[b] - pts[a]
+        rel = pts[a + 1:b] - pts[a]
+        u = np.clip(rel @ seg / max(float(seg @ seg), 1e-18), 0.0, 1.0)
+        dist = np.linalg.norm(rel - u[:, None] * seg, axis=1)
+        k = int(np.argmax(dist))
+        if dist[k] > tol_m:
+            keep[a + 1 + k] = True
+            stack += [(a, a + 1 + k), (a + 1 + k, b)]
+    return TimedPath(path.name, t[keep], xy[keep])
+
+
+def legs_of(path: TimedPath, hold_resolution_s: float,
+            straight_tol_m: float = STRAIGHT_TOL_M) -> list[tuple[np.ndarray, float, float]]:
     """(end point, leg duration, hold after the leg) per leg; a wait at the very start is a
     zero-length first leg, a wait at the very end is dropped. Hold quantisation moves the
     remainder into the next leg."""
-    p = path.simplified()
+    p = merge_straight(path.simplified(), straight_tol_m)
     t, xy = p.t_s, p.xy_m
     legs: list[list] = []
     for k in range(len(t) - 1):
@@ -148,7 +179,7 @@ def build_mission(path: TimedPath, frame: GeoFrame, options: MissionOptions) -> 
     speed = None
     debt = 0.0  # seconds a short leg ran over (quantisation), to be caught up on the next leg
     prev_planned = np.asarray(path.xy_m[0], dtype=float)
-    for end, dt, hold in legs_of(path, options.hold_resolution_s):
+    for end, dt, hold in legs_of(path, options.hold_resolution_s, options.straight_tol_m):
         x, y, q = pos(end, prev)
         length = float(np.hypot(*(q - prev)))
         if length > 1e-9:
