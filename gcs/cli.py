@@ -213,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
         sub.choices[name].add_argument("--token", default=None)
     c = sub.add_parser("demo", help="the whole loop against the built-in simulator, on the bundled defaults")
     c.add_argument("--out", type=Path, default=Path("gcs-demo"))
-    c.add_argument("--speedup", type=float, default=10.0)
+    c.add_argument("--speedup", type=float, default=5.0)
     c.set_defaults(func=lambda a: __import__("gcs.demo", fromlist=["run"]).run(a))
     return p
 
