@@ -80,9 +80,7 @@ class CTNode:
 @dataclass
 class HcbsResult:
     status: str  # solved, no_solution, timeout
-    paths: list[GraphPath] = field(default_factory=list)
     timed: list[TimedPath] = field(default_factory=list)
-    view: GraphView | None = None
     stats: dict = field(default_factory=dict)
 
 
@@ -257,7 +255,7 @@ class Hcbs:
 
     def _done(self, node: CTNode) -> HcbsResult:
         self.stats["refined_edges"] = len(node.view.refined)
-        return HcbsResult("solved", node.paths, node.timed, node.view, self.stats)
+        return HcbsResult("solved", node.timed, self.stats)
 
 
 def _leaves_start(p: TimedPath, d_min: float) -> float:

@@ -89,11 +89,12 @@ def test_timeout_is_a_status_not_an_exception(scenario1_grid, scenario1_env):
 
 
 def test_node_limit_gives_timeout(scenario1_grid, scenario1_env):
+    # the 8 UAVs' solo paths conflict at the root, and one node is all the search may use
     cfg = PlannerConfig(max_ct_nodes=1, repair_expansions=1, shortcut_embedding=False)
     sol = plan(scenario1_grid, edge_task(scenario1_env, 8), cfg, env=scenario1_env)
-    assert sol.status in ("timeout", "solved")  # solved when the root happens to be conflict-free
-    if sol.status == "timeout":
-        assert "out of time" in sol.message
+    assert sol.stats["root_conflicts"] > 0
+    assert sol.status == "timeout" and sol.paths == []
+    assert "out of time or constraint-tree nodes" in sol.message
 
 
 def one(start, goal, **kw):
