@@ -17,6 +17,7 @@ import numpy as np
 from .attach import CentreIndex, attach_point
 from .environment import Environment
 from .errors import PlannerError, TaskError
+from .field import ClearanceField
 from .freespace import FreeSpaceChecker
 from .grid import OccupancyGrid
 from .hcbs import Hcbs
@@ -54,7 +55,7 @@ class PlannerConfig:
             raise PlannerError(f"wait_s must be > 0, got {self.wait_s}")
 
 
-def validate_points(grid: OccupancyGrid, env: Environment, task: Task, checker: FreeSpaceChecker) -> None:
+def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, checker: FreeSpaceChecker) -> None:
     """Every start and goal inside the map, free after inflation, certifiably clear."""
     for u in task.uavs:
         for what in ("start", "goal"):
@@ -67,9 +68,9 @@ def validate_points(grid: OccupancyGrid, env: Environment, task: Task, checker: 
             if clearance < 0:
                 raise TaskError(f"{where} is in an obstacle once obstacles are inflated by the UAV radius "
                                 f"{task.uav_radius_m} m")
-            if env.field.radius_at(p) <= 0:
+            if field.radius_at(p) <= 0:
                 raise TaskError(f"{where} is only {clearance:.3f} m clear of the inflated obstacles; "
-                                f"too close to plan from (needs about {1.5 * env.field.cell_m:.3f} m)")
+                                f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)")
 
 
 def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, deadline_s: float = 30.0,
@@ -86,7 +87,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         raise TaskError(f"the environment was built for a UAV radius of {env.field.uav_radius_m} m, "
                         f"the task has {task.uav_radius_m} m")
     checker = FreeSpaceChecker(grid, task.uav_radius_m)
-    validate_points(grid, env, task, checker)
+    validate_points(grid, env.field, task, checker)
 
     t0 = time.perf_counter()
     base = env.lrcg.copy()

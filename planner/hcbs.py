@@ -89,7 +89,7 @@ class Hcbs:
 
     def __init__(self, root_view: GraphView, starts: list[Vertex], goals: list[Vertex], names: list[str],
                  speed: float, d_min: float, lowlevel: LowLevel, max_nodes: int, deadline: float,
-                 land_at_goal: bool = False, repair_expansions: int = 3000):
+                 land_at_goal: bool = False, repair_expansions: int = 3000, refine: bool = True):
         self.root_view = root_view
         self.starts, self.goals, self.names = starts, goals, names
         self.speed, self.d_min = speed, d_min
@@ -98,6 +98,7 @@ class Hcbs:
         self.deadline = deadline
         self.land_at_goal = land_at_goal
         self.repair_expansions = repair_expansions
+        self.refine = refine  # False: stages 1 and 3 only, i.e. plain CBS (the baselines)
         self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
                       "repairs": 0}
 
@@ -186,7 +187,7 @@ class Hcbs:
             if not node.conflicts:
                 return self._done(node)
             self.stats["expanded"] += 1
-            if not node.refined_at_expansion:
+            if self.refine and not node.refined_at_expansion:
                 node = self._refine_and_replan(node)
                 if not node.conflicts:
                     return self._done(node)
@@ -254,7 +255,7 @@ class Hcbs:
         return sorted(agents, key=lambda a: (blocks(a), rank[a]))
 
     def _done(self, node: CTNode) -> HcbsResult:
-        self.stats["refined_edges"] = len(node.view.refined)
+        self.stats["refined_edges"] = len(getattr(node.view, "refined", ()))
         return HcbsResult("solved", node.timed, self.stats)
 
 

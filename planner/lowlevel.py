@@ -106,7 +106,9 @@ class LowLevel:
         key = (view.key, goal)
         h = self._h_cache.get(key)
         if h is None:
-            h = distances_to(view, goal)
+            # a search space may know its distances faster than a Python Dijkstra (roadmaps do)
+            own = getattr(view, "distances_to", None)
+            h = own(goal) if own is not None else distances_to(view, goal)
             self._h_cache[key] = h
         return h
 

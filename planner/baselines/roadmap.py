@@ -1,0 +1,200 @@
+"""Search spaces of the baselines: the occupancy-grid lattice and probabilistic roadmaps.
+
+A ``Roadmap`` is a fixed undirected graph of points joined by straight, certified-free edges.
+It offers what the low level (``planner.lowlevel``) needs of a search space -- ``key``,
+``position(v)``, ``moves(v)`` -- plus ``distances_to(goal)``, the exact reverse-Dijkstra
+heuristic (scipy on the whole graph at once, cached per goal). Moves are made on first use,
+so a large lattice costs memory only where a search goes.
+
+Edges are certified with the same distance field the LRCG uses (sphere tracing of r_M,
+``ClearanceField.certify_segments``), so every baseline flies in the same free space and is
+judged by the same verifier.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.spatial import cKDTree
+
+from ..errors import TaskError
+from ..field import ClearanceField
+from ..refine import Move
+from ..task import Task
+
+
+class Distances:
+    """Graph distances to one goal, read like the low level's heuristic dict (finite = reachable)."""
+
+    __slots__ = ("d",)
+
+    def __init__(self, d: np.ndarray):
+        self.d = d
+
+    def __getitem__(self, v: int) -> float:
+        return float(self.d[v])
+
+    def __contains__(self, v) -> bool:
+        return isinstance(v, (int, np.integer)) and 0 <= v < len(self.d) and bool(np.isfinite(self.d[v]))
+
+
+class Roadmap:
+    """Points and certified straight edges between them; a search space for ``LowLevel``."""
+
+    def __init__(self, points: np.ndarray, edges: np.ndarray, key: str):
+        self.points = np.asarray(points, dtype=float).reshape(-1, 2)
+        edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+        self.key = key
+        n = len(self.points)
+        lengths = np.hypot(*(self.points[edges[:, 1]] - self.points[edges[:, 0]]).T)
+        both = np.concatenate([edges, edges[:, ::-1]])
+        self.graph = coo_matrix((np.concatenate([lengths, lengths]), (both[:, 0], both[:, 1])), shape=(n, n)).tocsr()
+        self._moves: dict[int, list[Move]] = {}
+        self._dist: dict[int, Distances] = {}
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.points)
+
+    @property
+    def n_edges(self) -> int:
+        return self.graph.nnz // 2
+
+    def position(self, v: int) -> np.ndarray:
+        return self.points[v]
+
+    def moves(self, v: int) -> list[Move]:
+        out = self._moves.get(v)
+        if out is None:
+            lo, hi = self.graph.indptr[v], self.graph.indptr[v + 1]
+            p = self.points[v]
+            out = [Move(int(w), np.stack([p, self.points[w]]), float(d), None)
+                   for w, d in zip(self.graph.indices[lo:hi], self.graph.data[lo:hi])]
+            self._moves[v] = out
+        return out
+
+    def distances_to(self, goal: int) -> Distances:
+        h = self._dist.get(goal)
+        if h is None:
+            h = Distances(dijkstra(self.graph, directed=False, indices=goal))
+            self._dist[goal] = h
+        return h
+
+    def components(self) -> np.ndarray:
+        return connected_components(self.graph, directed=False)[1]
+
+    def edge_segments(self) -> np.ndarray:
+        """Every edge once, as an (n, 2, 2) array of endpoints (for drawing and tests)."""
+        g = self.graph.tocoo()
+        keep = g.row < g.col
+        return np.stack([self.points[g.row[keep]], self.points[g.col[keep]]], axis=1)
+
+
+def _certified_pairs(field: ClearanceField, points: np.ndarray, pairs: np.ndarray) -> np.ndarray:
+    """The pairs (i, j) whose straight segment is certified free."""
+    if len(pairs) == 0:
+        return pairs.reshape(0, 2)
+    ok = field.certify_segments(points[pairs[:, 0]], points[pairs[:, 1]])
+    return pairs[ok]
+
+
+def _with_task_points(field: ClearanceField, points: np.ndarray, edges: np.ndarray, task: Task,
+                      reach_m: float, what: str) -> tuple[np.ndarray, np.ndarray, list[int], list[int]]:
+    """Add every start and goal as a vertex joined to the roadmap points it sees within reach_m."""
+    tree = cKDTree(points) if len(points) else None
+    extra_pts, extra_edges, starts, goals = [], [], [], []
+    n = len(points)
+    for u in task.uavs:
+        for kind, out in (("start", starts), ("goal", goals)):
+            p = np.asarray(getattr(u, kind), dtype=float)
+            near = tree.query_ball_point(p, reach_m) if tree is not None else []
+            near = np.array(sorted(near, key=lambda k: np.hypot(*(points[k] - p))), dtype=np.int64)
+            ok = field.certify_segments(np.repeat(p[None], len(near), 0), points[near]) if len(near) else []
+            seen = near[ok] if len(near) else near
+            if len(seen) == 0:
+                raise TaskError(f"UAV {u.name!r}: {kind} ({p[0]:.3f}, {p[1]:.3f}) sees no {what} vertex "
+                                f"within {reach_m:.2f} m")
+            vid = n + len(extra_pts)
+            extra_pts.append(p)
+            extra_edges.extend((vid, int(k)) for k in seen)
+            out.append(vid)
+    pts = np.vstack([points, np.array(extra_pts)]) if extra_pts else points
+    e = np.vstack([edges, np.array(extra_edges, dtype=np.int64).reshape(-1, 2)])
+    return pts, e, starts, goals
+
+
+def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float) -> tuple[Roadmap, list[int], list[int]]:
+    """The 8-connected lattice of the free space at ``spacing_m``, with the task's starts and goals.
+
+    Lattice points are cell centres of a grid of ``spacing_m`` over the map; a point is a vertex
+    when r_M > 0 there (certified free after inflation), a move to one of its 8 neighbours is an
+    edge when its segment is certified. Starts and goals are extra vertices joined to the lattice
+    points they see within 1.5 spacings.
+    """
+    x0, y0, x1, y1 = field.grid.bounds_m
+    nx, ny = max(1, int((x1 - x0) / spacing_m)), max(1, int((y1 - y0) / spacing_m))
+    gx = x0 + (np.arange(nx) + 0.5) * (x1 - x0) / nx
+    gy = y0 + (np.arange(ny) + 0.5) * (y1 - y0) / ny
+    X, Y = np.meshgrid(gx, gy)  # rows are y, columns x
+    free = field.radius_at(np.stack([X.ravel(), Y.ravel()], axis=1)).reshape(ny, nx) > 0
+    ids = -np.ones((ny, nx), dtype=np.int64)
+    ids[free] = np.arange(int(free.sum()))
+    points = np.stack([X[free], Y[free]], axis=1)
+    pairs = []
+    rows, cols = np.nonzero(free)
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):  # each undirected neighbour pair once
+        r2, c2 = rows + dr, cols + dc
+        ok = (r2 < ny) & (c2 >= 0) & (c2 < nx)
+        ok[ok] = free[r2[ok], c2[ok]]
+        pairs.append(np.stack([ids[rows[ok], cols[ok]], ids[r2[ok], c2[ok]]], axis=1))
+    edges = _certified_pairs(field, points, np.vstack(pairs))
+    reach = 1.5 * spacing_m * math.sqrt(2)
+    pts, e, starts, goals = _with_task_points(field, points, edges, task, reach, "grid")
+    return Roadmap(pts, e, f"grid:{spacing_m}:{id(field)}"), starts, goals
+
+
+def sample_free(field: ClearanceField, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n points drawn uniformly from the certified free space (rejection sampling)."""
+    x0, y0, x1, y1 = field.grid.bounds_m
+    out = np.zeros((0, 2))
+    for _ in range(1000):
+        if len(out) >= n:
+            break
+        cand = rng.uniform([x0, y0], [x1, y1], size=(max(64, 2 * (n - len(out))), 2))
+        out = np.vstack([out, cand[field.radius_at(cand) > 0]])
+    return out[:n]
+
+
+def prm_roadmap(field: ClearanceField, task: Task, n_vertices: int, rng: np.random.Generator,
+                k_neighbours: int = 10, key: str = "prm") -> tuple[Roadmap, list[int], list[int]]:
+    """A k-nearest PRM (PRM* style connection) of ``n_vertices`` uniform free samples.
+
+    Each sample is joined to its ``k_neighbours`` nearest samples where the segment is
+    certified; starts and goals are extra vertices joined the same way (to samples within the
+    connection radius of the k-th neighbour, at least 1 m).
+    """
+    points = sample_free(field, n_vertices, rng)
+    k = min(k_neighbours + 1, len(points))
+    tree = cKDTree(points)
+    dist, nb = tree.query(points, k=k)
+    pairs = np.stack([np.repeat(np.arange(len(points)), k - 1), nb[:, 1:].ravel()], axis=1)
+    pairs = np.unique(np.sort(pairs, axis=1), axis=0)
+    edges = _certified_pairs(field, points, pairs)
+    reach = max(1.0, float(np.median(dist[:, -1]))) if k > 1 else 1.0
+    pts, e, starts, goals = _with_task_points(field, points, edges, task, reach, "roadmap")
+    return Roadmap(pts, e, key), starts, goals
+
+
+def union(roadmaps: list[Roadmap], key: str) -> tuple[Roadmap, list[int]]:
+    """Disjoint union of roadmaps (one per UAV for CBS-MP): one graph, and each one's id offset."""
+    offsets, pts, edges, n = [], [], [], 0
+    for r in roadmaps:
+        offsets.append(n)
+        pts.append(r.points)
+        g = r.graph.tocoo()
+        keep = g.row < g.col
+        edges.append(np.stack([g.row[keep], g.col[keep]], axis=1) + n)
+        n += r.n_vertices
+    return Roadmap(np.vstack(pts), np.vstack(edges), key), offsets
