@@ -169,22 +169,23 @@ def sample_free(field: ClearanceField, n: int, rng: np.random.Generator) -> np.n
 
 def prm_roadmap(field: ClearanceField, task: Task, n_vertices: int, rng: np.random.Generator,
                 k_neighbours: int = 10, key: str = "prm") -> tuple[Roadmap, list[int], list[int]]:
-    """A k-nearest PRM (PRM* style connection) of ``n_vertices`` uniform free samples.
+    """A k-nearest PRM of ``n_vertices`` uniform free samples plus the task's starts and goals.
 
-    Each sample is joined to its ``k_neighbours`` nearest samples where the segment is
-    certified; starts and goals are extra vertices joined the same way (to samples within the
-    connection radius of the k-th neighbour, at least 1 m).
+    Starts and goals join the samples before connection (the usual PRM query), so each point
+    is tried against its ``k_neighbours`` nearest points; an edge is kept where its segment is
+    certified. A start that sees none of them stays alone: the planner reports that its
+    roadmap does not join start and goal, not a bad task.
     """
-    points = sample_free(field, n_vertices, rng)
+    samples = sample_free(field, n_vertices, rng)
+    ends = np.array([p for u in task.uavs for p in (u.start, u.goal)], dtype=float)
+    points = np.vstack([samples, ends])
     k = min(k_neighbours + 1, len(points))
-    tree = cKDTree(points)
-    dist, nb = tree.query(points, k=k)
+    _, nb = cKDTree(points).query(points, k=k)
     pairs = np.stack([np.repeat(np.arange(len(points)), k - 1), nb[:, 1:].ravel()], axis=1)
     pairs = np.unique(np.sort(pairs, axis=1), axis=0)
     edges = _certified_pairs(field, points, pairs)
-    reach = max(1.0, float(np.median(dist[:, -1]))) if k > 1 else 1.0
-    pts, e, starts, goals = _with_task_points(field, points, edges, task, reach, "roadmap")
-    return Roadmap(pts, e, key), starts, goals
+    starts = [len(samples) + 2 * i for i in range(len(task.uavs))]
+    return Roadmap(points, edges, key), starts, [s + 1 for s in starts]
 
 
 def union(roadmaps: list[Roadmap], key: str) -> tuple[Roadmap, list[int]]:
