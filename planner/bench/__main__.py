@@ -17,6 +17,9 @@ def main(argv=None) -> int:
         plan = None
     if plan is not None:
         plan.add_parser(sub)
+    from . import paper
+
+    paper.add_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

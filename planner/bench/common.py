@@ -9,6 +9,9 @@ import numpy as np
 
 from ..mapio import atomic_write_bytes
 
+# the public maps of the team (Moving AI benchmark, ROS map_server), next to the repository
+SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "maps"
+
 
 def machine() -> dict:
     import os
@@ -33,3 +36,21 @@ def write_json(path: Path | None, name: str, rows: list[dict]) -> None:
         return
     data = {"benchmark": name, "machine": machine(), "rows": rows}
     atomic_write_bytes(path, json.dumps(data, indent=1, default=float).encode())
+
+
+def movingai_pairs(path: Path, grid, n: int, d_min: float) -> list[tuple]:
+    """The first n start/goal pairs of a Moving AI map's ``-random-1.scen`` file, in metres,
+    skipping pairs closer than 2 d_min to a pair already taken."""
+    scen = path.with_name(path.stem + "-random-1.scen")
+    pairs = []
+    for line in scen.read_text().splitlines()[1:]:
+        f = line.split("\t")
+        s = ((int(f[4]) + 0.5) * grid.resolution_m, (grid.height - int(f[5]) - 0.5) * grid.resolution_m)
+        g = ((int(f[6]) + 0.5) * grid.resolution_m, (grid.height - int(f[7]) - 0.5) * grid.resolution_m)
+        used = [p for pair in pairs for p in pair]
+        if all(np.hypot(s[0] - p[0], s[1] - p[1]) >= 2 * d_min and np.hypot(g[0] - p[0], g[1] - p[1]) >= 2 * d_min
+               for p in used):
+            pairs.append((s, g))
+        if len(pairs) == n:
+            break
+    return pairs

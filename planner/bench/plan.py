@@ -18,10 +18,7 @@ from ..reference import ReferencePlanner
 from ..scenarios import edge_task, random_task, swap_task
 from ..task import Task
 from ..verify import verify
-from .common import print_table, write_json
-
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "maps"
-
+from .common import SHARED, movingai_pairs, print_table, write_json
 
 def add_parser(sub) -> None:
     p = sub.add_parser("plan", help="plan the paper's and random tasks, verify, compare with the lower bound")
@@ -62,22 +59,6 @@ class Bench:
         return row
 
 
-def _movingai_pairs(path: Path, grid, n: int, d_min: float) -> list[tuple]:
-    scen = path.with_name(path.stem + "-random-1.scen")
-    pairs = []
-    for line in scen.read_text().splitlines()[1:]:
-        f = line.split("\t")
-        s = ((int(f[4]) + 0.5) * grid.resolution_m, (grid.height - int(f[5]) - 0.5) * grid.resolution_m)
-        g = ((int(f[6]) + 0.5) * grid.resolution_m, (grid.height - int(f[7]) - 0.5) * grid.resolution_m)
-        used = [p for pair in pairs for p in pair]
-        if all(np.hypot(s[0] - p[0], s[1] - p[1]) >= 2 * d_min and np.hypot(g[0] - p[0], g[1] - p[1]) >= 2 * d_min
-               for p in used):
-            pairs.append((s, g))
-        if len(pairs) == n:
-            break
-    return pairs
-
-
 def run(args) -> int:
     if args.quick:
         args.instances, args.counts, args.large, args.public = 2, "2,4,8", "", 0
@@ -106,7 +87,7 @@ def run(args) -> int:
         for path in sorted((SHARED / "movingai").glob("*/*.map")):
             grid = load_map(path, 0.5)
             env = Environment.build(grid, 0.15)
-            pairs = _movingai_pairs(path, grid, args.public, 0.5)
+            pairs = movingai_pairs(path, grid, args.public, 0.5)
             task = Task.from_points([p[0] for p in pairs], [p[1] for p in pairs])
             try:
                 bench.run("movingai", path.stem, grid, env, task)
