@@ -20,8 +20,8 @@ from ..grid import OccupancyGrid
 from ..hcbs import Hcbs
 from ..solution import Solution
 from ..task import Task
-from .common import BaselineConfig, failed, low_level, prepare, solved, spacing_for
-from .roadmap import Roadmap, grid_roadmap
+from .common import BaselineConfig, failed, low_level, on_grid, solved
+from .roadmap import Roadmap
 
 NAME = "cbs"
 
@@ -44,7 +44,5 @@ def plan_cbs(grid: OccupancyGrid, task: Task, config: BaselineConfig | None = No
              field: ClearanceField | None = None) -> Solution:
     config = config or BaselineConfig()
     t_begin = time.perf_counter()
-    field = prepare(grid, task, config, field)
-    roadmap, starts, goals = grid_roadmap(field, task, spacing_for(grid, config))
-    stats = {"roadmap_s": time.perf_counter() - t_begin, "roadmap_vertices": roadmap.n_vertices}
+    roadmap, starts, goals, stats = on_grid(grid, task, config, field, t_begin)
     return search(roadmap, starts, goals, task, config, t_begin + deadline_s, t_begin, stats, NAME)

@@ -23,6 +23,7 @@ from ..separation import violation_intervals
 from ..solution import SOLVED, Solution, TimedPath
 from ..spacetime import FOREVER_S, SegmentSet
 from ..task import Task
+from .roadmap import grid_roadmap
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,14 @@ def prepare(grid: OccupancyGrid, task: Task, config: BaselineConfig, field: Clea
                            f"the task has {task.uav_radius_m} m")
     validate_points(grid, field, task, FreeSpaceChecker(grid, task.uav_radius_m))
     return field
+
+
+def on_grid(grid: OccupancyGrid, task: Task, config: BaselineConfig, field: ClearanceField | None, t_begin: float):
+    """Checked input, then the lattice of the grid baselines: (roadmap, starts, goals, stats)."""
+    field = prepare(grid, task, config, field)
+    roadmap, starts, goals = grid_roadmap(field, task, spacing_for(grid, config))
+    stats = {"roadmap_s": time.perf_counter() - t_begin, "roadmap_vertices": roadmap.n_vertices}
+    return roadmap, starts, goals, stats
 
 
 def low_level(task: Task, config: BaselineConfig, deadline: float) -> LowLevel:

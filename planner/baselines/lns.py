@@ -22,8 +22,7 @@ from ..field import ClearanceField
 from ..grid import OccupancyGrid
 from ..solution import NO_SOLUTION, TIMEOUT, Solution, TimedPath
 from ..task import Task
-from .common import BaselineConfig, PrioritisedPlanner, failed, low_level, out_of_time, prepare, solved, spacing_for
-from .roadmap import grid_roadmap
+from .common import BaselineConfig, PrioritisedPlanner, failed, low_level, on_grid, out_of_time, solved
 
 NAME = "lns"
 MAX_RESTARTS = 50
@@ -61,10 +60,8 @@ def plan_lns(grid: OccupancyGrid, task: Task, config: BaselineConfig | None = No
     config = config or BaselineConfig()
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s
-    field = prepare(grid, task, config, field)
-    roadmap, starts, goals = grid_roadmap(field, task, spacing_for(grid, config))
-    stats = {"roadmap_s": time.perf_counter() - t_begin, "roadmap_vertices": roadmap.n_vertices,
-             "restarts": 0, "improvements": 0}
+    roadmap, starts, goals, stats = on_grid(grid, task, config, field, t_begin)
+    stats.update(restarts=0, improvements=0)
     pp = PrioritisedPlanner(roadmap, starts, goals, task, low_level(task, config, deadline))
     rng = np.random.default_rng(config.seed)
     n = len(task.uavs)

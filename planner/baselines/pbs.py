@@ -20,9 +20,8 @@ from ..field import ClearanceField
 from ..grid import OccupancyGrid
 from ..solution import NO_SOLUTION, TIMEOUT, Solution, TimedPath
 from ..task import Task
-from .common import (BaselineConfig, PrioritisedPlanner, conflicting_pairs, failed, low_level, out_of_time, prepare,
-                     solved, spacing_for)
-from .roadmap import grid_roadmap
+from .common import (BaselineConfig, PrioritisedPlanner, conflicting_pairs, failed, low_level, on_grid,
+                     out_of_time, solved)
 
 NAME = "pbs"
 
@@ -107,9 +106,7 @@ def plan_pbs(grid: OccupancyGrid, task: Task, config: BaselineConfig | None = No
     config = config or BaselineConfig()
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s
-    field = prepare(grid, task, config, field)
-    roadmap, starts, goals = grid_roadmap(field, task, spacing_for(grid, config))
-    stats = {"roadmap_s": time.perf_counter() - t_begin, "roadmap_vertices": roadmap.n_vertices}
+    roadmap, starts, goals, stats = on_grid(grid, task, config, field, t_begin)
     pp = PrioritisedPlanner(roadmap, starts, goals, task, low_level(task, config, deadline))
     search = Pbs(pp, task, config, deadline)
     status, paths = search.run()

@@ -8,7 +8,6 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
-import numpy as np
 
 from ..api import plan
 from ..environment import Environment
