@@ -61,6 +61,12 @@ class Job:
         return dict(self.params).get(key, default)
 
 
+def movingai_path(name: str) -> Path:
+    """The ``.map`` file of a report map name ``movingai/<stem>``."""
+    stem = name.split("/", 1)[1]
+    return SHARED / "movingai" / stem / f"{stem}.map"
+
+
 def params(**kw) -> tuple:
     return tuple(sorted(kw.items()))
 
@@ -75,8 +81,7 @@ class Maps:
     def grid(self, name: str):
         if name not in self.grids:
             if name.startswith("movingai/"):
-                stem = name.split("/", 1)[1]
-                self.grids[name] = load_map(SHARED / "movingai" / stem / f"{stem}.map", MOVINGAI_CELL_M)
+                self.grids[name] = load_map(movingai_path(name), MOVINGAI_CELL_M)
             elif name.startswith("ros/"):
                 self.grids[name] = load_map(SHARED / "ros" / f"{name.split('/', 1)[1]}.yaml")
             else:
@@ -99,8 +104,7 @@ class Maps:
         if kind == "random":
             return random_task(env, job.task[1], job.task[2])
         if kind == "scen":
-            pairs = movingai_pairs(SHARED / "movingai" / job.map.split("/", 1)[1] / f"{job.map.split('/', 1)[1]}.map",
-                                   self.grid(job.map), job.task[1], 0.5)
+            pairs = movingai_pairs(movingai_path(job.map), self.grid(job.map), job.task[1], 0.5)
             return Task.from_points([p[0] for p in pairs], [p[1] for p in pairs])
         raise ValueError(f"unknown task kind {kind!r}")
 
@@ -153,7 +157,3 @@ def public_maps() -> list[str]:
     out = [f"movingai/{p.stem}" for p in sorted((SHARED / "movingai").glob("*/*.map"))]
     out += [f"ros/{p.stem}" for p in sorted((SHARED / "ros").glob("*.yaml"))]
     return out
-
-
-def shared_available() -> bool:
-    return Path(SHARED).exists()
