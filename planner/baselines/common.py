@@ -39,7 +39,7 @@ class BaselineConfig:
     lns_neighbourhood: int = 4  # UAVs replanned per iteration
     prm_vertices: int = 500  # N_V of CBS-MP (paper: 500)
     prm_neighbours: int = 10  # k of the k-nearest PRM
-    seed: int = 0
+    seed: int = 0  # LNS's orders and neighbourhoods, CBS-MP's samples (CBS and PBS are deterministic)
     max_cell_m: float = 0.05  # distance-field resolution, as LRCG's
 
     def __post_init__(self) -> None:
