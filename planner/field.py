@@ -89,27 +89,36 @@ class ClearanceField:
         """Which segments a[i]-b[i] are certified free, by sphere tracing the distance field.
 
         From a point at distance t along the segment, the disc of radius r_M there is free, so
-        the segment is free up to t + r_M; the march moves there and repeats. A segment is
-        certified when the march reaches its end, refused when a step would be under a
-        micrometre (the segment grazes or enters an obstacle).
+        the segment is free up to t + r_M; the march moves there and repeats. It marches from
+        both ends at once (about half the steps of one march, one field look-up per step); a
+        segment is certified when the two free stretches meet, refused when a step from ``a``
+        would be under a micrometre (the segment grazes or enters an obstacle). A march from
+        ``b`` that stalls (b on the edge of the certified space) just stops, so this certifies
+        every segment the one-ended march from ``a`` would.
         """
         a = np.atleast_2d(np.asarray(a, dtype=float))
         b = np.atleast_2d(np.asarray(b, dtype=float))
         d = b - a
         length = np.hypot(d[:, 0], d[:, 1])
         unit = np.divide(d, length[:, None], out=np.zeros_like(d), where=length[:, None] > 0)
-        t = np.zeros(len(a))
+        from_a = np.zeros(len(a))
+        from_b = np.zeros(len(a))
         done = length <= 0
-        ok = done.copy()
+        ok = np.zeros(len(a), dtype=bool)
+        if done.any():  # a point: certified where the field certifies it, as a march would start
+            ok[done] = self.radius_at(a[done]) >= 1e-6
         active = np.nonzero(~done)[0]
         for _ in range(max_steps):
             if len(active) == 0:
                 break
-            p = a[active] + unit[active] * t[active, None]
-            r = self.radius_at(p)
-            stuck = r < 1e-6
-            t[active] += r
-            reached = t[active] >= length[active]
+            n = len(active)
+            u = unit[active]
+            r = self.radius_at(np.vstack([a[active] + u * from_a[active, None], b[active] - u * from_b[active, None]]))
+            ra, rb = r[:n], r[n:]
+            stuck = ra < 1e-6
+            from_a[active] += ra
+            from_b[active] += np.where(rb < 1e-6, 0.0, rb)  # a stuck b-end only stops helping
+            reached = from_a[active] + from_b[active] >= length[active]
             ok[active[reached & ~stuck]] = True
             active = active[~(reached | stuck)]
         return ok

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -28,8 +29,8 @@ class Channel:
     by_eq14: np.ndarray | None = None  # per step a -> b: chosen by eq. (14) (else covered by its discs)
     built_from_a: bool = True  # which end eq. (14)-(16) started from
 
-    @property
-    def length_m(self) -> float:
+    @cached_property
+    def length_m(self) -> float:  # searches ask for it thousands of times; the centres never change
         return polyline_length(self.centres)
 
     def oriented_from(self, v: int) -> tuple[np.ndarray, np.ndarray]:

@@ -69,3 +69,25 @@ def test_coarse_maps_keep_one_cell_corridors():
     assert field.factor == 10
     assert field.radius_at(np.array([2.25, 1.25])) > 0.02
     assert field.mask[field.xy_to_pixel(np.array([2.25, 1.25]))]
+
+
+@settings(max_examples=60, deadline=None)
+@given(seed=st.sampled_from(sorted(GRIDS)), a=points, b=points, radius=st.sampled_from([0.0, 0.15]))
+def test_certified_segments_are_free_and_clear_ones_are_certified(seed, a, b, radius):
+    """Sphere tracing (from both ends) never certifies a segment the exact judge finds blocked,
+    and certifies every segment that stays three distance-field cells clear of obstacles."""
+    grid = GRIDS[seed]
+    field = ClearanceField(grid, radius, max_cell_m=0.05)
+    exact = FreeSpaceChecker(grid, radius)
+    a, b = np.array(a), np.array(b)
+    certified = bool(field.certify_segments(a[None], b[None])[0])
+    clearance = exact.segment_clearance(a, b)
+    if certified:
+        assert clearance >= -1e-9, (a, b, clearance)
+    if clearance >= 3 * field.cell_m:
+        assert certified, (a, b, clearance)
+    # one batch gives the answers of single calls, in order
+    pts = np.array([a, b, (a + b) / 2])
+    batch = field.certify_segments(pts, pts[::-1])
+    singles = [bool(field.certify_segments(p[None], q[None])[0]) for p, q in zip(pts, pts[::-1])]
+    assert batch.tolist() == singles
