@@ -144,3 +144,18 @@ def test_configuration_is_checked():
         BaselineConfig(grid_spacing_m=-1)
     with pytest.raises(PlannerError):
         BaselineConfig(prm_vertices=1)
+
+
+def test_cbs_mp_roadmaps_approach_straight_lines_in_open_space():
+    """PRM* connects each sample to k(n) ~ 2 e ln n neighbours, so alone on an empty map a
+    500-sample roadmap path is close to the straight line, and a denser one is no worse."""
+    grid = OccupancyGrid(np.zeros((60, 60), dtype=bool), 0.1)
+    task = Task.from_points([(0.6, 0.6)], [(5.4, 4.8)])
+    straight = math.hypot(4.8, 4.2)
+    lengths = {}
+    for nv in (100, 500, 2000):
+        runs = [solve("cbs-mp", grid, task, None, BaselineConfig(prm_vertices=nv, seed=s))[0].paths[0].length_m
+                for s in range(3)]
+        lengths[nv] = sum(runs) / len(runs)
+    assert lengths[500] <= 1.1 * straight
+    assert lengths[2000] <= lengths[100] + 1e-9

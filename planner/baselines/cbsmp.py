@@ -1,8 +1,9 @@
 """CBS-MP [3]: conflict-based search over one probabilistic roadmap per UAV (Solis et al., 2021).
 
 Each UAV samples its own PRM: ``prm_vertices`` (N_V, 500 by default as in the paper) points
-uniform in the certified free space, each joined to its ``prm_neighbours`` nearest where the
-straight segment is certified, plus its start and goal. The high level is the same constraint
+uniform in the certified free space plus its start and goal, each joined to its k nearest
+where the straight segment is certified (k-nearest PRM*: k = ceil(2 e ln n), 34 at N_V = 500,
+unless ``prm_neighbours`` fixes it). The high level is the same constraint
 tree as CBS (``cbs.search`` over the disjoint union of the roadmaps, so each UAV searches only
 its own); the low level is SIPP with the exact reverse-Dijkstra heuristic on the roadmap.
 Building the roadmaps is part of the planning time (they depend on the seed and the task).

@@ -38,7 +38,7 @@ class BaselineConfig:
     lns_iterations: int = 10  # destroy-and-repair iterations (paper: 10)
     lns_neighbourhood: int = 4  # UAVs replanned per iteration
     prm_vertices: int = 500  # N_V of CBS-MP (paper: 500)
-    prm_neighbours: int = 10  # k of the k-nearest PRM
+    prm_neighbours: int = 0  # k of the k-nearest PRM; 0 = PRM*'s k(n) = ceil(2 e ln n), which grows with N_V
     seed: int = 0  # LNS's orders and neighbourhoods, CBS-MP's samples (CBS and PBS are deterministic)
     max_cell_m: float = 0.05  # distance-field resolution, as LRCG's
 

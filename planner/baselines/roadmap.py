@@ -167,19 +167,27 @@ def sample_free(field: ClearanceField, n: int, rng: np.random.Generator) -> np.n
     return out[:n]
 
 
+def prm_star_neighbours(n: int) -> int:
+    """Neighbours of the k-nearest PRM* (Karaman and Frazzoli, 2011) in the plane: it needs
+    k(n) > e (1 + 1/d) ln n with d = 2; we take ceil(2 e ln n) (34 at n = 500). With a fixed k a
+    denser roadmap only has shorter, more jagged edges; with k(n) its paths approach the
+    shortest ones as N_V grows."""
+    return max(1, math.ceil(2 * math.e * math.log(max(n, 2))))
+
+
 def prm_roadmap(field: ClearanceField, task: Task, n_vertices: int, rng: np.random.Generator,
-                k_neighbours: int = 10, key: str = "prm") -> tuple[Roadmap, list[int], list[int]]:
+                k_neighbours: int = 0, key: str = "prm") -> tuple[Roadmap, list[int], list[int]]:
     """A k-nearest PRM of ``n_vertices`` uniform free samples plus the task's starts and goals.
 
     Starts and goals join the samples before connection (the usual PRM query), so each point
-    is tried against its ``k_neighbours`` nearest points; an edge is kept where its segment is
-    certified. A start that sees none of them stays alone: the planner reports that its
-    roadmap does not join start and goal, not a bad task.
+    is tried against its k nearest points (``k_neighbours``, or PRM*'s k(n) when 0); an edge
+    is kept where its segment is certified. A start that sees none of them stays alone: the
+    planner reports that its roadmap does not join start and goal, not a bad task.
     """
     samples = sample_free(field, n_vertices, rng)
     ends = np.array([p for u in task.uavs for p in (u.start, u.goal)], dtype=float)
     points = np.vstack([samples, ends])
-    k = min(k_neighbours + 1, len(points))
+    k = min((k_neighbours or prm_star_neighbours(len(points))) + 1, len(points))
     _, nb = cKDTree(points).query(points, k=k)
     pairs = np.stack([np.repeat(np.arange(len(points)), k - 1), nb[:, 1:].ravel()], axis=1)
     pairs = np.unique(np.sort(pairs, axis=1), axis=0)
