@@ -264,9 +264,9 @@ class Report:
 
     def _summary(self, groups, labels, values, counts, group_name):
         body = []
-        for name in values:
-            n = len(groups)
-            for g in range(n):
+        n = len(groups)
+        for g in range(n):
+            for name in values:
                 t, c = values[name][g], values[name][n + g]
                 if counts[name][g].endswith("/0"):
                     continue
@@ -275,7 +275,7 @@ class Report:
         return _table([group_name, "planner", "solved", "median time s", "IQR time s", "median total path time s",
                        "IQR total path time s"], body)
 
-    def figure(self, file: str, title: str, groups, labels, values, counts, log_first=True, reference=(None, None),
+    def figure(self, file: str, title: str, labels, values, counts, log_first=True, reference=(None, None),
                ylabels=("planning time s", "total path time s")):
         if self.figures and any(v for vs in values.values() for v in vs):
             plots.box_figure(self.out / file, title, labels, values, ylabels, counts, log_first, reference)
@@ -293,7 +293,7 @@ class Report:
                  f"{self.s.instances} seeded random instances per UAV count on scenario1 (starts and goals drawn "
                  f"apart by 2 d_min); the grid baselines at M in {list(self.s.grid_counts)} only. Labels: solved "
                  f"runs per planner.", "")
-        self.figure("fig9.png", "Figure 9: random instances on scenario1", groups, labels, values, counts)
+        self.figure("fig9.png", "Figure 9: random instances on scenario1", labels, values, counts)
         self.add(*self._summary(groups, labels, values, counts, "UAVs"), "")
 
     def fig10(self) -> None:
@@ -311,7 +311,7 @@ class Report:
             values, counts = self._groups(rs, lambda r: r["prm_vertices"], groups, {"CBS-MP": lambda r: True})
             ref = [r for r in ref_rows if r["task"] == task and _ok(r)]
             reference = (_mean([r["planning_time_s"] for r in ref]), _mean([r["total_path_time_s"] for r in ref]))
-            self.figure(f"fig10-{task}.png", f"Figure 10: CBS-MP vs N_V, scenario1 {task}", groups, labels, values,
+            self.figure(f"fig10-{task}.png", f"Figure 10: CBS-MP vs N_V, scenario1 {task}", labels, values,
                         counts, reference=reference)
             self.add(*self._summary(groups, labels, values, counts, f"{task}: N_V"), "",
                      f"LRCG on the same task: mean planning time {_f(reference[0])} s, mean total path time "
@@ -329,7 +329,7 @@ class Report:
                  "LRCG (not in the planning time) takes: "
                  + ", ".join(f"lambda {lam:g}: {sum(self.maps.env('scenario1', lam).timings_s.values()):.3f} s, "
                              f"{self.maps.env('scenario1', lam).sizes()['circles']} discs" for lam in groups) + ".", "")
-        self.figure("fig11.png", "Figure 11: lambda, scenario1", groups, labels, values, counts)
+        self.figure("fig11.png", "Figure 11: lambda, scenario1", labels, values, counts)
         self.add(*self._summary(groups, labels, values, counts, "lambda"), "")
 
     def fig12(self) -> None:
@@ -352,7 +352,7 @@ class Report:
                  f"{self.s.instances} random {self.s.ablation_uavs}-UAV instances on scenario1. NSE: no shortcut-path "
                  "embedding; NPP: no CDPS post-processing. Each run divided by the full method's on the same instance "
                  f"(full method solved {sum(1 for r in full.values() if _ok(r))}/{len(full)}).", "")
-        self.figure("fig12.png", "Figure 12: ablations / full method", [0], ["ablation"], values, counts,
+        self.figure("fig12.png", "Figure 12: ablations / full method", ["ablation"], values, counts,
                     log_first=False, reference=(1.0, 1.0),
                     ylabels=("planning time / full method", "total path time / full method"))
         self.add(*_table(["variant", "both solved", "median time ratio", "IQR", "median total path time ratio", "IQR",
@@ -379,7 +379,7 @@ class Report:
                  f"{self.s.instances} repetitions of the paper's tasks on scenario1, each with another seed for CDPS's "
                  "random processing order. The paper reports planning time within 10 % and total path time within "
                  "0.5 % of the mean.", "")
-        self.figure("fig13.png", "Figure 13: repetitions / mean", list(range(len(tasks))), tasks, values, counts,
+        self.figure("fig13.png", "Figure 13: repetitions / mean", tasks, values, counts,
                     log_first=False, reference=(1.0, 1.0),
                     ylabels=("planning time / mean", "total path time / mean"))
         self.add(*_table(["task", "solved", "largest planning time deviation %", "largest total path time deviation %",
