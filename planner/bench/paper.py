@@ -28,7 +28,7 @@ class Settings:
 
     instances: int = 16  # seeded random instances / repetitions per group (paper: 16)
     counts: tuple[int, ...] = (2, 4, 8, 16)  # UAV counts of Figure 9
-    grid_counts: tuple[int, ...] = (2, 4)  # ... at which the grid baselines run too
+    grid_counts: tuple[int, ...] = (2, 4, 8)  # ... at which the grid baselines run too
     prm_sizes: tuple[int, ...] = (100, 200, 500, 1000, 2000)  # N_V of Figure 10
     lams: tuple[float, ...] = (0.2, 0.4, 0.6, 0.8, 1.0)  # lambda of Figure 11
     lam_uavs: int = 8
