@@ -40,6 +40,7 @@ class PlannerConfig:
     max_ct_nodes: int = 2000
     max_expansions: int = 40000  # per low-level search
     repair_expansions: int = 3000  # per replanning search against the other UAVs' paths
+    repair_orders: int = 2  # prioritised repairs tried per refinement: the heuristic order + seeded random ones
     shortcut_embedding: bool = True
     shortcut_paths: int = 3  # bounded-suboptimal channel paths tried per UAV
     shortcut_suboptimality: float = 1.3
@@ -120,7 +121,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     cache = RefinementCache(base, config.chord_margin)
     names = [u.name for u in task.uavs]
     search = Hcbs(GraphView(base, cache), starts, goals, names, task.speed_m_s, task.d_min_m, low,
-                  config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions)
+                  config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions,
+                  repair_orders=config.repair_orders, seed=config.seed)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
     stats.update(result.stats)

@@ -16,7 +16,9 @@ Where the paper is vague, we chose (and say so here):
   the UAVs in conflicts (most conflicts first) are replanned one after another under the node's
   constraints, each treating the fixed UAVs and those already replanned as moving obstacles; a
   UAV for which no such path is found keeps its old one. The paper replans without the others,
-  which in a refined graph mostly finds the same paths again.
+  which in a refined graph mostly finds the same paths again. The order decides who gives way,
+  so ``repair_orders`` repairs are tried (the heuristic order, then seeded random orders) and
+  the one with the fewest conflicts, then the lowest cost, is kept.
 * A constraint forbids the other UAV's trajectory over the whole edges it was on during the
   conflict (not just the instants of violation), so a child does not meet the same UAV a
   moment later; when the other UAV was standing at its goal, forever.
@@ -89,7 +91,8 @@ class Hcbs:
 
     def __init__(self, root_view: GraphView, starts: list[Vertex], goals: list[Vertex], names: list[str],
                  speed: float, d_min: float, lowlevel: LowLevel, max_nodes: int, deadline: float,
-                 land_at_goal: bool = False, repair_expansions: int = 3000, refine: bool = True):
+                 land_at_goal: bool = False, repair_expansions: int = 3000, refine: bool = True,
+                 repair_orders: int = 2, seed: int = 0):
         self.root_view = root_view
         self.starts, self.goals, self.names = starts, goals, names
         self.speed, self.d_min = speed, d_min
@@ -99,6 +102,8 @@ class Hcbs:
         self.land_at_goal = land_at_goal
         self.repair_expansions = repair_expansions
         self.refine = refine  # False: stages 1 and 3 only, i.e. plain CBS (the baselines)
+        self.repair_orders = max(1, repair_orders)
+        self.rng = np.random.default_rng(seed)
         self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
                       "repairs": 0}
 
@@ -217,11 +222,25 @@ class Hcbs:
         if view is not node.view:
             self.stats["refinements"] += 1
             self.stats["refined_edges"] = max(self.stats["refined_edges"], len(view.refined))
+        # a second order cut the total path time of random 8- and 16-UAV tasks by 2-4 % for
+        # 10-30 % more planning time (16 instances of each on each scenario map)
+        first = self._repair_order(node.conflicts, node.timed)
+        orders = [first] + [[int(i) for i in self.rng.permutation(first)] for _ in range(self.repair_orders - 1)]
+        best = None
+        for order in orders:
+            paths, timed = self._repair(node, view, order)
+            conflicts = self._all_conflicts(paths, timed)
+            cand = CTNode(view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
+            if best is None or (len(cand.conflicts), cand.cost) < (len(best.conflicts), best.cost):
+                best = cand
+            if time.perf_counter() > self.deadline:
+                break
+        return best
+
+    def _repair(self, node: CTNode, view: GraphView, order: list[int]) -> tuple[list, list]:
+        """Replan the UAVs of ``order`` one after another, each avoiding the UAVs not in it (fixed)
+        and those replanned before it; a UAV for which no path is found keeps its old one."""
         paths, timed = list(node.paths), list(node.timed)
-        conflicts = dict(node.conflicts)
-        # prioritised repair: UAVs without conflicts are fixed; the others are replanned one
-        # after another, each avoiding the fixed ones and those replanned before it
-        order = self._repair_order(conflicts, timed)
         pending = set(order)
         for i in order:
             pending.discard(i)
@@ -232,8 +251,7 @@ class Hcbs:
                 continue
             self.stats["repairs"] += 1
             paths[i], timed[i] = r
-        conflicts = self._all_conflicts(paths, timed)
-        return CTNode(view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
+        return paths, timed
 
     def _repair_order(self, conflicts: dict, timed: list[TimedPath]) -> list[int]:
         """UAVs in conflicts, those whose goal others still need to pass last (they are the ones

@@ -295,6 +295,8 @@ class Report:
                  f"runs per planner.", "")
         self.figure("fig9.png", "Figure 9: random instances on scenario1", labels, values, counts)
         self.add(*self._summary(groups, labels, values, counts, "UAVs"), "")
+        self.add("The same instances paired: LRCG divided by each baseline, over the instances both solved "
+                 "(a ratio under 1 is in LRCG's favour).", "", *_paired(rows, groups), "")
 
     def fig10(self) -> None:
         rows = _by(self.rows, "fig10")
@@ -425,6 +427,25 @@ class Report:
         atomic_write_bytes(self.path, ("\n".join(self.lines) + "\n").encode())
 
 
+def _paired(rows: list[dict], groups: list[int]) -> list[str]:
+    """Per baseline and UAV count: median LRCG/baseline time and total path time on common solved instances."""
+    by = {(r["planner"], r["uavs"], r["task"]): r for r in rows}
+    body = []
+    for b in ALL_PLANNERS[:-1]:
+        for m in groups:
+            pairs = [(by[("lrcg", m, t)], r) for (p, mm, t), r in by.items() if p == b and mm == m
+                     and ("lrcg", m, t) in by and _ok(r) and _ok(by[("lrcg", m, t)])]
+            runs = sum(1 for (p, mm, _t) in by if p == b and mm == m)
+            if not runs:
+                continue
+            t = [lr["planning_time_s"] / r["planning_time_s"] for lr, r in pairs]
+            c = [lr["total_path_time_s"] / r["total_path_time_s"] for lr, r in pairs]
+            body.append([f"M={m}", NAMES[b], f"{len(pairs)}/{runs}", _f(_median(t)), _f(_median(c)),
+                         _f(min(c), ".3f") if c else "-", _f(max(c), ".3f") if c else "-"])
+    return _table(["UAVs", "baseline", "both solved", "median time ratio", "median total path time ratio",
+                   "min", "max"], body)
+
+
 def _mean(xs):
     return sum(xs) / len(xs) if xs else None
 
@@ -446,7 +467,8 @@ def _share_range(idx: dict, tasks, baseline: str, lrcg_index: dict | None = None
             missing += 1
     parts = []
     if shares:
-        parts.append(f"{min(shares):.1f}-{max(shares):.1f} %" if len(shares) > 1 else f"{shares[0]:.1f} %")
+        lo, hi = f"{min(shares):.1f}", f"{max(shares):.1f}"
+        parts.append(f"{lo}-{hi} %" if lo != hi else f"{lo} %")
     if bounds:
         parts.append(f"< {max(bounds):.1f} % ({len(bounds)} timed out)")
     if missing:
