@@ -378,9 +378,10 @@ class Report:
             dev_c = 100 * max(abs(x - 1) for x in c) if c else None
             body.append([task, f"{len(ok)}/{len(rs)}", _f(dev_t, ".1f"), _f(dev_c, ".2f"), _f(mc, ".2f")])
         self.add("## Figure 13: post-processing order, normalised by the mean", "",
-                 f"{self.s.instances} repetitions of the paper's tasks on scenario1, each with another seed for CDPS's "
-                 "random processing order. The paper reports planning time within 10 % and total path time within "
-                 "0.5 % of the mean.", "")
+                 f"{self.s.instances} repetitions of the paper's tasks on scenario1, each with another seed: it "
+                 "drives CDPS's random processing order (the paper's subject here) and the second order of "
+                 "LRCG-HCBS's prioritised repair (ours). The paper reports planning time within 10 % and total path "
+                 "time within 0.5 % of the mean.", "")
         self.figure("fig13.png", "Figure 13: repetitions / mean", tasks, values, counts,
                     log_first=False, reference=(1.0, 1.0),
                     ylabels=("planning time / mean", "total path time / mean"))
