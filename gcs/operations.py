@@ -191,7 +191,8 @@ class ScheduleKeeper:
     Twice a second (of vehicle time) it projects each vehicle's position on its planned path near where the plan
     says it should be, turns the distance it is behind (or ahead) into seconds, and asks for
     the planned leg speed scaled by 1 + gain x error (clamped), when that differs from the
-    last request by more than 3 %. Real copters lose time to acceleration at starts and
+    last request by more than 3 % or the vehicle has moved on to another mission item since
+    (the mission's own DO_CHANGE_SPEED items replace the requested speed). Real copters lose time to acceleration at starts and
     corners; this wins it back. The largest timing error per vehicle is reported.
     """
 
@@ -201,7 +202,8 @@ class ScheduleKeeper:
         self.paths = {n: trajectory_of(m, links.fleet.geo) for n, m in missions.items()}
         self.gain, self.max_change, self.period_s = gain, max_change, period_s
         self.report = ScheduleReport({n: 0.0 for n in missions}, {n: 0 for n in missions})
-        self._last: dict[str, float] = {}
+        self._last: dict[str, float] = {}  # the speed last asked of each vehicle ...
+        self._seq: dict[str, int | None] = {}  # ... and its mission item then
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="schedule", daemon=True)
 
@@ -235,20 +237,28 @@ class ScheduleKeeper:
     def _run(self) -> None:
         # the period is in vehicle seconds: a sped-up simulation needs the keeper as often
         while not self._stop.wait(self.period_s / max(l.clock_rate for l in self.links.links.values())):
-            for name, link in self.links.links.items():
-                if name not in self.paths or link.lost:
-                    continue
-                e = self.timing_error(name)
-                if e is None:
-                    continue
-                self.report.max_error_s[name] = max(self.report.max_error_s[name], abs(e))
-                _, v_plan = _arc_at(self.paths[name], link.telemetry.position_utc_s - self.t0)
-                want = v_plan * (1.0 + max(-self.max_change, min(self.max_change, self.gain * e)))
-                last = self._last.get(name)
-                if last is None or abs(want - last) > 0.03 * max(last, 0.1):
-                    link.send("command_long", link.sysid, 1, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 1, want, -1, 0, 0, 0, 0)
-                    self._last[name] = want
-                    self.report.corrections[name] += 1
+            self.step()
+
+    def step(self) -> None:
+        """One correction round over every vehicle."""
+        for name, link in self.links.links.items():
+            if name not in self.paths or link.lost:
+                continue
+            e = self.timing_error(name)
+            if e is None:
+                continue
+            self.report.max_error_s[name] = max(self.report.max_error_s[name], abs(e))
+            _, v_plan = _arc_at(self.paths[name], link.telemetry.position_utc_s - self.t0)
+            want = v_plan * (1.0 + max(-self.max_change, min(self.max_change, self.gain * e)))
+            last = self._last.get(name)
+            seq = link.telemetry.mission_seq
+            if self._seq.get(name) != seq:
+                last = None  # a DO_CHANGE_SPEED item of the mission may have replaced our speed since
+            if last is None or abs(want - last) > 0.03 * max(last, 0.1):
+                link.send("command_long", link.sysid, 1, mav.MAV_CMD_DO_CHANGE_SPEED, 0, 1, want, -1, 0, 0, 0, 0)
+                self._last[name] = want
+                self._seq[name] = seq
+                self.report.corrections[name] += 1
 
 
 def _arc_at(path, t: float) -> tuple[float, float]:
