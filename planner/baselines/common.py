@@ -95,12 +95,6 @@ def conflicting_pairs(paths: list[TimedPath | None], d_min: float, land_at_goal:
     return out
 
 
-def leaves_start_s(p: TimedPath, d_min: float) -> float:
-    """When a UAV is first d_min away from its start (its arrival if it never is)."""
-    away = np.nonzero(np.hypot(*(p.xy_m - p.xy_m[0]).T) >= d_min)[0]
-    return float(p.t_s[away[0]]) if len(away) else p.arrival_s
-
-
 def obstacles_of(task: Task, fixed: list[TimedPath], waiting_starts: list[np.ndarray] = ()) -> SegmentSet:
     """Moving obstacles for prioritised planning: the fixed UAVs over their whole flight (standing
     at the goal afterwards unless they land), and UAVs not planned yet standing at their starts at
