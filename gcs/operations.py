@@ -188,12 +188,13 @@ class ScheduleReport:
 class ScheduleKeeper:
     """Keeps every vehicle on the plan's clock with DO_CHANGE_SPEED corrections.
 
-    Twice a second (of vehicle time) it projects each vehicle's position on its planned path near where the plan
-    says it should be, turns the distance it is behind (or ahead) into seconds, and asks for
-    the planned leg speed scaled by 1 + gain x error (clamped), when that differs from the
-    last request by more than 3 % or the vehicle has moved on to another mission item since
-    (the mission's own DO_CHANGE_SPEED items replace the requested speed). Real copters lose time to acceleration at starts and
-    corners; this wins it back. The largest timing error per vehicle is reported.
+    Twice a second (of vehicle time) it projects each vehicle's position on its planned path
+    near where the plan says it should be, turns the distance it is behind (or ahead) into
+    seconds, and asks for the planned leg speed scaled by 1 + gain x error (clamped), when that
+    differs from the last request by more than 3 % or the vehicle has moved on to another
+    mission item since (the mission's own DO_CHANGE_SPEED items replace the requested speed).
+    Real copters lose time to acceleration at starts and corners; this wins it back. The
+    largest timing error per vehicle is reported.
     """
 
     def __init__(self, links: FleetLinks, missions: dict[str, Mission], t0_utc: float, gain: float = 0.6,

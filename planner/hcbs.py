@@ -222,10 +222,15 @@ class Hcbs:
         if view is not node.view:
             self.stats["refinements"] += 1
             self.stats["refined_edges"] = max(self.stats["refined_edges"], len(view.refined))
-        # a second order cut the total path time of random 8- and 16-UAV tasks by 2-4 % for
-        # 10-30 % more planning time (16 instances of each on each scenario map)
+        # a second order shortened the total path time of random 8- and 16-UAV tasks for a
+        # smaller share of planning time; an order already tried is not repaired again (two UAVs
+        # have only two orders)
         first = self._repair_order(node.conflicts, node.timed)
-        orders = [first] + [[int(i) for i in self.rng.permutation(first)] for _ in range(self.repair_orders - 1)]
+        orders = [first]
+        for _ in range(self.repair_orders - 1):
+            order = [int(i) for i in self.rng.permutation(first)]
+            if order not in orders:
+                orders.append(order)
         best = None
         for order in orders:
             paths, timed = self._repair(node, view, order)

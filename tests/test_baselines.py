@@ -12,6 +12,7 @@ from planner.baselines import PLANNERS, BaselineConfig
 from planner.baselines.lns import plan_lns
 from planner.baselines.pbs import lower_in_order, with_priority
 from planner.baselines.roadmap import grid_roadmap, prm_roadmap
+from planner.environment import Environment
 from planner.errors import PlannerError, TaskError
 from planner.field import ClearanceField
 from planner.freespace import FreeSpaceChecker
@@ -48,8 +49,6 @@ def test_each_baseline_solves_the_paper_swaps(scenario1_grid, scenario1_env, nam
 def test_each_baseline_on_a_cluttered_map_at_its_own_resolution(name):
     grid = random_blocks_grid(3, n=100, res=0.1)
     field = ClearanceField(grid, 0.15)
-    from planner.environment import Environment
-
     task = random_task(Environment.build(grid, 0.15), 3, seed=5)
     solve(name, grid, task, field, BaselineConfig())  # lattice = the map's 0.1 m cells
 
