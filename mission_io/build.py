@@ -8,33 +8,35 @@ The mission of one UAV (ArduPilot layout):
 2. NAV_DELAY until the common start time: time-of-day form (param1 = -1, UTC hour, minute,
    second; whole seconds, which is what ArduPilot stores) or, as an option, a relative delay,
 3. per leg of the plan: DO_CHANGE_SPEED (ground speed = leg length / leg duration) where the
-   speed changes, then NAV_WAYPOINT at the leg's end; a wait becomes that waypoint's hold
-   time (param1). Legs that neither turn nor change speed are merged first,
+   speed changes, then NAV_WAYPOINT at the leg's end. A wait becomes a NAV_DELAY of its exact
+   length in seconds after that waypoint (``HoldEncoding.DELAY``, the default: ArduPilot keeps
+   the delay as float seconds and the copter stops at a waypoint followed by a delay), or the
+   waypoint's hold time param1 rounded *up* to ``hold_resolution_s`` (``HoldEncoding.WAYPOINT``,
+   for autopilots without NAV_DELAY). Either way no wait ends before its planned time: a
+   vehicle never leaves a hold early. Rounding up makes the later legs later; the missions as
+   encoded are judged again (``trajectory_of`` + ``planner.verify``) before any upload.
+   Legs that neither turn nor change speed are merged first,
 4. the end: nothing (the copter holds at its last waypoint), NAV_LAND or NAV_RETURN_TO_LAUNCH.
 
 Plan time 0 is the start time. ``trajectory_of`` decodes a mission into the ideal timed
-trajectory it encodes (constant speed per leg, holds, the delay).
+trajectory it encodes (constant speed per leg, holds, the delays).
 
-What real autopilots do differently, and how the GCS copes (see also ``gcs``):
-* ArduCopter stores hold times in whole seconds. With ``hold_resolution_s = 1`` the hold is
-  rounded *down* and the remainder is added to the next leg's duration (it flies that leg a
-  little slower), so every waypoint is still reached at its planned time and no leg is ever
-  faster than planned; only the positions along that one leg lag, by at most
-  remainder x leg speed. The GCS verifies the separation of the missions as encoded.
-* ArduCopter ignores the acceptance radius (it uses WPNAV_RADIUS, 2 m) and, without a hold,
-  completes a waypoint before reaching it, blending into the next leg; it also accelerates and
-  decelerates (corners and starts cost time). The GCS therefore keeps the schedule while flying
-  (DO_CHANGE_SPEED corrections against the plan's clock) instead of trusting open-loop timing.
+What real autopilots do differently: ArduCopter ignores the acceptance radius (it uses
+WPNAV_RADIUS, 2 m), blends through waypoints that have no hold, and accelerates along jerk-
+limited S-curves, so an AUTO mission runs late at every stop and corner. The mission is the
+vehicle's own copy of the plan and the artifact people inspect; in flight the GCS drives every
+vehicle along the flyable version of the plan on one fleet clock (``gcs.supervisor``).
 """
 from __future__ import annotations
 
+import enum
 import math
 import time as _time
 from dataclasses import dataclass
 
 import numpy as np
 
-from planner.solution import TimedPath
+from planner.solution import TimedPath, merge_straight
 
 from .errors import MissionFormatError
 from .geo import GeoFrame
@@ -47,6 +49,13 @@ QUANTISATION_TOL_M = 0.01  # a waypoint stays this close to the planned point
 STRAIGHT_TOL_M = 0.01  # breakpoints this close to a straight, steady motion are merged
 
 
+class HoldEncoding(enum.Enum):
+    """How a wait at a waypoint is written into the mission."""
+
+    DELAY = "delay"  # NAV_WAYPOINT, then NAV_DELAY of the exact wait (float seconds)
+    WAYPOINT = "waypoint"  # NAV_WAYPOINT hold time param1, rounded up to hold_resolution_s
+
+
 @dataclass(frozen=True)
 class MissionOptions:
     """How to encode a path: altitude layer, start, end, autopilot quantisation."""
@@ -56,7 +65,8 @@ class MissionOptions:
     start_utc_s: float | None = None  # time-of-day NAV_DELAY until this UNIX time (whole seconds)
     start_delay_s: float | None = None  # or a relative NAV_DELAY of this many seconds
     max_speed_m_s: float = 1.05  # the vehicle's limit (see ``build_mission``)
-    hold_resolution_s: float = 1.0  # ArduCopter stores holds in whole seconds; 0: exact
+    hold_encoding: HoldEncoding = HoldEncoding.DELAY
+    hold_resolution_s: float = 1.0  # WAYPOINT holds: ArduCopter stores them in whole seconds; 0: exact
     acceptance_radius_m: float = 0.0  # ArduCopter ignores it; PX4 honours it
     straight_tol_m: float = STRAIGHT_TOL_M  # breakpoints this close to a steady straight motion merge
     vehicle_speed_tol: float = 1e-6
@@ -70,39 +80,11 @@ class MissionOptions:
             raise MissionFormatError("mission options", "start", "give start_utc_s or start_delay_s, not both")
 
 
-def merge_straight(path: TimedPath, tol_m: float = STRAIGHT_TOL_M, speed_m_s: float = 1.0) -> TimedPath:
-    """Drop breakpoints that lie within ``tol_m`` of the straight, constant-speed motion between
-    their neighbours (Douglas-Peucker in space-time, time scaled by ``speed_m_s``): a planned
-    path that follows many small channel discs would otherwise become dozens of waypoints, and
-    every waypoint costs a real copter time. Positions and times move by at most tol_m (and
-    tol_m / speed)."""
-    t, xy = path.t_s, path.xy_m
-    if len(t) < 3:
-        return path
-    pts = np.column_stack([xy, t * speed_m_s])
-    keep = np.zeros(len(t), dtype=bool)
-    keep[0] = keep[-1] = True
-    stack = [(0, len(t) - 1)]
-    while stack:
-        a, b = stack.pop()
-        if b - a < 2:
-            continue
-        seg = pts[b] - pts[a]
-        rel = pts[a + 1:b] - pts[a]
-        u = np.clip(rel @ seg / max(float(seg @ seg), 1e-18), 0.0, 1.0)
-        dist = np.linalg.norm(rel - u[:, None] * seg, axis=1)
-        k = int(np.argmax(dist))
-        if dist[k] > tol_m:
-            keep[a + 1 + k] = True
-            stack += [(a, a + 1 + k), (a + 1 + k, b)]
-    return TimedPath(path.name, t[keep], xy[keep])
-
-
 def legs_of(path: TimedPath, hold_resolution_s: float,
             straight_tol_m: float = STRAIGHT_TOL_M) -> list[tuple[np.ndarray, float, float]]:
     """(end point, leg duration, hold after the leg) per leg; a wait at the very start is a
-    zero-length first leg, a wait at the very end is dropped. Hold quantisation moves the
-    remainder into the next leg."""
+    zero-length first leg, a wait at the very end is dropped. With ``hold_resolution_s`` > 0
+    holds are rounded *up* to it, so that no hold ends before its planned time."""
     p = merge_straight(path.simplified(), straight_tol_m)
     t, xy = p.t_s, p.xy_m
     legs: list[list] = []
@@ -118,12 +100,8 @@ def legs_of(path: TimedPath, hold_resolution_s: float,
     if legs and legs[-1][1] > 0:
         legs[-1][2] = 0.0  # a wait at the very end is at the goal, where the UAV stays anyway
     if hold_resolution_s > 0:
-        for k, leg in enumerate(legs):
-            kept = math.floor(leg[2] / hold_resolution_s + 1e-9) * hold_resolution_s
-            rest = leg[2] - kept
-            leg[2] = kept
-            if rest > 0 and k + 1 < len(legs):
-                legs[k + 1][1] += rest
+        for leg in legs:
+            leg[2] = math.ceil(leg[2] / hold_resolution_s - 1e-9) * hold_resolution_s
     return [(np.asarray(e), float(d), float(h)) for e, d, h in legs]
 
 
@@ -179,7 +157,9 @@ def build_mission(path: TimedPath, frame: GeoFrame, options: MissionOptions) -> 
     speed = None
     debt = 0.0  # seconds a short leg ran over (quantisation), to be caught up on the next leg
     prev_planned = np.asarray(path.xy_m[0], dtype=float)
-    for end, dt, hold in legs_of(path, options.hold_resolution_s, options.straight_tol_m):
+    by_waypoint = options.hold_encoding is HoldEncoding.WAYPOINT
+    resolution = options.hold_resolution_s if by_waypoint else 0.0
+    for end, dt, hold in legs_of(path, resolution, options.straight_tol_m):
         x, y, q = pos(end, prev)
         length = float(np.hypot(*(q - prev)))
         if length > 1e-9:
@@ -198,8 +178,10 @@ def build_mission(path: TimedPath, frame: GeoFrame, options: MissionOptions) -> 
             if speed is None or abs(length / speed - length / v) > TIME_TOL_S:
                 add(frame=FRAME_MISSION, command=DO_CHANGE_SPEED, param1=1.0, param2=v, param3=-1.0, param4=0.0)
                 speed = v
-        add(frame=FRAME_GLOBAL_RELATIVE_ALT, command=NAV_WAYPOINT, param1=hold, param2=options.acceptance_radius_m,
-            param4=math.nan, x=x, y=y, z=alt)
+        add(frame=FRAME_GLOBAL_RELATIVE_ALT, command=NAV_WAYPOINT, param1=hold if by_waypoint else 0.0,
+            param2=options.acceptance_radius_m, param4=math.nan, x=x, y=y, z=alt)
+        if hold > 0 and not by_waypoint:
+            add(frame=FRAME_MISSION, command=NAV_DELAY, param1=hold, param2=-1.0, param3=-1.0, param4=-1.0)
         prev, prev_planned = q, end
     if options.end == "land":
         x, y, _ = pos(path.xy_m[-1])
@@ -221,17 +203,23 @@ def trajectory_of(mission: Mission, frame: GeoFrame) -> TimedPath:
     t = 0.0
     ts, xs = [0.0], [np.asarray(pos, dtype=float)]
     speed = mission.cruise_speed_m_s
+    started = False  # the first NAV_DELAY releases the vehicle at plan time 0; later ones are holds
     for it in items[1:]:
         if it.command == NAV_TAKEOFF:
             if it.x or it.y:
                 pos = frame.to_map(it.lat_deg, it.lon_deg)
                 xs[-1] = pos
         elif it.command == NAV_DELAY:
-            pass  # plan time 0 is the moment the delay releases the vehicle
+            if started and it.param1 > 0:
+                t += float(it.param1)
+                ts.append(t)
+                xs.append(np.asarray(pos, dtype=float))
+            started = True
         elif it.command == DO_CHANGE_SPEED:
             if it.param2 > 0:
                 speed = float(it.param2)
         elif it.command in (NAV_WAYPOINT, NAV_LAND):
+            started = True
             target = frame.to_map(it.lat_deg, it.lon_deg)
             d = float(np.hypot(*(target - pos)))
             if d > 1e-9:

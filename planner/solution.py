@@ -67,6 +67,34 @@ class TimedPath:
         return TimedPath(self.name, t[keep], xy[keep])
 
 
+def merge_straight(path: TimedPath, tol_m: float = 0.01, speed_m_s: float = 1.0) -> TimedPath:
+    """Drop breakpoints that lie within ``tol_m`` of the straight, constant-speed motion between
+    their neighbours (Douglas-Peucker in space-time, time scaled by ``speed_m_s``): a planned
+    path that follows many small channel discs would otherwise become dozens of waypoints, and
+    every waypoint costs a real copter time. Positions and times move by at most tol_m (and
+    tol_m / speed)."""
+    t, xy = path.t_s, path.xy_m
+    if len(t) < 3:
+        return path
+    pts = np.column_stack([xy, t * speed_m_s])
+    keep = np.zeros(len(t), dtype=bool)
+    keep[0] = keep[-1] = True
+    stack = [(0, len(t) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        seg = pts[b] - pts[a]
+        rel = pts[a + 1:b] - pts[a]
+        u = np.clip(rel @ seg / max(float(seg @ seg), 1e-18), 0.0, 1.0)
+        dist = np.linalg.norm(rel - u[:, None] * seg, axis=1)
+        k = int(np.argmax(dist))
+        if dist[k] > tol_m:
+            keep[a + 1 + k] = True
+            stack += [(a, a + 1 + k), (a + 1 + k, b)]
+    return TimedPath(path.name, t[keep], xy[keep])
+
+
 @dataclass
 class Solution:
     """What ``plan`` returns: a status, one timed path per UAV, cost and statistics."""

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from mission_io.build import MissionOptions, build_mission, legs_of, trajectory_of
+from mission_io.build import HoldEncoding, MissionOptions, build_mission, legs_of, trajectory_of
 from mission_io.errors import MissionFormatError
 from mission_io.fleet import load_fleet
 from mission_io.geo import GeoFrame
@@ -57,25 +57,31 @@ def test_mission_layout_time_of_day_start_and_land():
     start = 1_700_000_007.0
     m = build_mission(p, FRAME, MissionOptions(alt_rel_m=3.0, start_utc_s=start, end="land"))
     cmds = [it.command for it in m.items]
-    # the 0.5 s the whole-second hold leaves over slows the second leg: a new speed before it
-    assert cmds == [NAV_WAYPOINT, NAV_TAKEOFF, NAV_DELAY, DO_CHANGE_SPEED, NAV_WAYPOINT, DO_CHANGE_SPEED,
-                    NAV_WAYPOINT, NAV_LAND]
+    # the 1.5 s wait is a NAV_DELAY of exactly 1.5 s after the waypoint (one speed throughout)
+    assert cmds == [NAV_WAYPOINT, NAV_TAKEOFF, NAV_DELAY, DO_CHANGE_SPEED, NAV_WAYPOINT, NAV_DELAY, NAV_WAYPOINT,
+                    NAV_LAND]
     delay = m.items[2]
     tm = time.gmtime(start)
     assert (delay.param1, delay.param2, delay.param3, delay.param4) == (-1.0, tm.tm_hour, tm.tm_min, tm.tm_sec)
-    assert m.items[4].param1 == 1.0  # the 1.5 s wait, rounded down to a whole second ...
+    assert m.items[4].param1 == 0.0 and m.items[5].param1 == pytest.approx(1.5)
     assert m.items[1].z == 3.0 and m.items[4].z == 3.0 and m.items[0].z == 488.0
     assert m.items[0].frame == 0 and m.items[4].frame == 3
     assert [it.seq for it in m.items] == list(range(len(m.items)))
 
 
-def test_the_hold_remainder_slows_the_next_leg_and_keeps_the_schedule():
-    p = path([0, 1, 2.5, 3.5], [[0, 0], [1, 0], [1, 0], [1, 1]])
-    m = build_mission(p, FRAME, MissionOptions(start_delay_s=5.0))
-    speeds = [it.param2 for it in m.items if it.command == DO_CHANGE_SPEED]
-    assert speeds[0] == pytest.approx(1.0, abs=0.02) and speeds[1] == pytest.approx(1 / 1.5, abs=0.02)
+@pytest.mark.parametrize("encoding", list(HoldEncoding))
+def test_no_hold_ends_before_its_planned_time(encoding):
+    """A vehicle that leaves a hold early runs into the UAV the plan made it wait for."""
+    p = path([0, 1, 2.5, 3.5, 4.2, 5.2], [[0, 0], [1, 0], [1, 0], [1, 1], [1, 1], [2, 1]])
+    m = build_mission(p, FRAME, MissionOptions(start_delay_s=5.0, hold_encoding=encoding))
     tr = trajectory_of(m, FRAME)
-    assert tr.arrival_s == pytest.approx(3.5, abs=0.01)
+    for leave_planned in (2.5, 4.2):
+        at = p.position(leave_planned)
+        # the last time the encoded trajectory is still at the hold point
+        still = [t for t in np.linspace(0, tr.arrival_s, 4001) if np.hypot(*(tr.position(t) - at)) < 0.015]
+        assert max(still) >= leave_planned - 1e-3, encoding
+    if encoding is HoldEncoding.WAYPOINT:
+        assert [it.param1 for it in m.items if it.command == NAV_WAYPOINT][1:] == [2.0, 1.0, 0.0]
 
 
 def test_collinear_legs_at_one_speed_become_one_waypoint():
@@ -126,7 +132,7 @@ def _check_reproduces(p, m, pos_tol=0.01, t_tol=0.01):
 @settings(max_examples=80, deadline=None)
 @given(p=timed_paths())
 def test_path_to_items_to_trajectory_reproduces_hypothesis_paths(p):
-    m = build_mission(p, FRAME, MissionOptions(hold_resolution_s=0.0))
+    m = build_mission(p, FRAME, MissionOptions())
     _check_reproduces(p, m)
 
 
@@ -136,20 +142,21 @@ def test_path_to_items_to_trajectory_reproduces_planned_paths(scenario1_grid, sc
 
     sol = plan(scenario1_grid, edge_task(scenario1_env, 8), env=scenario1_env)
     for p in sol.paths:
-        m = build_mission(p, FRAME, MissionOptions(hold_resolution_s=0.0))
+        m = build_mission(p, FRAME, MissionOptions())
         _check_reproduces(p, m)
         assert all(it.param2 <= 1.05 for it in m.items if it.command == DO_CHANGE_SPEED)
 
 
 @settings(max_examples=60, deadline=None)
 @given(p=timed_paths())
-def test_whole_second_holds_keep_waypoint_times(p):
-    m = build_mission(p, FRAME, MissionOptions(hold_resolution_s=1.0))
+def test_whole_second_holds_round_up_and_never_run_ahead(p):
+    m = build_mission(p, FRAME, MissionOptions(hold_encoding=HoldEncoding.WAYPOINT, hold_resolution_s=1.0))
     assert all(float(it.param1).is_integer() for it in m.items if it.command == NAV_WAYPOINT)
     planned_speeds = [length / dt for (end, dt, hold), length in zip(legs_of(p, 0.0), _leg_lengths(p)) if dt > 0]
     flown = [it.param2 for it in m.items if it.command == DO_CHANGE_SPEED]
     assert max(flown, default=0) <= max(planned_speeds, default=1) + 1e-6 + 0.01 / 0.05
-    assert abs(trajectory_of(m, FRAME).arrival_s - _last_move_end(p)) < 0.01
+    # every waypoint is reached no earlier than planned (holds only ever get longer)
+    assert trajectory_of(m, FRAME).arrival_s >= _last_move_end(p) - 0.01
 
 
 def _last_move_end(p):
