@@ -3,10 +3,16 @@
 A reader thread parses everything the vehicle sends, keeps a telemetry cache and hands
 messages to whoever waits for them; sends go out under a lock; a heartbeat goes out every
 second; a watchdog marks the vehicle lost when its heartbeats stop.
+
+ArduCopter sends nothing but HEARTBEAT (and TIMESYNC, PARAM_VALUE) on a GCS link until asked
+(shared/ARDUCOPTER.md). So every second the link asks, with MAV_CMD_SET_MESSAGE_INTERVAL, for
+each message of ``STREAMS`` that has not arrived for three of its intervals: at the start, after
+a reboot (which forgets the rates) and when a request was lost.
 """
 from __future__ import annotations
 
 import logging
+import math
 import os
 import queue
 import threading
@@ -21,7 +27,12 @@ from .errors import LinkError  # noqa: E402
 
 log = logging.getLogger(__name__)
 GCS_SYSID, GCS_COMPID = 255, 190
+#: ArduCopter's custom mode numbers by name, from pymavlink (GUIDED 4, LOITER 5, LAND 9, BRAKE 17, ...)
+COPTER_MODES = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 LOST_AFTER_S = 3.0
+#: the telemetry the GCS needs, with the rate it asks for (Hz of vehicle time)
+STREAMS = {"GLOBAL_POSITION_INT": 10.0, "SYS_STATUS": 2.0, "GPS_RAW_INT": 2.0, "EKF_STATUS_REPORT": 2.0,
+           "SYSTEM_TIME": 2.0, "MISSION_CURRENT": 2.0}
 
 
 @dataclass
@@ -33,8 +44,17 @@ class Telemetry:
     alt_rel_m: float | None = None
     mode: int | None = None
     armed: bool = False
+    vel_ne_m_s: tuple[float, float] | None = None  # north, east ground velocity
+    position_at: float | None = None  # time.monotonic() the position arrived
     mission_seq: int | None = None
     last_reached: int | None = None
+    gps_fix: int | None = None  # GPS_FIX_TYPE
+    satellites: int | None = None
+    ekf_flags: int | None = None  # EKF_STATUS_REPORT.flags
+    battery_pct: int | None = None  # -1: not measured
+    battery_v: float | None = None
+    time_boot_s: float | None = None
+    reboots: int = 0  # boot time went back
     last_heartbeat: float | None = None  # time.monotonic()
     vehicle_utc_s: float | None = None  # SYSTEM_TIME, with the local time it arrived
     vehicle_utc_at: float | None = None
@@ -62,6 +82,7 @@ class VehicleLink:
         self._stop = threading.Event()
         self.clock_rate = 1.0
         self._utc_samples: list[tuple[float, float]] = []
+        self._seen: dict[str, float] = {}  # message type -> time.monotonic() of the last one
         try:
             self.conn = mavutil.mavlink_connection(url, source_system=GCS_SYSID, source_component=GCS_COMPID,
                                                    autoreconnect=True, dialect="ardupilotmega")
@@ -83,9 +104,21 @@ class VehicleLink:
         while not self._stop.is_set():
             try:
                 self.send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+                if not self.lost:
+                    self.request_missing_streams()
             except OSError as exc:
                 log.debug("%s: heartbeat not sent: %s", self.name, exc)
             self._stop.wait(1.0)
+
+    def request_missing_streams(self) -> None:
+        """Ask for every wanted message that has not arrived for three of its intervals."""
+        now = time.monotonic()
+        for kind, hz in STREAMS.items():
+            age = now - self._seen.get(kind, -1e9)
+            if age * self.clock_rate > 3.0 / hz + 0.5:
+                msg_id = getattr(mav, f"MAVLINK_MSG_ID_{kind}")
+                self.send("command_long", self.sysid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
+                          0, 0, 0, 0, 0)
 
     # --- receiving ----------------------------------------------------------------------
     def _read(self) -> None:
@@ -110,12 +143,22 @@ class VehicleLink:
     def _cache(self, msg) -> None:
         t = self.telemetry
         kind = msg.get_type()
+        self._seen[kind] = time.monotonic()
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms is not None:
+            boot_s = boot_ms / 1000.0
+            if t.time_boot_s is not None and boot_s < t.time_boot_s - 1.0:
+                t.reboots += 1  # its clock went back: the vehicle rebooted (and forgot our streams)
+                self._seen.clear()
+            t.time_boot_s = boot_s
         if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             t.last_heartbeat = time.monotonic()
             t.mode = msg.custom_mode
             t.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
         elif kind == "GLOBAL_POSITION_INT":
             t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
+            t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
+            t.position_at = time.monotonic()
             if t.boot_utc_s is not None:
                 t.position_utc_s = t.boot_utc_s + msg.time_boot_ms / 1000.0
         elif kind == "MISSION_CURRENT":
@@ -131,6 +174,12 @@ class VehicleLink:
             (a0, u0), (a1, u1) = self._utc_samples[0], self._utc_samples[-1]
             if a1 - a0 > 1.0:
                 self.clock_rate = max(0.01, (u1 - u0) / (a1 - a0))
+        elif kind == "GPS_RAW_INT":
+            t.gps_fix, t.satellites = msg.fix_type, msg.satellites_visible
+        elif kind == "EKF_STATUS_REPORT":
+            t.ekf_flags = msg.flags
+        elif kind == "SYS_STATUS":
+            t.battery_pct, t.battery_v = msg.battery_remaining, msg.voltage_battery / 1000.0
         elif kind == "STATUSTEXT":
             t.status_texts = (t.status_texts + [msg.text])[-20:]
 
@@ -143,6 +192,11 @@ class VehicleLink:
     def unsubscribe(self, q: queue.Queue) -> None:
         with self._waiters_lock:
             self._waiters = [(t, x) for t, x in self._waiters if x is not q]
+
+    def age_s(self, kind: str) -> float:
+        """Real seconds since the last message of a kind (inf: never)."""
+        seen = self._seen.get(kind)
+        return math.inf if seen is None else time.monotonic() - seen
 
     @property
     def lost(self) -> bool:

@@ -1,71 +1,173 @@
-"""Planning a fleet: its map and task, the planner, the verifier, and the missions."""
+"""Planning a fleet: map and task, the planner, the flyable trajectories, the missions, and the
+verifier's verdict on each of them.
+
+Three things are judged by ``planner.verify``, each against what it must keep:
+
+* the plan, against the task it was planned for (obstacles inflated by the UAV radius r plus the
+  obstacle margin m_o, separation d_min + 2 m with m the tracking margin, the planning speed);
+* the flyable trajectories the vehicles follow on the fleet clock (``planner.flyable``), against
+  r + m_o, d_min + 2 m and the vehicles' speed limit: a vehicle that stays within m of its
+  trajectory, and within m_o of it sideways, then keeps d_min from every other and r from every
+  obstacle (obstacles stand still, so only the cross-track error brings a vehicle closer to
+  them; ArduCopter's was <= 0.10 m, its whole error <= 0.14 m). Smoothing cuts corners by a few
+  centimetres; where that eats into a margin the plan is made again with the obstacles (or the
+  separation) inflated by the shortfall, a few rounds at most;
+* the missions as encoded (``trajectory_of``), against r, d_min and the speed limit: an upload
+  of missions that fail is refused.
+
+A vehicle whose end action is ``rtl`` flies a *planned* return: once every vehicle has arrived,
+a second plan takes the returning ones from their goals back to their starts (the others stay
+at their goals) and its paths are appended; their missions end in a landing at home.
+"""
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from mission_io.build import trajectory_of
 from mission_io.convert import fleet_missions
 from mission_io.fleet import Fleet, fleet_task
 from mission_io.items import Mission
 from planner.api import PlannerConfig, plan
+from planner.flyable import FlyablePlan, MotionLimits, flyable_plan
 from planner.grid import OccupancyGrid
 from planner.mapio import load_map
-from planner.separation import min_separation
-from planner.solution import Solution
-from planner.task import Task
+from planner.solution import SOLVED, Solution, TimedPath
+from planner.task import Task, UavTask
 from planner.verify import VerifyReport, verify
 
 from .errors import GcsError
 
+log = logging.getLogger(__name__)
 CONFIG_KEYS = ("lam", "seed", "wait_s", "shortcut_embedding", "post_processing", "max_ct_nodes")
-TRACKING_MARGIN_M = 0.35
+#: how far a vehicle may be off its flyable trajectory; ArduCopter tracked acceleration-limited
+#: GUIDED targets within 0.14 m (shared/ARDUCOPTER.md)
+TRACKING_MARGIN_M = 0.2
+OBSTACLE_MARGIN_M = 0.1  # sideways only: the measured cross-track error
 STRAIGHT_TOL_M = 0.05
+FLYABLE_ROUNDS = 4
+ENCODED_TOL_M = 0.02  # missions are quantised to 1e-7 degrees (about 1 cm)
 
 
 @dataclass
 class FleetPlan:
     grid: OccupancyGrid
-    task: Task
+    task: Task  # what must hold in flight: d_min, the UAV radius (goals are the returns' for rtl)
+    margin_m: float
     solution: Solution
-    report: VerifyReport
+    report: VerifyReport  # the plan, against the inflated task it was planned for
+    flyable: FlyablePlan
+    flyable_report: VerifyReport  # the flown trajectories, against r + m_o and d_min + 2 m
     missions: dict[str, Mission]
-    encoded_min_separation_m: float
+    mission_report: VerifyReport  # the missions as encoded, against r and d_min
+    rounds: int = 1
+
+    @property
+    def encoded_min_separation_m(self) -> float:
+        return self.mission_report.min_separation_m
+
+    def missions_refusal(self) -> str | None:
+        """Why these missions must not be uploaded, or None."""
+        if self.mission_report.ok:
+            return None
+        return f"the missions as encoded do not keep the task: {self.mission_report.summary()}"
+
+
+def margin_of(fleet: Fleet) -> float:
+    return float(fleet.planner.get("tracking_margin_m", TRACKING_MARGIN_M))
+
+
+def obstacle_margin_of(fleet: Fleet) -> float:
+    return float(fleet.planner.get("obstacle_margin_m", OBSTACLE_MARGIN_M))
 
 
 def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_utc_s: float | None = None,
                map_resolution_m: float = 0.5) -> FleetPlan:
-    """Plan, verify, and encode one mission per vehicle (NAV_DELAY until ``start_utc_s``)."""
+    """Plan, make flyable, encode and judge one mission per vehicle (NAV_DELAY until ``start_utc_s``)."""
     grid = load_map(map_path or fleet.map_path, map_resolution_m)
-    required = fleet_task(fleet, starts)
-    # real vehicles do not fly the plan exactly (acceleration, corner blending, a few tenths of
-    # a second of schedule error): plan with a margin so that the *flown* separation keeps d_min
-    margin = float(fleet.planner.get("tracking_margin_m", TRACKING_MARGIN_M))
-    task = dataclasses.replace(required, d_min_m=required.d_min_m + margin)
+    required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
+    m, m_o = margin_of(fleet), obstacle_margin_of(fleet)
+    limits = MotionLimits(fleet.flight.accel_m_s2, fleet.flight.jerk_m_s3)
     cfg = PlannerConfig(**{k: fleet.planner[k] for k in CONFIG_KEYS if k in fleet.planner})
-    sol = plan(grid, task, cfg, deadline_s=float(fleet.planner.get("time_limit_s", 30.0)))
-    if sol.status != "solved":
-        raise GcsError(f"planning failed: {sol.status}" + (f" ({sol.message})" if sol.message else ""))
+    deadline = float(fleet.planner.get("time_limit_s", 30.0))
+    sampling = limits.sampling_error_m()
+    extra_obstacle, extra_separation = 0.0, 0.0
+    for rounds in range(1, FLYABLE_ROUNDS + 1):
+        planning = dataclasses.replace(required, d_min_m=required.d_min_m + 2 * m + extra_separation,
+                                       uav_radius_m=required.uav_radius_m + m_o + extra_obstacle)
+        sol, report, whole = _plan_with_returns(grid, planning, cfg, deadline, fleet)
+        flyable = flyable_plan(sol, limits)
+        judge = dataclasses.replace(whole, d_min_m=required.d_min_m + 2 * m + sampling,
+                                    uav_radius_m=required.uav_radius_m + m_o + sampling, speed_m_s=fleet.max_speed_m_s)
+        flyable_report = verify(grid, judge, flyable.sampled())
+        if flyable_report.ok:
+            break
+        short = {k: max([v.shortfall_m for v in flyable_report.violations if v.kind == k], default=0.0)
+                 for k in ("obstacle", "separation")}
+        if not any(short.values()):
+            raise GcsError(f"the flyable trajectories fail: {flyable_report.summary()}")
+        extra_obstacle += short["obstacle"] + 0.01 if short["obstacle"] else 0.0
+        extra_separation += short["separation"] + 0.01 if short["separation"] else 0.0
+        log.info("flyable trajectories miss the margins by %.3f m (obstacles) / %.3f m (separation): planning "
+                 "again with more room", short["obstacle"], short["separation"])
+    else:
+        raise GcsError(f"after {FLYABLE_ROUNDS} rounds the flyable trajectories still miss the tracking margin "
+                       f"{m} m: {flyable_report.summary()}")
+    ends = {v.name: "land" for v in fleet.vehicles if v.end == "rtl"}
+    missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s or float(int(time.time()) + 3600),
+                              straight_tol_m=STRAIGHT_TOL_M, ends=ends)
+    required_whole = dataclasses.replace(whole, d_min_m=required.d_min_m, uav_radius_m=required.uav_radius_m,
+                                         speed_m_s=fleet.max_speed_m_s)
+    mission_report = judge_missions(grid, required_whole, missions, fleet)
+    return FleetPlan(grid, required_whole, m, sol, report, flyable, flyable_report, missions, mission_report, rounds)
+
+
+def judge_missions(grid: OccupancyGrid, task: Task, missions: dict[str, Mission], fleet: Fleet) -> VerifyReport:
+    """``planner.verify`` on the trajectories the missions encode (exact over continuous time)."""
+    paths = [trajectory_of(missions[u.name], fleet.geo) for u in task.uavs]
+    return verify(grid, task, Solution(SOLVED, paths, planner="missions"), endpoint_tol_m=ENCODED_TOL_M)
+
+
+def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet):
+    """The plan (verified against ``task``) and, for vehicles ending with ``rtl``, the planned
+    return appended; returns (solution, report, the task the whole flight keeps)."""
+    sol = _solve(grid, task, cfg, deadline, "the plan")
     report = verify(grid, task, sol)
-    task = required
     if not report.ok:
         raise GcsError(f"planning failed: the plan does not verify: {report.summary()}")
-    # waypoints within 5 cm of a steady straight motion are merged: each one costs a real copter
-    # time (blending, corner slow-down); 5 cm is well inside the tracking margin
-    missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s or float(int(time.time()) + 3600),
-                              straight_tol_m=STRAIGHT_TOL_M)
-    return FleetPlan(grid, task, sol, report, missions, encoded_min_separation(missions, fleet))
+    returning = {v.name for v in fleet.vehicles if v.end == "rtl"}
+    if not returning:
+        return sol, report, task
+    back = dataclasses.replace(task, uavs=tuple(UavTask(u.name, u.goal, u.start if u.name in returning else u.goal)
+                                                for u in task.uavs))
+    sol_back = _solve(grid, back, cfg, deadline, "the return")
+    if not verify(grid, back, sol_back).ok:
+        raise GcsError("planning failed: the return plan does not verify")
+    t_back = max(p.arrival_s for p in sol.paths)  # the return starts when everybody has arrived
+    by_name = {p.name: p for p in sol_back.paths}
+    paths = []
+    for p in sol.paths:
+        r = by_name[p.name]
+        t = np.concatenate([p.t_s, [t_back] if t_back > p.arrival_s else [], r.t_s[1:] + t_back])
+        xy = np.vstack([p.xy_m, p.xy_m[-1:] if t_back > p.arrival_s else np.zeros((0, 2)), r.xy_m[1:]])
+        paths.append(TimedPath(p.name, t, xy))
+    whole = dataclasses.replace(task, uavs=tuple(
+        UavTask(u.name, u.start, u.start if u.name in returning else u.goal) for u in task.uavs))
+    combined = Solution(SOLVED, paths, sol.planning_time_s + sol_back.planning_time_s,
+                        {"outbound": sol.stats, "return": sol_back.stats})
+    report = verify(grid, whole, combined)
+    if not report.ok:
+        raise GcsError(f"planning failed: the flight with its return does not verify: {report.summary()}")
+    return combined, report, whole
 
 
-def encoded_min_separation(missions: dict[str, Mission], fleet: Fleet) -> float:
-    """The closest any two vehicles come if they fly their missions as encoded (whole-second
-    holds and 1e-7 degree positions shift the plan slightly); exact over continuous time."""
-    paths = [trajectory_of(m, fleet.geo) for m in missions.values()]
-    best = float("inf")
-    for i in range(len(paths)):
-        for j in range(i + 1, len(paths)):
-            d, *_ = min_separation(paths[i].t_s, paths[i].xy_m, paths[j].t_s, paths[j].xy_m)
-            best = min(best, d)
-    return best
+def _solve(grid, task, cfg, deadline, what: str) -> Solution:
+    sol = plan(grid, task, cfg, deadline_s=deadline)
+    if sol.status != SOLVED:
+        raise GcsError(f"planning failed ({what}): {sol.status}" + (f" ({sol.message})" if sol.message else ""))
+    return sol

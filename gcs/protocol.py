@@ -164,13 +164,24 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
         link.unsubscribe(q)
 
 
+#: items without a position: ArduCopter reads them back in frame 0 (MAV_FRAME_GLOBAL) whatever was sent
+POSITIONLESS = {mav.MAV_CMD_NAV_DELAY, mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH}
+
+
 def as_stored(it: MissionItem) -> MissionItem:
-    """What ArduCopter keeps of an item (so that read-back can be compared)."""
+    """What ArduCopter keeps of an item (so that read-back can be compared): whole-second
+    waypoint holds, no acceptance radius, no yaw where NaN (= "keep heading") was sent, LAND's
+    param4 as 1, positionless items in frame 0 (shared/ARDUCOPTER.md, observed on 4.7)."""
+    it = replace(it, current=0)
+    if it.command in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_TAKEOFF) and math.isnan(it.param4):
+        it = replace(it, param4=0.0)
     if it.command == mav.MAV_CMD_NAV_WAYPOINT:
-        return replace(it, param1=float(int(max(0.0, it.param1))), param2=0.0, current=0)
+        return replace(it, param1=float(int(max(0.0, it.param1))), param2=0.0)
     if it.command == mav.MAV_CMD_NAV_LAND:
-        return replace(it, param4=1.0, current=0)
-    return replace(it, current=0)
+        return replace(it, param4=1.0)
+    if it.command in POSITIONLESS:
+        return replace(it, frame=mav.MAV_FRAME_GLOBAL)
+    return it
 
 
 def _float_eq(a: float, b: float) -> bool:
@@ -240,8 +251,7 @@ def set_param(link: VehicleLink, name: str, value: float, timeout_s: float = TIM
     q = link.subscribe("PARAM_VALUE")
     try:
         def confirms(m) -> bool:
-            pid = m.param_id if isinstance(m.param_id, str) else m.param_id.decode()
-            return pid.rstrip("\x00") == name and abs(m.param_value - value) < 1e-3 * max(1, abs(value))
+            return _param_name(m) == name and abs(m.param_value - value) < 1e-3 * max(1, abs(value))
 
         for _ in range(retries + 1):
             link.send("param_set", link.sysid, 1, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32)
@@ -250,3 +260,22 @@ def set_param(link: VehicleLink, name: str, value: float, timeout_s: float = TIM
         raise LinkError(link.name, link.url, f"parameter {name} was not confirmed")
     finally:
         link.unsubscribe(q)
+
+
+def get_param(link: VehicleLink, name: str, timeout_s: float = TIMEOUT_S, retries: int = RETRIES) -> float:
+    """A parameter's value, read with PARAM_REQUEST_READ."""
+    q = link.subscribe("PARAM_VALUE")
+    try:
+        for _ in range(retries + 1):
+            link.send("param_request_read", link.sysid, 1, name.encode(), -1)
+            msg = _first(q, lambda m: _param_name(m) == name, timeout_s)
+            if msg is not None:
+                return float(msg.param_value)
+        raise LinkError(link.name, link.url, f"parameter {name} could not be read")
+    finally:
+        link.unsubscribe(q)
+
+
+def _param_name(msg) -> str:
+    pid = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
+    return pid.rstrip("\x00")

@@ -15,14 +15,15 @@ from .wpl import write_waypoints
 
 def fleet_missions(solution: Solution, fleet: Fleet, start_utc_s: float | None = None,
                    start_delay_s: float | None = None, hold_resolution_s: float = 1.0,
-                   straight_tol_m: float = 0.01) -> dict[str, Mission]:
-    """The mission of every vehicle of the fleet, from a solved plan (see ``MissionOptions``)."""
+                   straight_tol_m: float = 0.01, ends: dict[str, str] | None = None) -> dict[str, Mission]:
+    """The mission of every vehicle of the fleet, from a solved plan (see ``MissionOptions``);
+    ``ends`` overrides vehicles' end actions (a planned return ends in a landing)."""
     by_name = {p.name: p for p in solution.paths}
     out = {}
     for v in fleet.vehicles:
         if v.name not in by_name:
             raise KeyError(f"the solution has no path for vehicle {v.name!r}")
-        opts = MissionOptions(alt_rel_m=v.alt_rel_m, end=v.end, start_utc_s=start_utc_s, start_delay_s=start_delay_s,
+        opts = MissionOptions(alt_rel_m=v.alt_rel_m, end=(ends or {}).get(v.name, v.end), start_utc_s=start_utc_s, start_delay_s=start_delay_s,
                               max_speed_m_s=fleet.max_speed_m_s, hold_resolution_s=hold_resolution_s,
                               straight_tol_m=straight_tol_m)
         out[v.name] = build_mission(by_name[v.name], fleet.geo, opts)

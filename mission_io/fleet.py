@@ -14,7 +14,11 @@ alt_amsl_m = 488.0
 yaw_deg = 0.0                 # direction of the map's +x axis, counter-clockwise from east
 [planner]                     # optional: lam, seed, time_limit_s, wait_s, shortcut_embedding, post_processing
 lam = 0.6
-tracking_margin_m = 0.35      # planned separation = d_min + this, for what real flight adds
+tracking_margin_m = 0.2       # how far a flying vehicle may be off its trajectory: kept from obstacles,
+                              # twice from other UAVs (planned separation d_min + 2 x this)
+obstacle_margin_m = 0.1       # how far sideways: kept from obstacles beyond the UAV radius
+[flight]                      # optional: how the fleet is flown (every key of FlightSettings)
+accel_m_s2 = 2.5              # the trajectories the vehicles follow accelerate at most this much
 [[uav]]
 name = "uav1"
 url = "udpin:127.0.0.1:14550" # a pymavlink connection string: udpin:, udpout:, tcp:, or a serial device
@@ -27,6 +31,7 @@ end = "hover"                 # hover, land or rtl
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
@@ -37,8 +42,28 @@ from .errors import MissionFormatError
 from .geo import GeoFrame
 
 PLANNER_KEYS = {"lam": float, "seed": int, "time_limit_s": float, "wait_s": float, "shortcut_embedding": bool,
-                "post_processing": bool, "max_ct_nodes": int, "tracking_margin_m": float}
+                "post_processing": bool, "max_ct_nodes": int, "tracking_margin_m": float, "obstacle_margin_m": float}
 URL_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "com", "COM")
+
+
+@dataclass(frozen=True)
+class FlightSettings:
+    """``[flight]``: how the fleet is flown on its one clock. ArduCopter's defaults where it has one."""
+
+    accel_m_s2: float = 2.5  # the flown trajectories' acceleration limit (WPNAV_ACCEL 250 cm/s^2)
+    jerk_m_s3: float = 5.0  # and jerk limit (PSC_JERK_XY 5 m/s^3)
+    start_tolerance_m: float = 0.3  # a vehicle further than this from its planned start is not armed
+    min_battery_pct: float = 30.0  # nor one with less charge
+    guid_timeout_s: float = 0.5  # GUID_TIMEOUT while flying: how long a vehicle flies on if targets stop
+    target_rate_hz: float = 10.0  # GUIDED targets per second of vehicle time
+    takeoff_timeout_s: float = 40.0  # vehicle seconds to reach the altitude layer
+    land_if_takeoff_fails: bool = True  # when one fails take-off, the others land in place (else they hover)
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.type == "float" and not (v > 0 and math.isfinite(v)):
+                raise MissionFormatError("flight settings", f.name, f"must be a finite number > 0, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -63,6 +88,7 @@ class Fleet:
     max_speed_m_s: float = 1.05
     uav_radius_m: float = 0.15
     planner: dict = field(default_factory=dict)
+    flight: FlightSettings = field(default_factory=FlightSettings)
 
 
 def _number(data: dict, key: str, where: str, src: str, default=None, positive=False) -> float:
@@ -114,6 +140,7 @@ def load_fleet(path) -> Fleet:
         ok = isinstance(value, kind) if kind is not float else isinstance(value, (int, float)) and not isinstance(value, bool)
         if not ok:
             raise MissionFormatError(src, f"planner.{key}", f"must be {kind.__name__}, got {value!r}")
+    flight = _flight_settings(data.get("flight", {}), src)
     uavs = data.get("uav")
     if not isinstance(uavs, list) or not uavs:
         raise MissionFormatError(src, "uav", "no [[uav]] entries")
@@ -146,7 +173,26 @@ def load_fleet(path) -> Fleet:
     return Fleet(path, map_path, frame, vehicles, _number(data, "d_min_m", "", src, 0.5),
                  _number(data, "speed_m_s", "", src, 1.0, positive=True),
                  _number(data, "max_speed_m_s", "", src, 1.05, positive=True),
-                 _number(data, "uav_radius_m", "", src, 0.15), dict(planner))
+                 _number(data, "uav_radius_m", "", src, 0.15), dict(planner), flight)
+
+
+def _flight_settings(table, src: str) -> FlightSettings:
+    """The [flight] table, checked key by key against ``FlightSettings``."""
+    if not isinstance(table, dict):
+        raise MissionFormatError(src, "flight", "must be a table")
+    fields = {f.name: f for f in dataclasses.fields(FlightSettings)}
+    values = {}
+    for key, value in table.items():
+        f = fields.get(key)
+        if f is None:
+            raise MissionFormatError(src, f"flight.{key}", f"unknown key; known: {sorted(fields)}")
+        if f.type == "bool":
+            if not isinstance(value, bool):
+                raise MissionFormatError(src, f"flight.{key}", f"must be true or false, got {value!r}")
+            values[key] = value
+        else:
+            values[key] = _number(table, key, "flight.", src, positive=True)
+    return FlightSettings(**values)
 
 
 def fleet_task(fleet: Fleet, starts: dict[str, tuple[float, float]] | None = None):

@@ -33,6 +33,7 @@ class Violation:
     t_s: float | None = None
     xy_m: tuple[float, float] | None = None
     other: str | None = None
+    shortfall_m: float = 0.0  # obstacle, separation: how far the plan falls short of the requirement
 
     def __str__(self) -> str:
         where = f" at t={self.t_s:.3f} s" if self.t_s is not None else ""
@@ -62,8 +63,10 @@ class VerifyReport:
         return f"{len(self.violations)} violation(s); first: {self.violations[0]}"
 
 
-def verify(grid: OccupancyGrid, task: Task, solution: Solution, checker: FreeSpaceChecker | None = None) -> VerifyReport:
-    """Judge ``solution`` against ``task`` on ``grid``."""
+def verify(grid: OccupancyGrid, task: Task, solution: Solution, checker: FreeSpaceChecker | None = None,
+           endpoint_tol_m: float = POS_TOL_M) -> VerifyReport:
+    """Judge ``solution`` against ``task`` on ``grid``. ``endpoint_tol_m``: how far from its start
+    and goal a path may begin and end (missions as encoded are quantised to about 1 cm)."""
     rep = VerifyReport()
     if solution.status != SOLVED:
         rep.violations.append(Violation("status", "-", f"status is {solution.status!r}, not 'solved'"))
@@ -75,7 +78,7 @@ def verify(grid: OccupancyGrid, task: Task, solution: Solution, checker: FreeSpa
         return rep
     checker = checker or FreeSpaceChecker(grid, task.uav_radius_m)
     for u in task.uavs:
-        _check_one(rep, checker, task, u, by_name[u.name])
+        _check_one(rep, checker, task, u, by_name[u.name], endpoint_tol_m)
     paths = [by_name[n] for n in names]
     for i in range(len(paths)):
         for j in range(i + 1, len(paths)):
@@ -88,18 +91,18 @@ def verify(grid: OccupancyGrid, task: Task, solution: Solution, checker: FreeSpa
                 rep.min_separation_t_s, rep.min_separation_xy_m = t, (float(mid[0]), float(mid[1]))
             if d < task.d_min_m - POS_TOL_M:
                 rep.violations.append(Violation("separation", a.name, f"{d:.4f} m apart, d_min is {task.d_min_m} m",
-                                                t, (float(pa[0]), float(pa[1])), b.name))
+                                                t, (float(pa[0]), float(pa[1])), b.name, task.d_min_m - d))
     return rep
 
 
-def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path) -> None:
+def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path, endpoint_tol_m: float) -> None:
     t, xy = path.t_s, path.xy_m
     if abs(t[0]) > 1e-9:
         rep.violations.append(Violation("start", u.name, f"path starts at t={t[0]:.3f} s, not 0", float(t[0])))
-    if math.dist(xy[0], u.start) > POS_TOL_M:
+    if math.dist(xy[0], u.start) > endpoint_tol_m:
         rep.violations.append(Violation("start", u.name, f"starts {math.dist(xy[0], u.start):.4f} m from its start",
                                         0.0, tuple(map(float, xy[0]))))
-    if math.dist(xy[-1], u.goal) > POS_TOL_M:
+    if math.dist(xy[-1], u.goal) > endpoint_tol_m:
         rep.violations.append(Violation("goal", u.name, f"ends {math.dist(xy[-1], u.goal):.4f} m from its goal",
                                         float(t[-1]), tuple(map(float, xy[-1]))))
     dt = np.diff(t)
@@ -122,4 +125,4 @@ def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path
         if c < -1e-9:
             rep.violations.append(Violation("obstacle", u.name,
                                             f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
-                                            float(t[k]), tuple(map(float, xy[k]))))
+                                            float(t[k]), tuple(map(float, xy[k])), None, -c))

@@ -1,0 +1,295 @@
+"""One flight of the fleet as one state machine whose every step is all-or-nothing.
+
+CHECKING (named preflight checks of every vehicle; any failure: nobody arms) -> ARMING (GUIDED,
+arm; any refusal: everybody disarms) -> TAKING_OFF (every vehicle climbs in place over its
+start; if one fails, nobody starts: the others hold, then land in place) -> RUNNING (the
+supervisor flies the plan on one fleet clock; HOLDING while the clock is stopped) -> ENDING
+(each vehicle's end action: hover = LOITER at the goal, land = LAND there; a planned return was
+part of the plan) -> DONE. ``abort()`` cancels whatever step is running: on the ground everybody
+disarms, in the air the fleet holds on its paths and lands in place. Parameters the flight
+changes (GUID_TIMEOUT, so that a vehicle whose targets stop flies on for half a second, not
+three) are listed and put back at the end.
+"""
+from __future__ import annotations
+
+import enum
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from . import preflight, protocol
+from .errors import GcsError
+from .link import COPTER_MODES
+from .operations import FleetLinks, parallel
+from .planning import FleetPlan
+from .supervisor import FlightReport, Supervisor, SupervisorState
+
+log = logging.getLogger(__name__)
+MODES = COPTER_MODES
+PREFLIGHT_WAIT_S = 20.0  # real seconds to wait for checks that settle (GPS, EKF, clock)
+ALT_TOL_M = 0.15
+STOPPED_M_S = 0.15
+
+
+class FlightState(enum.Enum):
+    IDLE = "idle"
+    CHECKING = "checking"
+    ARMING = "arming"
+    TAKING_OFF = "taking off"
+    RUNNING = "running"
+    HOLDING = "holding"
+    ENDING = "ending"
+    DONE = "done"
+    ABORTED = "aborted"
+    FAILED = "failed"
+
+
+class FlightFailed(GcsError):
+    """A step of the flight failed for the fleet; the message names the vehicles and checks."""
+
+
+@dataclass
+class ParamChange:
+    vehicle: str
+    name: str
+    old: float
+    new: float
+
+
+class Flight:
+    """Fly a verified plan with a connected fleet (``run``), from any thread: ``hold``, ``resume``,
+    ``abort``, ``state``, ``snapshot``."""
+
+    def __init__(self, links: FleetLinks, plan: FleetPlan, say=None, clock=None):
+        self.links, self.plan = links, plan
+        self.fleet = links.fleet
+        self.settings = self.fleet.flight
+        self.names = list(plan.flyable.paths)
+        self.state = FlightState.IDLE
+        self.cancel = threading.Event()
+        self.params: list[ParamChange] = []
+        self.supervisor: Supervisor | None = None
+        self.report: FlightReport | None = None
+        self.snapshot = None
+        self.error: str | None = None
+        self._say = say or (lambda text: log.info(text))
+        self._clock = clock
+
+    def say(self, text: str) -> None:
+        self._say(text)
+
+    # --- from other threads ---------------------------------------------------------------
+    def hold(self) -> None:
+        if self.supervisor is not None:
+            self.supervisor.hold()
+
+    def resume(self) -> None:
+        if self.supervisor is not None:
+            self.supervisor.resume()
+
+    def abort(self) -> None:
+        self.cancel.set()
+
+    # --- the flight -----------------------------------------------------------------------
+    def run(self, progress=None) -> FlightReport | None:
+        try:
+            self._check()
+            self._set_params()
+            self._arm()
+            self._take_off()
+            self._fly(progress)
+            if self.cancel.is_set():
+                raise FlightFailed("aborted by the operator")
+            self._end()
+            self.state = FlightState.DONE
+            return self.report
+        except FlightFailed as exc:
+            self.error = str(exc)
+            aborted = self.cancel.is_set()
+            self.state = FlightState.ABORTED if aborted else FlightState.FAILED
+            self._safe_end()
+            raise
+        finally:
+            self._restore_params()
+
+    def _vehicle(self, name):
+        return self.links.links[name], self.links.specs[name]
+
+    def _cancelled(self) -> None:
+        if self.cancel.is_set():
+            raise FlightFailed("aborted by the operator")
+
+    def _check(self) -> None:
+        self.state = FlightState.CHECKING
+        starts = {n: self.plan.flyable.paths[n].planned.xy_m[0] for n in self.names}
+        deadline = time.monotonic() + PREFLIGHT_WAIT_S
+        passed: dict[str, frozenset] = {n: frozenset() for n in self.names}
+        while True:
+            self._cancelled()
+            results = {}
+            for n in self.names:
+                link, _ = self._vehicle(n)
+                results[n] = preflight.check_vehicle(link, starts[n], self.plan.missions.get(n), self.fleet.geo,
+                                                     self.settings, passed[n])
+                passed[n] = frozenset(r.check for r in results[n] if r.ok and r.check is preflight.Check.MISSION)
+            bad = [r for n in self.names for r in preflight.failures(results[n])]
+            if not bad:
+                self.say(f"preflight: every check passed on {len(self.names)} vehicle(s)")
+                return
+            if all(preflight.settled(results[n]) for n in self.names) or time.monotonic() > deadline:
+                raise FlightFailed("preflight failed, nobody armed: " + "; ".join(str(r) for r in bad))
+            time.sleep(0.5)
+
+    def _set_params(self) -> None:
+        def one(name):
+            link, _ = self._vehicle(name)
+            old = protocol.get_param(link, "GUID_TIMEOUT")
+            new = self.settings.guid_timeout_s
+            if abs(old - new) > 1e-3:
+                protocol.set_param(link, "GUID_TIMEOUT", new)
+                self.params.append(ParamChange(name, "GUID_TIMEOUT", old, new))
+        res = parallel(one, self.names)
+        for p in self.params:
+            self.say(f"parameter {p.name} on {p.vehicle}: {p.old:g} -> {p.new:g} (restored after the flight)")
+        bad = [r for r in res.values() if not r.ok]
+        if bad:
+            raise FlightFailed("parameters not set, nobody armed: " + "; ".join(r.error for r in bad))
+
+    def _arm(self) -> None:
+        self.state = FlightState.ARMING
+        self._cancelled()
+
+        def one(name):
+            link, _ = self._vehicle(name)
+            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["GUIDED"], name="set mode GUIDED")
+            protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, name="arm")
+        res = parallel(one, self.names)
+        bad = [r for r in res.values() if not r.ok]
+        if bad:
+            raise FlightFailed("arming failed, nobody flies: " + "; ".join(r.error for r in bad))
+        self.say(f"armed {len(self.names)} vehicle(s) in GUIDED")
+
+    def _take_off(self) -> None:
+        self.state = FlightState.TAKING_OFF
+        self._cancelled()
+
+        def one(name):
+            link, spec = self._vehicle(name)
+            protocol.command(link, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, spec.alt_rel_m, name="takeoff")
+        res = parallel(one, self.names)
+        bad = [r.error for r in res.values() if not r.ok]
+        rate = max(link.clock_rate for link in self.links.links.values())
+        deadline = time.monotonic() + self.settings.takeoff_timeout_s / rate
+        while not bad:
+            self._cancelled()
+            low = [n for n in self.names if (self._vehicle(n)[0].telemetry.alt_rel_m or 0.0)
+                   < self._vehicle(n)[1].alt_rel_m - ALT_TOL_M]
+            if not low:
+                self.say("every vehicle at its altitude over its start")
+                return
+            if time.monotonic() > deadline:
+                for n in low:
+                    link, spec = self._vehicle(n)
+                    texts = "; ".join(link.telemetry.status_texts[-2:])
+                    bad.append(f"vehicle {n!r} ({link.url}): did not reach {spec.alt_rel_m} m within "
+                               f"{self.settings.takeoff_timeout_s:g} s (at {link.telemetry.alt_rel_m or 0.0:.2f} m)"
+                               + (f"; it said: {texts}" if texts else ""))
+            time.sleep(0.05)
+        raise FlightFailed("take-off failed, nobody starts: " + "; ".join(bad))
+
+    def _fly(self, progress) -> None:
+        self.state = FlightState.RUNNING
+        links = {n: self.links.links[n] for n in self.names}
+        alts = {n: self.links.specs[n].alt_rel_m for n in self.names}
+        task = self.plan.task
+        self.supervisor = Supervisor(links, self.plan.flyable, self.fleet.geo, alts, self.plan.grid, task.d_min_m,
+                                     task.uav_radius_m, self.plan.margin_m, self.settings.target_rate_hz,
+                                     clock=self._clock)
+
+        def watch(snap):
+            self.snapshot = snap
+            self.state = FlightState.HOLDING if snap.state is SupervisorState.HOLDING else FlightState.RUNNING
+            if progress:
+                progress(snap)
+        self.report = self.supervisor.run(self.cancel, watch)
+
+    def _end(self) -> None:
+        self.state = FlightState.ENDING
+
+        def one(name):
+            link, spec = self._vehicle(name)
+            ends_in_landing = spec.end in ("land", "rtl")  # a planned return ends over home
+            mode = "LAND" if ends_in_landing else "LOITER"
+            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES[mode], name=f"set mode {mode}")
+        res = parallel(one, self.names)
+        bad = [r.error for r in res.values() if not r.ok]
+        if bad:
+            raise FlightFailed("end actions failed: " + "; ".join(bad))
+        self._wait_landed([n for n in self.names if self.links.specs[n].end in ("land", "rtl")])
+        self.say("every vehicle has landed or hovers at its goal")
+
+    def _wait_landed(self, names, timeout_s: float = 60.0) -> None:
+        rate = max(link.clock_rate for link in self.links.links.values())
+        deadline = time.monotonic() + timeout_s / rate
+        while time.monotonic() < deadline:
+            if all(not self._vehicle(n)[0].telemetry.armed for n in names):
+                return
+            time.sleep(0.1)
+        log.warning("not every vehicle disarmed within %.0f s of landing", timeout_s)
+
+    def _safe_end(self) -> None:
+        """After a failure or an abort: hold the fleet where it is, then land whoever flies."""
+        airborne = [n for n in self.names if (self._vehicle(n)[0].telemetry.alt_rel_m or 0.0) > 0.3]
+        on_ground = [n for n in self.names if n not in airborne]
+        if self.state is FlightState.ABORTED or self.settings.land_if_takeoff_fails or self.supervisor is not None:
+            self._hold_then_land(airborne)
+        else:
+            self._set_mode(airborne, "LOITER")
+        for n in on_ground:
+            link, _ = self._vehicle(n)
+            if link.telemetry.armed:
+                try:
+                    protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, name="disarm")
+                except GcsError as exc:
+                    log.warning("%s", exc)
+
+    def _hold_then_land(self, names) -> None:
+        if self.supervisor is not None and names:
+            self.supervisor.hold()
+            deadline = time.monotonic() + 5.0
+            while time.monotonic() < deadline and self.supervisor.fleet_clock.rate > 0:
+                self.supervisor.step()
+                time.sleep(0.02)
+            self._wait_stopped(names)
+        else:
+            self._set_mode(names, "LOITER")
+            self._wait_stopped(names)
+        self._set_mode(names, "LAND")
+        self.say("holding, then landing in place: " + ", ".join(names) if names else "nobody was airborne")
+
+    def _wait_stopped(self, names, timeout_s: float = 5.0) -> None:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            speeds = [sum(c * c for c in (self._vehicle(n)[0].telemetry.vel_ne_m_s or (0, 0))) ** 0.5 for n in names]
+            if all(s < STOPPED_M_S for s in speeds):
+                return
+            time.sleep(0.05)
+
+    def _set_mode(self, names, mode: str) -> None:
+        res = parallel(lambda n: protocol.command(self._vehicle(n)[0], mav.MAV_CMD_DO_SET_MODE, 1, MODES[mode],
+                                                  name=f"set mode {mode}"), list(names))
+        for r in res.values():
+            if not r.ok:
+                log.warning("%s", r.error)
+
+    def _restore_params(self) -> None:
+        for p in self.params:
+            link, _ = self._vehicle(p.vehicle)
+            try:
+                protocol.set_param(link, p.name, p.old)
+                self.say(f"parameter {p.name} on {p.vehicle} restored to {p.old:g}")
+            except GcsError as exc:
+                self.say(f"parameter {p.name} on {p.vehicle} NOT restored ({exc}): set it back to {p.old:g}")

@@ -1,0 +1,93 @@
+"""Named checks every vehicle must pass before anybody arms (all or nothing for the fleet)."""
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from mission_io.fleet import FlightSettings
+from mission_io.geo import GeoFrame
+from mission_io.items import Mission
+
+from . import protocol
+from .errors import GcsError
+
+#: what the EKF must provide before a vehicle can hold a planned path (EKF_STATUS_REPORT.flags)
+EKF_NEEDED = mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS
+
+
+class Check(enum.Enum):
+    LINK = "link"
+    POSITION = "position at its planned start"
+    GPS = "GPS fix"
+    EKF = "EKF healthy"
+    BATTERY = "battery"
+    MISSION = "verified mission on board"
+    CLOCK = "clock offset known"
+
+
+#: checks that can come good by waiting (a fresh vehicle needs about 40 s for GPS and EKF)
+SETTLES = {Check.LINK, Check.GPS, Check.EKF, Check.CLOCK}
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    vehicle: str
+    check: Check
+    ok: bool
+    detail: str
+
+    def __str__(self) -> str:
+        return f"{self.vehicle}: {self.check.value}: {'ok' if self.ok else 'FAILED'} ({self.detail})"
+
+
+def check_vehicle(link, start_xy, mission: Mission | None, geo: GeoFrame, settings: FlightSettings,
+                  skip: frozenset = frozenset()) -> list[CheckResult]:
+    """Every check of one vehicle (``skip``: checks already passed, not repeated)."""
+    t = link.telemetry
+    out = []
+
+    def add(check, ok, detail):
+        out.append(CheckResult(link.name, check, bool(ok), detail))
+
+    add(Check.LINK, not link.lost, "heartbeat fresh" if not link.lost else "no HEARTBEAT for 3 s")
+    if t.lat_deg is None:
+        add(Check.POSITION, False, "no position from the vehicle")
+    else:
+        off = float(np.hypot(*(geo.to_map(t.lat_deg, t.lon_deg) - np.asarray(start_xy))))
+        add(Check.POSITION, off <= settings.start_tolerance_m,
+            f"{off:.2f} m from its start, tolerance {settings.start_tolerance_m} m")
+    fix = t.gps_fix
+    add(Check.GPS, fix is not None and fix >= mav.GPS_FIX_TYPE_3D_FIX,
+        "no GPS_RAW_INT" if fix is None else f"fix type {fix}, {t.satellites} satellites")
+    flags = t.ekf_flags
+    add(Check.EKF, flags is not None and flags & EKF_NEEDED == EKF_NEEDED and not flags & mav.EKF_CONST_POS_MODE,
+        "no EKF_STATUS_REPORT" if flags is None else f"flags 0x{flags:x}, needs 0x{EKF_NEEDED:x}")
+    pct = t.battery_pct
+    add(Check.BATTERY, pct is not None and pct >= settings.min_battery_pct,
+        "not reported" if pct is None or pct < 0 else f"{pct} %, needs {settings.min_battery_pct:g} %")
+    clock_ok = t.vehicle_utc_s is not None and link.clock_rate > 0 and len(getattr(link, "_utc_samples", [1, 1])) >= 2
+    add(Check.CLOCK, clock_ok, "SYSTEM_TIME received, rate measured" if clock_ok else "no SYSTEM_TIME yet")
+    if Check.MISSION in skip:
+        add(Check.MISSION, True, "checked before")
+    elif mission is None:
+        add(Check.MISSION, False, "no mission was uploaded by this ground station")
+    else:
+        try:
+            why = protocol.compare(mission.items, protocol.download(link))
+        except GcsError as exc:
+            why = str(exc)
+        add(Check.MISSION, why is None, "read back item by item" if why is None else why)
+    return out
+
+
+def failures(results: list[CheckResult]) -> list[CheckResult]:
+    return [r for r in results if not r.ok]
+
+
+def settled(results: list[CheckResult]) -> bool:
+    """True when waiting cannot help any more (every failure is of a check that does not settle)."""
+    return all(r.check not in SETTLES for r in failures(results))
+

@@ -1,0 +1,302 @@
+"""The flight supervisor: drives every vehicle along its flyable trajectory on one fleet clock.
+
+Every step (``target_rate_hz`` times per second of vehicle time) it
+
+1. reads each vehicle's position and velocity (telemetry) and compares it with where its
+   trajectory was at the fleet time tau of that measurement: the *tracking error*;
+2. chooses the clock's rate: 1 while every error is below half the tracking margin m, falling
+   linearly to 0 at m (a late vehicle makes the whole fleet wait; relative timing, hence
+   separation, is kept); 0 with an emergency deceleration when a link is lost, a position is
+   stale, a vehicle left GUIDED, an operator holds, or the separation monitor sees a risk;
+3. predicts each vehicle over the next second from telemetry (its trajectory ahead at the
+   present rate, plus its present position and velocity errors carried on) and holds the fleet
+   when any two predictions come closer than d_min or one comes closer than the UAV radius to an
+   obstacle; both judged by the verifier's own functions (``planner.separation``,
+   ``planner.freespace``);
+4. sends every vehicle its trajectory's state at tau as a SET_POSITION_TARGET_GLOBAL_INT with
+   position, velocity (x rate) and acceleration feed-forward (x rate^2, plus velocity x the
+   rate's change): ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md).
+
+A vehicle whose link goes silent flies on at its last velocity for GUID_TIMEOUT (which the
+flight sets short) and stops; the others stop on their paths. Holds caused by trouble end by
+themselves when the trouble is gone (every vehicle back, in GUIDED, within its margin);
+operator holds need ``resume()``. The clock and the links are injected, so the supervisor runs
+on a stepped clock with fake links in tests.
+"""
+from __future__ import annotations
+
+import enum
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from mission_io.geo import GeoFrame
+from planner.flyable import FlyablePlan
+from planner.freespace import FreeSpaceChecker
+from planner.grid import OccupancyGrid
+from planner.separation import min_separation
+
+from .fleet_clock import FleetClock
+from .link import COPTER_MODES
+
+log = logging.getLogger(__name__)
+GUIDED = COPTER_MODES["GUIDED"]
+PREDICT_S = 1.0
+PREDICT_STEPS = 4
+STALE_S = 1.0  # vehicle seconds without a position before the fleet holds
+RESUME_AFTER_STEPS = 5  # trouble must be gone this many steps in a row before tau runs again
+ARRIVED_M = 0.3
+#: position + velocity + acceleration, yaw and yaw rate left to the vehicle
+TYPE_MASK = mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+
+
+class HoldReason(enum.Enum):
+    OPERATOR = "operator hold"
+    LINK_LOST = "link lost"
+    STALE_POSITION = "no position"
+    NOT_GUIDED = "left GUIDED"
+    SEPARATION_RISK = "separation at risk"
+    OBSTACLE_RISK = "obstacle clearance at risk"
+    TRACKING = "off its trajectory by more than the margin"
+
+
+class SupervisorState(enum.Enum):
+    RUNNING = "running"
+    HOLDING = "holding"
+    DONE = "done"
+
+
+class MonotonicClock:
+    """Real time (the default); tests pass a stepped one with the same two methods."""
+
+    def now(self) -> float:
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        time.sleep(max(0.0, seconds))
+
+
+@dataclass
+class VehicleView:
+    """One vehicle as the supervisor saw it in the last step."""
+
+    error_m: float = math.nan
+    max_error_m: float = 0.0
+    trouble: HoldReason | None = None
+    arrived_tau_s: float | None = None  # fleet time it was first within ARRIVED_M of its goal at rest
+
+
+@dataclass
+class Snapshot:
+    tau_s: float
+    rate: float
+    state: SupervisorState
+    holds: list[str]
+    errors_m: dict[str, float]
+    min_separation_m: float  # between measured positions, so far
+
+
+@dataclass
+class FlightReport:
+    end_tau_s: float = 0.0
+    vehicle_seconds: float = 0.0  # from the start of the clock to the end
+    slow_s: float = 0.0
+    stopped_s: float = 0.0
+    min_separation_m: float = math.inf
+    max_error_m: dict[str, float] = field(default_factory=dict)
+    arrival_error_s: dict[str, float] = field(default_factory=dict)  # flown arrival (vehicle time) - planned
+    holds: list[tuple[float, str]] = field(default_factory=list)  # (tau, why) each time a hold began
+
+
+class Supervisor:
+    def __init__(self, links: dict, flyable: FlyablePlan, geo: GeoFrame, alts_m: dict[str, float],
+                 grid: OccupancyGrid, d_min_m: float, uav_radius_m: float, margin_m: float,
+                 target_rate_hz: float = 10.0, clock=None):
+        self.links, self.flyable, self.geo, self.alts = links, flyable, geo, alts_m
+        self.names = list(flyable.paths)
+        self.d_min, self.margin = d_min_m, margin_m
+        self.checker = FreeSpaceChecker(grid, uav_radius_m)
+        self.period_s = 1.0 / target_rate_hz
+        self.clock = clock or MonotonicClock()
+        self.fleet_clock = FleetClock()
+        self.state = SupervisorState.RUNNING
+        self.views = {n: VehicleView() for n in self.names}
+        self.report = FlightReport(max_error_m={n: 0.0 for n in self.names})
+        self._operator_hold = False
+        self._clear_steps = 0
+        self._holds: set[HoldReason] = set()
+        self._history: list[tuple[float, float]] = []  # (monotonic, tau) of recent steps
+        self._last_now: float | None = None
+        self._goal = {n: p.state(p.arrival_s)[0][0] for n, p in flyable.paths.items()}
+
+    # --- operator ---------------------------------------------------------------------------
+    def hold(self) -> None:
+        self._operator_hold = True
+
+    def resume(self) -> None:
+        self._operator_hold = False
+
+    @property
+    def rate_of_vehicle_time(self) -> float:
+        """Vehicle seconds per real second (a sped-up simulation runs faster than 1)."""
+        rates = [getattr(link, "clock_rate", 1.0) for link in self.links.values()]
+        return max(rates) if rates else 1.0
+
+    # --- one step ---------------------------------------------------------------------------
+    def step(self) -> Snapshot:
+        now = self.clock.now()
+        dt = 0.0 if self._last_now is None else (now - self._last_now) * self.rate_of_vehicle_time
+        self._last_now = now
+        fc = self.fleet_clock
+        seen = {n: self._observe(n, now) for n in self.names}
+        reasons = {v.trouble for v in self.views.values() if v.trouble is not None}
+        if self._operator_hold:
+            reasons.add(HoldReason.OPERATOR)
+        risk = self._predicted_risk(seen, fc.rate)
+        if risk:
+            reasons.add(risk)
+        target = min([1.0] + [self._rate_for(v.error_m) for v in self.views.values() if not math.isnan(v.error_m)])
+        if reasons:
+            self._clear_steps = 0
+        else:
+            self._clear_steps += 1
+        held = bool(reasons) or (self._holds and self._clear_steps < RESUME_AFTER_STEPS)
+        for r in reasons - self._holds:
+            self.report.holds.append((fc.tau_s, r.value))
+            log.warning("fleet hold at tau %.2f s: %s", fc.tau_s, r.value)
+        self._holds = reasons if reasons else (self._holds if held else set())
+        fc.advance(dt, 0.0 if held else target, emergency=held)
+        self._history = (self._history + [(now, fc.tau_s)])[-50:]
+        self._send_targets()
+        self._track_arrivals(seen)
+        done = fc.tau_s >= self.flyable.end_s and all(v.arrived_tau_s is not None for v in self.views.values())
+        self.state = SupervisorState.DONE if done else (SupervisorState.HOLDING if held else SupervisorState.RUNNING)
+        self.report.end_tau_s = fc.tau_s
+        self.report.slow_s, self.report.stopped_s = fc.slow_s, fc.stopped_s
+        self.report.vehicle_seconds += dt
+        return Snapshot(fc.tau_s, fc.rate, self.state, sorted(r.value for r in self._holds),
+                        {n: v.error_m for n, v in self.views.items()}, self.report.min_separation_m)
+
+    def _rate_for(self, error_m: float) -> float:
+        """1 below half the margin, 0 at the margin."""
+        lo, hi = 0.5 * self.margin, self.margin
+        return float(min(1.0, max(0.0, (hi - error_m) / (hi - lo))))
+
+    def _tau_at(self, t_mono: float) -> float:
+        ts = [h[0] for h in self._history]
+        taus = [h[1] for h in self._history]
+        return float(np.interp(t_mono, ts, taus)) if ts else self.fleet_clock.tau_s
+
+    def _observe(self, name: str, now: float):
+        """(position, velocity, tau of the measurement) in the map frame, or None; sets the view."""
+        link, view = self.links[name], self.views[name]
+        tel = link.telemetry
+        view.trouble = None
+        if link.lost:
+            view.trouble = HoldReason.LINK_LOST
+        elif tel.position_at is None or (now - tel.position_at) * self.rate_of_vehicle_time > STALE_S:
+            view.trouble = HoldReason.STALE_POSITION
+        elif tel.mode != GUIDED or not tel.armed:
+            view.trouble = HoldReason.NOT_GUIDED
+        if tel.lat_deg is None or tel.position_at is None:
+            view.error_m = math.nan
+            return None
+        xy = self.geo.to_map(tel.lat_deg, tel.lon_deg)
+        vn, ve = tel.vel_ne_m_s or (0.0, 0.0)
+        vel = self.geo.enu_to_map(np.array([ve, vn]))
+        tau_m = self._tau_at(tel.position_at)
+        planned = self.flyable.paths[name].state(tau_m)[0][0]
+        view.error_m = float(np.hypot(*(xy - planned)))
+        view.max_error_m = max(view.max_error_m, view.error_m)
+        self.report.max_error_m[name] = view.max_error_m
+        if view.error_m > self.margin and view.trouble is None:
+            view.trouble = HoldReason.TRACKING
+        return xy, vel, tau_m
+
+    def _predicted_risk(self, seen: dict, rate: float) -> HoldReason | None:
+        """Where every vehicle will be over the next second if nothing changes; a risk if two
+        come closer than d_min or one comes closer than its radius to an obstacle."""
+        s = np.linspace(0.0, PREDICT_S, PREDICT_STEPS + 1)
+        tau = self.fleet_clock.tau_s
+        pred = {}
+        for name, obs in seen.items():
+            if obs is None:
+                continue
+            xy, vel, tau_m = obs
+            path = self.flyable.paths[name]
+            p_then, v_then, _ = path.state(tau_m)
+            ahead, _, _ = path.state(tau + rate * s)
+            pred[name] = ahead + (xy - p_then[0]) + np.outer(s, vel - v_then[0] * rate)
+        names = list(pred)
+        for i, a in enumerate(names):
+            for b in names[i + 1:]:
+                now_d = float(np.hypot(*(pred[a][0] - pred[b][0])))
+                self.report.min_separation_m = min(self.report.min_separation_m, now_d)
+                if now_d > self.d_min + 2 * PREDICT_S * 3.0:
+                    continue  # too far apart to meet within the horizon
+                d, *_ = min_separation(s, pred[a], s, pred[b])
+                if d < self.d_min:
+                    return HoldReason.SEPARATION_RISK
+        for name in names:
+            p = pred[name]
+            if self.checker.segment_clearance(p[0], p[len(s) // 2]) < 0 or \
+                    self.checker.segment_clearance(p[len(s) // 2], p[-1]) < 0:
+                return HoldReason.OBSTACLE_RISK
+        return None
+
+    def _send_targets(self) -> None:
+        fc = self.fleet_clock
+        states = {n: self.flyable.paths[n].state(fc.tau_s) for n in self.names}
+        xy = np.array([states[n][0][0] for n in self.names])
+        lat, lon, _ = self.geo.to_wgs84(xy)
+        for k, n in enumerate(self.names):
+            _, v, a = states[n]
+            vel = v[0] * fc.rate
+            acc = a[0] * fc.rate ** 2 + v[0] * fc.rate_per_s
+            ve, vn = self.geo.map_to_enu(vel)
+            ae, an = self.geo.map_to_enu(acc)
+            link = self.links[n]
+            try:
+                link.send("set_position_target_global_int", 0, link.sysid, 1,
+                          mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, TYPE_MASK, int(round(float(lat[k]) * 1e7)),
+                          int(round(float(lon[k]) * 1e7)), float(self.alts[n]), float(vn), float(ve), 0.0,
+                          float(an), float(ae), 0.0, 0.0, 0.0)
+            except OSError as exc:
+                log.debug("%s: target not sent: %s", n, exc)
+
+    def _track_arrivals(self, seen: dict) -> None:
+        for name, obs in seen.items():
+            view = self.views[name]
+            if obs is None or view.arrived_tau_s is not None:
+                continue
+            xy, vel, tau_m = obs
+            path = self.flyable.paths[name]
+            if tau_m >= path.arrival_s - 1e-6 and np.hypot(*(xy - self._goal[name])) < ARRIVED_M \
+                    and np.hypot(*vel) < 0.2:
+                view.arrived_tau_s = tau_m
+                # arrival error in vehicle time: the clock's slow-downs are part of it
+                self.report.arrival_error_s[name] = self.report.vehicle_seconds - path.arrival_s
+
+    # --- the loop ---------------------------------------------------------------------------
+    def run(self, cancel=None, progress=None, progress_every_s: float = 1.0, timeout_s: float | None = None) -> FlightReport:
+        """Step until every vehicle has arrived (or ``cancel`` is set); returns the report."""
+        last_progress = -math.inf
+        started = self.clock.now()
+        while True:
+            t0 = self.clock.now()
+            snap = self.step()
+            if progress and (snap.state is SupervisorState.DONE or
+                             self.report.vehicle_seconds - last_progress >= progress_every_s):
+                last_progress = self.report.vehicle_seconds
+                progress(snap)
+            if snap.state is SupervisorState.DONE or (cancel is not None and cancel.is_set()):
+                break
+            if timeout_s is not None and t0 - started > timeout_s:
+                log.warning("supervisor gave up after %.0f s", timeout_s)
+                break
+            self.clock.sleep(self.period_s / self.rate_of_vehicle_time - (self.clock.now() - t0))
+        return self.report
