@@ -17,7 +17,7 @@ from mission_io.fleet import load_fleet
 from planner.errors import PlannerError
 
 from .errors import GcsError
-from .operations import LOITER, RTL, FleetLinks
+from .operations import FleetLinks
 
 
 def _print_results(results, what: str) -> bool:
@@ -77,16 +77,53 @@ def cmd_plan_and_upload(args) -> int:
                 print(f"wrote {p}")
         print("uploading and verifying")
         t0 = time.monotonic()
-        results = fl.upload_and_verify(fp.missions, progress=_progress)
+        results = fl.upload_plan(fp, progress=_progress)
         ok = _print_results(results, "holds the verified mission")
         print(f"upload and verify: {time.monotonic() - t0:.2f} s")
         if not ok:
             return 4
         if args.start:
-            t_start, res = fl.start(fp.missions)
-            ok = _print_results(res, "started")
-            print(f"common start time (vehicle clock, UTC): {time.strftime('%H:%M:%S', time.gmtime(t_start))}")
-            return 0 if ok else 5
+            return _fly(fl, fp)
+    return 0
+
+
+def _fly(fl, fp) -> int:
+    """Fly the plan and stay attached until every vehicle has landed or hovers at its goal.
+    Ctrl-C holds the fleet (every vehicle stops on its path); a second Ctrl-C lands everyone
+    in place."""
+    import threading
+
+    from .demo import print_report, progress_line
+    from .flight import Flight, FlightFailed
+
+    flight = Flight(fl, fp, say=lambda text: print(text, flush=True))
+    outcome: dict = {}
+
+    def work():
+        try:
+            outcome["report"] = flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
+        except FlightFailed as exc:
+            outcome["error"] = str(exc)
+
+    worker = threading.Thread(target=work, name="flight", daemon=True)
+    worker.start()
+    interrupts = 0
+    while worker.is_alive():
+        try:
+            worker.join(0.2)
+        except KeyboardInterrupt:
+            interrupts += 1
+            if interrupts == 1:
+                flight.hold()
+                print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
+                      "everyone in place", flush=True)
+            else:
+                flight.abort()
+                print("ABORT: holding, then landing in place", flush=True)
+    if "error" in outcome:
+        print(f"flight {flight.state.value}: {outcome['error']}")
+        return 5
+    print_report(flight, fp)
     return 0
 
 
@@ -107,9 +144,11 @@ def _telemetry_starts(fl: FleetLinks) -> dict:
 def _print_plan(fp) -> None:
     s = fp.solution
     print(f"plan: {s.status}, {len(s.paths)} UAVs, planning time {s.planning_time_s:.3f} s, "
-          f"sum of arrival times {s.sum_of_arrival_times_s:.2f} s")
-    print(f"verifier: minimum separation {fp.report.min_separation_m:.3f} m (d_min {fp.task.d_min_m} m); "
-          f"as encoded in the missions {fp.encoded_min_separation_m:.3f} m")
+          f"sum of arrival times {s.sum_of_arrival_times_s:.2f} s ({fp.rounds} round(s))")
+    print(f"verifier: plan {fp.report.min_separation_m:.3f} m apart; flyable trajectories "
+          f"{fp.flyable_report.min_separation_m:.3f} m (must keep d_min + 2 x {fp.margin_m} m); missions as encoded "
+          f"{fp.encoded_min_separation_m:.3f} m, {'verified' if fp.mission_report.ok else fp.mission_report.summary()} "
+          f"(d_min {fp.task.d_min_m} m)")
 
 
 def cmd_export(args) -> int:
@@ -126,55 +165,71 @@ def cmd_export(args) -> int:
 def cmd_status(args) -> int:
     if args.daemon:
         return _via_daemon(args, [("GET", "/vehicles", "vehicles")])
+    import json
+
+    from .link import COPTER_MODES
+
+    names = {v: k for k, v in COPTER_MODES.items()}
     fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         results = fl.connect(args.heartbeat_timeout)
+        time.sleep(1.5)  # the streams the links asked for
+        rows = []
         for v in fleet.vehicles:
             r = results[v.name]
-            if not r.ok:
-                print(f"  {v.name}: LOST: {r.error}")
-                continue
-            t = fl.links[v.name].telemetry
-            time.sleep(0.3)
-            mode = {0: "STABILIZE", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND"}.get(t.mode, t.mode)
-            print(f"  {v.name}: mode {mode}, {'armed' if t.armed else 'disarmed'}, "
-                  f"alt {t.alt_rel_m if t.alt_rel_m is not None else float('nan'):.2f} m, mission item {t.mission_seq}")
+            link = fl.links.get(v.name)
+            t = link.telemetry if link else None
+            xy = fleet.geo.to_map(t.lat_deg, t.lon_deg) if t and t.lat_deg is not None else None
+            rows.append({"name": v.name, "connected": r.ok, "error": r.error,
+                         "heartbeat_age_s": None if not link else round(link.age_s("HEARTBEAT"), 2),
+                         "mode": None if not t else names.get(t.mode, t.mode), "armed": bool(t and t.armed),
+                         "x_m": None if xy is None else round(float(xy[0]), 3),
+                         "y_m": None if xy is None else round(float(xy[1]), 3),
+                         "alt_rel_m": None if not t else t.alt_rel_m, "gps_fix": None if not t else t.gps_fix,
+                         "satellites": None if not t else t.satellites,
+                         "battery_pct": None if not t else t.battery_pct, "mission_item": None if not t else t.mission_seq})
+        if args.json:
+            print(json.dumps(rows, indent=1))
+        else:
+            for row in rows:
+                if not row["connected"]:
+                    print(f"  {row['name']}: LOST: {row['error']}")
+                    continue
+                pos = "no position" if row["x_m"] is None else f"at ({row['x_m']:.2f}, {row['y_m']:.2f}) m"
+                print(f"  {row['name']}: {row['mode']}, {'armed' if row['armed'] else 'disarmed'}, {pos}, "
+                      f"alt {row['alt_rel_m'] if row['alt_rel_m'] is not None else float('nan'):.2f} m, "
+                      f"GPS fix {row['gps_fix']} ({row['satellites']} sats), battery {row['battery_pct']} %, "
+                      f"mission item {row['mission_item']}, heartbeat {row['heartbeat_age_s']} s ago")
         return 0 if all(r.ok for r in results.values()) else 3
 
 
 def cmd_abort(args) -> int:
+    """Every vehicle stops where it is and lands in place (the autopilot's RTL would fly a
+    straight, unplanned line through the clutter: never used)."""
     if args.daemon:
-        return _via_daemon(args, [("POST", f"/abort?mode={'rtl' if args.rtl else 'loiter'}", "abort")])
+        return _via_daemon(args, [("POST", "/abort", "abort")])
     fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         fl.connect(args.heartbeat_timeout)
-        ok = _print_results(fl.abort(RTL if args.rtl else LOITER), "RTL" if args.rtl else "LOITER")
+        time.sleep(1.0)
+        ok = _print_results(fl.abort(), "stopped, landing in place")
         return 0 if ok else 5
 
 
 def cmd_start(args) -> int:
-    """Start vehicles that already hold their missions (read back, T0 refreshed)."""
+    """Fly vehicles that already hold the fleet's missions: the plan is made again (same seed,
+    same plan) and each vehicle's mission is checked against it before anybody arms."""
     if args.daemon:
         return _via_daemon(args, [("POST", "/start", "start")])
     fleet = load_fleet(args.fleet)
-    from mission_io.items import Mission
-
-    from . import protocol
-
     with FleetLinks(fleet) as fl:
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
-        missions = {}
-        for v in fleet.vehicles:
-            items = protocol.download(fl.links[v.name])
-            if len(items) < 2:
-                print(f"  {v.name}: FAILED: holds no mission (upload first: gcs plan-and-upload)")
-                return 4
-            home = items[0]
-            missions[v.name] = Mission(v.name, items, home.lat_deg, home.lon_deg, home.z)
-        t0, res = fl.start(missions)
-        ok = _print_results(res, "started")
-        return 0 if ok else 5
+        from .planning import plan_fleet
+
+        fp = plan_fleet(fleet, args.map, _telemetry_starts(fl))
+        _print_plan(fp)
+        return _fly(fl, fp)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -192,17 +247,20 @@ def build_parser() -> argparse.ArgumentParser:
     c = fleet_cmd("plan-and-upload", "plan, upload and verify every mission; optionally start", cmd_plan_and_upload)
     c.add_argument("--map", type=Path, default=None, help="use this map instead of the fleet file's")
     c.add_argument("--export", type=Path, default=None, help="also write the .plan files here")
-    c.add_argument("--start", action="store_true", help="take off and start all vehicles on one clock")
+    c.add_argument("--start", action="store_true",
+                   help="then check, arm, take off and fly every vehicle on one fleet clock (Ctrl-C holds)")
     c = sub.add_parser("export", help="plan and write mission files, no vehicles needed")
     c.add_argument("--fleet", type=Path, required=True)
     c.add_argument("--map", type=Path, default=None)
     c.add_argument("--format", choices=("plan", "waypoints"), default="plan")
     c.add_argument("--out", type=Path, required=True)
     c.set_defaults(func=cmd_export)
-    fleet_cmd("status", "mode, arming, altitude and mission item of every vehicle", cmd_status)
-    fleet_cmd("start", "start vehicles that hold their missions, together", cmd_start)
-    c = fleet_cmd("abort", "every vehicle to LOITER (or RTL) at once", cmd_abort)
-    c.add_argument("--rtl", action="store_true")
+    c = fleet_cmd("status", "mode, arming, position, GPS, battery, link age and mission item of every vehicle",
+                  cmd_status)
+    c.add_argument("--json", action="store_true", help="one JSON list instead of lines")
+    c = fleet_cmd("start", "fly vehicles that hold the fleet's missions, on one fleet clock (Ctrl-C holds)", cmd_start)
+    c.add_argument("--map", type=Path, default=None, help="use this map instead of the fleet file's")
+    fleet_cmd("abort", "every vehicle stops where it is and lands in place", cmd_abort)
     c = fleet_cmd("daemon", "keep the links and serve the JSON HTTP API", cmd_daemon)
     c.add_argument("--host", default="127.0.0.1")
     c.add_argument("--port", type=int, default=8765)

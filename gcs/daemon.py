@@ -1,9 +1,12 @@
 """``gcs daemon``: keeps the links to a fleet and serves a JSON HTTP API (FastAPI + uvicorn).
 
 Endpoints: ``GET /vehicles`` (links and telemetry), ``POST /plan``, ``POST /upload`` (upload
-and verify the planned missions), ``POST /start`` (take off and start together, with the
-schedule keeper), ``POST /abort?mode=loiter|rtl``, ``GET /mission`` (which vehicles hold their
-mission), ``GET /files/{vehicle}.plan`` or ``.waypoints``. It binds to 127.0.0.1; binding to
+and verify the planned missions; refused unless the verifier accepted them as encoded),
+``POST /start`` (the flight of ``gcs.flight`` in the background: checks, arming, take-off, the
+supervisor on one fleet clock), ``GET /flight`` (its state, fleet clock, errors, holds, report),
+``POST /hold``, ``POST /resume``, ``POST /abort`` (hold, then land in place; cancels a start in
+progress), ``GET /mission`` (which vehicles hold their mission), ``GET /files/{vehicle}.plan``
+or ``.waypoints``. It binds to 127.0.0.1; binding to
 any other address requires a token, which every request must then carry as
 ``Authorization: Bearer TOKEN``.
 """
@@ -23,10 +26,9 @@ from mission_io.plan_file import plan_json
 from mission_io.wpl import wpl_text
 
 from .errors import GcsError
-from .operations import LOITER, RTL, FleetLinks, ScheduleKeeper
+from .flight import Flight, FlightFailed, FlightState
+from .operations import FleetLinks
 from .planning import plan_fleet
-
-MODES = {"loiter": LOITER, "rtl": RTL}
 
 
 class GroundStation:
@@ -37,8 +39,8 @@ class GroundStation:
         self.links = FleetLinks(fleet)
         self.connected = self.links.connect(heartbeat_timeout_s)
         self.plan = None
-        self.keeper: ScheduleKeeper | None = None
-        self.t0: float | None = None
+        self.flight: Flight | None = None
+        self.flight_thread: threading.Thread | None = None
         self.lock = threading.Lock()  # one operation at a time
 
     def vehicles(self) -> list[dict]:
@@ -50,43 +52,87 @@ class GroundStation:
                         "error": None if self.connected[v.name].ok else self.connected[v.name].error,
                         "telemetry": None if t is None else {
                             "lat_deg": t.lat_deg, "lon_deg": t.lon_deg, "alt_rel_m": t.alt_rel_m, "mode": t.mode,
-                            "armed": t.armed, "mission_seq": t.mission_seq, "vehicle_utc_s": link.vehicle_utc_now()}})
+                            "armed": t.armed, "mission_seq": t.mission_seq, "gps_fix": t.gps_fix,
+                            "battery_pct": t.battery_pct, "vehicle_utc_s": link.vehicle_utc_now()}})
         return out
 
     def do_plan(self) -> dict:
         with self.lock:
+            self._not_flying()
             self.plan = plan_fleet(self.fleet)
             s = self.plan.solution
             return {"status": s.status, "planning_time_s": s.planning_time_s,
                     "sum_of_arrival_times_s": s.sum_of_arrival_times_s,
                     "min_separation_m": self.plan.report.min_separation_m,
-                    "encoded_min_separation_m": self.plan.encoded_min_separation_m}
+                    "flyable_min_separation_m": self.plan.flyable_report.min_separation_m,
+                    "encoded_min_separation_m": self.plan.encoded_min_separation_m,
+                    "missions_verified": self.plan.mission_report.ok}
 
     def _need_plan(self):
         if self.plan is None:
             raise GcsError("no plan yet: POST /plan first")
         return self.plan
 
+    def _not_flying(self) -> None:
+        if self.flight_thread is not None and self.flight_thread.is_alive():
+            raise GcsError(f"a flight is {self.flight.state.value}: no new plan or upload until it ends")
+
     def do_upload(self) -> dict:
         with self.lock:
+            self._not_flying()
             plan = self._need_plan()
             names = [n for n, r in self.connected.items() if r.ok]
-            res = self.links.upload_and_verify(plan.missions, names)
+            res = self.links.upload_plan(plan, names)
             return {n: asdict(r) for n, r in res.items()}
 
     def do_start(self) -> dict:
+        """Start the flight in the background; GET /flight follows it."""
         with self.lock:
+            self._not_flying()
             plan = self._need_plan()
-            missions = {n: m for n, m in plan.missions.items() if self.connected[n].ok}
-            t0, res = self.links.start(missions)
-            self.t0 = t0
-            self.keeper = ScheduleKeeper(self.links, missions, t0).start()
-            return {"start_utc_s": t0, "vehicles": {n: asdict(r) for n, r in res.items()}}
+            self.flight = Flight(self.links, plan)
 
-    def do_abort(self, mode: str) -> dict:
-        if mode not in MODES:
-            raise GcsError(f"abort mode must be one of {sorted(MODES)}, got {mode!r}")
-        res = self.links.abort(MODES[mode])
+            def work():
+                try:
+                    self.flight.run()
+                except FlightFailed:
+                    pass  # the flight keeps its state and error for GET /flight
+            self.flight_thread = threading.Thread(target=work, name="flight", daemon=True)
+            self.flight_thread.start()
+            return {"state": self.flight.state.value}
+
+    def flight_status(self) -> dict:
+        f = self.flight
+        if f is None:
+            return {"state": FlightState.IDLE.value}
+        snap = f.snapshot
+        return {"state": f.state.value, "error": f.error,
+                "tau_s": None if snap is None else snap.tau_s, "rate": None if snap is None else snap.rate,
+                "holds": [] if snap is None else snap.holds,
+                "errors_m": {} if snap is None else snap.errors_m,
+                "parameters_changed": [asdict(p) for p in f.params],
+                "report": None if f.report is None else asdict(f.report)}
+
+    def do_hold(self) -> dict:
+        if self.flight is None or self.flight.supervisor is None:
+            raise GcsError("no flight is running: nothing to hold")
+        self.flight.hold()
+        return self.flight_status()
+
+    def do_resume(self) -> dict:
+        if self.flight is None or self.flight.supervisor is None:
+            raise GcsError("no flight is running: nothing to resume")
+        self.flight.resume()
+        return self.flight_status()
+
+    def do_abort(self) -> dict:
+        """Cancel the flight (or its start) in progress: hold, then land in place; with no flight,
+        every vehicle stops and lands where it is."""
+        if self.flight_thread is not None and self.flight_thread.is_alive():
+            self.flight.abort()
+            self.flight_thread.join(60.0)
+            return self.flight_status()
+        res = self.links.abort()
         return {n: asdict(r) for n, r in res.items()}
 
     def mission_status(self) -> dict:
@@ -95,8 +141,6 @@ class GroundStation:
         for n, m in plan.missions.items():
             why = self.links.holds_mission(n, m) if self.connected[n].ok else self.connected[n].error
             out[n] = {"holds_mission": why is None, "detail": why}
-        if self.keeper is not None:
-            out["_schedule"] = {"max_error_s": self.keeper.report.max_error_s}
         return out
 
     def file(self, name: str, fmt: str) -> str:
@@ -107,8 +151,9 @@ class GroundStation:
         return json.dumps(plan_json(m), indent=4) if fmt == "plan" else wpl_text(m)
 
     def close(self) -> None:
-        if self.keeper:
-            self.keeper.stop()
+        if self.flight_thread is not None and self.flight_thread.is_alive():
+            self.flight.abort()
+            self.flight_thread.join(30.0)
         self.links.close()
 
 
@@ -144,8 +189,20 @@ def create_app(station: GroundStation, token: str | None = None) -> FastAPI:
         return guard(station.do_start)
 
     @app.post("/abort")
-    def abort(mode: str = "loiter"):
-        return guard(station.do_abort, mode)
+    def abort():
+        return guard(station.do_abort)
+
+    @app.post("/hold")
+    def hold():
+        return guard(station.do_hold)
+
+    @app.post("/resume")
+    def resume():
+        return guard(station.do_resume)
+
+    @app.get("/flight")
+    def flight():
+        return guard(station.flight_status)
 
     @app.get("/mission")
     def mission():

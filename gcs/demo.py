@@ -1,14 +1,12 @@
 """``gcs demo``: the whole loop on the bundled defaults against the built-in simulator.
 
-Eight simulated ArduCopters stand at the starts of the bundled 8-UAV task; the GCS plans,
-uploads and verifies, starts them together, keeps them on schedule, and reports planning and
-upload times, the separation actually flown (from the flight logs) and each vehicle's arrival
-error; it writes the .plan files, the flight logs and a PNG of planned and flown paths.
-
-Arrival error: the time a vehicle comes within 0.1 m of its goal and stays, minus its planned
-arrival. A copter that accelerates at 2.5 m/s^2 loses about v / (2 a) = 0.2 s at every start
-from rest and the schedule keeper wins most of it back, so a few tenths of a second are
-expected; the bound the tests use is documented there.
+Eight simulated ArduCopters stand at the starts of the bundled 8-UAV task; the GCS plans, makes
+the plan flyable, judges plan, trajectories and missions with the verifier, uploads and verifies
+the missions, checks every vehicle, arms, takes off and flies the fleet on one clock, and
+reports planning and upload times, the separation and obstacle clearance actually flown (the
+flight logs judged by ``planner.verify``), each vehicle's arrival error, how long the fleet clock
+ran slow or stood still, and the whole flight time against the plan's. It writes the .plan
+files, the flight logs and a PNG of planned and flown paths.
 """
 from __future__ import annotations
 
@@ -20,29 +18,36 @@ from pathlib import Path
 import numpy as np
 
 from mission_io.convert import map_fence, write_files
-from mission_io.fleet import load_fleet
+from mission_io.fleet import Fleet, load_fleet
 from planner.draw import draw_plan
 from planner.mapgen import DATA_DIR
+from planner.solution import SOLVED, Solution, TimedPath
+from planner.verify import VerifyReport, verify
 from sim.clock import SimClock
-from sim.flightlog import arrival_time, min_separation, read_log
+from sim.flightlog import FlightLog, read_log
 from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
-from .operations import FleetLinks, ScheduleKeeper
-from .planning import plan_fleet
+from .flight import Flight
+from .operations import FleetLinks
+from .planning import FleetPlan, plan_fleet
 
 DEMO_FLEET = DATA_DIR / "scenario1_fleet.toml"
 
 
-def sim_for_fleet(fleet, speedup: float, readiness_s: float = 3.0, faults=None, request_int=False) -> SimServer:
-    """Simulated vehicles standing at the fleet's starts, on free ports; the fleet's urls are
-    pointed at them (the returned server's ``fleet``)."""
+def sim_for_fleet(fleet: Fleet, speedup: float, readiness_s: float = 3.0, faults=None, request_int=False,
+                  options: dict[str, dict] | None = None, offsets_m: dict[str, tuple[float, float]] | None = None,
+                  ) -> SimServer:
+    """Simulated vehicles standing at the fleet's starts (moved by ``offsets_m``, with per-vehicle
+    ``options`` of ``VehicleConfig``), on free ports; the returned server's ``fleet`` has its
+    urls pointed at them."""
     configs = []
     for v in fleet.vehicles:
-        lat, lon, _ = fleet.geo.to_wgs84(np.array(v.start))
+        at = np.array(v.start) + np.array((offsets_m or {}).get(v.name, (0.0, 0.0)))
+        lat, lon, _ = fleet.geo.to_wgs84(at)
         configs.append(VehicleConfig(v.sysid, 0, float(lat), float(lon), fleet.geo.alt_amsl_m,
                                      readiness_s=readiness_s, upload_grace_s=min(1.0, readiness_s),
-                                     request_int=request_int))
+                                     request_int=request_int, **(options or {}).get(v.name, {})))
     geo = fleet.geo
     server = SimServer(configs, SimClock(speedup), faults, log_origin=(geo.lat_deg, geo.lon_deg, geo.alt_amsl_m,
                                                                         geo.yaw_deg))
@@ -51,26 +56,39 @@ def sim_for_fleet(fleet, speedup: float, readiness_s: float = 3.0, faults=None, 
     return server
 
 
-def fly(fl: FleetLinks, missions, server: SimServer, timeout_real_s: float = 120.0):
-    """Start the fleet, keep the schedule, wait until every vehicle has finished its mission."""
-    t0, results = fl.start(missions)
-    keeper = ScheduleKeeper(fl, missions, t0).start()
-    deadline = time.monotonic() + timeout_real_s
-    planned_end = max(m_end for m_end in (_planned_arrival(fl, n, missions[n]) for n in missions))
-    while time.monotonic() < deadline:
-        utc = min(link.vehicle_utc_now() or 0 for link in fl.links.values())
-        landed = all(not link.telemetry.armed for link in fl.links.values())
-        if utc > t0 + planned_end + 5.0 and (landed or utc > t0 + planned_end + 30.0):
-            break
-        time.sleep(0.2)
-    report = keeper.stop()
-    return t0, results, report
+def judge_flight(plan: FleetPlan, logs: list[FlightLog], names: list[str]) -> VerifyReport:
+    """``planner.verify`` on what was flown: separation (d_min) and obstacle clearance (the UAV
+    radius) of the logged true positions, exact between the simulator's common samples."""
+    paths = [TimedPath(n, lg.t_s - lg.t_s[0], lg.xy_m) for n, lg in zip(names, logs)]
+    task = dataclasses.replace(plan.task, speed_m_s=1e3)  # the flown speed is not the question here
+    return verify(plan.grid, task, Solution(SOLVED, paths, planner="flown"), endpoint_tol_m=math.inf)
 
 
-def _planned_arrival(fl, name, mission) -> float:
-    from mission_io.build import trajectory_of
+def print_report(flight: Flight, plan: FleetPlan, flown: VerifyReport | None = None, say=print) -> None:
+    rep = flight.report
+    if rep is None:
+        return
+    say(f"fleet clock: flight {rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan; ran slow "
+        f"{rep.slow_s:.1f} s, stood still {rep.stopped_s:.1f} s")
+    for when, why in rep.holds:
+        say(f"  hold at tau {when:.1f} s: {why}")
+    say(f"minimum separation seen in telemetry: {rep.min_separation_m:.3f} m (d_min {plan.task.d_min_m} m)")
+    for n in flight.names:
+        arr = rep.arrival_error_s.get(n)
+        say(f"  {n}: arrival error {arr:+.2f} s, largest tracking error {rep.max_error_m.get(n, 0):.3f} m"
+            if arr is not None else f"  {n}: did not arrive (largest tracking error {rep.max_error_m.get(n, 0):.3f} m)")
+    if flown is not None:
+        clear = min_clearance(plan, flown)
+        say(f"flown (flight logs, judged by planner.verify): minimum separation {flown.min_separation_m:.3f} m "
+            f"between {' and '.join(flown.min_separation_pair or ('-', '-'))}; "
+            f"{'no violation' if flown.ok else flown.summary()}; obstacle clearance beyond the UAV radius "
+            f"{clear:.3f} m")
 
-    return trajectory_of(mission, fl.fleet.geo).arrival_s
+
+def min_clearance(plan: FleetPlan, report: VerifyReport) -> float:
+    """The flown obstacle clearance: negative if a disc entered an obstacle (the verifier says by how much)."""
+    inside = [v.shortfall_m for v in report.violations if v.kind == "obstacle"]
+    return -max(inside) if inside else 0.0
 
 
 def run(args) -> int:
@@ -90,10 +108,12 @@ def run(args) -> int:
                 return 3
             fp = plan_fleet(fleet)
             s = fp.solution
-            print(f"planning: {s.planning_time_s:.3f} s, sum of arrival times {s.sum_of_arrival_times_s:.2f} s, "
-                  f"verified minimum separation {fp.report.min_separation_m:.3f} m (d_min {fp.task.d_min_m} m)")
+            print(f"planning: {s.planning_time_s:.3f} s, sum of arrival times {s.sum_of_arrival_times_s:.2f} s; "
+                  f"verified: plan {fp.report.min_separation_m:.3f} m, flyable trajectories "
+                  f"{fp.flyable_report.min_separation_m:.3f} m, missions as encoded {fp.encoded_min_separation_m:.3f} m "
+                  f"(d_min {fp.task.d_min_m} m, tracking margin {fp.margin_m} m)")
             t = time.monotonic()
-            up = fl.upload_and_verify(fp.missions)
+            up = fl.upload_plan(fp)
             print(f"upload + verify of {len(up)} missions: {time.monotonic() - t:.2f} s, "
                   f"{sum(r.ok for r in up.values())}/{len(up)} verified")
             if not all(r.ok for r in up.values()):
@@ -101,33 +121,23 @@ def run(args) -> int:
                     if not r.ok:
                         print(f"  {r.name}: {r.error}")
                 return 4
-            t0, started, report = fly(fl, fp.missions, server)
-            if not all(r.ok for r in started.values()):
-                for r in started.values():
-                    if not r.ok:
-                        print(f"  {r.name}: {r.error}")
-                return 5
+            flight = Flight(fl, fp, say=print)
+            flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
+        names = [v.name for v in fleet.vehicles]
         logs = [read_log(p) for p in server.write_logs(out / "logs")]
     finally:
         server.stop()
-    t0_sim = t0 - server.clock.start_utc_s
-    d, t_min, a, b, where = min_separation(logs)
-    print(f"flown minimum separation: {d:.3f} m (vehicles {a} and {b} at t = {t_min - t0_sim:.1f} s "
-          f"after the start, near ({where[0]:.2f}, {where[1]:.2f}) m)")
-    print("arrival-time error (flown - planned) and largest schedule error seen by the keeper:")
-    errors = []
-    flown = []
-    for v, lg, p in zip(fleet.vehicles, logs, [fp.solution.paths[[u.name for u in fp.task.uavs].index(v.name)]
-                                               for v in fleet.vehicles]):
-        arr = arrival_time(lg, v.goal, 0.1)
-        err = (arr - t0_sim - p.arrival_s) if arr is not None else math.nan
-        errors.append(err)
-        flown.append(lg.xy_m[lg.alt_rel_m > 0.3])
-        print(f"  {v.name}: {err:+.2f} s (keeper max {report.max_error_s.get(v.name, 0):.2f} s, "
-              f"{report.corrections.get(v.name, 0)} speed corrections)")
+    flown = judge_flight(fp, logs, names)
+    print_report(flight, fp, flown)
     files = write_files(fp.missions, out, "plan", map_fence(fleet))
     picture = out / "paths.png"
-    draw_plan(fp.grid, fp.solution.paths, fp.task, flown).save(picture)
+    draw_plan(fp.grid, fp.solution.paths, fp.task, [lg.xy_m[lg.alt_rel_m > 0.3] for lg in logs]).save(picture)
     print(f"wrote {len(files)} .plan files, flight logs and {picture} to {out}/")
-    ok = d >= fp.task.d_min_m - 0.05 and all(math.isfinite(e) for e in errors)
-    return 0 if ok else 6
+    return 0 if flown.ok and len(flight.report.arrival_error_s) == len(names) else 6
+
+
+def progress_line(snap) -> str:
+    worst = max(snap.errors_m.items(), key=lambda kv: -1 if math.isnan(kv[1]) else kv[1])
+    holds = f" HOLD: {', '.join(snap.holds)}" if snap.holds else ""
+    return (f"  tau {snap.tau_s:6.1f} s rate {snap.rate:4.2f} | worst error {worst[0]} {worst[1]:.2f} m | "
+            f"min separation so far {snap.min_separation_m:.2f} m{holds}")

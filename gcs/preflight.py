@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
@@ -76,7 +76,8 @@ def check_vehicle(link, start_xy, mission: Mission | None, geo: GeoFrame, settin
         add(Check.MISSION, False, "no mission was uploaded by this ground station")
     else:
         try:
-            why = protocol.compare(mission.items, protocol.download(link))
+            got = protocol.download(link)
+            why = protocol.compare(_with_start_time_of(mission.items, got), got)
         except GcsError as exc:
             why = str(exc)
         add(Check.MISSION, why is None, "read back item by item" if why is None else why)
@@ -91,3 +92,15 @@ def settled(results: list[CheckResult]) -> bool:
     """True when waiting cannot help any more (every failure is of a check that does not settle)."""
     return all(r.check not in SETTLES for r in failures(results))
 
+
+
+def _with_start_time_of(expected, got):
+    """The expected items with the vehicle's own start time: the flight runs on the fleet clock,
+    so the time of day written into the mission's start NAV_DELAY (mission mode's start) may be
+    from another upload of the same plan."""
+    first = next((k for k, it in enumerate(expected) if it.command == mav.MAV_CMD_NAV_DELAY), None)
+    if first is None or first >= len(got) or got[first].command != mav.MAV_CMD_NAV_DELAY:
+        return expected
+    g = got[first]
+    return [replace(it, param1=g.param1, param2=g.param2, param3=g.param3, param4=g.param4) if k == first else it
+            for k, it in enumerate(expected)]

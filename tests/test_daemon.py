@@ -43,8 +43,9 @@ def test_vehicles_plan_upload_mission_files(daemon):
     assert call(daemon, "GET", "/files/uav1.waypoints", "s3cret").startswith("QGC WPL 110")
     with pytest.raises(GcsError, match="404"):
         call(daemon, "GET", "/files/nobody.plan", "s3cret")
-    with pytest.raises(GcsError, match="409: abort mode"):
-        call(daemon, "POST", "/abort?mode=dance", "s3cret")
+    with pytest.raises(GcsError, match="409: no flight is running"):
+        call(daemon, "POST", "/hold", "s3cret")
+    assert call(daemon, "GET", "/flight", "s3cret")["state"] == "idle"
 
 
 def test_cli_talks_to_the_daemon(daemon, capsys):

@@ -1,0 +1,169 @@
+"""The supervisor and its fleet clock on a stepped clock with fake links (no sockets, no threads)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.fleet_clock import FleetClock
+from gcs.link import COPTER_MODES, Telemetry
+from gcs.supervisor import HoldReason, Supervisor, SupervisorState
+from mission_io.geo import GeoFrame
+from planner.flyable import flyable_plan
+from planner.grid import OccupancyGrid
+from planner.solution import SOLVED, Solution, TimedPath
+
+GEO = GeoFrame(47.397742, 8.545594, 488.0, 20.0)
+GRID = OccupancyGrid(np.zeros((200, 200), dtype=bool), 0.05, (0.0, 0.0), "<empty 10 m>")
+
+
+class SteppedClock:
+    def __init__(self):
+        self.t = 100.0
+
+    def now(self):
+        return self.t
+
+    def sleep(self, seconds):
+        self.t += max(seconds, 0.0)
+
+
+@dataclass
+class FakeLink:
+    """A vehicle that is wherever the test puts it; records the targets it is sent."""
+
+    name: str
+    sysid: int
+    clock: SteppedClock
+    telemetry: Telemetry = field(default_factory=Telemetry)
+    lost: bool = False
+    clock_rate: float = 1.0
+    targets: list = field(default_factory=list)
+
+    def __post_init__(self):
+        self.telemetry.mode, self.telemetry.armed = COPTER_MODES["GUIDED"], True
+
+    def send(self, kind, *args):
+        if kind == "set_position_target_global_int":
+            self.targets.append(args)
+
+    def be_at(self, xy, vel=(0.0, 0.0)):
+        lat, lon, _ = GEO.to_wgs84(np.asarray(xy, float))
+        self.telemetry.lat_deg, self.telemetry.lon_deg = float(lat), float(lon)
+        e, n = GEO.map_to_enu(np.asarray(vel, float))
+        self.telemetry.vel_ne_m_s = (float(n), float(e))
+        self.telemetry.position_at = self.clock.now()
+
+    def target_speed(self) -> float:
+        *_, vn, ve, _vd = self.targets[-1][7:11]
+        return float(np.hypot(vn, ve))
+
+
+def two_uav_plan():
+    a = TimedPath("uav1", np.array([0.0, 7.0]), np.array([[1.0, 1.0], [8.0, 1.0]]))
+    b = TimedPath("uav2", np.array([0.0, 7.0]), np.array([[1.0, 5.0], [8.0, 5.0]]))
+    return flyable_plan(Solution(SOLVED, [a, b]))
+
+
+def setup(margin=0.2):
+    clock = SteppedClock()
+    fly = two_uav_plan()
+    links = {n: FakeLink(n, k + 1, clock) for k, n in enumerate(fly.paths)}
+    sup = Supervisor(links, fly, GEO, {n: 3.0 for n in links}, GRID, 0.5, 0.15, margin, 10.0, clock=clock)
+    return clock, fly, links, sup
+
+
+def fly_steps(clock, fly, links, sup, n, lag_s=None, dt=0.1):
+    """n steps; every vehicle tracks its trajectory perfectly, except those in ``lag_s``."""
+    snap = None
+    for _ in range(n):
+        tau = sup.fleet_clock.tau_s
+        for name, link in links.items():
+            behind = (lag_s or {}).get(name, 0.0)
+            p, v, _ = fly.paths[name].state(max(0.0, tau - behind))
+            link.be_at(p[0], v[0] * sup.fleet_clock.rate)
+        clock.t += dt
+        snap = sup.step()
+    return snap
+
+
+def test_the_clock_runs_at_full_rate_when_everybody_keeps_up_and_ends_at_the_goals():
+    clock, fly, links, sup = setup()
+    snap = fly_steps(clock, fly, links, sup, 40)
+    assert snap.rate == 1.0 and not snap.holds
+    snap = fly_steps(clock, fly, links, sup, 150)
+    assert snap.state is SupervisorState.DONE
+    assert sup.report.arrival_error_s.keys() == {"uav1", "uav2"}
+    assert links["uav1"].target_speed() < 1e-6  # the last target is the goal, at rest
+
+
+def test_one_late_vehicle_slows_the_whole_fleet():
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    # uav2 falls 0.17 s (0.17 m) behind: beyond half the 0.2 m margin
+    snap = fly_steps(clock, fly, links, sup, 10, lag_s={"uav2": 0.17})
+    assert snap.rate < 0.9
+    # uav1, which is on time, is asked to fly slower too: its target speed follows the rate
+    assert links["uav1"].target_speed() < 0.95 * 1.0
+    assert sup.report.slow_s > 0
+
+
+def test_a_lost_link_stops_the_fleet_and_it_goes_on_once_the_vehicle_is_back():
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    links["uav1"].lost = True
+    snap = fly_steps(clock, fly, links, sup, 10)
+    assert snap.rate == 0.0 and HoldReason.LINK_LOST.value in snap.holds
+    tau_held = snap.tau_s
+    assert fly_steps(clock, fly, links, sup, 5).tau_s == tau_held  # a hold is a stopped clock
+    links["uav1"].lost = False
+    snap = fly_steps(clock, fly, links, sup, 20)
+    assert snap.rate > 0 and snap.tau_s > tau_held and not snap.holds
+    assert [why for _, why in sup.report.holds] == [HoldReason.LINK_LOST.value]
+
+
+def test_a_vehicle_that_leaves_guided_holds_the_fleet():
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    links["uav2"].telemetry.mode = COPTER_MODES["LOITER"]
+    snap = fly_steps(clock, fly, links, sup, 10)
+    assert snap.rate == 0.0 and HoldReason.NOT_GUIDED.value in snap.holds
+
+
+def test_the_separation_monitor_holds_before_two_vehicles_meet():
+    """uav2 reports a velocity straight at uav1 (as a vehicle flying on after its targets
+    stopped would): predicted within a second to come closer than d_min."""
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    tau = sup.fleet_clock.tau_s
+    for _ in range(3):
+        for name, link in links.items():
+            p, v, _ = fly.paths[name].state(tau)
+            link.be_at(p[0] + (np.array([0.0, -3.5]) if name == "uav2" else 0.0),
+                       (0.0, -4.0) if name == "uav2" else v[0])
+        clock.t += 0.1
+        snap = sup.step()
+    assert HoldReason.SEPARATION_RISK.value in snap.holds or HoldReason.TRACKING.value in snap.holds
+    assert any(why == HoldReason.SEPARATION_RISK.value for _, why in sup.report.holds)
+
+
+def test_operator_hold_and_resume():
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    sup.hold()
+    snap = fly_steps(clock, fly, links, sup, 10)
+    assert snap.rate == 0.0 and snap.state is SupervisorState.HOLDING
+    sup.resume()
+    snap = fly_steps(clock, fly, links, sup, 30)
+    assert snap.rate == 1.0
+
+
+def test_the_fleet_clock_never_runs_backwards_and_its_rate_changes_gradually():
+    fc = FleetClock()
+    taus, rates = [], []
+    for target in [1.0] * 30 + [0.0] * 10 + [0.5] * 20:
+        fc.advance(0.1, target)
+        taus.append(fc.tau_s)
+        rates.append(fc.rate)
+    assert all(b >= a for a, b in zip(taus, taus[1:]))
+    assert max(abs(b - a) for a, b in zip(rates, rates[1:])) <= 0.1 + 1e-9
