@@ -1,25 +1,28 @@
-"""The ground station end to end over loopback: plan -> upload -> verify -> start -> fly."""
+"""The ground station end to end over loopback: plan -> upload -> verify -> checks -> fly on one
+fleet clock, against the built-in simulator; every flight's logs are judged by planner.verify."""
 from __future__ import annotations
 
+import dataclasses
 import re
+import threading
 import time
 
+import numpy as np
 import pytest
 
-from gcs.demo import DEMO_FLEET, fly, sim_for_fleet
+from gcs import protocol
+from gcs.demo import DEMO_FLEET, judge_flight, sim_for_fleet
+from gcs.errors import GcsError
+from gcs.flight import Flight, FlightFailed, FlightState
 from gcs.operations import FleetLinks
 from gcs.planning import plan_fleet
 from mission_io.fleet import load_fleet
-from sim.flightlog import arrival_time, min_separation, read_log
+from sim.flightlog import read_log
 from sim.link import Faults
 
 from .test_mavsdk_crosscheck import free_udp_port as free_port
 
-#: The arrival-time bound: a copter accelerating at 2.5 m/s^2 loses v / (2 a) = 0.2 s at each
-#: start from rest and at each whole-second hold it starts inside the waypoint radius; the
-#: schedule keeper wins most of it back at +-30 % speed. Paths with several waits and corners
-#: end up within about a second; 2 s leaves room for a slow test machine.
-ARRIVAL_BOUND_S = 2.0
+SPEEDUP = 5.0  # the supervisor closes its loop over real sockets and threads on 2 cores
 
 
 @pytest.fixture(scope="module")
@@ -32,31 +35,130 @@ def plan(fleet):
     return plan_fleet(fleet)
 
 
-def test_eight_vehicles_fly_the_plan_apart_and_on_time(fleet, plan, tmp_path):
-    # 5x: the schedule keeper closes its loop over real sockets and threads; much faster than
-    # that (on a loaded 2-core machine) and its latency, in vehicle seconds, grows larger than
-    # the errors it corrects
-    server = sim_for_fleet(fleet, speedup=5.0).start()
+@pytest.fixture(scope="module")
+def fleet4(fleet):
+    return dataclasses.replace(fleet, vehicles=fleet.vehicles[:4])
+
+
+@pytest.fixture(scope="module")
+def plan4(fleet4):
+    return plan_fleet(fleet4)
+
+
+def fly_in_sim(fleet, plan, tmp_path, during=None, **sim_kw):
+    """Simulate the fleet, upload, fly; ``during(flight, server)`` runs beside the flight.
+    Returns (flight, error or None, logs, the verifier's report on the logs, the server)."""
+    server = sim_for_fleet(fleet, speedup=SPEEDUP, **sim_kw).start()
+    error = None
     try:
-        sim_fleet = server.fleet
-        with FleetLinks(sim_fleet) as fl:
+        with FleetLinks(server.fleet) as fl:
             assert all(r.ok for r in fl.connect(10.0).values())
-            up = fl.upload_and_verify(plan.missions)
+            up = fl.upload_plan(plan)
             assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
-            t0, started, _ = fly(fl, dict(plan.missions), server)
-            assert all(r.ok for r in started.values()), [r.error for r in started.values() if not r.ok]
-        logs = [read_log(p) for p in server.write_logs(tmp_path)]
+            flight = Flight(fl, plan)
+            side = threading.Thread(target=during, args=(flight, server), daemon=True) if during else None
+            if side:
+                side.start()
+            try:
+                flight.run()
+            except FlightFailed as exc:
+                error = str(exc)
+            if side:
+                side.join(30)
+        logs = [read_log(p) for p in server.write_logs(tmp_path / "logs")]
     finally:
         server.stop()
-    d, *_ = min_separation(logs)
-    assert d >= fleet.d_min_m, f"flown separation {d:.3f} m is below d_min"
-    t0_sim = t0 - server.clock.start_utc_s
-    planned = {p.name: p for p in plan.solution.paths}
-    for v, lg in zip(fleet.vehicles, logs):
-        arr = arrival_time(lg, v.goal, 0.1)
-        assert arr is not None, f"{v.name} did not reach its goal"
-        assert abs(arr - t0_sim - planned[v.name].arrival_s) <= ARRIVAL_BOUND_S, v.name
-        assert not lg.armed[-1], f"{v.name} landed and disarmed"
+    names = [v.name for v in fleet.vehicles]
+    return flight, error, logs, judge_flight(plan, logs, names), server
+
+
+def moved_m(log) -> float:
+    """How far a vehicle ever got from where it stood (horizontally)."""
+    return float(np.hypot(*(log.xy_m - log.xy_m[0]).T).max())
+
+
+def wait_for(cond, timeout_s=30.0, what="condition"):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        if cond():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_eight_vehicles_fly_the_plan_on_one_clock(fleet, plan, tmp_path):
+    flight, error, logs, flown, server = fly_in_sim(fleet, plan, tmp_path)
+    assert error is None, error
+    assert flown.ok, flown.summary()  # separation >= d_min and clearance >= 0, as flown
+    assert flown.min_separation_m >= fleet.d_min_m
+    rep = flight.report
+    assert set(rep.arrival_error_s) == {v.name for v in fleet.vehicles}
+    assert all(not lg.armed[-1] for lg in logs), "every vehicle landed and disarmed"
+    assert rep.vehicle_seconds < plan.flyable.end_s + 10.0
+    # GUID_TIMEOUT was shortened for the flight and is back afterwards
+    assert [p.name for p in flight.params] == ["GUID_TIMEOUT"] * len(fleet.vehicles)
+    assert all(server.vehicle(v.sysid).params["GUID_TIMEOUT"] == pytest.approx(p.old)
+               for v, p in zip(fleet.vehicles, flight.params))
+
+
+def test_a_vehicle_off_its_start_is_refused_and_nobody_arms(fleet4, plan4, tmp_path):
+    flight, error, logs, _, _ = fly_in_sim(fleet4, plan4, tmp_path, offsets_m={"uav3": (1.5, 0.0)})
+    assert error is not None and flight.state is FlightState.FAILED
+    assert re.search(r"nobody armed: .*uav3: position at its planned start: FAILED \(1\.50 m from its start", error)
+    assert not any(lg.armed.any() for lg in logs)
+
+
+def test_one_vehicle_failing_take_off_means_nobody_starts(fleet4, plan4, tmp_path):
+    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, options={"uav2": {"fail_takeoff": True}})
+    assert error is not None and "take-off failed, nobody starts" in error and "'uav2'" in error
+    assert all(moved_m(lg) < 0.3 for lg in logs), "nobody left its start"
+    assert flown.ok
+
+
+def test_abort_during_the_start_cancels_it_and_lands_everyone_in_place(fleet4, plan4, tmp_path):
+    def abort_when_climbing(flight, server):
+        wait_for(lambda: flight.state is FlightState.TAKING_OFF, what="take-off")
+        time.sleep(0.2)
+        flight.abort()
+
+    flight, error, logs, _, _ = fly_in_sim(fleet4, plan4, tmp_path, during=abort_when_climbing)
+    assert error == "aborted by the operator" and flight.state is FlightState.ABORTED
+    assert all(moved_m(lg) < 0.3 for lg in logs)
+    assert flight.supervisor is None  # the fleet clock never started
+
+
+def test_a_vehicle_30_percent_slower_slows_the_fleet_clock_and_separation_holds(fleet4, plan4, tmp_path):
+    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, options={"uav1": {"speed_factor": 0.7}})
+    assert error is None, error
+    assert flight.report.slow_s > 1.0, "the clock ran slow for the whole fleet"
+    assert flown.ok, flown.summary()
+    assert flight.report.max_error_m["uav1"] <= plan4.margin_m * 1.5
+
+
+def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet4, plan4, tmp_path):
+    def silence_uav2(flight, server):
+        wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
+        server.silence(2, seconds=2.0)
+
+    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, during=silence_uav2)
+    assert error is None, error
+    reasons = {why for _, why in flight.report.holds}
+    assert reasons & {"link lost", "no position"}, flight.report.holds
+    assert flight.report.stopped_s > 0
+    assert flown.ok, flown.summary()
+
+
+def test_missions_that_fail_the_verifier_are_not_uploaded(fleet4, plan4):
+    verdict = dataclasses.replace(plan4.mission_report, violations=[_separation_violation()])
+    bad = dataclasses.replace(plan4, mission_report=verdict)
+    with pytest.raises(GcsError, match="upload refused: the missions as encoded do not keep the task: 1 violation"):
+        FleetLinks(fleet4).upload_plan(bad)
+
+
+def _separation_violation():
+    from planner.verify import Violation
+
+    return Violation("separation", "uav1", "0.4000 m apart, d_min is 0.5 m", 3.0, (1.0, 1.0), "uav2", 0.1)
 
 
 def test_uploads_verify_through_lossy_duplicating_links(fleet, plan):
