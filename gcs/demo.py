@@ -137,7 +137,8 @@ def run(args) -> int:
 
 
 def progress_line(snap) -> str:
-    worst = max(snap.errors_m.items(), key=lambda kv: -1 if math.isnan(kv[1]) else kv[1])
-    holds = f" HOLD: {', '.join(snap.holds)}" if snap.holds else ""
-    return (f"  tau {snap.tau_s:6.1f} s rate {snap.rate:4.2f} | worst error {worst[0]} {worst[1]:.2f} m | "
+    """tau, the clock's rate, every vehicle's tracking error, the closest two vehicles so far."""
+    errors = " ".join(f"{n} {'-' if math.isnan(e) else f'{e:.2f}'}" for n, e in snap.errors_m.items())
+    holds = f" | HOLD: {', '.join(snap.holds)}" if snap.holds else ""
+    return (f"  tau {snap.tau_s:6.1f} s rate {snap.rate:4.2f} | error (m) {errors} | "
             f"min separation so far {snap.min_separation_m:.2f} m{holds}")

@@ -267,3 +267,20 @@ def test_a_start_from_telemetry_is_the_vehicles_position(fleet, tmp_path, capsys
         assert out.count("holds the verified mission") == 8
     finally:
         server.stop()
+
+
+def test_an_rtl_end_is_a_planned_return_that_lands_at_home(fleet4):
+    """The autopilot's RTL climbs and flies a straight line through the clutter: a vehicle that
+    ends with rtl gets a second, deconflicted plan back to its start and lands there."""
+    vehicles = [dataclasses.replace(v, end="rtl") if v.name in ("uav1", "uav3") else v for v in fleet4.vehicles]
+    fp = plan_fleet(dataclasses.replace(fleet4, vehicles=vehicles))
+    by_name = {p.name: p for p in fp.solution.paths}
+    for v in vehicles:
+        path = by_name[v.name]
+        end = v.start if v.end == "rtl" else v.goal
+        assert np.allclose(path.xy_m[-1], end), v.name
+        assert any(np.allclose(pt, v.goal) for pt in path.xy_m), f"{v.name} reached its goal on the way"
+        last = fp.missions[v.name].items[-1]
+        assert last.name == ("NAV_LAND" if v.end != "hover" else "NAV_WAYPOINT"), v.name
+        assert all(it.name != "NAV_RETURN_TO_LAUNCH" for it in fp.missions[v.name].items)
+    assert fp.report.ok and fp.flyable_report.ok and fp.mission_report.ok
