@@ -46,6 +46,9 @@ class Telemetry:
     armed: bool = False
     vel_ne_m_s: tuple[float, float] | None = None  # north, east ground velocity
     position_at: float | None = None  # time.monotonic() the position arrived
+    #: (lat_deg, lon_deg, north m/s, east m/s, arrived) of one GLOBAL_POSITION_INT, replaced as a
+    #: whole so that a reader in another thread never mixes two messages
+    fix: tuple[float, float, float, float, float] | None = None
     mission_seq: int | None = None
     last_reached: int | None = None
     gps_fix: int | None = None  # GPS_FIX_TYPE
@@ -159,6 +162,7 @@ class VehicleLink:
             t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
             t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
             t.position_at = time.monotonic()
+            t.fix = (t.lat_deg, t.lon_deg, *t.vel_ne_m_s, t.position_at)
             if t.boot_utc_s is not None:
                 t.position_utc_s = t.boot_utc_s + msg.time_boot_ms / 1000.0
         elif kind == "MISSION_CURRENT":

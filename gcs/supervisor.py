@@ -198,17 +198,18 @@ class Supervisor:
         view.trouble = None
         if link.lost:
             view.trouble = HoldReason.LINK_LOST
-        elif tel.position_at is None or (now - tel.position_at) * self.rate_of_vehicle_time > STALE_S:
+        fix = tel.fix
+        if view.trouble is None and (fix is None or (now - fix[4]) * self.rate_of_vehicle_time > STALE_S):
             view.trouble = HoldReason.STALE_POSITION
-        elif tel.mode != GUIDED or not tel.armed:
+        elif view.trouble is None and (tel.mode != GUIDED or not tel.armed):
             view.trouble = HoldReason.NOT_GUIDED
-        if tel.lat_deg is None or tel.position_at is None:
+        if fix is None:
             view.error_m = math.nan
             return None
-        xy = self.geo.to_map(tel.lat_deg, tel.lon_deg)
-        vn, ve = tel.vel_ne_m_s or (0.0, 0.0)
+        lat, lon, vn, ve, at = fix
+        xy = self.geo.to_map(lat, lon)
         vel = self.geo.enu_to_map(np.array([ve, vn]))
-        tau_m = self._tau_at(tel.position_at)
+        tau_m = self._tau_at(at)
         planned = self.flyable.paths[name].state(tau_m)[0][0]
         view.error_m = float(np.hypot(*(xy - planned)))
         view.max_error_m = max(view.max_error_m, view.error_m)

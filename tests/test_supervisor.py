@@ -53,6 +53,7 @@ class FakeLink:
         e, n = GEO.map_to_enu(np.asarray(vel, float))
         self.telemetry.vel_ne_m_s = (float(n), float(e))
         self.telemetry.position_at = self.clock.now()
+        self.telemetry.fix = (float(lat), float(lon), float(n), float(e), self.clock.now())
 
     def target_speed(self) -> float:
         *_, vn, ve, _vd = self.targets[-1][7:11]
