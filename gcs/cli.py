@@ -31,9 +31,14 @@ def _print_results(results, what: str) -> bool:
     return ok
 
 
+_printed: set[str] = set()
+
+
 def _progress(name: str, k: int, n: int) -> None:
-    if k == n:
-        print(f"  {name}: {n}/{n} items sent", flush=True)
+    """One line per vehicle when its last item has gone out (called from upload threads)."""
+    if k == n and name not in _printed:
+        _printed.add(name)
+        print(f"  {name}: {n}/{n} items sent\n", end="", flush=True)
 
 
 def cmd_daemon(args) -> int:

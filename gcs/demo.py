@@ -68,8 +68,9 @@ def print_report(flight: Flight, plan: FleetPlan, flown: VerifyReport | None = N
     rep = flight.report
     if rep is None:
         return
-    say(f"fleet clock: flight {rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan; ran slow "
-        f"{rep.slow_s:.1f} s, stood still {rep.stopped_s:.1f} s")
+    say(f"fleet clock: flight {rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan; below full rate "
+        f"{rep.slow_s:.1f} s (the first ramp up included), stood still {rep.stopped_s:.1f} s, "
+        f"{rep.lost_s:.1f} s behind the plan")
     for when, why in rep.holds:
         say(f"  hold at tau {when:.1f} s: {why}")
     say(f"minimum separation seen in telemetry: {rep.min_separation_m:.3f} m (d_min {plan.task.d_min_m} m)")

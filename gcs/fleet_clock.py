@@ -7,7 +7,7 @@ verifier proved safe. tau never runs backwards. Pure arithmetic: no clock, no li
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 #: how fast the rate may change, per second of vehicle time
 RESUME_PER_S = 0.5  # 2 s from standstill to full speed
@@ -20,9 +20,14 @@ class FleetClock:
     tau_s: float = 0.0
     rate: float = 0.0
     rate_per_s: float = 0.0  # d(rate)/dt over the last step (the targets' acceleration feed-forward)
-    slow_s: float = 0.0  # vehicle seconds spent at a rate below 1 (after the first full-speed moment)
-    stopped_s: float = 0.0  # ... and at rate 0
-    _reached_full: bool = field(default=False, repr=False)
+    elapsed_s: float = 0.0  # vehicle seconds since the clock started
+    slow_s: float = 0.0  # of which at a rate below 1 (the first ramp up included)
+    stopped_s: float = 0.0  # ... and standing still
+
+    @property
+    def lost_s(self) -> float:
+        """How far the fleet is behind the plan: elapsed time minus tau (the integral of 1 - rate)."""
+        return self.elapsed_s - self.tau_s
 
     def advance(self, dt_s: float, target_rate: float, emergency: bool = False) -> float:
         """Move tau on by ``dt_s`` vehicle seconds, the rate heading for ``target_rate``."""
@@ -38,10 +43,9 @@ class FleetClock:
         self.tau_s += 0.5 * (self.rate + new_rate) * dt_s
         self.rate_per_s = step / dt_s
         self.rate = new_rate
-        if self.rate >= 1.0 - 1e-9:
-            self._reached_full = True
-        if self._reached_full and self.rate < 0.99:
+        self.elapsed_s += dt_s
+        if self.rate < 0.99:
             self.slow_s += dt_s
-        if self._reached_full and self.rate <= 1e-9:
+        if self.rate <= 1e-9:
             self.stopped_s += dt_s
         return self.tau_s

@@ -29,7 +29,7 @@ from .supervisor import FlightReport, Supervisor, SupervisorState
 
 log = logging.getLogger(__name__)
 MODES = COPTER_MODES
-PREFLIGHT_WAIT_S = 20.0  # real seconds to wait for checks that settle (GPS, EKF, clock)
+PREFLIGHT_WAIT_S = 60.0  # real seconds to wait for checks that settle (a fresh ArduCopter needs ~40 s)
 ALT_TOL_M = 0.15
 STOPPED_M_S = 0.15
 

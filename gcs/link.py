@@ -31,7 +31,7 @@ GCS_SYSID, GCS_COMPID = 255, 190
 COPTER_MODES = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 LOST_AFTER_S = 3.0
 #: the telemetry the GCS needs, with the rate it asks for (Hz of vehicle time)
-STREAMS = {"GLOBAL_POSITION_INT": 10.0, "SYS_STATUS": 2.0, "GPS_RAW_INT": 2.0, "EKF_STATUS_REPORT": 2.0,
+STREAMS = {"GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "SYS_STATUS": 2.0, "GPS_RAW_INT": 2.0, "EKF_STATUS_REPORT": 2.0,
            "SYSTEM_TIME": 2.0, "MISSION_CURRENT": 2.0}
 
 
@@ -49,6 +49,11 @@ class Telemetry:
     #: (lat_deg, lon_deg, north m/s, east m/s, arrived) of one GLOBAL_POSITION_INT, replaced as a
     #: whole so that a reader in another thread never mixes two messages
     fix: tuple[float, float, float, float, float] | None = None
+    #: where the vehicle's local NED frame (its EKF origin) is: pairs of one GLOBAL_POSITION_INT
+    #: and the LOCAL_POSITION_NED of the same instant, (lat_deg, lon_deg, relative alt m, north m,
+    #: east m, down m), newest last
+    local_pairs: list = field(default_factory=list)
+    _global_for_pairing: tuple | None = None
     mission_seq: int | None = None
     last_reached: int | None = None
     gps_fix: int | None = None  # GPS_FIX_TYPE
@@ -163,6 +168,13 @@ class VehicleLink:
             t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
             t.position_at = time.monotonic()
             t.fix = (t.lat_deg, t.lon_deg, *t.vel_ne_m_s, t.position_at)
+            t._global_for_pairing = (msg.time_boot_ms, t.lat_deg, t.lon_deg, t.alt_rel_m, *t.vel_ne_m_s)
+        elif kind == "LOCAL_POSITION_NED":
+            g = t._global_for_pairing
+            if g is not None and abs(msg.time_boot_ms - g[0]) <= 60:
+                dt = (msg.time_boot_ms - g[0]) / 1000.0  # carry the local position back to the global fix's instant
+                pair = (g[1], g[2], g[3], msg.x - msg.vx * dt, msg.y - msg.vy * dt, msg.z - msg.vz * dt)
+                t.local_pairs = (t.local_pairs + [pair])[-20:]
             if t.boot_utc_s is not None:
                 t.position_utc_s = t.boot_utc_s + msg.time_boot_ms / 1000.0
         elif kind == "MISSION_CURRENT":

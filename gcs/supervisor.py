@@ -13,9 +13,13 @@ Every step (``target_rate_hz`` times per second of vehicle time) it
    when any two predictions come closer than d_min or one comes closer than the UAV radius to an
    obstacle; both judged by the verifier's own functions (``planner.separation``,
    ``planner.freespace``);
-4. sends every vehicle its trajectory's state at tau as a SET_POSITION_TARGET_GLOBAL_INT with
+4. sends every vehicle its trajectory's state at tau as a SET_POSITION_TARGET_LOCAL_NED with
    position, velocity (x rate) and acceleration feed-forward (x rate^2, plus velocity x the
-   rate's change): ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md).
+   rate's change): ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md). Not
+   SET_POSITION_TARGET_GLOBAL_INT: ArduCopter 4.7 drops its acceleration (it calls
+   set_destination_posvel; seen in SITL's GUIDED target log: acceleration always 0, tracking
+   errors of 0.3-0.46 m). The local frame is the vehicle's EKF origin, found from pairs of
+   GLOBAL_POSITION_INT and LOCAL_POSITION_NED of the same instant (``ned_origin``).
 
 A vehicle whose link goes silent flies on at its last velocity for GUID_TIMEOUT (which the
 flight sets short) and stops; the others stop on their paths. Holds caused by trouble end by
@@ -104,8 +108,9 @@ class Snapshot:
 class FlightReport:
     end_tau_s: float = 0.0
     vehicle_seconds: float = 0.0  # from the start of the clock to the end
-    slow_s: float = 0.0
+    slow_s: float = 0.0  # below full rate (the first ramp up included)
     stopped_s: float = 0.0
+    lost_s: float = 0.0  # elapsed - tau: how far the fleet fell behind the plan
     min_separation_m: float = math.inf
     max_error_m: dict[str, float] = field(default_factory=dict)
     arrival_error_s: dict[str, float] = field(default_factory=dict)  # flown arrival (vehicle time) - planned
@@ -132,6 +137,7 @@ class Supervisor:
         self._history: list[tuple[float, float]] = []  # (monotonic, tau) of recent steps
         self._last_now: float | None = None
         self._goal = {n: p.state(p.arrival_s)[0][0] for n, p in flyable.paths.items()}
+        self._origins: dict = {}
 
     # --- operator ---------------------------------------------------------------------------
     def hold(self) -> None:
@@ -176,7 +182,7 @@ class Supervisor:
         done = fc.tau_s >= self.flyable.end_s and all(v.arrived_tau_s is not None for v in self.views.values())
         self.state = SupervisorState.DONE if done else (SupervisorState.HOLDING if held else SupervisorState.RUNNING)
         self.report.end_tau_s = fc.tau_s
-        self.report.slow_s, self.report.stopped_s = fc.slow_s, fc.stopped_s
+        self.report.slow_s, self.report.stopped_s, self.report.lost_s = fc.slow_s, fc.stopped_s, fc.lost_s
         self.report.vehicle_seconds += dt
         return Snapshot(fc.tau_s, fc.rate, self.state, sorted(r.value for r in self._holds),
                         {n: v.error_m for n, v in self.views.items()}, self.report.min_separation_m)
@@ -249,22 +255,35 @@ class Supervisor:
                 return HoldReason.OBSTACLE_RISK
         return None
 
+    def ned_origin(self, name: str):
+        """(map-frame xy, down offset) of a vehicle's local NED origin, or None while unknown."""
+        pairs = self.links[name].telemetry.local_pairs
+        if not pairs:
+            return self._origins.get(name)
+        p = np.array(pairs[-10:], dtype=float)
+        xy = self.geo.to_map(p[:, 0], p[:, 1]) - self.geo.enu_to_map(np.column_stack([p[:, 4], p[:, 3]]))
+        # relative altitude is up from home, local z down from the origin: their sum is the
+        # origin's height below home (0 when the EKF origin is home, as on a fresh vehicle)
+        origin = (np.median(xy, axis=0), float(np.median(p[:, 5] + p[:, 2])))
+        self._origins[name] = origin
+        return origin
+
     def _send_targets(self) -> None:
         fc = self.fleet_clock
-        states = {n: self.flyable.paths[n].state(fc.tau_s) for n in self.names}
-        xy = np.array([states[n][0][0] for n in self.names])
-        lat, lon, _ = self.geo.to_wgs84(xy)
-        for k, n in enumerate(self.names):
-            _, v, a = states[n]
+        for n in self.names:
+            pos, v, a = self.flyable.paths[n].state(fc.tau_s)
+            origin = self.ned_origin(n)
+            if origin is None:
+                continue  # no local frame yet: the vehicle holds its last target (or its take-off)
             vel = v[0] * fc.rate
             acc = a[0] * fc.rate ** 2 + v[0] * fc.rate_per_s
+            e, nn = self.geo.map_to_enu(pos[0] - origin[0])
             ve, vn = self.geo.map_to_enu(vel)
             ae, an = self.geo.map_to_enu(acc)
             link = self.links[n]
             try:
-                link.send("set_position_target_global_int", 0, link.sysid, 1,
-                          mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, TYPE_MASK, int(round(float(lat[k]) * 1e7)),
-                          int(round(float(lon[k]) * 1e7)), float(self.alts[n]), float(vn), float(ve), 0.0,
+                link.send("set_position_target_local_ned", 0, link.sysid, 1, mav.MAV_FRAME_LOCAL_NED, TYPE_MASK,
+                          float(nn), float(e), float(origin[1] - self.alts[n]), float(vn), float(ve), 0.0,
                           float(an), float(ae), 0.0, 0.0, 0.0)
             except OSError as exc:
                 log.debug("%s: target not sent: %s", n, exc)

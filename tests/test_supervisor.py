@@ -4,6 +4,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import pytest
 
 from gcs.fleet_clock import FleetClock
 from gcs.link import COPTER_MODES, Telemetry
@@ -44,7 +45,7 @@ class FakeLink:
         self.telemetry.mode, self.telemetry.armed = COPTER_MODES["GUIDED"], True
 
     def send(self, kind, *args):
-        if kind == "set_position_target_global_int":
+        if kind == "set_position_target_local_ned":
             self.targets.append(args)
 
     def be_at(self, xy, vel=(0.0, 0.0)):
@@ -54,9 +55,12 @@ class FakeLink:
         self.telemetry.vel_ne_m_s = (float(n), float(e))
         self.telemetry.position_at = self.clock.now()
         self.telemetry.fix = (float(lat), float(lon), float(n), float(e), self.clock.now())
+        # the EKF origin is the map origin: local north/east are the map point's ENU coordinates
+        east, north = GEO.map_to_enu(np.asarray(xy, float))
+        self.telemetry.local_pairs = [(float(lat), float(lon), 3.0, float(north), float(east), -3.0)]
 
     def target_speed(self) -> float:
-        *_, vn, ve, _vd = self.targets[-1][7:11]
+        vn, ve = self.targets[-1][8:10]
         return float(np.hypot(vn, ve))
 
 
@@ -168,3 +172,21 @@ def test_the_fleet_clock_never_runs_backwards_and_its_rate_changes_gradually():
         rates.append(fc.rate)
     assert all(b >= a for a, b in zip(taus, taus[1:]))
     assert max(abs(b - a) for a, b in zip(rates, rates[1:])) <= 0.1 + 1e-9
+
+
+def test_targets_are_sent_in_each_vehicles_own_local_frame():
+    """ArduCopter drops the acceleration of SET_POSITION_TARGET_GLOBAL_INT: targets go as LOCAL_NED,
+    relative to the vehicle's EKF origin, found from its global and local positions."""
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    link = links["uav2"]
+    p = fly.paths["uav2"].state(sup.fleet_clock.tau_s)[0][0]
+    lat, lon, _ = GEO.to_wgs84(np.asarray(p))
+    east, north = GEO.map_to_enu(p - np.array([2.0, 1.0]))  # its EKF origin is at map (2, 1), 0.5 m above home
+    link.telemetry.local_pairs = [(float(lat), float(lon), 3.0, float(north), float(east), -2.5)]
+    sup.step()
+    x, y, z = link.targets[-1][5:8]
+    target = fly.paths["uav2"].state(sup.fleet_clock.tau_s)[0][0]
+    e, n = GEO.map_to_enu(target - np.array([2.0, 1.0]))
+    assert (x, y) == (float(n), float(e)) or np.allclose((x, y), (n, e), atol=1e-6)
+    assert z == pytest.approx(0.5 - 3.0)
