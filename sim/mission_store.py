@@ -45,6 +45,34 @@ class Item:
     z: float
 
 
+#: items ArduCopter stores without a location: read back in frame 0 with x = y = z = 0
+NO_POSITION = {mav.MAV_CMD_NAV_DELAY, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_DO_CHANGE_SPEED,
+               mav.MAV_CMD_DO_JUMP}
+
+
+def _whole(x: float) -> float:
+    return float(int(x)) if math.isfinite(x) else 0.0
+
+
+def as_stored(item: Item) -> Item:
+    """The item as ArduCopter keeps it (what a read-back returns): whole-second waypoint holds,
+    no acceptance radius, LAND's param4 = 1, a NaN yaw of TAKEOFF and WAYPOINT as 0; items
+    without a location in frame 0 at 0, 0, 0; NAV_DELAY's seconds as a float and its UTC
+    hour, minute, second as integers."""
+    c = item.command
+    if c in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_TAKEOFF) and math.isnan(item.param4):
+        item = replace(item, param4=0.0)
+    if c == mav.MAV_CMD_NAV_WAYPOINT:
+        item = replace(item, param1=float(int(max(0.0, item.param1))), param2=0.0)
+    elif c == mav.MAV_CMD_NAV_LAND:
+        item = replace(item, param4=1.0)
+    elif c == mav.MAV_CMD_NAV_DELAY:
+        item = replace(item, param2=_whole(item.param2), param3=_whole(item.param3), param4=_whole(item.param4))
+    if c in NO_POSITION:
+        item = replace(item, frame=mav.MAV_FRAME_GLOBAL, x=0, y=0, z=0.0)
+    return item
+
+
 class MissionStore:
     def __init__(self, vehicle):
         self.v = vehicle
@@ -101,11 +129,11 @@ class MissionStore:
         elif kind == "MISSION_CLEAR_ALL":
             if mission_type in (mav.MAV_MISSION_TYPE_MISSION, mav.MAV_MISSION_TYPE_ALL):
                 self.reset_home()
-                self.v.seq = 1
+                self.v.goto_item(1)
             self._ack(mav.MAV_MISSION_ACCEPTED, mission_type)
         elif kind == "MISSION_SET_CURRENT":
             if 0 <= msg.seq < self.count():
-                self.v._goto_item(max(1, int(msg.seq)))
+                self.v.goto_item(max(1, int(msg.seq)))
         elif kind == "MISSION_ACK":
             pass  # the end of a download
 
@@ -164,18 +192,14 @@ class MissionStore:
             return
         item = Item(int(msg.frame), int(msg.command), int(msg.autocontinue), p1, float(msg.param2),
                     float(msg.param3), float(msg.param4), int(x), int(y), float(msg.z))
-        # what ArduCopter keeps: whole-second holds, no acceptance radius, LAND's param4 = 1
-        if item.command == mav.MAV_CMD_NAV_WAYPOINT:
-            item = replace(item, param1=float(int(max(0.0, p1))), param2=0.0)
-        elif item.command == mav.MAV_CMD_NAV_LAND:
-            item = replace(item, param4=1.0)
+        item = as_stored(item)
         if seq > 0:  # item 0 is home whatever was sent
             self.items.append(item)
         up["next"] += 1
         if up["next"] >= up["count"]:
             self.upload = None
             self.completed = up["count"]
-            self.v.seq = 1
+            self.v.goto_item(1)
             self._ack(mav.MAV_MISSION_ACCEPTED)
         else:
             self._request(up["next"])

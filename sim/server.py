@@ -1,12 +1,13 @@
 """N simulated vehicles in one process, each on its own UDP port, on one clock.
 
 One thread does everything in order, so vehicles never race each other: read the sockets,
-step the physics up to the clock in fixed steps, send the telemetry streams (at their rates
-on the vehicle's clock, as an autopilot schedules them, but at most one message of a kind
-every 20 ms of real time), retry mission requests, flush the links.
+step the physics up to the clock in fixed steps, send HEARTBEAT and the telemetry the GCS
+asked for (at their rates on the vehicle's clock, as an autopilot schedules them, but at most
+one message of a kind every 20 ms of real time), retry mission requests, flush the links.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -22,8 +23,7 @@ from .link import Faults, UdpLink
 from .vehicle import Vehicle, VehicleConfig
 
 log = logging.getLogger(__name__)
-PHYSICS_DT_S = 0.04
-MIN_REAL_INTERVAL_S = 0.02
+PHYSICS_DT_S = 0.02  # the position controller's step (ArduCopter runs at 400 Hz; 50 Hz keeps its shape)
 
 
 class SimServer:
@@ -38,13 +38,12 @@ class SimServer:
         for k, cfg in enumerate(configs):
             link = UdpLink(cfg.port, (faults or {}).get(cfg.sysid), seed + k)
             cfg.port = link.port  # port 0 means: any free port
-            v = Vehicle(cfg, self.clock, send=None)
+            v = Vehicle(cfg, self.clock, send=None, seed=seed * 1000 + k)
             v.send = self._sender(link, v)  # the vehicle's codec numbers and signs what it sends
             self.vehicles.append(v)
             self.links.append(link)
         self.log_origin = log_origin
         self._t_phys = self.clock.now()
-        self._due: list[dict[int, float]] = [{} for _ in self.vehicles]
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._lock = threading.Lock()
@@ -64,6 +63,12 @@ class SimServer:
 
     def set_faults(self, sysid: int, faults: Faults) -> None:
         self.links[self.vehicles.index(self.vehicle(sysid))].faults = faults
+
+    def silence(self, sysid: int, seconds: float = math.inf) -> None:
+        """Start a link outage now: no packets either way for ``seconds`` of real time."""
+        link = self.links[self.vehicles.index(self.vehicle(sysid))]
+        now = time.monotonic()
+        link.faults = dataclasses.replace(link.faults, outage=(now, now + seconds))
 
     def reboot(self, sysid: int) -> None:
         """Power-cycle a vehicle: its mission and state are lost."""
@@ -90,14 +95,8 @@ class SimServer:
                     v.step(PHYSICS_DT_S)
                 self._t_phys += PHYSICS_DT_S
             real = time.monotonic()
-            for v, due in zip(self.vehicles, self._due):
-                for msg_id, interval_us in v.intervals.items():
-                    if interval_us is None or interval_us <= 0:
-                        continue
-                    if now >= due.get(msg_id, (-1.0, 0.0))[0] and real >= due.get(msg_id, (0.0, -1.0))[1]:
-                        v.send_message(msg_id)
-                        # streams run on the vehicle's clock, but never faster than MIN_REAL_INTERVAL_S
-                        due[msg_id] = (now + interval_us / 1e6, real + MIN_REAL_INTERVAL_S)
+            for v in self.vehicles:
+                v.send_due_telemetry(real)
                 v.store.tick()
             for link in self.links:
                 link.flush()

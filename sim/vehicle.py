@@ -1,11 +1,10 @@
-"""One simulated ArduCopter: modes, arming, commands, mission storage and mission execution.
+"""One simulated ArduCopter: identity, arming, modes, commands, parameters, telemetry, flight.
 
-Behaviour follows ``shared/ARDUCOPTER.md`` by default (see ``VehicleConfig`` for the knobs):
-a readiness delay before arming (and NO_SPACE for uploads in the first second), home replaces
-item 0, hold times stored as whole seconds, the acceptance radius dropped in favour of the
-waypoint radius WPNAV_RADIUS (2 m) with blending through waypoints that have no hold,
-MISSION_ITEM_REACHED coalesced for a NAV item and the DO items completing with it, LAND never
-reported but ending in a disarm 2 s after touchdown with MISSION_CURRENT back at 1.
+Behaviour follows ``shared/ARDUCOPTER.md`` by default (``VehicleConfig`` has the knobs): no
+position estimate (hence no arming) before the readiness time, no telemetry but HEARTBEAT
+until the GCS asks, missions stored and flown as ArduCopter does (``mission_store``, ``auto``),
+GUIDED targets shaped and tracked as measured (``guided``, ``poscontrol``), LOITER, BRAKE,
+LAND and RTL (``modes``), parameters with ArduCopter's names and units (``params``).
 """
 from __future__ import annotations
 
@@ -17,84 +16,159 @@ import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from . import telemetry
+from .auto import MissionRunner
+from .guided import Guided, parse_target
 from .kinematics import CopterModel, CopterState
+from .legs import LegFlyer
 from .mission_store import MissionStore
+from .modes import NEEDS_POSITION, Mode, flight_modes
+from .params import Params
+from .poscontrol import Airframe, LoiterBrake, Setpoint
+from .sensors import Battery, PositionNoise
+from .streams import Streams
 
 log = logging.getLogger(__name__)
 
-STABILIZE, AUTO, GUIDED, LOITER, RTL, LAND = 0, 3, 4, 5, 6, 9
-MODE_NAMES = {STABILIZE: "STABILIZE", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", RTL: "RTL", LAND: "LAND"}
-NAV_COMMANDS = {mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_TAKEOFF, mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_DELAY,
-                mav.MAV_CMD_NAV_LOITER_TIME, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH}
-DISARM_DELAY_S = 2.0
+# kept for code that imported the numbers from here
+STABILIZE, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = (Mode.STABILIZE, Mode.AUTO, Mode.GUIDED, Mode.LOITER, Mode.RTL,
+                                                     Mode.LAND, Mode.BRAKE)
+SUPPORTED_MODES = (STABILIZE, AUTO, GUIDED, LOITER, RTL, LAND, BRAKE)
+MODE_NAMES = {m: m.name for m in SUPPORTED_MODES}
+DISARM_DELAY_S = 2.0  # after touchdown
+TOUCHDOWN_M = 0.02
+FAIL_TAKEOFF_CEILING_M = 0.3
+FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force
 
 
 @dataclass
 class VehicleConfig:
-    """One vehicle: identity, where it stands, and how strictly it behaves like ArduCopter."""
+    """One vehicle: identity, where it stands, and how it differs from a healthy ArduCopter."""
 
     sysid: int
     port: int
     lat_deg: float
     lon_deg: float
     alt_amsl_m: float = 0.0
-    readiness_s: float = 40.0  # vehicle seconds from boot until it can arm (GPS, EKF)
+    readiness_s: float = 40.0  # vehicle seconds from boot until GPS and EKF give a position (arming)
     upload_grace_s: float = 1.0  # uploads this soon after boot get NO_SPACE
     request_int: bool = False  # answer MISSION_COUNT with MISSION_REQUEST_INT (PX4) instead of MISSION_REQUEST
-    wp_radius_m: float = 2.0  # WPNAV_RADIUS
+    wp_radius_m: float = 2.0  # WPNAV_RADIUS at first boot
     capacity: int = 700  # mission items the vehicle can store
-    model: CopterModel = field(default_factory=CopterModel)
+    model: CopterModel = field(default_factory=CopterModel)  # first values of the speed parameters
+    name: str = ""  # a fleet file's name for it (logs, CLI options)
+    stream_unasked: bool = False  # stream the default telemetry from boot (ArduCopter: only when asked)
+    battery_pct: float = 100.0  # charge at boot
+    gps_fix: int = 3  # GPS_RAW_INT fix type once ready; below 3 the vehicle never gets a position
+    ekf_healthy: bool = True  # False: the EKF never uses GPS (no position, no arming)
+    gps_noise_m: float = 0.0  # standard deviation of white noise on the reported horizontal position
+    speed_factor: float = 1.0  # flies at this fraction of the commanded horizontal speed
+    fail_takeoff: bool = False  # takes off to 0.3 m and no higher (a motor problem)
+    params: dict[str, float] = field(default_factory=dict)  # parameter values at first boot
 
 
 class Vehicle:
     """The vehicle's state machine; the server feeds it messages and time."""
 
-    def __init__(self, cfg: VehicleConfig, clock, send):
+    Mode = Mode
+
+    def __init__(self, cfg: VehicleConfig, clock, send, seed: int = 0):
         self.cfg = cfg
         self.clock = clock
         self.send = send  # send(message) towards the GCS
         self.mav = mav.MAVLink(None, srcSystem=cfg.sysid, srcComponent=1)
         self.mav.robust_parsing = True
-        self.params = {"WPNAV_RADIUS": cfg.wp_radius_m * 100.0, "WPNAV_SPEED": cfg.model.max_speed_m_s * 100.0,
-                       "WPNAV_ACCEL": cfg.model.accel_m_s2 * 100.0, "MAV_SYSID": float(cfg.sysid)}
+        m = cfg.model
+        self.params = Params({"WPNAV_RADIUS": cfg.wp_radius_m * 100.0, "WPNAV_SPEED": m.max_speed_m_s * 100.0,
+                              "WPNAV_ACCEL": m.accel_m_s2 * 100.0, "WPNAV_SPEED_UP": m.climb_m_s * 100.0,
+                              "WPNAV_SPEED_DN": m.descent_m_s * 100.0, "LAND_SPEED": m.land_m_s * 100.0,
+                              "MAV_SYSID": float(cfg.sysid), **cfg.params})
         self.log: list[tuple] = []
-        self.intervals = dict(DEFAULT_INTERVALS_US)  # message id -> microseconds (vehicle time)
+        self.streams = Streams(cfg.stream_unasked)
+        self.battery = Battery(cfg.battery_pct)
+        self.noise = PositionNoise(cfg.gps_noise_m, seed)
         self.gcs = (255, 190)  # who the replies go to (learnt from the GCS's heartbeat)
         self.boot()
 
     # --- life cycle -----------------------------------------------------------------------
     def boot(self) -> None:
-        """Power on (also a reboot: mission and state are lost)."""
+        """Power on (also a reboot: mission, state and stream rates are lost; parameters are kept)."""
         self.boot_time = self.clock.now()
         self.state = CopterState()
-        self.mode = STABILIZE
+        self.sp = Setpoint()
+        self.airframe = Airframe()
+        self.flyer = LegFlyer()
+        self.guided = Guided()
+        self.loiter = LoiterBrake()
+        self.mode = Mode.STABILIZE
         self.armed = False
-        self.store = MissionStore(self)
+        self.landed = True
+        self.alt_target_m = 0.0
+        self.descent_m_s: float | None = None  # this step's descent speed if not WPNAV_SPEED_DN (landing)
+        self.touchdown_at = None
+        self.mission_speed_m_s: float | None = None  # None: WPNAV_SPEED
         self.home_e7 = (int(round(self.cfg.lat_deg * 1e7)), int(round(self.cfg.lon_deg * 1e7)))
+        self.store = MissionStore(self)
         self.store.reset_home()
         self.seq = 1
-        self.nav_started = False
-        self.hold_until = None
-        self.delay_until = None
-        self.touchdown_at = None
-        self.land_xy = None
-        self.speed = self.cfg.model.max_speed_m_s
-        self.guided_target = None
+        self.modes = {**flight_modes(), Mode.AUTO: MissionRunner(self)}
+        self.streams.reset()
         self.last_log_t = -1.0
 
     def ready(self) -> bool:
+        """The readiness time has passed (GPS and EKF would be up on a healthy vehicle)."""
         return self.clock.now() - self.boot_time >= self.cfg.readiness_s
 
-    # --- geometry -------------------------------------------------------------------------
-    def enu_of(self, lat_e7: int, lon_e7: int, up: float = 0.0) -> np.ndarray:
+    def has_position(self) -> bool:
+        """The EKF has a position: needed to arm and for the modes that navigate."""
+        return self.ready() and self.cfg.gps_fix >= mav.GPS_FIX_TYPE_3D_FIX and self.cfg.ekf_healthy
+
+    def gps_fix_type(self) -> int:
+        return self.cfg.gps_fix if self.ready() else min(self.cfg.gps_fix, mav.GPS_FIX_TYPE_NO_FIX)
+
+    # --- geometry (east + 1j * north, metres from home) ------------------------------------
+    def here(self) -> complex:
+        return complex(self.state.pos[0], self.state.pos[1])
+
+    def enu_of_e7(self, lat_e7: int, lon_e7: int) -> complex:
         e, n, _ = pymap3d.geodetic2enu(lat_e7 / 1e7, lon_e7 / 1e7, self.cfg.alt_amsl_m, self.cfg.lat_deg,
                                        self.cfg.lon_deg, self.cfg.alt_amsl_m)
-        return np.array([float(e), float(n), up])
+        return complex(float(e), float(n))
+
+    def enu_of(self, lat_e7: int, lon_e7: int, up: float = 0.0) -> np.ndarray:
+        p = self.enu_of_e7(lat_e7, lon_e7)
+        return np.array([p.real, p.imag, up])
+
+    def latlon_of(self, p: complex) -> tuple[float, float]:
+        lat, lon, _ = pymap3d.enu2geodetic(p.real, p.imag, 0.0, self.cfg.lat_deg, self.cfg.lon_deg,
+                                           self.cfg.alt_amsl_m)
+        return float(lat), float(lon)
 
     def latlon(self) -> tuple[float, float]:
-        lat, lon, _ = pymap3d.enu2geodetic(self.state.pos[0], self.state.pos[1], 0.0, self.cfg.lat_deg,
-                                           self.cfg.lon_deg, self.cfg.alt_amsl_m)
-        return float(lat), float(lon)
+        """The true position (flight logs)."""
+        return self.latlon_of(self.here())
+
+    def reported_en(self) -> tuple[float, float]:
+        p = self.here() + self.noise.sample()
+        return p.real, p.imag
+
+    def reported_latlon(self) -> tuple[float, float]:
+        return self.latlon_of(self.here() + self.noise.sample())
+
+    def alt_amsl_m(self) -> float:
+        return self.cfg.alt_amsl_m + float(self.state.pos[2])
+
+    def ground_speed_m_s(self) -> float:
+        return math.hypot(self.state.vel[0], self.state.vel[1])
+
+    def course_deg(self) -> float:
+        return math.degrees(math.atan2(self.state.vel[0], self.state.vel[1])) % 360.0
+
+    def time_boot_ms(self) -> int:
+        return int((self.clock.now() - self.boot_time) * 1000) & 0xFFFFFFFF
+
+    def time_usec(self) -> int:
+        return int(self.clock.utc() * 1e6)
 
     # --- messages from the GCS ------------------------------------------------------------
     def handle(self, msg) -> None:
@@ -104,40 +178,47 @@ class Vehicle:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             self.gcs = (msg.get_srcSystem(), msg.get_srcComponent())
-            return
-        if kind.startswith("MISSION_"):
+        elif kind.startswith("MISSION_"):
             self.store.handle(msg)
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
         elif kind == "SET_MODE":
-            self._set_mode(int(msg.custom_mode))
-        elif kind == "PARAM_REQUEST_READ":
-            self._param_value(msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode())
-        elif kind == "PARAM_REQUEST_LIST":
-            for name in self.params:
+            self.set_mode(int(msg.custom_mode))
+        elif kind in ("SET_POSITION_TARGET_GLOBAL_INT", "SET_POSITION_TARGET_LOCAL_NED"):
+            self._position_target(msg)
+        elif kind == "REQUEST_DATA_STREAM":
+            self.streams.request_stream(int(msg.req_stream_id), float(msg.req_message_rate), bool(msg.start_stop))
+        elif kind.startswith("PARAM_"):
+            self._param_message(msg, kind)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            self.send(self.mav.timesync_encode(int(self.clock.now() * 1e9), msg.ts1))
+
+    def _param_message(self, msg, kind: str) -> None:
+        if kind == "PARAM_REQUEST_LIST":
+            for name in self.params.names():
                 self._param_value(name)
+            return
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        name = name.rstrip("\x00")
+        if kind == "PARAM_REQUEST_READ":
+            names = self.params.names()
+            if not name and 0 <= msg.param_index < len(names):
+                name = names[msg.param_index]
+            self._param_value(name)
         elif kind == "PARAM_SET":
-            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode()
-            name = name.rstrip("\x00")
-            if name in self.params:
-                self.params[name] = float(msg.param_value)
-                self._apply_params()
+            if self.params.set(name, float(msg.param_value)) and name == "WPNAV_SPEED":
+                self.set_mission_speed(None)  # a new default cruise speed applies at once
             self._param_value(name)
 
-    def _apply_params(self) -> None:
-        self.cfg.wp_radius_m = self.params["WPNAV_RADIUS"] / 100.0
-        self.cfg.model.max_speed_m_s = self.params["WPNAV_SPEED"] / 100.0
-        self.cfg.model.accel_m_s2 = self.params["WPNAV_ACCEL"] / 100.0
-
     def _param_value(self, name: str) -> None:
-        name = name.rstrip("\x00")
         if name not in self.params:
             return
-        names = list(self.params)
-        self.send(self.mav.param_value_encode(name.encode(), self.params[name], mav.MAV_PARAM_TYPE_REAL32,
+        names = self.params.names()
+        self.send(self.mav.param_value_encode(name.encode(), self.params.value(name), mav.MAV_PARAM_TYPE_REAL32,
                                               len(names), names.index(name)))
 
     def statustext(self, text: str, severity: int = mav.MAV_SEVERITY_WARNING) -> None:
+        log.info("vehicle %d: %s", self.cfg.sysid, text)
         self.send(self.mav.statustext_encode(severity, text.encode()[:50]))
 
     def _ack(self, command: int, result: int) -> None:
@@ -147,41 +228,41 @@ class Vehicle:
         cmd = int(msg.command)
         p = [msg.param1, msg.param2, msg.param3, msg.param4]
         C = mav
+        ok = {True: C.MAV_RESULT_ACCEPTED, False: C.MAV_RESULT_FAILED}
         if cmd == C.MAV_CMD_COMPONENT_ARM_DISARM:
-            self._ack(cmd, self._arm(p[0] >= 0.5, force=abs(p[1] - 21196) < 1))
+            self._ack(cmd, self._arm(p[0] >= 0.5, force=abs(p[1] - FORCE_MAGIC) < 1))
         elif cmd == C.MAV_CMD_DO_SET_MODE:
-            self._ack(cmd, C.MAV_RESULT_ACCEPTED if self._set_mode(int(p[1])) else C.MAV_RESULT_FAILED)
+            self._ack(cmd, ok[self.set_mode(int(p[1]))])
         elif cmd == C.MAV_CMD_NAV_TAKEOFF:
             alt = msg.param7 if msg.get_type() == "COMMAND_LONG" else msg.z
-            if self.mode == GUIDED and self.armed and alt > 0:
-                self.guided_target = np.array([self.state.pos[0], self.state.pos[1], float(alt)])
-                self._ack(cmd, C.MAV_RESULT_ACCEPTED)
-            else:
-                self._ack(cmd, C.MAV_RESULT_FAILED)
+            self._ack(cmd, ok[self._guided_takeoff(float(alt))])
         elif cmd == C.MAV_CMD_MISSION_START:
-            if self.mode == AUTO and self.armed and self.store.count() > 1:
-                self._goto_item(max(1, int(p[0])) if p[0] >= 1 else 1)
-                self._ack(cmd, C.MAV_RESULT_ACCEPTED)
-            else:
-                self._ack(cmd, C.MAV_RESULT_FAILED)
+            started = self.mode == Mode.AUTO and self.armed and self.store.count() > 1
+            if started:
+                self.modes[Mode.AUTO].goto(max(1, int(p[0])) if p[0] >= 1 else 1)
+            self._ack(cmd, ok[started])
         elif cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:
             seq = int(p[0])
-            if 0 <= seq < self.store.count():
-                self._goto_item(max(1, seq))
-                self._ack(cmd, C.MAV_RESULT_ACCEPTED)
-            else:
-                self._ack(cmd, C.MAV_RESULT_FAILED)
+            valid = 0 <= seq < self.store.count()
+            if valid:
+                self.goto_item(max(1, seq))
+            self._ack(cmd, ok[valid])
         elif cmd == C.MAV_CMD_DO_CHANGE_SPEED:
             if p[1] > 0:
-                self.speed = float(p[1])
+                self.set_mission_speed(float(p[1]))
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
         elif cmd == C.MAV_CMD_REQUEST_MESSAGE:
-            self._ack(cmd, C.MAV_RESULT_ACCEPTED if self.send_message(int(p[0])) else C.MAV_RESULT_UNSUPPORTED)
+            known = int(p[0]) in telemetry.BUILDERS
+            if known:
+                self.send_message(int(p[0]))
+            self._ack(cmd, C.MAV_RESULT_ACCEPTED if known else C.MAV_RESULT_UNSUPPORTED)
         elif cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self.send_message(C.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
         elif cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
-            self.intervals[int(p[0])] = p[1]
+            self._ack(cmd, ok[self.streams.set_interval(int(p[0]), float(p[1]))])
+        elif cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
+            self.send(self.mav.message_interval_encode(int(p[0]), int(self.streams.interval_us(int(p[0])))))
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
         elif cmd == C.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and p[0] == 1:
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
@@ -191,243 +272,146 @@ class Vehicle:
 
     def _arm(self, arm: bool, force: bool = False) -> int:
         if not arm:
-            if self.state.pos[2] > 0.2 and not force:
+            if not self.landed and self.state.pos[2] > 0.2 and not force:
                 self.statustext("Disarm: vehicle is flying")
                 return mav.MAV_RESULT_FAILED
             self.armed = False
             return mav.MAV_RESULT_ACCEPTED
-        if not self.ready() and not force:
+        if self.armed:
+            return mav.MAV_RESULT_ACCEPTED
+        if not self.has_position() and not force:
             self.statustext("PreArm: AHRS: waiting for home")
             self.statustext("PreArm: Need Position Estimate")
             return mav.MAV_RESULT_FAILED
-        if self.mode == AUTO and self.store.count() <= 1:
+        if self.mode == Mode.AUTO and self.store.count() <= 1 and not force:
             self.statustext("PreArm: Mode requires mission")
             return mav.MAV_RESULT_FAILED
         self.armed = True
+        self.landed = True
         self.touchdown_at = None
         return mav.MAV_RESULT_ACCEPTED
 
-    def _set_mode(self, mode: int) -> bool:
-        if mode not in MODE_NAMES:
+    def set_mode(self, number: int) -> bool:
+        """Change mode as ArduCopter would; False (and a STATUSTEXT) if it refuses."""
+        try:
+            mode = Mode(number)
+        except ValueError:
             return False
-        if mode == AUTO and self.mode != AUTO:
-            self.seq = max(1, self.seq)
-            self.nav_started = False
-        if mode in (LOITER, GUIDED):
-            self.guided_target = self.state.pos.copy()
+        if mode not in self.modes:
+            return False
+        if mode in NEEDS_POSITION and not self.has_position():
+            self.statustext(f"Mode change to {mode.name} failed: requires position")
+            return False
+        # the position controller starts from where the vehicle is and how it moves
+        self.sp = Setpoint(self.here(), complex(self.state.vel[0], self.state.vel[1]), self.airframe.a)
+        self.flyer.clear()
         self.mode = mode
+        self.modes[mode].enter(self, self.clock.now())
         return True
+
+    def goto_item(self, seq: int) -> None:
+        """MISSION_SET_CURRENT / DO_SET_MISSION_CURRENT."""
+        self.modes[Mode.AUTO].goto(seq)
+        if self.mode == Mode.AUTO:
+            self.flyer.clear()  # the new item's leg starts from the setpoint as it is
+
+    def _guided_takeoff(self, alt_m: float) -> bool:
+        if self.mode != Mode.GUIDED or not self.armed or alt_m <= 0 or not self.landed:
+            return False  # as ArduCopter: GUIDED, armed, on the ground
+        self.begin_takeoff()
+        self.guided.hold(self.here(), alt_m, self.clock.now())
+        return True
+
+    def begin_takeoff(self) -> None:
+        if self.landed and self.cfg.fail_takeoff:
+            self.statustext("Potential Thrust Loss (3)", mav.MAV_SEVERITY_EMERGENCY)
+        self.landed = False
+        self.touchdown_at = None
+
+    def _position_target(self, msg) -> None:
+        if self.mode != Mode.GUIDED:
+            return  # ArduCopter takes targets in GUIDED only
+        target = parse_target(msg, self, self.clock.now())
+        if target is not None:
+            self.guided.target = target
+
+    # --- mission speed ----------------------------------------------------------------------
+    def speed_m_s(self) -> float:
+        return self.mission_speed_m_s or self.params.si("WPNAV_SPEED")
+
+    def set_mission_speed(self, speed_m_s: float | None) -> None:
+        """DO_CHANGE_SPEED (None: back to WPNAV_SPEED); a leg in flight takes it at once."""
+        self.mission_speed_m_s = speed_m_s
+        if self.mode == Mode.AUTO:
+            self.flyer.set_speed(self.clock.now(), self.speed_m_s() * self.cfg.speed_factor,
+                                 self.params.si("WPNAV_JERK"), self.params.si("WPNAV_ACCEL"))
+
+    def fly_to(self, dest: complex, speed_m_s: float, now_s: float) -> None:
+        """An S-curve leg from the setpoint to dest (AUTO, RTL, LAND)."""
+        self.flyer.fly_to(self.sp.p, dest, now_s, speed_m_s * self.cfg.speed_factor, self.params.si("WPNAV_JERK"),
+                          self.params.si("WPNAV_ACCEL"), self.sp.v)
 
     # --- messages to the GCS --------------------------------------------------------------
     def send_message(self, msg_id: int) -> bool:
-        m = self.mav
-        if msg_id == mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                    | mav.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE | mav.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY)
-            self.send(m.autopilot_version_encode(caps, (4 << 24) | (7 << 16), 0, 0, 0, b"\0" * 8, b"\0" * 8,
-                                                 b"\0" * 8, 0, 0, self.cfg.sysid))
-        elif msg_id == mav.MAVLINK_MSG_ID_HOME_POSITION:
-            self.send(m.home_position_encode(self.home_e7[0], self.home_e7[1], int(self.cfg.alt_amsl_m * 1000),
-                                             0, 0, 0, [1, 0, 0, 0], 0, 0, 0))
-        elif msg_id in STREAMS:
-            STREAMS[msg_id](self)
-        else:
+        builder = telemetry.BUILDERS.get(msg_id)
+        if builder is None:
             return False
+        msg = builder(self)
+        if msg is not None:
+            self.send(msg)
         return True
 
-    def heartbeat(self) -> None:
-        base = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav.MAV_MODE_FLAG_SAFETY_ARMED if self.armed else 0)
-        status = mav.MAV_STATE_ACTIVE if self.armed else mav.MAV_STATE_STANDBY
-        self.send(self.mav.heartbeat_encode(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, base, self.mode,
-                                            status))
-
-    def time_boot_ms(self) -> int:
-        return int((self.clock.now() - self.boot_time) * 1000) & 0xFFFFFFFF
-
-    def global_position(self) -> None:
-        lat, lon = self.latlon()
-        v = self.state.vel
-        self.send(self.mav.global_position_int_encode(self.time_boot_ms(), int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                                      int((self.cfg.alt_amsl_m + self.state.pos[2]) * 1000),
-                                                      int(self.state.pos[2] * 1000), int(v[1] * 100), int(v[0] * 100),
-                                                      int(-v[2] * 100), 0))
-
-    def local_position(self) -> None:
-        p, v = self.state.pos, self.state.vel
-        self.send(self.mav.local_position_ned_encode(self.time_boot_ms(), p[1], p[0], -p[2], v[1], v[0], -v[2]))
-
-    def sys_status(self) -> None:
-        s = 0x2 | 0x4 | 0x8 | 0x20 | 0x8000  # gyro, accel, mag, gps, motor outputs (roughly)
-        self.send(self.mav.sys_status_encode(s, s, s if self.ready() else 0, 100, 16000, 500, 90, 0, 0, 0, 0, 0, 0))
-
-    def vfr_hud(self) -> None:
-        v = self.state.vel
-        gs = math.hypot(v[0], v[1])
-        hdg = int(math.degrees(math.atan2(v[0], v[1]))) % 360
-        self.send(self.mav.vfr_hud_encode(gs, gs, hdg, 50 if self.armed else 0, self.state.pos[2], v[2]))
-
-    def mission_current(self) -> None:
-        total = self.store.count()
-        self.send(self.mav.mission_current_encode(self.seq if total > 1 else 0, max(0, total - 1)))
-
-    def system_time(self) -> None:
-        self.send(self.mav.system_time_encode(int(self.clock.utc() * 1e6), self.time_boot_ms()))
+    def send_due_telemetry(self, real_s: float) -> None:
+        for msg_id in self.streams.due(self.clock.now(), real_s):
+            self.send_message(msg_id)
 
     # --- flying ---------------------------------------------------------------------------
     def step(self, dt: float) -> None:
         """Advance the vehicle by dt simulated seconds."""
         now = self.clock.now()
-        if not self.armed:
+        self.battery.step(dt, self.armed)
+        if self.armed and not self.landed:
+            self.modes[self.mode].step(self, now, dt)
+            self._fly(dt)
+        elif self.armed and self.mode == Mode.AUTO:
+            self.modes[Mode.AUTO].step(self, now, dt)  # a mission lifts off by itself
+            if not self.landed:
+                self._fly(dt)
+        if self.landed:
             self.state.vel[:] = 0.0
-        elif self.mode == AUTO:
-            self._run_mission(dt, now)
-        elif self.mode in (GUIDED, LOITER):
-            target = self.guided_target if self.guided_target is not None else self.state.pos
-            self.state.step_towards(target, self.speed, self.cfg.model, dt)
-        elif self.mode == LAND:
-            self._land_here(dt, now)
-        elif self.mode == RTL:
-            self._rtl(dt, now)
-        else:
-            self.state.step_towards(self.state.pos.copy(), 0.0, self.cfg.model, dt)
+            self.airframe.a = 0j
+            self.sp.hold(self.here())
         if now - self.last_log_t >= 0.1 - 1e-9:
             self.last_log_t = now
             lat, lon = self.latlon()
             self.log.append((round(now, 4), lat, lon, float(self.state.pos[2]), float(self.state.pos[0]),
-                             float(self.state.pos[1]), MODE_NAMES.get(self.mode, str(self.mode)), self.seq,
-                             self.armed))
+                             float(self.state.pos[1]), self.mode.name, self.seq, self.armed))
 
-    def _goto_item(self, seq: int) -> None:
-        self.seq = seq
-        self.nav_started = False
-        self.hold_until = None
-        self.delay_until = None
-        self.land_xy = None
+    def _fly(self, dt: float) -> None:
+        p = self.params
+        accel = self.cfg.model.frame_accel_max_m_s2
+        self.airframe.pos_p, self.airframe.vel_p = p.si("PSC_POSXY_P"), p.si("PSC_VELXY_P")
+        pos, vel = self.airframe.step(self.here(), complex(self.state.vel[0], self.state.vel[1]), self.sp, dt, accel)
+        self.state.pos[0], self.state.pos[1] = pos.real, pos.imag
+        self.state.vel[0], self.state.vel[1] = vel.real, vel.imag
+        ceiling = FAIL_TAKEOFF_CEILING_M if self.cfg.fail_takeoff else math.inf
+        self.state.step_vertical(self.alt_target_m, p.si("WPNAV_SPEED_UP"), self.descent_m_s or p.si("WPNAV_SPEED_DN"),
+                                 self.cfg.model.vertical_accel_m_s2, dt, ceiling)
+        self.descent_m_s = None
 
-    def _complete(self, reached_seq: int) -> None:
-        """A NAV item is done: run the DO items after it, report the last seq (coalesced)."""
-        k = reached_seq + 1
-        last = reached_seq
-        while k < self.store.count() and self.store.items[k].command not in NAV_COMMANDS:
-            self._run_do(self.store.items[k])
-            last = k
-            k += 1
-        self.send(self.mav.mission_item_reached_encode(last))
-        self._goto_item(k)
-
-    def _run_do(self, it) -> None:
-        if it.command == mav.MAV_CMD_DO_CHANGE_SPEED and it.param2 > 0:
-            self.speed = float(it.param2)
-
-    def _run_mission(self, dt: float, now: float) -> None:
-        items = self.store.items
-        # DO items at the head of the mission run at once
-        while self.seq < len(items) and items[self.seq].command not in NAV_COMMANDS and not self.nav_started:
-            self._run_do(items[self.seq])
-            self.seq += 1
-        if self.seq >= len(items):
-            self.state.step_towards(self.state.pos.copy(), 0.0, self.cfg.model, dt)  # mission done: hold
+    def land_step(self, now_s: float, mission: bool) -> None:
+        """Descend (LAND_SPEED below LAND_ALT_LOW), and disarm DISARM_DELAY_S after touchdown."""
+        p = self.params
+        self.alt_target_m = 0.0
+        high = self.state.pos[2] > p.si("LAND_ALT_LOW")
+        self.descent_m_s = p.si("WPNAV_SPEED_DN") if high else p.si("LAND_SPEED")
+        if self.state.pos[2] > TOUCHDOWN_M:
             return
-        it = items[self.seq]
-        first = not self.nav_started
-        self.nav_started = True
-        c = it.command
-        if c == mav.MAV_CMD_NAV_TAKEOFF:
-            target = np.array([self.state.pos[0], self.state.pos[1], float(it.z)])
-            self.state.step_towards(target, 0.0, self.cfg.model, dt)
-            if self.state.pos[2] >= it.z - 0.1:
-                self._complete(self.seq)
-        elif c == mav.MAV_CMD_NAV_WAYPOINT:
-            target = self.enu_of(it.x, it.y, float(it.z))
-            hold = it.param1
-            nxt = next((x for x in items[self.seq + 1:] if x.command in NAV_COMMANDS), None)
-            v_end = 0.0
-            if hold <= 0 and nxt is not None and nxt.command == mav.MAV_CMD_NAV_WAYPOINT:
-                # blend through the corner at a speed that shrinks with the turn (S-curves)
-                here = target[:2] - self.state.pos[:2]
-                there = self.enu_of(nxt.x, nxt.y)[:2] - target[:2]
-                n1, n2 = math.hypot(*here), math.hypot(*there)
-                if n1 > 1e-6 and n2 > 1e-6:
-                    v_end = self.speed * max(0.0, float(np.dot(here, there)) / (n1 * n2))
-            remaining = self.state.step_towards(target, self.speed, self.cfg.model, dt, brake=True, v_end=v_end)
-            dist3 = math.hypot(remaining, target[2] - self.state.pos[2])
-            if self.hold_until is None and dist3 <= self.cfg.wp_radius_m:
-                if hold <= 0:
-                    self._complete(self.seq)
-                    return
-                self.hold_until = now + hold
-            if self.hold_until is not None and now >= self.hold_until:
-                self._complete(self.seq)
-        elif c == mav.MAV_CMD_NAV_DELAY:
-            if first or self.delay_until is None:
-                self.delay_until = self._delay_target(it, now)
-            self.state.step_towards(self.state.pos.copy(), 0.0, self.cfg.model, dt)
-            if now >= self.delay_until:
-                self._complete(self.seq)
-        elif c == mav.MAV_CMD_NAV_LOITER_TIME:
-            target = self.enu_of(it.x, it.y, float(it.z)) if (it.x or it.y) else self.state.pos.copy()
-            remaining = self.state.step_towards(target, self.speed, self.cfg.model, dt)
-            if self.hold_until is None and remaining <= self.cfg.wp_radius_m:
-                self.hold_until = now + max(0.0, it.param1)
-            if self.hold_until is not None and now >= self.hold_until:
-                self._complete(self.seq)
-        elif c == mav.MAV_CMD_NAV_LAND:
-            if self.land_xy is None:
-                self.land_xy = self.enu_of(it.x, it.y)[:2] if (it.x or it.y) else self.state.pos[:2].copy()
-            target = np.array([*self.land_xy, self.state.pos[2]])
-            off = math.hypot(*(target[:2] - self.state.pos[:2]))
-            if (off > 0.05 or math.hypot(*self.state.vel[:2]) > 0.1) and self.touchdown_at is None:
-                self.state.step_towards(target, self.speed, self.cfg.model, dt)
-            else:
-                self._land_here(dt, now, mission=True)
-        elif c == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-            self._rtl(dt, now)
-
-    def _delay_target(self, it, now: float) -> float:
-        if it.param1 >= 0:
-            return now + float(it.param1)
-        utc = self.clock.utc()
-        day = utc - (utc % 86400.0)
-        target = day + it.param2 * 3600 + it.param3 * 60 + it.param4
-        if target < utc - 0.5:
-            target += 3600 if it.param2 < 0 else 86400  # a target already past rolls over
-        return now + (target - utc)
-
-    def _land_here(self, dt: float, now: float, mission: bool = False) -> None:
-        target = np.array([self.state.pos[0], self.state.pos[1], 0.0])
-        self.state.step_towards(target, 0.0, self.cfg.model, dt, v_down=self.cfg.model.land_m_s)
-        if self.state.pos[2] <= 0.02:
-            if self.touchdown_at is None:
-                self.touchdown_at = now
-            elif now - self.touchdown_at >= DISARM_DELAY_S:
-                self.armed = False
-                self.touchdown_at = None
-                if mission:
-                    self.seq = 1  # as ArduCopter: back to 1, mode stays AUTO, no ITEM_REACHED
-                    self.nav_started = False
-
-    def _rtl(self, dt: float, now: float) -> None:
-        home = np.array([0.0, 0.0, max(self.state.pos[2], 1.0)])
-        if math.hypot(*self.state.pos[:2]) > 0.2 and self.touchdown_at is None:
-            self.state.step_towards(home, self.speed, self.cfg.model, dt)
-        else:
-            self._land_here(dt, now, mission=self.mode == AUTO)
-
-
-STREAMS = {
-    mav.MAVLINK_MSG_ID_HEARTBEAT: Vehicle.heartbeat,
-    mav.MAVLINK_MSG_ID_SYS_STATUS: Vehicle.sys_status,
-    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: Vehicle.global_position,
-    mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: Vehicle.local_position,
-    mav.MAVLINK_MSG_ID_VFR_HUD: Vehicle.vfr_hud,
-    mav.MAVLINK_MSG_ID_MISSION_CURRENT: Vehicle.mission_current,
-    mav.MAVLINK_MSG_ID_SYSTEM_TIME: Vehicle.system_time,
-}
-#: default stream intervals in microseconds of vehicle time
-DEFAULT_INTERVALS_US = {
-    mav.MAVLINK_MSG_ID_HEARTBEAT: 1_000_000, mav.MAVLINK_MSG_ID_SYS_STATUS: 1_000_000,
-    mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 200_000, mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 200_000,
-    mav.MAVLINK_MSG_ID_VFR_HUD: 500_000, mav.MAVLINK_MSG_ID_MISSION_CURRENT: 500_000,
-    mav.MAVLINK_MSG_ID_SYSTEM_TIME: 500_000,
-}
+        if self.touchdown_at is None:
+            self.touchdown_at = now_s
+        elif now_s - self.touchdown_at >= DISARM_DELAY_S:
+            self.armed = False
+            self.landed = True
+            self.touchdown_at = None
+            if mission:
+                self.modes[Mode.AUTO].goto(1)  # as ArduCopter: back to 1, mode stays AUTO, no ITEM_REACHED

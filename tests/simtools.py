@@ -22,13 +22,20 @@ def start_sim(n=1, speedup=20.0, readiness_s=1.0, faults=None, spacing_m=3.0, se
     return SimServer(configs, SimClock(speedup), faults, seed=seed, log_origin=(*HOME, 0.0)).start()
 
 
-def client(port: int):
-    """A pymavlink GCS connection to one simulated vehicle, heartbeat exchanged."""
+def client(port: int, streams_hz: float | None = 5.0):
+    """A pymavlink GCS connection to one simulated vehicle, heartbeat exchanged, and (as a GCS
+    must ask an ArduCopter for telemetry) every stream group requested at ``streams_hz``."""
     c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
     c.mav.heartbeat_send(6, 8, 0, 0, 0)
     hb = c.recv_match(type="HEARTBEAT", blocking=True, timeout=5)
     assert hb is not None, "the simulated vehicle sent no HEARTBEAT"
+    if streams_hz:
+        request_streams(c, streams_hz)
     return c
+
+
+def request_streams(c, rate_hz: float, stream_id: int = mavutil.mavlink.MAV_DATA_STREAM_ALL) -> None:
+    c.mav.request_data_stream_send(0, 0, stream_id, int(round(rate_hz)), 1)
 
 
 def latlon_e7(east_m: float, north_m: float) -> tuple[int, int]:

@@ -228,11 +228,14 @@ def test_flies_a_mission_like_arducopter(sim):
     seqs = [s for s, _ in reached]
     assert seqs == [2, 3, 4]  # TAKEOFF + DO_CHANGE_SPEED coalesced into 2; LAND never reported
     t = dict(reached)
-    # ideal: 10 m at 2 m/s = 5 s per leg. ArduCopter-like: a waypoint completes on entering the
-    # 2 m WPNAV_RADIUS (the 0.5 m acceptance radius is ignored), 1 s earlier at 2 m/s; the start
-    # from rest costs v / (2 a) = 0.4 s; the 1.5 s hold is stored as 1 s and starts in the radius
-    assert 5.0 - 1.0 - 0.3 <= t[3] - t[2] <= 5.0 - 1.0 + 0.4 + 0.3
-    assert 5.0 + 1.0 - 1.0 - 0.3 <= t[4] - t[3] <= 5.0 + 1.0 + 0.4
+    # ideal: 10 m at 2 m/s = 5 s per leg. On S-curves (WPNAV_JERK 1 m/s^3) starting from rest
+    # costs sqrt(v / j) = 1.41 s and so does stopping; waypoint 3 (no hold) is blended into the
+    # 90 deg corner as far as the 2 m WPNAV_RADIUS allows (the 0.5 m acceptance radius is
+    # ignored) and counts as reached halfway through the blend, 1.4 s before its leg would end
+    assert 5.0 + 1.41 + 1.41 - 1.4 - 0.3 <= t[3] - t[2] <= 5.0 + 1.41 + 1.41 - 1.4 + 0.3
+    # the next leg began 1.4 s before that and stops (1.41 s late twice); the 1.5 s hold is
+    # stored as 1 s and counts from reaching the waypoint
+    assert 5.0 + 1.41 + 1.41 - 1.4 + 1.0 - 0.3 <= t[4] - t[3] <= 5.0 + 1.41 + 1.41 - 1.4 + 1.0 + 0.3
     time.sleep(0.1)  # the log samples every 0.1 s of vehicle time: let it record the disarm
     log = sim.vehicles[0].log
     final = np.array(log[-1][4:6])
