@@ -1,6 +1,7 @@
 """The daemon's JSON HTTP API, on loopback, in front of simulated vehicles."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -60,3 +61,30 @@ def test_binding_beyond_loopback_needs_a_token():
     with pytest.raises(GcsError, match="give a --token"):
         check_bind("0.0.0.0", None)
     check_bind("0.0.0.0", "t")
+
+
+def test_abort_through_the_api_cancels_a_start_in_progress():
+    import time
+
+    fleet = load_fleet(DEMO_FLEET)
+    server = sim_for_fleet(dataclasses.replace(fleet, vehicles=fleet.vehicles[:2]), speedup=5.0).start()
+    station = GroundStation(server.fleet)
+    api = DaemonThread(create_app(station)).start()
+    try:
+        call(api.url, "POST", "/plan")
+        call(api.url, "POST", "/upload")
+        assert call(api.url, "POST", "/start")["state"] in ("idle", "checking")
+        deadline = time.monotonic() + 30
+        while call(api.url, "GET", "/flight")["state"] not in ("taking off", "running", "failed"):
+            assert time.monotonic() < deadline, "the flight never took off"
+            time.sleep(0.05)
+        with pytest.raises(GcsError, match="409: a flight is"):
+            call(api.url, "POST", "/upload")  # no mission re-upload while a flight runs
+        status = call(api.url, "POST", "/abort")
+        assert status["state"] == "aborted" and status["error"] == "aborted by the operator"
+        for v in call(api.url, "GET", "/vehicles"):  # landing in place, or disarmed on the ground
+            assert v["telemetry"]["mode"] == 9 or not v["telemetry"]["armed"], v
+    finally:
+        api.stop()
+        station.close()
+        server.stop()
