@@ -96,7 +96,7 @@ class MissionRunner(FlightMode):
             self._run_do(items[v.seq])  # DO items at the head of the mission run at once
             v.seq += 1
         if v.seq >= len(items):
-            self._hold(now_s)  # mission done: hover
+            self._hold(dt)  # mission done: hover
             return
         it = items[v.seq]
         first = not self.started
@@ -107,10 +107,10 @@ class MissionRunner(FlightMode):
                    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: self._rtl}[it.command]
         handler(it, first, now_s, dt)
 
-    def _hold(self, now_s: float) -> None:
+    def _hold(self, dt: float) -> None:
         v = self.v
         if v.flyer.legs:
-            v.flyer.step(now_s, v.sp)
+            v.track_step(dt)
         else:
             v.sp.hold(v.sp.p)
 
@@ -122,12 +122,12 @@ class MissionRunner(FlightMode):
                 v.begin_takeoff()
                 v.flyer.clear()
                 v.sp.hold(v.sp.p)
-        self._hold(now_s)
+        self._hold(dt)
         if v.state.pos[2] >= it.z - TAKEOFF_DONE_M:
             self._complete(v.seq)
 
     def _waypoint(self, it, first, now_s, dt):
-        self._fly_item(self.v.enu_of_e7(it.x, it.y), float(it.z), float(it.param1), first, now_s)
+        self._fly_item(self.v.enu_of_e7(it.x, it.y), float(it.z), float(it.param1), first, now_s, dt)
 
     def _loiter(self, it, first, now_s, dt):
         v = self.v
@@ -135,9 +135,9 @@ class MissionRunner(FlightMode):
             self.loiter_at = ((v.enu_of_e7(it.x, it.y), float(it.z)) if (it.x or it.y)
                               else (v.sp.p, float(it.z) or float(v.state.pos[2])))
         dest, alt = self.loiter_at
-        self._fly_item(dest, alt, float(it.param1), first, now_s, forever=it.command == M.MAV_CMD_NAV_LOITER_UNLIM)
+        self._fly_item(dest, alt, float(it.param1), first, now_s, dt, forever=it.command == M.MAV_CMD_NAV_LOITER_UNLIM)
 
-    def _fly_item(self, dest: complex, alt_m: float, hold_s: float, first: bool, now_s: float,
+    def _fly_item(self, dest: complex, alt_m: float, hold_s: float, first: bool, now_s: float, dt: float,
                   forever: bool = False) -> None:
         """Fly to dest and hold there hold_s (stop), or pass it into the next waypoint (fast)."""
         v = self.v
@@ -148,19 +148,19 @@ class MissionRunner(FlightMode):
             v.begin_takeoff()
             v.alt_target_m = alt_m
             if self.next_leg_seq != v.seq or v.flyer.current is None:
-                v.fly_to(dest, v.speed_m_s(), now_s)
+                v.fly_to(dest, v.speed_m_s())
             self.next_leg_seq = None
             if fast:
                 speed = self._speed_after(v.seq, nxt_seq) * v.cfg.speed_factor
                 v.flyer.plan_blend(v.enu_of_e7(nxt.x, nxt.y), speed, radius, v.params.si("WPNAV_JERK"),
                                    v.params.si("WPNAV_ACCEL"))
                 self.next_leg_seq = nxt_seq
-        v.flyer.step(now_s, v.sp)
+        v.track_step(dt)
         if fast:
-            if now_s >= v.flyer.reach_time_s():
+            if v.flyer.passed_waypoint():
                 self._complete(v.seq)
             return
-        if self.reached_at is None and v.flyer.finished(now_s):
+        if self.reached_at is None and v.flyer.finished():
             if math.hypot(abs(v.here() - dest), alt_m - v.state.pos[2]) <= radius:
                 self.reached_at = now_s
         if self.reached_at is not None and not forever and now_s >= self.reached_at + max(0.0, hold_s):
@@ -169,7 +169,7 @@ class MissionRunner(FlightMode):
     def _delay(self, it, first, now_s, dt):
         if first or self.delay_until is None:
             self.delay_until = self._delay_target(it, now_s)
-        self._hold(now_s)
+        self._hold(dt)
         if now_s >= self.delay_until:
             self._complete(self.v.seq)
 
@@ -187,9 +187,9 @@ class MissionRunner(FlightMode):
         v = self.v
         if first:
             dest = v.enu_of_e7(it.x, it.y) if (it.x or it.y) else stopping_point(v.sp, v.params.si("WPNAV_ACCEL"))
-            v.fly_to(dest, v.speed_m_s(), now_s)
-        v.flyer.step(now_s, v.sp)
-        if not self.landing and v.flyer.finished(now_s):
+            v.fly_to(dest, v.speed_m_s())
+        v.track_step(dt)
+        if not self.landing and v.flyer.finished():
             self.landing = True
         if self.landing:
             v.land_step(now_s, mission=True)

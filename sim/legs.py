@@ -74,26 +74,34 @@ def blend_overlap_s(this: Leg, nxt: Profile, next_unit: complex, radius_m: float
 
 
 class LegFlyer:
-    """The S-curve setpoint generator: the leg being flown and the next one while blending."""
+    """The S-curve setpoint generator: the leg being flown and the next one while blending.
+
+    Legs run on the flyer's own track clock. Like ArduCopter's waypoint controller it slows
+    that clock when the vehicle falls behind its setpoint (speed along the track less the
+    position error times PSC_POSXY_P, over the setpoint's speed, plus 5 %), filtered with the
+    time constant WPNAV_ACCEL / WPNAV_JERK: the profile waits for a vehicle that lags.
+    """
 
     def __init__(self):
+        self.t_s = 0.0  # track time
+        self.time_scale = 1.0
         self.clear()
 
     def clear(self) -> None:
         self.legs: list[Leg] = []
         self.pending: Leg | None = None  # the next leg, waiting for its start time
         self.overlap_s = 0.0
-        self.reach_s = 0.0  # when the blended waypoint counts as reached
+        self.reach_s = 0.0  # when the blended waypoint counts as reached (track time)
 
     @property
     def current(self) -> Leg | None:
         return self.legs[-1] if self.legs else None
 
-    def fly_to(self, start: complex, dest: complex, t_s: float, speed_m_s: float, jerk_m_s3: float,
-               accel_m_s2: float, v_start: complex = 0j) -> Leg:
+    def fly_to(self, start: complex, dest: complex, speed_m_s: float, jerk_m_s3: float, accel_m_s2: float,
+               v_start: complex = 0j) -> Leg:
         """Forget any leg and fly straight from start to dest."""
         self.clear()
-        self.legs = [make_leg(start, dest, t_s, speed_m_s, jerk_m_s3, accel_m_s2, v_start)]
+        self.legs = [make_leg(start, dest, self.t_s, speed_m_s, jerk_m_s3, accel_m_s2, v_start)]
         return self.legs[0]
 
     def plan_blend(self, dest: complex, speed_m_s: float, radius_m: float, jerk_m_s3: float,
@@ -111,27 +119,36 @@ class LegFlyer:
         self.reach_s = this.t_end_s - self.overlap_s / 2.0
         self.pending = nxt
 
-    def reach_time_s(self) -> float:
-        """When the waypoint between the current leg and the planned next one counts as reached."""
-        return self.reach_s
+    def passed_waypoint(self) -> bool:
+        """The waypoint between the current leg and the planned next one counts as reached."""
+        return self.t_s >= self.reach_s
 
-    def finished(self, t_s: float) -> bool:
-        return self.pending is None and all(t_s >= leg.t_end_s for leg in self.legs)
+    def finished(self) -> bool:
+        return self.pending is None and all(self.t_s >= leg.t_end_s for leg in self.legs)
 
-    def set_speed(self, t_s: float, speed_m_s: float, jerk_m_s3: float, accel_m_s2: float) -> None:
+    def set_speed(self, speed_m_s: float, jerk_m_s3: float, accel_m_s2: float) -> None:
         """Re-plan the newest leg from where its profile is now at the new cruise speed."""
         leg = self.current
-        if leg is None or t_s >= leg.t_end_s or abs(speed_m_s - leg.speed_m_s) < 1e-6:
+        if leg is None or self.t_s >= leg.t_end_s or abs(speed_m_s - leg.speed_m_s) < 1e-6:
             return
-        s, v, _ = leg.profile.at(t_s - leg.t0_s)
+        s, v, _ = leg.profile.at(self.t_s - leg.t0_s)
         leg.profile = plan_leg(leg.length_m - s, v, speed_m_s, jerk_m_s3, accel_m_s2, s0_m=s)
-        leg.t0_s, leg.speed_m_s = t_s, speed_m_s
+        leg.t0_s, leg.speed_m_s = self.t_s, speed_m_s
         if self.pending is not None:  # its start depends on when this leg ends
             self.overlap_s = min(self.overlap_s, leg.profile.last_pulse_s)
             self._schedule(leg, self.pending)
 
-    def step(self, t_s: float, sp: Setpoint) -> None:
-        """Set the setpoint to the sum of the active legs at t_s."""
+    def step(self, dt: float, sp: Setpoint, pos: complex, vel: complex, pos_p: float, scale_tc_s: float) -> None:
+        """Advance the track clock (slower for a lagging vehicle) and set the setpoint to the
+        sum of the active legs."""
+        speed = abs(sp.v)
+        want = 1.0
+        if speed > _EPS:
+            u = sp.v / speed
+            want = min(1.0, max(0.0, 0.05 + (dot(vel, u) - pos_p * dot(sp.p - pos, u)) / speed))
+        self.time_scale += (want - self.time_scale) * min(1.0, dt / scale_tc_s)
+        self.t_s += dt * self.time_scale
+        t_s = self.t_s
         if self.pending is not None and t_s >= self.pending.t0_s:
             self.legs.append(self.pending)
             self.pending = None
@@ -143,4 +160,5 @@ class LegFlyer:
         for leg in self.legs:
             dp, dv, da = leg.offset(t_s)
             p, v, a = p + dp, v + dv, a + da
-        sp.p, sp.v, sp.a = p, v, a
+        # the setpoint moves at the track clock's rate
+        sp.p, sp.v, sp.a = p, v * self.time_scale, a * self.time_scale ** 2

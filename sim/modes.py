@@ -93,17 +93,16 @@ class Rtl(FlightMode):
         super().enter(v, now_s)
         self.phase = RtlPhase.CLIMB
         v.alt_target_m = max(v.params.si("RTL_ALT"), float(v.state.pos[2]))
-        v.fly_to(stopping_point(v.sp, v.params.si("WPNAV_ACCEL")), v.params.si("WPNAV_SPEED"), now_s)
+        v.fly_to(stopping_point(v.sp, v.params.si("WPNAV_ACCEL")), v.params.si("WPNAV_SPEED"))
 
     def step(self, v, now_s, dt):
-        v.flyer.step(now_s, v.sp)
+        v.track_step(dt)
         if self.phase is RtlPhase.CLIMB:
-            if v.state.pos[2] >= v.alt_target_m - 0.1 and v.flyer.finished(now_s):
+            if v.state.pos[2] >= v.alt_target_m - 0.1 and v.flyer.finished():
                 self.phase = RtlPhase.RETURN
-                speed = v.params.si("RTL_SPEED") or v.params.si("WPNAV_SPEED")
-                v.fly_to(0j, speed, now_s)
+                v.fly_to(0j, v.params.si("RTL_SPEED") or v.params.si("WPNAV_SPEED"))
         elif self.phase is RtlPhase.RETURN:
-            if v.flyer.finished(now_s) and abs(v.here()) <= max(v.params.si("WPNAV_RADIUS"), 0.2):
+            if v.flyer.finished() and abs(v.here()) <= max(v.params.si("WPNAV_RADIUS"), 0.2):
                 self.phase = RtlPhase.LOITER
                 self.loiter_until_s = now_s + v.params.si("RTL_LOIT_TIME")
         elif self.phase is RtlPhase.LOITER:

@@ -138,7 +138,9 @@ class Airframe:
 
     pos_p: float = 1.0  # PSC_POSXY_P, 1/s
     vel_p: float = 2.0  # PSC_VELXY_P, 1/s
-    lag_s: float = 0.15  # time constant of the acceleration actually achieved (tilting the frame)
+    # time constant of the acceleration actually achieved (tilting the frame); small, since a
+    # SITL copter tracks its setpoint closely: the shaper alone gives most of the measured errors
+    lag_s: float = 0.05
     a: complex = 0j  # acceleration the frame produces now
 
     def step(self, p: complex, v: complex, sp: Setpoint, dt: float, accel_max: float) -> tuple[complex, complex]:

@@ -343,13 +343,19 @@ class Vehicle:
         """DO_CHANGE_SPEED (None: back to WPNAV_SPEED); a leg in flight takes it at once."""
         self.mission_speed_m_s = speed_m_s
         if self.mode == Mode.AUTO:
-            self.flyer.set_speed(self.clock.now(), self.speed_m_s() * self.cfg.speed_factor,
-                                 self.params.si("WPNAV_JERK"), self.params.si("WPNAV_ACCEL"))
+            self.flyer.set_speed(self.speed_m_s() * self.cfg.speed_factor, self.params.si("WPNAV_JERK"),
+                                 self.params.si("WPNAV_ACCEL"))
 
-    def fly_to(self, dest: complex, speed_m_s: float, now_s: float) -> None:
+    def fly_to(self, dest: complex, speed_m_s: float) -> None:
         """An S-curve leg from the setpoint to dest (AUTO, RTL, LAND)."""
-        self.flyer.fly_to(self.sp.p, dest, now_s, speed_m_s * self.cfg.speed_factor, self.params.si("WPNAV_JERK"),
+        self.flyer.fly_to(self.sp.p, dest, speed_m_s * self.cfg.speed_factor, self.params.si("WPNAV_JERK"),
                           self.params.si("WPNAV_ACCEL"), self.sp.v)
+
+    def track_step(self, dt: float) -> None:
+        """Move the setpoint along the S-curve legs for one physics step."""
+        p = self.params
+        self.flyer.step(dt, self.sp, self.here(), complex(self.state.vel[0], self.state.vel[1]),
+                        p.si("PSC_POSXY_P"), p.si("WPNAV_ACCEL") / p.si("WPNAV_JERK"))
 
     # --- messages to the GCS --------------------------------------------------------------
     def send_message(self, msg_id: int) -> bool:

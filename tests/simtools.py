@@ -1,7 +1,9 @@
 """Helpers for tests that talk to the simulator over real loopback sockets."""
 from __future__ import annotations
 
+import json
 import time
+from pathlib import Path
 
 import pymap3d
 from pymavlink import mavutil
@@ -11,6 +13,7 @@ from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
 HOME = (47.397742, 8.545594, 488.0)
+MODE_NUMBERS = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 
 
 def start_sim(n=1, speedup=20.0, readiness_s=1.0, faults=None, spacing_m=3.0, seed=0, **kw) -> SimServer:
@@ -52,8 +55,46 @@ def recv(c, types, timeout=3.0, cond=None):
     return None
 
 
-def fresh(c, kind, timeout=3.0):
-    """The next message of a kind after draining what is already queued."""
+def drain(c) -> None:
+    """Read away what is already queued."""
     while c.recv_match(blocking=False) is not None:
         pass
+
+
+def fresh(c, kind, timeout=3.0):
+    """The next message of a kind after draining what is already queued."""
+    drain(c)
     return recv(c, kind, timeout)
+
+
+def command(c, cmd: int, *params: float, sysid: int = 1, timeout: float = 3.0):
+    """Send a COMMAND_LONG and return its COMMAND_ACK (None if none came). What is queued is read
+    away first: a client that has not read for a while has a full socket buffer (small UDP
+    datagrams cost about a kilobyte of it each) and would drop the ACK."""
+    drain(c)
+    p = list(params) + [0.0] * (7 - len(params))
+    c.mav.command_long_send(sysid, 1, cmd, 0, *p)
+    return recv(c, "COMMAND_ACK", timeout, cond=lambda m: m.command == cmd)
+
+
+def set_mode(c, mode_name: str, sysid: int = 1) -> int:
+    """MAV_CMD_DO_SET_MODE with ArduCopter's custom mode number; returns the ACK's result."""
+    number = MODE_NUMBERS[mode_name]
+    ack = command(c, mavutil.mavlink.MAV_CMD_DO_SET_MODE, 1, number, sysid=sysid)
+    assert ack is not None, f"no COMMAND_ACK for mode {mode_name}"
+    return ack.result
+
+
+def guided_takeoff(c, alt_m: float, sysid: int = 1, timeout: float = 10.0) -> None:
+    """GUIDED, arm, take off, and wait (on telemetry) until within 0.1 m of alt_m."""
+    M = mavutil.mavlink
+    assert set_mode(c, "GUIDED", sysid) == M.MAV_RESULT_ACCEPTED
+    assert command(c, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
+    assert command(c, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
+    up = recv(c, "GLOBAL_POSITION_INT", timeout, cond=lambda m: m.relative_alt >= (alt_m - 0.1) * 1000)
+    assert up is not None, f"vehicle {sysid} did not climb to {alt_m} m"
+
+
+def read_log_rows(path) -> list[dict]:
+    """The rows of a flight log written by SimServer.write_logs."""
+    return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]

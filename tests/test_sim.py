@@ -232,10 +232,11 @@ def test_flies_a_mission_like_arducopter(sim):
     # costs sqrt(v / j) = 1.41 s and so does stopping; waypoint 3 (no hold) is blended into the
     # 90 deg corner as far as the 2 m WPNAV_RADIUS allows (the 0.5 m acceptance radius is
     # ignored) and counts as reached halfway through the blend, 1.4 s before its leg would end
-    assert 5.0 + 1.41 + 1.41 - 1.4 - 0.3 <= t[3] - t[2] <= 5.0 + 1.41 + 1.41 - 1.4 + 0.3
+    # (and a little later: the profile's clock slows while the vehicle lags behind it)
+    assert 5.0 + 1.41 + 1.41 - 1.4 - 0.3 <= t[3] - t[2] <= 5.0 + 1.41 + 1.41 - 1.4 + 0.6
     # the next leg began 1.4 s before that and stops (1.41 s late twice); the 1.5 s hold is
     # stored as 1 s and counts from reaching the waypoint
-    assert 5.0 + 1.41 + 1.41 - 1.4 + 1.0 - 0.3 <= t[4] - t[3] <= 5.0 + 1.41 + 1.41 - 1.4 + 1.0 + 0.3
+    assert 5.0 + 1.41 + 1.41 - 1.4 + 1.0 - 0.3 <= t[4] - t[3] <= 5.0 + 1.41 + 1.41 - 1.4 + 1.0 + 0.6
     time.sleep(0.1)  # the log samples every 0.1 s of vehicle time: let it record the disarm
     log = sim.vehicles[0].log
     final = np.array(log[-1][4:6])
