@@ -33,7 +33,7 @@ def sys_status(v):
     healthy = _SENSORS if v.has_position() else _SENSORS & ~(M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_AHRS)
     b = v.battery
     return v.mav.sys_status_encode(_SENSORS, _SENSORS, healthy, 150 if v.armed else 80, b.voltage_mv,
-                                   int(round(b.current_a * 100)), int(b.remaining_pct), 0, 0, 0, 0, 0, 0)
+                                   int(round(b.current_a * 100)), int(round(b.remaining_pct)), 0, 0, 0, 0, 0, 0)
 
 
 def battery_status(v):
@@ -41,7 +41,7 @@ def battery_status(v):
     cells = [int(round(b.cell_v * 1000))] * b.cells + [65535] * (10 - b.cells)
     return v.mav.battery_status_encode(0, M.MAV_BATTERY_FUNCTION_ALL, M.MAV_BATTERY_TYPE_LIPO, INT16_MAX, cells,
                                        int(round(b.current_a * 100)), int(b.consumed_mah), -1,
-                                       int(b.remaining_pct))
+                                       int(round(b.remaining_pct)))
 
 
 def gps_raw_int(v):

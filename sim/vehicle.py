@@ -253,17 +253,17 @@ class Vehicle:
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
         elif cmd == C.MAV_CMD_REQUEST_MESSAGE:
             known = int(p[0]) in telemetry.BUILDERS
-            if known:
-                self.send_message(int(p[0]))
             self._ack(cmd, C.MAV_RESULT_ACCEPTED if known else C.MAV_RESULT_UNSUPPORTED)
+            if known:  # after the ACK, as ArduPilot queues it
+                self.send_message(int(p[0]))
         elif cmd == C.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            self.send_message(C.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
+            self.send_message(C.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         elif cmd == C.MAV_CMD_SET_MESSAGE_INTERVAL:
             self._ack(cmd, ok[self.streams.set_interval(int(p[0]), float(p[1]))])
         elif cmd == C.MAV_CMD_GET_MESSAGE_INTERVAL:
-            self.send(self.mav.message_interval_encode(int(p[0]), int(self.streams.interval_us(int(p[0])))))
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
+            self.send(self.mav.message_interval_encode(int(p[0]), int(self.streams.interval_us(int(p[0])))))
         elif cmd == C.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN and p[0] == 1:
             self._ack(cmd, C.MAV_RESULT_ACCEPTED)
             self.boot()

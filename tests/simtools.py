@@ -88,7 +88,10 @@ def set_mode(c, mode_name: str, sysid: int = 1) -> int:
 def guided_takeoff(c, alt_m: float, sysid: int = 1, timeout: float = 10.0) -> None:
     """GUIDED, arm, take off, and wait (on telemetry) until within 0.1 m of alt_m."""
     M = mavutil.mavlink
-    assert set_mode(c, "GUIDED", sysid) == M.MAV_RESULT_ACCEPTED
+    deadline = time.monotonic() + timeout
+    while set_mode(c, "GUIDED", sysid) != M.MAV_RESULT_ACCEPTED:  # refused until it has a position
+        assert time.monotonic() < deadline, f"vehicle {sysid} never accepted GUIDED"
+        time.sleep(0.05)
     assert command(c, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
     assert command(c, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
     up = recv(c, "GLOBAL_POSITION_INT", timeout, cond=lambda m: m.relative_alt >= (alt_m - 0.1) * 1000)
