@@ -91,9 +91,9 @@ class SimServer:
                             v.handle(m)
             now = self.clock.now()
             while self._t_phys + PHYSICS_DT_S <= now:
-                for v in self.vehicles:
-                    v.step(PHYSICS_DT_S)
                 self._t_phys += PHYSICS_DT_S
+                for v in self.vehicles:
+                    v.step(PHYSICS_DT_S, self._t_phys)  # on physics time: the log's times match its positions
             real = time.monotonic()
             for v in self.vehicles:
                 v.send_due_telemetry(real)

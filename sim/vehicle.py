@@ -372,9 +372,9 @@ class Vehicle:
             self.send_message(msg_id)
 
     # --- flying ---------------------------------------------------------------------------
-    def step(self, dt: float) -> None:
-        """Advance the vehicle by dt simulated seconds."""
-        now = self.clock.now()
+    def step(self, dt: float, now_s: float | None = None) -> None:
+        """Advance the vehicle by dt simulated seconds, to now_s (default: the clock's time)."""
+        now = self.clock.now() if now_s is None else now_s
         self.battery.step(dt, self.armed)
         if self.armed and not self.landed:
             self.modes[self.mode].step(self, now, dt)

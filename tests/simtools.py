@@ -101,3 +101,65 @@ def guided_takeoff(c, alt_m: float, sysid: int = 1, timeout: float = 10.0) -> No
 def read_log_rows(path) -> list[dict]:
     """The rows of a flight log written by SimServer.write_logs."""
     return [json.loads(line) for line in Path(path).read_text().splitlines() if line.strip()]
+
+
+def upload_with_retries(c, items, sysid=1, timeout=20.0):
+    """A GCS's upload, also on a lossy link: repeat the count until asked, repeat an item until
+    the next one is asked for; returns the final MISSION_ACK's result. Items are tuples
+    (frame, command, param1, param2, param3, param4, x, y, z), item 0 a home placeholder."""
+    deadline = time.monotonic() + timeout
+    c.mav.mission_count_send(sysid, 1, len(items), 0)
+    asked = None
+    while time.monotonic() < deadline:
+        m = recv(c, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 0.3)
+        if m is None:  # lost: the count, a request, an item or the final ACK
+            if asked is None:
+                c.mav.mission_count_send(sysid, 1, len(items), 0)
+            else:
+                fr, cmd, p1, p2, p3, p4, x, y, z = items[asked]
+                c.mav.mission_item_int_send(sysid, 1, asked, fr, cmd, 0, 1, p1, p2, p3, p4, x, y, z, 0)
+            continue
+        if m.get_type() == "MISSION_ACK":
+            if m.type != mavutil.mavlink.MAV_MISSION_INVALID_SEQUENCE:
+                return m.type
+            continue
+        asked = m.seq
+        fr, cmd, p1, p2, p3, p4, x, y, z = items[m.seq]
+        c.mav.mission_item_int_send(sysid, 1, m.seq, fr, cmd, 0, 1, p1, p2, p3, p4, x, y, z, 0)
+    raise AssertionError("upload did not finish")
+
+
+def download_with_retries(c, sysid=1, timeout=20.0):
+    """The stored mission (MISSION_ITEM_INT messages), asking again for what was lost."""
+    deadline = time.monotonic() + timeout
+    cnt = None
+    while cnt is None and time.monotonic() < deadline:
+        c.mav.mission_request_list_send(sysid, 1, 0)
+        cnt = recv(c, "MISSION_COUNT", 0.3)
+    out = []
+    for seq in range(cnt.count):
+        item = None
+        while item is None and time.monotonic() < deadline:
+            c.mav.mission_request_int_send(sysid, 1, seq, 0)
+            item = recv(c, "MISSION_ITEM_INT", 0.3, cond=lambda m, k=seq: m.seq == k)
+        out.append(item)
+    c.mav.mission_ack_send(sysid, 1, 0, 0)
+    return out
+
+
+def start_mission(c, sysid: int = 1, timeout: float = 10.0) -> None:
+    """As ArduCopter wants it: GUIDED, arm, AUTO, MISSION_START (waits until GUIDED is accepted)."""
+    M = mavutil.mavlink
+    deadline = time.monotonic() + timeout
+    while set_mode(c, "GUIDED", sysid) != M.MAV_RESULT_ACCEPTED:
+        assert time.monotonic() < deadline, f"vehicle {sysid} never accepted GUIDED"
+        time.sleep(0.05)
+    assert command(c, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
+    assert set_mode(c, "AUTO", sysid) == M.MAV_RESULT_ACCEPTED
+    assert command(c, M.MAV_CMD_MISSION_START, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
+
+
+def wait_disarmed(c, timeout: float) -> bool:
+    """Wait for a HEARTBEAT without the armed flag."""
+    armed = mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    return recv(c, "HEARTBEAT", timeout, cond=lambda m: not m.base_mode & armed) is not None

@@ -11,7 +11,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sim.flightlog import FlightLog, arrival_time, min_separation, read_log
 from sim.link import Faults
 
-from .simtools import HOME as HOME_, client, fresh, latlon_e7, recv, start_sim
+from .simtools import HOME as HOME_, client, download_with_retries, drain, fresh, latlon_e7, recv, start_sim, \
+    upload_with_retries
 
 C = mav
 
@@ -245,22 +246,41 @@ def test_flies_a_mission_like_arducopter(sim):
 
 
 def test_uploads_survive_20_percent_loss():
-    from gcs import protocol
-    from gcs.link import VehicleLink
-    from mission_io.items import MissionItem
-
     s = start_sim(1, faults={1: Faults(loss=0.2, duplicate=0.05, reorder=0.05)}, seed=3)
-    link = VehicleLink("v1", f"udpout:127.0.0.1:{s.ports[0]}", 1)
     try:
-        link.wait_heartbeat(5)
-        items = [MissionItem(k, fr, cmd, 0, 1, p1, p2, 0, math.nan if cmd == 16 and k else 0, x, y, z)
+        c = client(s.ports[0], streams_hz=None)
+        time.sleep(0.1)
+        items = [(fr, cmd, p1, p2, 0.0, math.nan if cmd == 16 and k else 0.0, x, y, z)
                  for k, (fr, cmd, p1, p2, x, y, z) in enumerate(mission_items() * 2)]
-        items = [it.with_seq(k) for k, it in enumerate(items)]
-        protocol.upload(link, items)
-        protocol.verify(link, items)
+        assert upload_with_retries(c, items) == C.MAV_MISSION_ACCEPTED
+        back = download_with_retries(c)
+        assert [(m.command, m.x, m.y) for m in back[1:]] == [(it[1], it[6], it[7]) for it in items[1:]]
     finally:
-        link.close()
         s.stop()
+
+
+def test_items_read_back_as_arducopter_stores_them(sim):
+    c = client(sim.ports[0], streams_hz=None)
+    time.sleep(0.1)
+    x, y = latlon_e7(5, 5)
+    nan = math.nan
+    items = [(0, 16, 0, 0, 0, 0, *latlon_e7(0, 0), 488.0),  # home placeholder
+             (3, 22, 0, 0, 0, nan, *latlon_e7(0, 0), 3.0),  # TAKEOFF, yaw NaN
+             (3, 16, 1.7, 0.5, 0, nan, x, y, 3.0),  # WAYPOINT: hold 1.7 s, radius 0.5 m, yaw NaN
+             (2, 93, 2.5, -1, -1, -1, x, y, 3.0),  # NAV_DELAY 2.5 s, sent in MAV_FRAME_MISSION
+             (2, 178, 1, 1.5, -1, 0, 0, 0, 0.0),  # DO_CHANGE_SPEED in MAV_FRAME_MISSION
+             (3, 21, 0, 0, 0, 0, x, y, 0.0),  # LAND, param4 0
+             (3, 20, 0, 0, 0, 0, x, y, 3.0)]  # RETURN_TO_LAUNCH with a position
+    assert upload_with_retries(c, items) == C.MAV_MISSION_ACCEPTED
+    home, takeoff, wp, delay, speed, land, rtl = download_with_retries(c)
+    assert (home.x, home.y, home.frame) == (*latlon_e7(0, 0), C.MAV_FRAME_GLOBAL)
+    assert takeoff.param4 == 0.0 and wp.param4 == 0.0  # a NaN yaw is not stored
+    assert wp.param1 == 1.0 and wp.param2 == 0.0  # whole-second hold, no acceptance radius
+    assert delay.param1 == pytest.approx(2.5) and delay.param2 == -1  # seconds kept as a float
+    assert land.param4 == 1.0
+    for item in (delay, speed, rtl):  # items without a position: frame 0 at 0, 0, 0
+        assert (item.frame, item.x, item.y, item.z) == (C.MAV_FRAME_GLOBAL, 0, 0, 0.0), item
+    assert speed.param2 == pytest.approx(1.5)
 
 
 def test_reboot_loses_the_mission(sim):
@@ -358,20 +378,26 @@ def test_stepped_clock_moves_only_when_advanced():
         s.stop()
 
 
-def test_a_link_outage_silences_the_vehicle_and_it_comes_back():
-    from gcs.link import VehicleLink
-
-    s = start_sim(1, speedup=1.0)
-    link = VehicleLink("v1", f"udpout:127.0.0.1:{s.ports[0]}", 1)
+def test_an_outage_silences_the_link_both_ways_and_it_comes_back():
+    s = start_sim(1, speedup=5.0, readiness_s=0.2)
     try:
-        link.wait_heartbeat(5)
+        c = client(s.ports[0], streams_hz=None)
+        s.silence(1, 0.6)
+        t_end = time.monotonic() + 0.6
+        c.mav.command_long_send(1, 1, C.MAV_CMD_REQUEST_MESSAGE, 0, C.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                                0, 0, 0, 0, 0, 0)  # lost on the way in
+        drain(c)
+        assert recv(c, ["HEARTBEAT", "COMMAND_ACK", "AUTOPILOT_VERSION"], 0.4) is None
+        time.sleep(max(0.0, t_end - time.monotonic()))
+        assert recv(c, "HEARTBEAT", 2.0) is not None  # back
+        assert recv(c, ["COMMAND_ACK", "AUTOPILOT_VERSION"], 0.3) is None
         now = time.monotonic()
-        s.set_faults(1, Faults(outage=(now, now + 4.0)))
-        time.sleep(3.6)
-        assert link.lost, "the watchdog marks a silent vehicle lost"
-        time.sleep(1.5)
-        link.wait_heartbeat(3)
-        assert not link.lost
+        s.set_faults(1, Faults(outage=(now, now + 0.3)))  # the same with Faults directly
+        drain(c)
+        assert recv(c, "HEARTBEAT", 0.25) is None
+        assert recv(c, "HEARTBEAT", 2.0) is not None
+        s.silence(1)  # for good
+        drain(c)
+        assert recv(c, "HEARTBEAT", 0.5) is None
     finally:
-        link.close()
         s.stop()
