@@ -86,7 +86,8 @@ def set_mode(c, mode_name: str, sysid: int = 1) -> int:
 
 
 def guided_takeoff(c, alt_m: float, sysid: int = 1, timeout: float = 10.0) -> None:
-    """GUIDED, arm, take off, and wait (on telemetry) until within 0.1 m of alt_m."""
+    """GUIDED, arm, take off, and wait (on telemetry: GLOBAL_POSITION_INT is asked for if it is
+    not streamed yet) until within 0.1 m of alt_m."""
     M = mavutil.mavlink
     deadline = time.monotonic() + timeout
     while set_mode(c, "GUIDED", sysid) != M.MAV_RESULT_ACCEPTED:  # refused until it has a position
@@ -94,6 +95,9 @@ def guided_takeoff(c, alt_m: float, sysid: int = 1, timeout: float = 10.0) -> No
         time.sleep(0.05)
     assert command(c, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
     assert command(c, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
+    if command(c, M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, sysid=sysid) is not None \
+            and recv(c, "MESSAGE_INTERVAL", 1.0).interval_us <= 0:
+        command(c, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 200_000, sysid=sysid)
     up = recv(c, "GLOBAL_POSITION_INT", timeout, cond=lambda m: m.relative_alt >= (alt_m - 0.1) * 1000)
     assert up is not None, f"vehicle {sysid} did not climb to {alt_m} m"
 
