@@ -85,14 +85,19 @@ def set_mode(c, mode_name: str, sysid: int = 1) -> int:
     return ack.result
 
 
+def enter_mode(c, mode_name: str, sysid: int = 1, timeout: float = 10.0) -> None:
+    """Ask for a mode until it is accepted (a vehicle without a position yet refuses GUIDED)."""
+    deadline = time.monotonic() + timeout
+    while set_mode(c, mode_name, sysid) != mavutil.mavlink.MAV_RESULT_ACCEPTED:
+        assert time.monotonic() < deadline, f"vehicle {sysid} never accepted {mode_name}"
+        time.sleep(0.05)
+
+
 def guided_takeoff(c, alt_m: float, sysid: int = 1, timeout: float = 10.0) -> None:
     """GUIDED, arm, take off, and wait (on telemetry: GLOBAL_POSITION_INT is asked for if it is
     not streamed yet) until within 0.1 m of alt_m."""
     M = mavutil.mavlink
-    deadline = time.monotonic() + timeout
-    while set_mode(c, "GUIDED", sysid) != M.MAV_RESULT_ACCEPTED:  # refused until it has a position
-        assert time.monotonic() < deadline, f"vehicle {sysid} never accepted GUIDED"
-        time.sleep(0.05)
+    enter_mode(c, "GUIDED", sysid, timeout)
     assert command(c, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
     assert command(c, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
     if command(c, M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, sysid=sysid) is not None \
@@ -154,10 +159,7 @@ def download_with_retries(c, sysid=1, timeout=20.0):
 def start_mission(c, sysid: int = 1, timeout: float = 10.0) -> None:
     """As ArduCopter wants it: GUIDED, arm, AUTO, MISSION_START (waits until GUIDED is accepted)."""
     M = mavutil.mavlink
-    deadline = time.monotonic() + timeout
-    while set_mode(c, "GUIDED", sysid) != M.MAV_RESULT_ACCEPTED:
-        assert time.monotonic() < deadline, f"vehicle {sysid} never accepted GUIDED"
-        time.sleep(0.05)
+    enter_mode(c, "GUIDED", sysid, timeout)
     assert command(c, M.MAV_CMD_COMPONENT_ARM_DISARM, 1, sysid=sysid).result == M.MAV_RESULT_ACCEPTED
     assert set_mode(c, "AUTO", sysid) == M.MAV_RESULT_ACCEPTED
     assert command(c, M.MAV_CMD_MISSION_START, sysid=sysid).result == M.MAV_RESULT_ACCEPTED

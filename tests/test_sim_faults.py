@@ -1,0 +1,108 @@
+"""Vehicles that are not quite healthy: noisy GPS, slow flight, a failed takeoff."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from .simtools import client, command, enter_mode, guided_takeoff, latlon_e7, read_log_rows, recv, start_mission, \
+    start_sim, upload_with_retries, wait_disarmed
+
+M = mav
+
+
+def positions(c, n: int) -> np.ndarray:
+    """n reported positions (GLOBAL_POSITION_INT), metres east + 1j north of HOME."""
+    ref = np.array(latlon_e7(0, 0), dtype=float)
+    per_e7 = np.array(latlon_e7(1, 1), dtype=float) - ref  # 1e-7 degrees per metre, north and east
+    out = []
+    while len(out) < n:
+        m = recv(c, "GLOBAL_POSITION_INT")
+        out.append(complex((m.lon - ref[1]) / per_e7[1], (m.lat - ref[0]) / per_e7[0]))
+    return np.array(out)
+
+
+def noisy_positions(seed: int, n: int, tmp_path=None):
+    s = start_sim(1, readiness_s=0.2, gps_noise_m=0.5, seed=seed)
+    try:
+        c = client(s.ports[0], streams_hz=None)
+        time.sleep(0.05)
+        command(c, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 50_000)
+        ps = positions(c, n)
+        rows = read_log_rows(s.write_logs(tmp_path)[0]) if tmp_path else None
+        return ps, rows
+    finally:
+        s.stop()
+
+
+def test_gps_noise_is_on_the_reported_position_only_and_seeded(tmp_path):
+    ps, rows = noisy_positions(7, 200, tmp_path)
+    assert 0.4 <= np.std(ps.real) <= 0.6 and 0.4 <= np.std(ps.imag) <= 0.6
+    assert abs(np.mean(ps)) < 0.15
+    assert all(r["x_m"] == 0.0 and r["y_m"] == 0.0 for r in rows)  # the log has the true position
+    again, _ = noisy_positions(7, 20)
+    other, _ = noisy_positions(8, 20)
+    assert np.allclose(again, ps[:20], atol=0.02)  # same seed, same noise (to the 1e-7 degree)
+    assert not np.allclose(other, ps[:20], atol=0.02)
+
+
+def test_a_slow_vehicle_flies_a_mission_at_a_fraction_of_its_speed(tmp_path):
+    s = start_sim(1, speedup=20.0, readiness_s=0.5, speed_factor=0.5)
+    try:
+        c = client(s.ports[0], streams_hz=None)
+        time.sleep(0.05)
+        items = [(0, 16, 0, 0, 0, 0, *latlon_e7(0, 0), 488.0), (3, 22, 0, 0, 0, 0, *latlon_e7(0, 0), 3.0),
+                 (2, 178, 1, 2.0, -1, 0, 0, 0, 0.0), (3, 16, 0, 0, 0, 0, *latlon_e7(15, 0), 3.0),
+                 (3, 21, 0, 0, 0, 0, *latlon_e7(15, 0), 0.0)]
+        assert upload_with_retries(c, items) == M.MAV_MISSION_ACCEPTED
+        start_mission(c)
+        assert wait_disarmed(c, 15.0)
+        time.sleep(0.02)
+        rows = read_log_rows(s.write_logs(tmp_path)[0])
+    finally:
+        s.stop()
+    ts, xs = np.array([r["t_s"] for r in rows]), np.array([r["x_m"] for r in rows])
+    assert 0.95 <= (np.diff(xs) / np.diff(ts)).max() <= 1.02  # half the 2 m/s of the mission
+    assert abs(xs[-1] - 15.0) < 0.1  # and it still gets there
+
+
+def test_a_slow_vehicle_in_guided_lags_a_moving_target_and_still_reaches_a_stopped_one(tmp_path):
+    s = start_sim(1, speedup=10.0, readiness_s=0.5, speed_factor=0.6)
+    try:
+        c = client(s.ports[0], streams_hz=None)
+        guided_takeoff(c, 3.0)
+        t0 = s.clock.now()
+        while (tau := s.clock.now() - t0) < 18.0:  # 6 m north at 1 m/s, then hold there
+            north, vn = (tau, 1.0) if tau < 6.0 else (6.0, 0.0)
+            lat, lon = latlon_e7(0.0, north)
+            c.mav.set_position_target_global_int_send(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0x9C0, lat, lon,
+                                                      3.0, vn, 0, 0, 0, 0, 0, 0, 0)
+            time.sleep(0.1 / s.clock.speedup)
+        rows = read_log_rows(s.write_logs(tmp_path)[0])
+    finally:
+        s.stop()
+    rows = [r for r in rows if r["t_s"] >= t0]
+    ts, ys = np.array([r["t_s"] for r in rows]), np.array([r["y_m"] for r in rows])
+    v = np.diff(ys) / np.diff(ts)
+    assert 0.55 <= v.max() <= 0.62  # capped at 0.6 x 1 m/s
+    at_6s = ys[np.searchsorted(ts, t0 + 6.0)]
+    assert at_6s < 4.0  # well behind the target
+    assert abs(ys[-1] - 6.0) < 0.05  # the floor (0.6 x 0.5 m/s) still brings it to the stopped target
+
+
+def test_a_failed_takeoff_is_accepted_but_never_climbs_above_30_cm():
+    s = start_sim(1, speedup=20.0, readiness_s=0.5, fail_takeoff=True)
+    try:
+        c = client(s.ports[0], streams_hz=None)
+        enter_mode(c, "GUIDED")
+        assert command(c, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+        c.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 3.0)
+        ack_or_text = [recv(c, ["COMMAND_ACK", "STATUSTEXT"]), recv(c, ["COMMAND_ACK", "STATUSTEXT"])]
+        kinds = {m.get_type(): m for m in ack_or_text if m is not None}
+        assert kinds["COMMAND_ACK"].result == M.MAV_RESULT_ACCEPTED
+        assert "thrust" in kinds["STATUSTEXT"].text.lower()
+        time.sleep(0.5)  # 10 s of vehicle time
+        assert 0.2 <= s.vehicle(1).state.pos[2] <= 0.3
+    finally:
+        s.stop()
