@@ -36,7 +36,13 @@ class SimServer:
         self.vehicles: list[Vehicle] = []
         self.links: list[UdpLink] = []
         for k, cfg in enumerate(configs):
-            link = UdpLink(cfg.port, (faults or {}).get(cfg.sysid), seed + k)
+            try:
+                link = UdpLink(cfg.port, (faults or {}).get(cfg.sysid), seed + k)
+            except OSError as exc:
+                for opened in self.links:
+                    opened.close()
+                raise OSError(exc.errno, f"vehicle {cfg.sysid}: cannot bind UDP 127.0.0.1:{cfg.port} "
+                                         f"({exc.strerror})") from None
             cfg.port = link.port  # port 0 means: any free port
             v = Vehicle(cfg, self.clock, send=None, seed=seed * 1000 + k)
             v.send = self._sender(link, v)  # the vehicle's codec numbers and signs what it sends

@@ -1,0 +1,98 @@
+"""Vehicles from a fleet file (``fleet.toml``), read here with tomllib (sim knows no mission_io).
+
+What the simulator needs of a fleet: ``[geo]`` (lat_deg, lon_deg, alt_amsl_m, yaw_deg: where the
+map frame sits on Earth) and per ``[[uav]]`` its ``name``, ``sysid``, ``url`` and ``start``.
+The map frame is the local East-North-Up frame at the geo origin rotated counter-clockwise by
+yaw_deg: east = cos(yaw) x - sin(yaw) y, north = sin(yaw) x + cos(yaw) y. A vehicle stands at
+its start (home, at the origin's altitude) and serves the UDP port of its url
+(``udpout:127.0.0.1:PORT``: the GCS sends to the port, so the vehicle binds it). A vehicle whose
+start is ``"telemetry"`` stands in a row near the origin, at map (1 + k, 1) for the k-th such.
+Every other key of the file is the planner's and the GCS's business and is ignored.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import replace
+from pathlib import Path
+
+import pymap3d
+
+from .errors import FleetFileError
+from .vehicle import VehicleConfig
+
+TELEMETRY_ROW = ((1.0, 1.0), (1.0, 0.0))  # first spot and step, map metres
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
+
+
+def _number(table: dict, key: str, where: str, src: str, default: float | None = None) -> float:
+    value = table.get(key, default)
+    if value is None:
+        raise FleetFileError(src, where + key, "required key is missing")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise FleetFileError(src, where + key, f"must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _port(url, where: str, src: str) -> int:
+    if not isinstance(url, str):
+        raise FleetFileError(src, where, f"must be a string like 'udpout:127.0.0.1:14550', got {url!r}")
+    scheme, _, rest = url.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme != "udpout" or host not in LOCAL_HOSTS or not port.isdigit() or not 0 < int(port) < 65536:
+        raise FleetFileError(src, where, "the simulator serves udpout:127.0.0.1:PORT (the GCS sends to the "
+                                         f"vehicle's port), got {url!r}")
+    return int(port)
+
+
+def configs_for_fleet(path, **vehicle_options) -> tuple[list[VehicleConfig], tuple[float, float, float, float]]:
+    """One VehicleConfig per [[uav]] of the fleet file (vehicle_options go to every one, e.g.
+    readiness_s=0.5), and the log origin (lat_deg, lon_deg, alt_amsl_m, yaw_deg) for SimServer."""
+    src = str(path)
+    try:
+        data = tomllib.loads(Path(path).read_text())
+    except OSError as exc:
+        raise FleetFileError(src, None, f"cannot read the fleet file ({exc.strerror})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise FleetFileError(src, None, f"not valid TOML: {exc}") from None
+    geo = data.get("geo")
+    if not isinstance(geo, dict):
+        raise FleetFileError(src, "geo", "required table is missing ([geo] with lat_deg, lon_deg, alt_amsl_m, yaw_deg)")
+    lat0, lon0 = _number(geo, "lat_deg", "geo.", src), _number(geo, "lon_deg", "geo.", src)
+    alt0, yaw = _number(geo, "alt_amsl_m", "geo.", src, 0.0), _number(geo, "yaw_deg", "geo.", src, 0.0)
+    if abs(lat0) > 90 or abs(lon0) > 180:
+        raise FleetFileError(src, "geo", f"lat_deg, lon_deg must be within +-90, +-180, got {lat0}, {lon0}")
+    uavs = data.get("uav")
+    if not isinstance(uavs, list) or not uavs or not all(isinstance(u, dict) for u in uavs):
+        raise FleetFileError(src, "uav", "no [[uav]] entries")
+    c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+    configs, names, sysids, ports = [], set(), set(), set()
+    telemetry_k = 0
+    for k, uav in enumerate(uavs):
+        where = f"uav[{k}]."
+        name = uav.get("name")
+        if not isinstance(name, str) or not name:
+            raise FleetFileError(src, where + "name", f"must be a non-empty string, got {name!r}")
+        where = f"uav[{k}] ({name})."
+        sysid = uav.get("sysid")
+        if isinstance(sysid, bool) or not isinstance(sysid, int) or not 1 <= sysid <= 255:
+            raise FleetFileError(src, where + "sysid", f"must be an integer 1-255, got {sysid!r}")
+        port = _port(uav.get("url"), where + "url", src)
+        for seen, value, key in ((names, name, "name"), (sysids, sysid, "sysid"), (ports, port, "url")):
+            if value in seen:
+                raise FleetFileError(src, where + key, f"{value!r} is used by another vehicle")
+            seen.add(value)
+        start = uav.get("start")
+        if start == "telemetry":
+            (x0, y0), (dx, dy) = TELEMETRY_ROW
+            x, y = x0 + telemetry_k * dx, y0 + telemetry_k * dy
+            telemetry_k += 1
+        elif (isinstance(start, list) and len(start) == 2 and all(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in start)):
+            x, y = float(start[0]), float(start[1])
+        else:
+            raise FleetFileError(src, where + "start", f'must be [x, y] in metres or "telemetry", got {start!r}')
+        lat, lon, _ = pymap3d.enu2geodetic(c * x - s * y, s * x + c * y, 0.0, lat0, lon0, alt0)
+        configs.append(replace(VehicleConfig(sysid, port, float(lat), float(lon), alt0), name=name,
+                               **vehicle_options))
+    return configs, (lat0, lon0, alt0, yaw)
