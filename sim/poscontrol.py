@@ -84,14 +84,15 @@ def shape_to(sp: Setpoint, p_t: complex, v_t: complex, a_t: complex, accel_max: 
     """Move the setpoint one step towards a moving target (position, velocity and acceleration
     feed-forward): the jerk-limited kinematic shaping ArduCopter applies to GUIDED targets.
     The position error asks for a correction velocity (gain jerk / (2 accel), half the
-    acceleration reserved for it), added to the target's velocity; ``shape_velocity`` does the rest."""
+    acceleration reserved for it), added to the target's velocity, then steered to as ``shape_velocity`` does."""
+    sp._advance(dt, speed_max)  # to the end of the step, where the target is; then steer
     err = p_t - sp.p
     dist = abs(err)
     v_cmd = v_t
     if dist > _EPS:
         rate = sqrt_correction(dist, 0.5 * jerk_max / accel_max, 0.5 * accel_max)
         v_cmd = v_t + err * (min(rate, correction_max, dist / dt) / dist)
-    shape_velocity(sp, limit_length(v_cmd, speed_max), accel_max, jerk_max, dt, a_t, speed_max)
+    _steer_velocity(sp, limit_length(v_cmd, speed_max), accel_max, jerk_max, dt, a_t)
 
 
 def shape_velocity(sp: Setpoint, v_t: complex, accel_max: float, jerk_max: float, dt: float,
@@ -99,12 +100,17 @@ def shape_velocity(sp: Setpoint, v_t: complex, accel_max: float, jerk_max: float
     """Move the setpoint's velocity towards v_t with acceleration feed-forward a_t (also BRAKE,
     and GUIDED velocity targets). The correction is proportional to the velocity error with
     gain jerk / accel, so a large accel_max with a small jerk gives BRAKE its slow decay."""
+    sp._advance(dt, speed_max)
+    _steer_velocity(sp, v_t, accel_max, jerk_max, dt, a_t)
+
+
+def _steer_velocity(sp: Setpoint, v_t: complex, accel_max: float, jerk_max: float, dt: float, a_t: complex) -> None:
+    """The setpoint's next acceleration: towards v_t, limited, plus the feed-forward, jerk-limited."""
     ev = v_t - sp.v
     n = abs(ev)
     accel = ev * (min(sqrt_correction(n, jerk_max / accel_max, jerk_max), n / dt) / n) if n > _EPS else 0j
     accel = limit_accel_for_turns(v_t, accel, accel_max) + a_t
     sp._jerk_limited(accel, jerk_max, dt)
-    sp._advance(dt, speed_max)
 
 
 @dataclass
@@ -145,9 +151,10 @@ class Airframe:
 
     def step(self, p: complex, v: complex, sp: Setpoint, dt: float, accel_max: float) -> tuple[complex, complex]:
         """The vehicle's next (position, velocity) after dt."""
+        p += v * dt + self.a * (dt * dt / 2.0)
+        v += self.a * dt
+        # steer from where it is now towards where the setpoint is now
         v_cmd = sp.v + (sp.p - p) * self.pos_p
         accel_cmd = limit_length(sp.a + (v_cmd - v) * self.vel_p, accel_max)
         self.a += (accel_cmd - self.a) * (1.0 - math.exp(-dt / self.lag_s))
-        p += v * dt + self.a * (dt * dt / 2.0)
-        v += self.a * dt
         return p, v

@@ -120,7 +120,7 @@ def upload_with_retries(c, items, sysid=1, timeout=20.0):
     c.mav.mission_count_send(sysid, 1, len(items), 0)
     asked = None
     while time.monotonic() < deadline:
-        m = recv(c, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 0.3)
+        m = recv(c, ["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"], 0.15)
         if m is None:  # lost: the count, a request, an item or the final ACK
             if asked is None:
                 c.mav.mission_count_send(sysid, 1, len(items), 0)
@@ -144,13 +144,13 @@ def download_with_retries(c, sysid=1, timeout=20.0):
     cnt = None
     while cnt is None and time.monotonic() < deadline:
         c.mav.mission_request_list_send(sysid, 1, 0)
-        cnt = recv(c, "MISSION_COUNT", 0.3)
+        cnt = recv(c, "MISSION_COUNT", 0.15)
     out = []
     for seq in range(cnt.count):
         item = None
         while item is None and time.monotonic() < deadline:
             c.mav.mission_request_int_send(sysid, 1, seq, 0)
-            item = recv(c, "MISSION_ITEM_INT", 0.3, cond=lambda m, k=seq: m.seq == k)
+            item = recv(c, "MISSION_ITEM_INT", 0.15, cond=lambda m, k=seq: m.seq == k)
         out.append(item)
     c.mav.mission_ack_send(sysid, 1, 0, 0)
     return out

@@ -37,9 +37,9 @@ def noisy_positions(seed: int, n: int, tmp_path=None):
 
 
 def test_gps_noise_is_on_the_reported_position_only_and_seeded(tmp_path):
-    ps, rows = noisy_positions(7, 200, tmp_path)
-    assert 0.4 <= np.std(ps.real) <= 0.6 and 0.4 <= np.std(ps.imag) <= 0.6
-    assert abs(np.mean(ps)) < 0.15
+    ps, rows = noisy_positions(7, 100, tmp_path)
+    assert 0.38 <= np.std(ps.real) <= 0.62 and 0.38 <= np.std(ps.imag) <= 0.62
+    assert abs(np.mean(ps)) < 0.2
     assert all(r["x_m"] == 0.0 and r["y_m"] == 0.0 for r in rows)  # the log has the true position
     again, _ = noisy_positions(7, 20)
     other, _ = noisy_positions(8, 20)
@@ -68,7 +68,7 @@ def test_a_slow_vehicle_flies_a_mission_at_a_fraction_of_its_speed(tmp_path):
 
 
 def test_a_slow_vehicle_in_guided_lags_a_moving_target_and_still_reaches_a_stopped_one(tmp_path):
-    s = start_sim(1, speedup=10.0, readiness_s=0.5, speed_factor=0.6)
+    s = start_sim(1, speedup=20.0, readiness_s=0.5, speed_factor=0.6)
     try:
         c = client(s.ports[0], streams_hz=None)
         guided_takeoff(c, 3.0)

@@ -119,10 +119,10 @@ def test_rtl_climbs_to_rtl_alt_first_then_flies_home_and_lands(tmp_path):
         c = client(s.ports[0], streams_hz=None)
         guided_takeoff(c, 3.0)
         lat, lon = latlon_e7(6.0, 4.0)
-        for _ in range(40):  # fly out with position targets
+        for _ in range(3):  # fly out: a position target stays put, once is enough (three for safety)
             c.mav.set_position_target_global_int_send(0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0x9F8, lat, lon,
                                                       3.0, 0, 0, 0, 0, 0, 0, 0, 0)
-            time.sleep(0.5 / s.clock.speedup)
+        time.sleep(12.0 / s.clock.speedup)
         assert set_mode(c, "RTL") == M.MAV_RESULT_ACCEPTED
         assert wait_disarmed(c, 10.0)
         time.sleep(0.02)

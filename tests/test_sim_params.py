@@ -26,9 +26,9 @@ def read_param(c, name: str, timeout=2.0):
     return None if m is None else m.param_value
 
 
-def set_param(c, name: str, value: float):
+def set_param(c, name: str, value: float, timeout=2.0):
     c.mav.param_set_send(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
-    m = recv(c, "PARAM_VALUE", 2.0, cond=lambda m: name_of(m) == name)
+    m = recv(c, "PARAM_VALUE", timeout, cond=lambda m: name_of(m) == name)
     return None if m is None else m.param_value
 
 
@@ -44,7 +44,7 @@ def test_the_list_has_arducopters_names_defaults_and_units(sim):
     c.mav.param_request_list_send(1, 1)
     got = {}
     while True:
-        m = recv(c, "PARAM_VALUE", 1.0)
+        m = recv(c, "PARAM_VALUE", 0.3)
         if m is None:
             break
         got[name_of(m)] = (m.param_value, m.param_index, m.param_count)
@@ -60,7 +60,7 @@ def test_read_by_name_and_by_index_and_set(sim):
     assert recv(c, "PARAM_VALUE").param_index == 0
     assert set_param(c, "WPNAV_RADIUS", 10.0) == 10.0
     assert read_param(c, "WPNAV_RADIUS") == 10.0
-    assert set_param(c, "NO_SUCH_PARAM", 1.0) is None  # unknown: no answer
+    assert set_param(c, "NO_SUCH_PARAM", 1.0, timeout=0.3) is None  # unknown: no answer
     sim.reboot(1)  # ArduCopter saves a set parameter
     time.sleep(0.05)
     assert read_param(c, "WPNAV_RADIUS") == 10.0

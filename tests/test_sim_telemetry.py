@@ -39,17 +39,17 @@ def test_nothing_but_heartbeat_until_the_gcs_asks(sim):
 
 
 def test_set_message_interval_streams_that_message_at_that_rate_until_minus_one():
-    s = start_sim(1, speedup=2.0, readiness_s=0.2)  # slow enough not to meet the 20 ms real-time floor
+    s = start_sim(1, speedup=3.0, readiness_s=0.2)  # slow enough not to meet the 20 ms real-time floor
     try:
         c = client(s.ports[0], streams_hz=None)
         ack = command(c, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 100_000)
         assert ack.result == M.MAV_RESULT_ACCEPTED
-        seen = kinds_for(c, 1.0)  # 2 s of vehicle time at 10 Hz
-        assert 16 <= seen.get("GLOBAL_POSITION_INT", 0) <= 24, seen
+        seen = kinds_for(c, 0.6)  # 1.8 s of vehicle time at 10 Hz
+        assert 14 <= seen.get("GLOBAL_POSITION_INT", 0) <= 22, seen
         assert set(seen) <= UNASKED_OK | {"GLOBAL_POSITION_INT"}, seen
         assert command(c, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 0).result == 0
-        seen = kinds_for(c, 1.0)  # the default rate: 5 Hz
-        assert 7 <= seen.get("GLOBAL_POSITION_INT", 0) <= 13, seen
+        seen = kinds_for(c, 0.6)  # the default rate: 5 Hz
+        assert 6 <= seen.get("GLOBAL_POSITION_INT", 0) <= 12, seen
         assert command(c, M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, -1).result == 0
         time.sleep(0.05)
         assert "GLOBAL_POSITION_INT" not in kinds_for(c, 0.3)
@@ -149,14 +149,14 @@ def test_without_gps_or_a_healthy_ekf_the_vehicle_never_gets_a_position(option):
 
 
 def test_the_battery_drains_slowly_while_armed():
-    s = start_sim(1, speedup=20.0, readiness_s=0.5, battery_pct=80.0)
+    s = start_sim(1, speedup=40.0, readiness_s=0.5, battery_pct=80.0)
     try:
         c = client(s.ports[0], streams_hz=2)
         first = recv(c, "SYS_STATUS")
         assert first.battery_remaining == 80 and 15000 < first.voltage_battery < 16800  # 4S
         guided_takeoff(c, 2.0)
         t0 = s.clock.now()
-        time.sleep(2.0)  # about 40 s of vehicle time
+        time.sleep(1.0)  # about 40 s of vehicle time
         status = fresh(c, "SYS_STATUS")
         battery = recv(c, "BATTERY_STATUS")
         drained = 80 - status.battery_remaining
