@@ -30,6 +30,9 @@ GCS_SYSID, GCS_COMPID = 255, 190
 #: ArduCopter's custom mode numbers by name, from pymavlink (GUIDED 4, LOITER 5, LAND 9, BRAKE 17, ...)
 COPTER_MODES = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 LOST_AFTER_S = 3.0
+#: a LOCAL_POSITION_NED this close to a GLOBAL_POSITION_INT (vehicle time) locates the local frame;
+#: the local position is carried to the global fix's instant with its velocity (1 m/s^2 x 0.15 s^2 / 2 ~ 1 cm)
+PAIR_WITHIN_MS = 150
 #: the telemetry the GCS needs, with the rate it asks for (Hz of vehicle time)
 STREAMS = {"GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "SYS_STATUS": 2.0, "GPS_RAW_INT": 2.0, "EKF_STATUS_REPORT": 2.0,
            "SYSTEM_TIME": 2.0, "MISSION_CURRENT": 2.0}
@@ -171,7 +174,7 @@ class VehicleLink:
             t._global_for_pairing = (msg.time_boot_ms, t.lat_deg, t.lon_deg, t.alt_rel_m, *t.vel_ne_m_s)
         elif kind == "LOCAL_POSITION_NED":
             g = t._global_for_pairing
-            if g is not None and abs(msg.time_boot_ms - g[0]) <= 60:
+            if g is not None and abs(msg.time_boot_ms - g[0]) <= PAIR_WITHIN_MS and (g[1], g[2]) != (0.0, 0.0):
                 dt = (msg.time_boot_ms - g[0]) / 1000.0  # carry the local position back to the global fix's instant
                 pair = (g[1], g[2], g[3], msg.x - msg.vx * dt, msg.y - msg.vy * dt, msg.z - msg.vz * dt)
                 t.local_pairs = (t.local_pairs + [pair])[-20:]

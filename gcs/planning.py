@@ -92,7 +92,9 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     grid = load_map(map_path or fleet.map_path, map_resolution_m)
     required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
     m, m_o = margin_of(fleet), obstacle_margin_of(fleet)
-    limits = MotionLimits(fleet.flight.accel_m_s2, fleet.flight.jerk_m_s3)
+    share = min(1.0, fleet.flight.trajectory_share)
+    hard = MotionLimits(fleet.flight.accel_m_s2, fleet.flight.jerk_m_s3)
+    limits = MotionLimits(hard.accel_m_s2 * share, hard.jerk_m_s3 * share)
     cfg = PlannerConfig(**{k: fleet.planner[k] for k in CONFIG_KEYS if k in fleet.planner})
     deadline = float(fleet.planner.get("time_limit_s", 30.0))
     sampling = limits.sampling_error_m()
@@ -101,10 +103,10 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
         planning = dataclasses.replace(required, d_min_m=required.d_min_m + 2 * m + extra_separation,
                                        uav_radius_m=required.uav_radius_m + m_o + extra_obstacle)
         sol, report, whole = _plan_with_returns(grid, planning, cfg, deadline, fleet)
-        flyable = flyable_plan(sol, limits)
+        flyable = flyable_plan(sol, limits, hard_limits=hard)
         judge = dataclasses.replace(whole, d_min_m=required.d_min_m + 2 * m + sampling,
                                     uav_radius_m=required.uav_radius_m + m_o + sampling, speed_m_s=fleet.max_speed_m_s)
-        flyable_report = verify(grid, judge, flyable.sampled())
+        flyable_report = _judge_tightening(grid, judge, flyable)
         if flyable_report.ok:
             break
         short = {k: max([v.shortfall_m for v in flyable_report.violations if v.kind == k], default=0.0)
@@ -113,7 +115,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
             raise GcsError(f"the flyable trajectories fail: {flyable_report.summary()}")
         extra_obstacle += short["obstacle"] + 0.01 if short["obstacle"] else 0.0
         extra_separation += short["separation"] + 0.01 if short["separation"] else 0.0
-        log.info("flyable trajectories miss the margins by %.3f m (obstacles) / %.3f m (separation): planning "
+        log.info("flyable trajectories miss the margins by %.4f m (obstacles) / %.4f m (separation): planning "
                  "again with more room", short["obstacle"], short["separation"])
     else:
         raise GcsError(f"after {FLYABLE_ROUNDS} rounds the flyable trajectories still miss the tracking margin "
@@ -125,6 +127,21 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
                                          speed_m_s=fleet.max_speed_m_s)
     mission_report = judge_missions(grid, required_whole, missions, fleet)
     return FleetPlan(grid, required_whole, m, sol, report, flyable, flyable_report, missions, mission_report, rounds)
+
+
+def _judge_tightening(grid, judge: Task, flyable: FlyablePlan, rounds: int = 6) -> VerifyReport:
+    """The verdict on the flyable trajectories; where a blended corner cuts into the obstacle
+    margin, its windows are first narrowed (up to the vehicle's full limits) and judged again."""
+    report = verify(grid, judge, flyable.sampled())
+    for _ in range(rounds):
+        where: dict[str, list[float]] = {}
+        for v in report.violations:
+            if v.kind == "obstacle" and v.t_s is not None:
+                where.setdefault(v.uav, []).append(v.t_s)
+        if report.ok or not where or not flyable.tighten(where):
+            return report
+        report = verify(grid, judge, flyable.sampled())
+    return report
 
 
 def judge_missions(grid: OccupancyGrid, task: Task, missions: dict[str, Mission], fleet: Fleet) -> VerifyReport:

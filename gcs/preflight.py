@@ -26,10 +26,11 @@ class Check(enum.Enum):
     BATTERY = "battery"
     MISSION = "verified mission on board"
     CLOCK = "clock offset known"
+    LOCAL_FRAME = "local frame known"
 
 
 #: checks that can come good by waiting (a fresh vehicle needs about 40 s for GPS and EKF)
-SETTLES = {Check.LINK, Check.GPS, Check.EKF, Check.CLOCK}
+SETTLES = {Check.LINK, Check.GPS, Check.EKF, Check.CLOCK, Check.LOCAL_FRAME}
 
 
 @dataclass(frozen=True)
@@ -53,8 +54,8 @@ def check_vehicle(link, start_xy, mission: Mission | None, geo: GeoFrame, settin
         out.append(CheckResult(link.name, check, bool(ok), detail))
 
     add(Check.LINK, not link.lost, "heartbeat fresh" if not link.lost else "no HEARTBEAT for 3 s")
-    if t.lat_deg is None:
-        add(Check.POSITION, False, "no position from the vehicle")
+    if t.lat_deg is None or (t.lat_deg == 0.0 and t.lon_deg == 0.0):
+        add(Check.POSITION, False, "no position from the vehicle yet")
     else:
         off = float(np.hypot(*(geo.to_map(t.lat_deg, t.lon_deg) - np.asarray(start_xy))))
         add(Check.POSITION, off <= settings.start_tolerance_m,
@@ -70,6 +71,9 @@ def check_vehicle(link, start_xy, mission: Mission | None, geo: GeoFrame, settin
         "not reported" if pct is None or pct < 0 else f"{pct} %, needs {settings.min_battery_pct:g} %")
     clock_ok = t.vehicle_utc_s is not None and link.clock_rate > 0 and len(getattr(link, "_utc_samples", [1, 1])) >= 2
     add(Check.CLOCK, clock_ok, "SYSTEM_TIME received, rate measured" if clock_ok else "no SYSTEM_TIME yet")
+    pairs = len(t.local_pairs)
+    add(Check.LOCAL_FRAME, pairs >= 3, f"EKF origin located from {pairs} LOCAL_POSITION_NED/GLOBAL_POSITION_INT pairs"
+        if pairs >= 3 else "no LOCAL_POSITION_NED beside GLOBAL_POSITION_INT yet (GUIDED targets go in that frame)")
     if Check.MISSION in skip:
         add(Check.MISSION, True, "checked before")
     elif mission is None:
@@ -89,8 +93,9 @@ def failures(results: list[CheckResult]) -> list[CheckResult]:
 
 
 def settled(results: list[CheckResult]) -> bool:
-    """True when waiting cannot help any more (every failure is of a check that does not settle)."""
-    return all(r.check not in SETTLES for r in failures(results))
+    """True when waiting cannot help any more: every failure is of a check that does not settle,
+    and the position is one the vehicle has (lat = lon = 0 is ArduPilot's "none yet")."""
+    return all(r.check not in SETTLES and not r.detail.startswith("no position") for r in failures(results))
 
 
 

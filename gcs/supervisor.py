@@ -51,6 +51,9 @@ log = logging.getLogger(__name__)
 GUIDED = COPTER_MODES["GUIDED"]
 PREDICT_S = 1.0
 PREDICT_STEPS = 4
+#: a vehicle's velocity error is its controller's transient, gone in a few tenths of a second
+#: (a vehicle that keeps flying on is a lost link, held for by its own reason)
+VELOCITY_ERROR_DECAY_S = 0.4
 STALE_S = 1.0  # vehicle seconds without a position before the fleet holds
 RESUME_AFTER_STEPS = 5  # trouble must be gone this many steps in a row before tau runs again
 ARRIVED_M = 0.3
@@ -175,7 +178,10 @@ class Supervisor:
             self.report.holds.append((fc.tau_s, r.value))
             log.warning("fleet hold at tau %.2f s: %s", fc.tau_s, r.value)
         self._holds = reasons if reasons else (self._holds if held else set())
-        fc.advance(dt, 0.0 if held else target, emergency=held)
+        # a vehicle off by the margin already has the clock stopping; only the other reasons
+        # (lost links, risks, an operator) brake harder
+        urgent = bool(self._holds - {HoldReason.TRACKING})
+        fc.advance(dt, 0.0 if held else target, emergency=urgent)
         self._history = (self._history + [(now, fc.tau_s)])[-50:]
         self._send_targets()
         self._track_arrivals(seen)
@@ -237,7 +243,8 @@ class Supervisor:
             path = self.flyable.paths[name]
             p_then, v_then, _ = path.state(tau_m)
             ahead, _, _ = path.state(tau + rate * s)
-            pred[name] = ahead + (xy - p_then[0]) + np.outer(s, vel - v_then[0] * rate)
+            carried = VELOCITY_ERROR_DECAY_S * (1.0 - np.exp(-s / VELOCITY_ERROR_DECAY_S))
+            pred[name] = ahead + (xy - p_then[0]) + np.outer(carried, vel - v_then[0] * rate)
         names = list(pred)
         for i, a in enumerate(names):
             for b in names[i + 1:]:

@@ -18,7 +18,7 @@ tracking_margin_m = 0.2       # how far a flying vehicle may be off its trajecto
                               # twice from other UAVs (planned separation d_min + 2 x this)
 obstacle_margin_m = 0.1       # how far sideways: kept from obstacles beyond the UAV radius
 [flight]                      # optional: how the fleet is flown (every key of FlightSettings)
-accel_m_s2 = 2.5              # the trajectories the vehicles follow accelerate at most this much
+accel_m_s2 = 2.5              # the vehicles' acceleration limit; the trajectories use trajectory_share of it
 [[uav]]
 name = "uav1"
 url = "udpin:127.0.0.1:14550" # a pymavlink connection string: udpin:, udpout:, tcp:, or a serial device
@@ -50,8 +50,9 @@ URL_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "com", "
 class FlightSettings:
     """``[flight]``: how the fleet is flown on its one clock. ArduCopter's defaults where it has one."""
 
-    accel_m_s2: float = 2.5  # the flown trajectories' acceleration limit (WPNAV_ACCEL 250 cm/s^2)
+    accel_m_s2: float = 2.5  # the vehicle's acceleration limit (WPNAV_ACCEL 250 cm/s^2)
     jerk_m_s3: float = 5.0  # and jerk limit (PSC_JERK_XY 5 m/s^3)
+    trajectory_share: float = 0.4  # of those limits the flown trajectories use; the rest corrects errors
     start_tolerance_m: float = 0.3  # a vehicle further than this from its planned start is not armed
     min_battery_pct: float = 30.0  # nor one with less charge
     guid_timeout_s: float = 0.5  # GUID_TIMEOUT while flying: how long a vehicle flies on if targets stop

@@ -18,6 +18,12 @@ most about |dv_k| W_k / 8: a stop is reached on the planned segment, slightly be
 a corner is cut on its inside. Where windows overlap and their accelerations add up past the
 limit, the windows involved are widened until they do not. Everything is closed form.
 
+The trajectories use only a share of the vehicle's limits (``gcs`` takes 40 %): ArduCopter shapes
+every target through its own acceleration and jerk limits, and a trajectory that already uses
+all of them leaves it nothing to correct errors with (SITL at 2.5 m/s^2: 16 fleet holds and
+0.5 m errors on the 8-UAV task; at 1 m/s^2: 2 holds). Where a blended corner cuts into the
+obstacle margin, ``tighten`` narrows just the windows there, down to the vehicle's full limits.
+
 Every vehicle of a fleet is delayed by the same ``delay_s`` (the largest half-window before a
 departure at t = 0), so nobody moves before fleet time 0 and relative timing is unchanged.
 Separation and clearance of the result are *not* assumed: ``FlyablePlan.sampled`` turns it into
@@ -32,7 +38,7 @@ import numpy as np
 from .errors import PlannerError
 from .solution import SOLVED, Solution, TimedPath, merge_straight
 
-SAMPLE_DT_S = 0.05
+SAMPLE_DT_S = 0.1
 STRAIGHT_TOL_M = 0.03
 WIDEN = 1.25  # factor by which overlapping windows are widened per round
 LIMIT_TOL = 1.02  # accelerations up to 2 % over the limit are accepted (float round-off of sums)
@@ -75,13 +81,14 @@ class SmoothPath:
     """One UAV's flyable trajectory: position, velocity and acceleration at any time."""
 
     def __init__(self, path: TimedPath, limits: MotionLimits, delay_s: float = 0.0,
-                 straight_tol_m: float = STRAIGHT_TOL_M):
+                 straight_tol_m: float = STRAIGHT_TOL_M, hard_limits: MotionLimits | None = None):
         # breakpoints within a few cm of a straight steady motion are dropped first: a path
         # along many small channel discs would otherwise be all windows
         p = merge_straight(path.simplified(), straight_tol_m) if straight_tol_m > 0 else path.simplified()
         self.name = path.name
         self.planned = p
         self.limits = limits
+        self.hard_limits = hard_limits or limits
         self.delay_s = float(delay_s)
         t, xy = p.t_s, p.xy_m
         v = np.diff(xy, axis=0) / np.maximum(np.diff(t), 1e-12)[:, None] if len(t) > 1 else np.zeros((0, 2))
@@ -93,8 +100,9 @@ class SmoothPath:
         self._enforce_limits()
 
     # --- windows --------------------------------------------------------------------------
-    def _widths(self, mag):
-        a, j = self.limits.accel_m_s2, self.limits.jerk_m_s3
+    def _widths(self, mag, limits: MotionLimits | None = None):
+        limits = limits or self.limits
+        a, j = limits.accel_m_s2, limits.jerk_m_s3
         A = mag / a
         B = np.full_like(mag, a / j)
         small = A < B  # the step is too small to reach a_max: a triangle of acceleration
@@ -106,8 +114,11 @@ class SmoothPath:
         return (self.A_k + self.B_k) / 2.0
 
     def _enforce_limits(self) -> None:
-        """Widen windows whose summed accelerations or jerks break the limits."""
+        """Widen windows whose summed accelerations or jerks break the limits, or whose summed
+        ramps overshoot the fastest planned speed (overlapping windows can do both)."""
         a, j = self.limits.accel_m_s2, self.limits.jerk_m_s3
+        v = np.diff(self.planned.xy_m, axis=0) / np.maximum(np.diff(self.planned.t_s), 1e-12)[:, None]
+        v_max = float(np.hypot(*v.T).max()) if len(v) else 0.0
         for _ in range(40):
             if len(self.t_k) < 2:
                 return
@@ -120,7 +131,8 @@ class SmoothPath:
             ts = np.arange(lo.min(), hi.max(), 0.005)
             acc = np.hypot(*self._sum(ts, _kernel_acc).T)
             jerk = np.abs(np.diff(acc)) / 0.005
-            bad_t = np.concatenate([ts[acc > a * LIMIT_TOL], ts[1:][jerk > j * 1.5]])
+            speed = np.hypot(*(self._velocity_plan(ts) + self._sum(ts, _kernel_vel)).T)
+            bad_t = np.concatenate([ts[acc > a * LIMIT_TOL], ts[1:][jerk > j * 1.5], ts[speed > v_max * 1.001 + 1e-9]])
             if len(bad_t) == 0:
                 return
             hit = overlapping & np.array([np.any((bad_t >= l) & (bad_t <= h)) for l, h in zip(lo, hi)])
@@ -128,6 +140,21 @@ class SmoothPath:
                 return
             self.A_k[hit] *= WIDEN
             self.B_k[hit] *= WIDEN
+
+    def tighten(self, fleet_times_s, factor: float = 0.7) -> bool:
+        """Narrow the windows that contain any of ``fleet_times_s`` (less corner cut, more
+        acceleration), never past the vehicle's full limits; False if none could narrow."""
+        t = np.atleast_1d(np.asarray(fleet_times_s, dtype=float)) - self.delay_s
+        hit = np.array([np.any(np.abs(t - tk) <= hw + SAMPLE_DT_S) for tk, hw in zip(self.t_k, self.half_windows)],
+                       dtype=bool)
+        if not hit.any():
+            return False
+        A_min, B_min = self._widths(np.hypot(*self.dv_k.T), self.hard_limits)
+        A_new = np.maximum(self.A_k * factor, A_min)
+        B_new = np.maximum(self.B_k * factor, B_min)
+        changed = hit & ((A_new < self.A_k - 1e-12) | (B_new < self.B_k - 1e-12))
+        self.A_k[changed], self.B_k[changed] = A_new[changed], B_new[changed]
+        return bool(changed.any())
 
     # --- evaluation -----------------------------------------------------------------------
     def _sum(self, t, kernel):
@@ -203,6 +230,11 @@ class FlyablePlan:
     def end_s(self) -> float:
         return max(p.arrival_s for p in self.paths.values())
 
+    def tighten(self, where: dict[str, list[float]]) -> bool:
+        """Narrow the windows of each named path around the given fleet times (see
+        ``SmoothPath.tighten``). The delay stays: a narrower window starts later, not earlier."""
+        return any([self.paths[n].tighten(ts) for n, ts in where.items()])
+
     def sampled(self, dt_s: float = SAMPLE_DT_S) -> Solution:
         """A solution the verifier can judge (every path sampled up to the fleet's end)."""
         end = self.end_s
@@ -210,12 +242,13 @@ class FlyablePlan:
 
 
 def flyable_plan(solution: Solution, limits: MotionLimits | None = None,
-                 straight_tol_m: float = STRAIGHT_TOL_M) -> FlyablePlan:
-    """Acceleration- and jerk-limited versions of every path of a solved plan, on one clock."""
+                 straight_tol_m: float = STRAIGHT_TOL_M, hard_limits: MotionLimits | None = None) -> FlyablePlan:
+    """Acceleration- and jerk-limited versions of every path of a solved plan, on one clock
+    (``limits`` for the trajectories, ``hard_limits`` the vehicle's, for ``tighten``)."""
     if solution.status != SOLVED:
         raise PlannerError(f"only a solved plan can be flown, this one is {solution.status!r}")
     limits = limits or MotionLimits()
-    raw = {p.name: SmoothPath(p, limits, 0.0, straight_tol_m) for p in solution.paths}
+    raw = {p.name: SmoothPath(p, limits, 0.0, straight_tol_m, hard_limits) for p in solution.paths}
     delay = max([0.0] + [-p.start_s for p in raw.values()])
     for p in raw.values():
         p.delay_s = delay

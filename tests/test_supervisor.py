@@ -117,7 +117,7 @@ def test_a_lost_link_stops_the_fleet_and_it_goes_on_once_the_vehicle_is_back():
     clock, fly, links, sup = setup()
     fly_steps(clock, fly, links, sup, 30)
     links["uav1"].lost = True
-    snap = fly_steps(clock, fly, links, sup, 10)
+    snap = fly_steps(clock, fly, links, sup, 30)
     assert snap.rate == 0.0 and HoldReason.LINK_LOST.value in snap.holds
     tau_held = snap.tau_s
     assert fly_steps(clock, fly, links, sup, 5).tau_s == tau_held  # a hold is a stopped clock
@@ -131,7 +131,7 @@ def test_a_vehicle_that_leaves_guided_holds_the_fleet():
     clock, fly, links, sup = setup()
     fly_steps(clock, fly, links, sup, 30)
     links["uav2"].telemetry.mode = COPTER_MODES["LOITER"]
-    snap = fly_steps(clock, fly, links, sup, 10)
+    snap = fly_steps(clock, fly, links, sup, 30)
     assert snap.rate == 0.0 and HoldReason.NOT_GUIDED.value in snap.holds
 
 
@@ -156,22 +156,29 @@ def test_operator_hold_and_resume():
     clock, fly, links, sup = setup()
     fly_steps(clock, fly, links, sup, 30)
     sup.hold()
-    snap = fly_steps(clock, fly, links, sup, 10)
+    snap = fly_steps(clock, fly, links, sup, 30)
     assert snap.rate == 0.0 and snap.state is SupervisorState.HOLDING
     sup.resume()
-    snap = fly_steps(clock, fly, links, sup, 30)
+    snap = fly_steps(clock, fly, links, sup, 40)
     assert snap.rate == 1.0
 
 
-def test_the_fleet_clock_never_runs_backwards_and_its_rate_changes_gradually():
+def test_the_fleet_clock_never_runs_backwards_and_its_rate_changes_smoothly():
+    """The rate's change is a vehicle's acceleration along its path, and its change a jerk: both
+    bounded, for a hold as for a resume (an instant braking step made SITL overshoot 0.6 m)."""
+    from gcs.fleet_clock import STOP
+
     fc = FleetClock()
-    taus, rates = [], []
-    for target in [1.0] * 30 + [0.0] * 10 + [0.5] * 20:
-        fc.advance(0.1, target)
+    taus, rates, d_rates = [], [], []
+    for k, target in enumerate([1.0] * 80 + [0.0] * 80 + [0.5] * 80 + [0.0] * 80):
+        fc.advance(0.05, target, emergency=k >= 240)
         taus.append(fc.tau_s)
         rates.append(fc.rate)
+        d_rates.append(fc.rate_per_s)
     assert all(b >= a for a, b in zip(taus, taus[1:]))
-    assert max(abs(b - a) for a, b in zip(rates, rates[1:])) <= 0.1 + 1e-9
+    assert rates[79] == 1.0 and rates[159] == 0.0 and rates[239] == 0.5 and rates[-1] == 0.0
+    assert max(abs(d) for d in d_rates) <= STOP[0] + 1e-9
+    assert max(abs(b - a) for a, b in zip(d_rates, d_rates[1:])) <= STOP[1] * 0.05 * 1.5 + 1e-9
 
 
 def test_targets_are_sent_in_each_vehicles_own_local_frame():
