@@ -12,7 +12,6 @@ import logging
 import math
 from dataclasses import dataclass, field
 
-import numpy as np
 import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -103,6 +102,7 @@ class Vehicle:
         self.mode = Mode.STABILIZE
         self.armed = False
         self.landed = True
+        self.auto_armed = False  # ArduCopter's: AUTO does nothing on the ground until MISSION_START
         self.alt_target_m = 0.0
         self.descent_m_s: float | None = None  # this step's descent speed if not WPNAV_SPEED_DN (landing)
         self.touchdown_at = None
@@ -134,10 +134,6 @@ class Vehicle:
         e, n, _ = pymap3d.geodetic2enu(lat_e7 / 1e7, lon_e7 / 1e7, self.cfg.alt_amsl_m, self.cfg.lat_deg,
                                        self.cfg.lon_deg, self.cfg.alt_amsl_m)
         return complex(float(e), float(n))
-
-    def enu_of(self, lat_e7: int, lon_e7: int, up: float = 0.0) -> np.ndarray:
-        p = self.enu_of_e7(lat_e7, lon_e7)
-        return np.array([p.real, p.imag, up])
 
     def latlon_of(self, p: complex) -> tuple[float, float]:
         lat, lon, _ = pymap3d.enu2geodetic(p.real, p.imag, 0.0, self.cfg.lat_deg, self.cfg.lon_deg,
@@ -239,6 +235,7 @@ class Vehicle:
         elif cmd == C.MAV_CMD_MISSION_START:
             started = self.mode == Mode.AUTO and self.armed and self.store.count() > 1
             if started:
+                self.auto_armed = True
                 self.modes[Mode.AUTO].goto(max(1, int(p[0])) if p[0] >= 1 else 1)
             self._ack(cmd, ok[started])
         elif cmd == C.MAV_CMD_DO_SET_MISSION_CURRENT:
@@ -288,6 +285,7 @@ class Vehicle:
             return mav.MAV_RESULT_FAILED
         self.armed = True
         self.landed = True
+        self.auto_armed = False
         self.touchdown_at = None
         return mav.MAV_RESULT_ACCEPTED
 
@@ -379,10 +377,12 @@ class Vehicle:
         if self.armed and not self.landed:
             self.modes[self.mode].step(self, now, dt)
             self._fly(dt)
-        elif self.armed and self.mode == Mode.AUTO:
-            self.modes[Mode.AUTO].step(self, now, dt)  # a mission lifts off by itself
+        elif self.armed and self.mode == Mode.AUTO and self.auto_armed:
+            self.modes[Mode.AUTO].step(self, now, dt)  # a started mission lifts off by itself
             if not self.landed:
                 self._fly(dt)
+        elif not self.armed and not self.landed:
+            self._fall(dt)  # disarmed in the air
         if self.landed:
             self.state.vel[:] = 0.0
             self.airframe.a = 0j
@@ -392,6 +392,13 @@ class Vehicle:
             lat, lon = self.latlon()
             self.log.append((round(now, 4), lat, lon, float(self.state.pos[2]), float(self.state.pos[0]),
                              float(self.state.pos[1]), self.mode.name, self.seq, self.armed))
+
+    def _fall(self, dt: float) -> None:
+        self.state.vel[0] = self.state.vel[1] = 0.0
+        self.state.vel[2] -= 9.81 * dt
+        self.state.pos[2] = max(0.0, self.state.pos[2] + self.state.vel[2] * dt)
+        if self.state.pos[2] <= 0.0:
+            self.landed = True
 
     def _fly(self, dt: float) -> None:
         p = self.params
