@@ -103,19 +103,21 @@ def _fly(fl, fp) -> int:
 
     flight = Flight(fl, fp, say=lambda text: print(text, flush=True))
     outcome: dict = {}
+    done = threading.Event()  # not Thread.join: a KeyboardInterrupt inside join() can leave is_alive() False
 
     def work():
         try:
             outcome["report"] = flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
         except FlightFailed as exc:
             outcome["error"] = str(exc)
+        finally:
+            done.set()
 
-    worker = threading.Thread(target=work, name="flight", daemon=True)
-    worker.start()
+    threading.Thread(target=work, name="flight", daemon=True).start()
     interrupts = 0
-    while worker.is_alive():
+    while not done.is_set():
         try:
-            worker.join(0.2)
+            done.wait(0.2)
         except KeyboardInterrupt:
             interrupts += 1
             if interrupts == 1:

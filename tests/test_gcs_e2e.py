@@ -210,11 +210,15 @@ def test_a_rebooted_vehicle_is_detected_and_reuploaded(fleet, plan):
         server.stop()
 
 
-def _fleet_file(tmp_path, server) -> str:
+def _fleet_file(tmp_path, server, keep: int | None = None) -> str:
+    """The demo fleet file pointed at the simulator's ports (its first ``keep`` vehicles)."""
     text = DEMO_FLEET.read_text()
     text = text.replace('map = "scenario1.yaml"', f'map = "{DEMO_FLEET.with_name("scenario1.yaml")}"')
     for v, port in zip(server.fleet.vehicles, server.ports):
         text = re.sub(rf'url = "udpout:127.0.0.1:{14560 + v.sysid - 1}"', f'url = "udpout:127.0.0.1:{port}"', text)
+    if keep is not None:
+        head, *uavs = text.split("[[uav]]")
+        text = "[[uav]]".join([head, *uavs[:keep]])
     path = tmp_path / "fleet.toml"
     path.write_text(text)
     return str(path)
@@ -284,3 +288,47 @@ def test_an_rtl_end_is_a_planned_return_that_lands_at_home(fleet4):
         assert last.name == ("NAV_LAND" if v.end != "hover" else "NAV_WAYPOINT"), v.name
         assert all(it.name != "NAV_RETURN_TO_LAUNCH" for it in fp.missions[v.name].items)
     assert fp.report.ok and fp.flyable_report.ok and fp.mission_report.ok
+
+
+def test_ctrl_c_holds_the_fleet_and_a_second_ctrl_c_lands_everyone(fleet, tmp_path):
+    """The CLI stays attached while the fleet flies; Ctrl-C stops the fleet clock (every vehicle
+    brakes on its path), a second Ctrl-C lands everyone in place."""
+    import signal
+    import subprocess
+    import sys
+
+    two = dataclasses.replace(fleet, vehicles=fleet.vehicles[:2])
+    server = sim_for_fleet(two, speedup=3.0).start()
+    try:
+        path = _fleet_file(tmp_path, server, keep=2)
+        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", path, "--start"],
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        lines = []
+
+        def read_until(pattern, timeout_s=60.0):
+            deadline = time.monotonic() + timeout_s
+            while time.monotonic() < deadline:
+                line = proc.stdout.readline()
+                if not line:
+                    break
+                lines.append(line)
+                if re.search(pattern, line):
+                    return line
+            raise AssertionError(f"no line matching {pattern!r}; output:\n" + "".join(lines))
+
+        read_until(r"tau +[3-9]\.\d s rate 1\.00")
+        proc.send_signal(signal.SIGINT)
+        read_until(r"^HOLD: the fleet clock stops")
+        held = read_until(r"rate 0\.00 .*HOLD: operator hold")
+        tau_held = float(re.search(r"tau +([\d.]+) s", held).group(1))
+        again = read_until(r"rate 0\.00")
+        assert float(re.search(r"tau +([\d.]+) s", again).group(1)) == tau_held  # the clock stands still
+        proc.send_signal(signal.SIGINT)
+        read_until(r"^ABORT: holding, then landing in place")
+        out, _ = proc.communicate(timeout=60)
+        lines.append(out)
+        assert proc.returncode == 5, "".join(lines)
+        assert "flight aborted: aborted by the operator" in out
+        wait_for(lambda: all(not server.vehicle(v.sysid).armed for v in two.vehicles), 60, "everyone landed")
+    finally:
+        server.stop()
