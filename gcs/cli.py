@@ -277,8 +277,12 @@ def build_parser() -> argparse.ArgumentParser:
                                        help="talk to a running gcs daemon instead of the vehicles")
         sub.choices[name].add_argument("--token", default=None)
     c = sub.add_parser("demo", help="the whole loop against the built-in simulator, on the bundled defaults")
-    c.add_argument("--out", type=Path, default=Path("gcs-demo"))
-    c.add_argument("--speedup", type=float, default=5.0)
+    c.add_argument("--out", type=Path, default=Path("gcs-demo"),
+                   help="folder for the .plan files, flight logs and paths.png (default: gcs-demo)")
+    c.add_argument("--speedup", type=float, default=5.0,
+                   help="simulated seconds per real second (default: 5)")
+    c.add_argument("--fleet", type=Path, default=None,
+                   help="fly this fleet file's task instead of the bundled 8-UAV one (its urls are ignored)")
     c.set_defaults(func=lambda a: __import__("gcs.demo", fromlist=["run"]).run(a))
     return p
 

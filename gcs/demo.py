@@ -79,22 +79,15 @@ def print_report(flight: Flight, plan: FleetPlan, flown: VerifyReport | None = N
         say(f"  {n}: arrival error {arr:+.2f} s, largest tracking error {rep.max_error_m.get(n, 0):.3f} m"
             if arr is not None else f"  {n}: did not arrive (largest tracking error {rep.max_error_m.get(n, 0):.3f} m)")
     if flown is not None:
-        clear = min_clearance(plan, flown)
         say(f"flown (flight logs, judged by planner.verify): minimum separation {flown.min_separation_m:.3f} m "
-            f"between {' and '.join(flown.min_separation_pair or ('-', '-'))}; "
-            f"{'no violation' if flown.ok else flown.summary()}; obstacle clearance beyond the UAV radius "
-            f"{clear:.3f} m")
-
-
-def min_clearance(plan: FleetPlan, report: VerifyReport) -> float:
-    """The flown obstacle clearance: negative if a disc entered an obstacle (the verifier says by how much)."""
-    inside = [v.shortfall_m for v in report.violations if v.kind == "obstacle"]
-    return -max(inside) if inside else 0.0
+            f"between {' and '.join(flown.min_separation_pair or ('-', '-'))}; obstacle clearance beyond the UAV "
+            f"radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}); "
+            f"{'no violation' if flown.ok else flown.summary()}")
 
 
 def run(args) -> int:
     out = Path(args.out)
-    fleet = load_fleet(DEMO_FLEET)
+    fleet = load_fleet(getattr(args, "fleet", None) or DEMO_FLEET)
     server = sim_for_fleet(fleet, args.speedup).start()
     try:
         fleet = server.fleet

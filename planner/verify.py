@@ -52,6 +52,9 @@ class VerifyReport:
     min_separation_pair: tuple[str, str] | None = None
     min_separation_t_s: float | None = None
     min_separation_xy_m: tuple[float, float] | None = None
+    #: the smallest distance of any path beyond the UAV radius from the obstacles (negative: inside)
+    min_clearance_m: float = math.inf
+    min_clearance_uav: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -122,6 +125,8 @@ def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path
         if step[k] == 0 and k > 0:
             continue
         c = checker.segment_clearance(xy[k], xy[k + 1])
+        if c < rep.min_clearance_m:
+            rep.min_clearance_m, rep.min_clearance_uav = float(c), u.name
         if c < -1e-9:
             rep.violations.append(Violation("obstacle", u.name,
                                             f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
