@@ -16,6 +16,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pymap3d
 
 from .clock import SimClock
@@ -135,30 +136,37 @@ class SimServer:
         self.stop()
 
     # --- flight logs ----------------------------------------------------------------------
-    def map_xy(self, lat: float, lon: float) -> tuple[float, float]:
-        """Map-frame position of a point, for the log (the log origin's ENU frame rotated by yaw)."""
+    def map_xy(self, lat, lon):
+        """Map-frame position of points, for the log (the log origin's ENU frame rotated by yaw)."""
         if self.log_origin is None:
-            return (math.nan, math.nan)
+            nan = np.full(np.shape(lat), math.nan)
+            return nan, nan
         lat0, lon0, alt0, yaw = self.log_origin
         e, n, _ = pymap3d.geodetic2enu(lat, lon, alt0, lat0, lon0, alt0)
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-        return (c * e + s * n, -s * e + c * n)
+        return c * e + s * n, -s * e + c * n
 
     def write_logs(self, directory) -> list[Path]:
-        """One JSON Lines flight log per vehicle: ``vehicle<sysid>.jsonl``."""
+        """One JSON Lines flight log per vehicle: ``vehicle<sysid>.jsonl`` (true positions)."""
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
-        out = []
         with self._lock:
-            for v in self.vehicles:
-                path = directory / f"vehicle{v.cfg.sysid}.jsonl"
-                tmp = path.with_suffix(".jsonl.tmp")
-                with open(tmp, "w") as f:
-                    for t, lat, lon, alt, _e, _n, mode, seq, armed in v.log:
-                        x, y = self.map_xy(lat, lon)
-                        f.write(json.dumps({"t_s": t, "sysid": v.cfg.sysid, "lat_deg": lat, "lon_deg": lon,
-                                            "alt_rel_m": round(alt, 4), "x_m": x, "y_m": y, "mode": mode,
-                                            "mission_seq": seq, "armed": armed}) + "\n")
-                tmp.replace(path)
-                out.append(path)
+            logs = [(v.cfg, list(v.log)) for v in self.vehicles]
+        out = []
+        for cfg, rows in logs:
+            path = directory / f"vehicle{cfg.sysid}.jsonl"
+            tmp = path.with_suffix(".jsonl.tmp")
+            east, north = np.array([r[4] for r in rows]), np.array([r[5] for r in rows])
+            # exactly, in one vectorised pymap3d call per vehicle
+            lats, lons, _ = pymap3d.enu2geodetic(east, north, 0.0, cfg.lat_deg, cfg.lon_deg, cfg.alt_amsl_m)
+            xs, ys = self.map_xy(lats, lons)
+            with open(tmp, "w") as f:
+                for k, (t, _lat, _lon, alt, _e, _n, mode, seq, armed) in enumerate(rows):
+                    x, y = float(xs[k]), float(ys[k])
+                    f.write(json.dumps({"t_s": t, "sysid": cfg.sysid, "lat_deg": float(lats[k]),
+                                        "lon_deg": float(lons[k]), "alt_rel_m": round(alt, 4),
+                                        "x_m": x if math.isfinite(x) else None, "y_m": y if math.isfinite(y) else None,
+                                        "mode": mode, "mission_seq": seq, "armed": armed}) + "\n")
+            tmp.replace(path)
+            out.append(path)
         return out

@@ -17,6 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from . import telemetry
 from .auto import MissionRunner
+from .geodesy import LocalGeodesy
 from .guided import Guided, parse_target
 from .kinematics import CopterModel, CopterState
 from .legs import LegFlyer
@@ -86,6 +87,7 @@ class Vehicle:
         self.streams = Streams(cfg.stream_unasked)
         self.battery = Battery(cfg.battery_pct)
         self.noise = PositionNoise(cfg.gps_noise_m, seed)
+        self.geodesy = LocalGeodesy(cfg.lat_deg, cfg.lon_deg, cfg.alt_amsl_m)
         self.gcs = (255, 190)  # who the replies go to (learnt from the GCS's heartbeat)
         self.boot()
 
@@ -131,18 +133,17 @@ class Vehicle:
         return complex(self.state.pos[0], self.state.pos[1])
 
     def enu_of_e7(self, lat_e7: int, lon_e7: int) -> complex:
-        e, n, _ = pymap3d.geodetic2enu(lat_e7 / 1e7, lon_e7 / 1e7, self.cfg.alt_amsl_m, self.cfg.lat_deg,
-                                       self.cfg.lon_deg, self.cfg.alt_amsl_m)
-        return complex(float(e), float(n))
+        e, n = self.geodesy.en(lat_e7 / 1e7, lon_e7 / 1e7)
+        return complex(e, n)
 
     def latlon_of(self, p: complex) -> tuple[float, float]:
-        lat, lon, _ = pymap3d.enu2geodetic(p.real, p.imag, 0.0, self.cfg.lat_deg, self.cfg.lon_deg,
-                                           self.cfg.alt_amsl_m)
-        return float(lat), float(lon)
+        return self.geodesy.latlon(p.real, p.imag)
 
     def latlon(self) -> tuple[float, float]:
-        """The true position (flight logs)."""
-        return self.latlon_of(self.here())
+        """The true position, exactly (pymap3d)."""
+        lat, lon, _ = pymap3d.enu2geodetic(self.state.pos[0], self.state.pos[1], 0.0, self.cfg.lat_deg,
+                                           self.cfg.lon_deg, self.cfg.alt_amsl_m)
+        return float(lat), float(lon)
 
     def reported_en(self) -> tuple[float, float]:
         p = self.here() + self.noise.sample()
@@ -389,8 +390,8 @@ class Vehicle:
             self.sp.hold(self.here())
         if now - self.last_log_t >= 0.1 - 1e-9:
             self.last_log_t = now
-            lat, lon = self.latlon()
-            self.log.append((round(now, 4), lat, lon, float(self.state.pos[2]), float(self.state.pos[0]),
+            # latitude and longitude (None here) are converted exactly when the log is written
+            self.log.append((round(now, 4), None, None, float(self.state.pos[2]), float(self.state.pos[0]),
                              float(self.state.pos[1]), self.mode.name, self.seq, self.armed))
 
     def _fall(self, dt: float) -> None:
