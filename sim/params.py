@@ -8,6 +8,7 @@ table outlives a reboot (the Vehicle keeps it; ``boot()`` does not reset it).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 #: unit -> factor to SI
@@ -47,8 +48,9 @@ SPECS = (
 )
 
 
-class Params:
-    """Name -> value, in the order a PARAM_REQUEST_LIST reports them."""
+class Params(Mapping):
+    """Name -> value in ArduCopter's unit (a read-only mapping, as the old dict was), in the
+    order a PARAM_REQUEST_LIST reports them; ``set`` changes a value."""
 
     def __init__(self, overrides: dict[str, float] | None = None):
         self._specs = {s.name: s for s in SPECS}
@@ -62,8 +64,14 @@ class Params:
     def index(self, name: str) -> int:
         return self.names().index(name)
 
-    def __contains__(self, name: str) -> bool:
-        return name in self._values
+    def __getitem__(self, name: str) -> float:
+        return self._values[name]
+
+    def __iter__(self):
+        return iter(self._values)
+
+    def __len__(self) -> int:
+        return len(self._values)
 
     def value(self, name: str) -> float:
         """In ArduCopter's unit (what PARAM_VALUE carries)."""

@@ -162,11 +162,10 @@ class SimServer:
             xs, ys = self.map_xy(lats, lons)
             with open(tmp, "w") as f:
                 for k, (t, _lat, _lon, alt, _e, _n, mode, seq, armed) in enumerate(rows):
-                    x, y = float(xs[k]), float(ys[k])
                     f.write(json.dumps({"t_s": t, "sysid": cfg.sysid, "lat_deg": float(lats[k]),
-                                        "lon_deg": float(lons[k]), "alt_rel_m": round(alt, 4),
-                                        "x_m": x if math.isfinite(x) else None, "y_m": y if math.isfinite(y) else None,
-                                        "mode": mode, "mission_seq": seq, "armed": armed}) + "\n")
+                                        "lon_deg": float(lons[k]), "alt_rel_m": round(alt, 4), "x_m": float(xs[k]),
+                                        "y_m": float(ys[k]), "mode": mode, "mission_seq": seq,
+                                        "armed": armed}) + "\n")
             tmp.replace(path)
             out.append(path)
         return out
