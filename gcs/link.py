@@ -234,6 +234,12 @@ class VehicleLink:
     def vehicle_utc_now(self) -> float | None:
         return self.telemetry.vehicle_utc_now(self.clock_rate)
 
+    @property
+    def clock_rate_known(self) -> bool:
+        """True once SYSTEM_TIME has been seen for more than a second (the rate is measured)."""
+        samples = self._utc_samples
+        return len(samples) >= 2 and samples[-1][0] - samples[0][0] > 1.0
+
     def close(self) -> None:
         self._stop.set()
         for t in self._threads:

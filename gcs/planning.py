@@ -97,8 +97,10 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     limits = MotionLimits(hard.accel_m_s2 * share, hard.jerk_m_s3 * share)
     cfg = PlannerConfig(**{k: fleet.planner[k] for k in CONFIG_KEYS if k in fleet.planner})
     deadline = float(fleet.planner.get("time_limit_s", 30.0))
-    sampling = limits.sampling_error_m()
+    sampling = hard.sampling_error_m()
     extra_obstacle, extra_separation = 0.0, 0.0
+    # more room around obstacles only as far as every start and goal can still be planned from
+    room = _endpoint_room(grid, required) - (required.uav_radius_m + m_o)
     for rounds in range(1, FLYABLE_ROUNDS + 1):
         planning = dataclasses.replace(required, d_min_m=required.d_min_m + 2 * m + extra_separation,
                                        uav_radius_m=required.uav_radius_m + m_o + extra_obstacle)
@@ -113,7 +115,11 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
                  for k in ("obstacle", "separation")}
         if not any(short.values()):
             raise GcsError(f"the flyable trajectories fail: {flyable_report.summary()}")
-        extra_obstacle += short["obstacle"] + 0.01 if short["obstacle"] else 0.0
+        if short["obstacle"] and extra_obstacle >= room:
+            raise GcsError(f"the flyable trajectories come closer to obstacles than the obstacle margin {m_o} m "
+                           f"({flyable_report.summary()}), and a start or goal is too close to an obstacle to plan "
+                           f"with more room: lower [planner] obstacle_margin_m or move it")
+        extra_obstacle = min(room, extra_obstacle + short["obstacle"] + 0.01) if short["obstacle"] else extra_obstacle
         extra_separation += short["separation"] + 0.01 if short["separation"] else 0.0
         log.info("flyable trajectories miss the margins by %.4f m (obstacles) / %.4f m (separation): planning "
                  "again with more room", short["obstacle"], short["separation"])
@@ -127,6 +133,15 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
                                          speed_m_s=fleet.max_speed_m_s)
     mission_report = judge_missions(grid, required_whole, missions, fleet)
     return FleetPlan(grid, required_whole, m, sol, report, flyable, flyable_report, missions, mission_report, rounds)
+
+
+def _endpoint_room(grid, task: Task) -> float:
+    """The largest UAV radius every start and goal stays plannable with (the planner needs about
+    1.5 cells of certified clearance around a point to join it to its graph)."""
+    from planner.freespace import FreeSpaceChecker
+
+    pts = np.array([p for u in task.uavs for p in (u.start, u.goal)], dtype=float)
+    return float(FreeSpaceChecker(grid, 0.0).point_clearance(pts).min()) - 1.6 * grid.resolution_m
 
 
 def _judge_tightening(grid, judge: Task, flyable: FlyablePlan, rounds: int = 6) -> VerifyReport:

@@ -69,8 +69,9 @@ def check_vehicle(link, start_xy, mission: Mission | None, geo: GeoFrame, settin
     pct = t.battery_pct
     add(Check.BATTERY, pct is not None and pct >= settings.min_battery_pct,
         "not reported" if pct is None or pct < 0 else f"{pct} %, needs {settings.min_battery_pct:g} %")
-    clock_ok = t.vehicle_utc_s is not None and link.clock_rate > 0 and len(getattr(link, "_utc_samples", [1, 1])) >= 2
-    add(Check.CLOCK, clock_ok, "SYSTEM_TIME received, rate measured" if clock_ok else "no SYSTEM_TIME yet")
+    clock_ok = t.vehicle_utc_s is not None and link.clock_rate_known
+    add(Check.CLOCK, clock_ok, f"SYSTEM_TIME runs at {link.clock_rate:.2f} x wall time" if clock_ok
+        else "SYSTEM_TIME not yet seen for a second")
     pairs = len(t.local_pairs)
     add(Check.LOCAL_FRAME, pairs >= 3, f"EKF origin located from {pairs} LOCAL_POSITION_NED/GLOBAL_POSITION_INT pairs"
         if pairs >= 3 else "no LOCAL_POSITION_NED beside GLOBAL_POSITION_INT yet (GUIDED targets go in that frame)")

@@ -22,7 +22,8 @@ The trajectories use only a share of the vehicle's limits (``gcs`` takes 40 %): 
 every target through its own acceleration and jerk limits, and a trajectory that already uses
 all of them leaves it nothing to correct errors with (SITL at 2.5 m/s^2: 16 fleet holds and
 0.5 m errors on the 8-UAV task; at 1 m/s^2: 2 holds). Where a blended corner cuts into the
-obstacle margin, ``tighten`` narrows just the windows there, down to the vehicle's full limits.
+obstacle margin, ``tighten`` narrows just the windows there, down to ``TIGHTEST_SHARE`` of the
+vehicle's limits (at its full limits the simulator overshot such a corner by 0.44 m).
 
 Every vehicle of a fleet is delayed by the same ``delay_s`` (the largest half-window before a
 departure at t = 0), so nobody moves before fleet time 0 and relative timing is unchanged.
@@ -40,6 +41,7 @@ from .solution import SOLVED, Solution, TimedPath, merge_straight
 
 SAMPLE_DT_S = 0.1
 STRAIGHT_TOL_M = 0.03
+TIGHTEST_SHARE = 0.6  # narrowed windows use at most this share of the vehicle's limits
 WIDEN = 1.25  # factor by which overlapping windows are widened per round
 LIMIT_TOL = 1.02  # accelerations up to 2 % over the limit are accepted (float round-off of sums)
 
@@ -114,9 +116,11 @@ class SmoothPath:
         return (self.A_k + self.B_k) / 2.0
 
     def _enforce_limits(self) -> None:
-        """Widen windows whose summed accelerations or jerks break the limits, or whose summed
-        ramps overshoot the fastest planned speed (overlapping windows can do both)."""
-        a, j = self.limits.accel_m_s2, self.limits.jerk_m_s3
+        """Widen windows whose summed accelerations or jerks break the *vehicle's* limits, or
+        whose summed ramps overshoot the fastest planned speed (overlapping windows can do both).
+        Overlaps may use the vehicle's headroom: widening them to the trajectory share would
+        average a move-wait-move sequence over so long that it cuts through obstacles."""
+        a, j = self.hard_limits.accel_m_s2, self.hard_limits.jerk_m_s3
         v = np.diff(self.planned.xy_m, axis=0) / np.maximum(np.diff(self.planned.t_s), 1e-12)[:, None]
         v_max = float(np.hypot(*v.T).max()) if len(v) else 0.0
         for _ in range(40):
@@ -143,13 +147,15 @@ class SmoothPath:
 
     def tighten(self, fleet_times_s, factor: float = 0.7) -> bool:
         """Narrow the windows that contain any of ``fleet_times_s`` (less corner cut, more
-        acceleration), never past the vehicle's full limits; False if none could narrow."""
+        acceleration), never past ``TIGHTEST_SHARE`` of the vehicle's limits; False if none could."""
         t = np.atleast_1d(np.asarray(fleet_times_s, dtype=float)) - self.delay_s
         hit = np.array([np.any(np.abs(t - tk) <= hw + SAMPLE_DT_S) for tk, hw in zip(self.t_k, self.half_windows)],
                        dtype=bool)
         if not hit.any():
             return False
-        A_min, B_min = self._widths(np.hypot(*self.dv_k.T), self.hard_limits)
+        h = self.hard_limits
+        tightest = MotionLimits(h.accel_m_s2 * TIGHTEST_SHARE, h.jerk_m_s3 * TIGHTEST_SHARE)
+        A_min, B_min = self._widths(np.hypot(*self.dv_k.T), tightest)
         A_new = np.maximum(self.A_k * factor, A_min)
         B_new = np.maximum(self.B_k * factor, B_min)
         changed = hit & ((A_new < self.A_k - 1e-12) | (B_new < self.B_k - 1e-12))

@@ -235,7 +235,7 @@ def test_cli_plan_and_upload_against_the_simulator(fleet, tmp_path, capsys):
     out = capsys.readouterr().out
     assert code == 0, out
     assert out.count("holds the verified mission") == 8
-    assert "minimum separation" in out and "planning time" in out
+    assert "missions as encoded" in out and "planning time" in out
     assert len(list((tmp_path / "plans").glob("*.plan"))) == 8
 
 
