@@ -50,7 +50,7 @@ CONFIG_KEYS = ("lam", "seed", "wait_s", "shortcut_embedding", "post_processing",
 TRACKING_MARGIN_M = 0.2
 OBSTACLE_MARGIN_M = 0.1  # sideways only: the measured cross-track error
 STRAIGHT_TOL_M = 0.05
-FLYABLE_ROUNDS = 4
+FLYABLE_ROUNDS = 6
 ENCODED_TOL_M = 0.02  # missions are quantised to 1e-7 degrees (about 1 cm)
 
 
@@ -119,8 +119,8 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
             raise GcsError(f"the flyable trajectories come closer to obstacles than the obstacle margin {m_o} m "
                            f"({flyable_report.summary()}), and a start or goal is too close to an obstacle to plan "
                            f"with more room: lower [planner] obstacle_margin_m or move it")
-        extra_obstacle = min(room, extra_obstacle + short["obstacle"] + 0.01) if short["obstacle"] else extra_obstacle
-        extra_separation += short["separation"] + 0.01 if short["separation"] else 0.0
+        extra_obstacle = min(room, extra_obstacle + short["obstacle"] + 0.02) if short["obstacle"] else extra_obstacle
+        extra_separation += short["separation"] + 0.02 if short["separation"] else 0.0
         log.info("flyable trajectories miss the margins by %.4f m (obstacles) / %.4f m (separation): planning "
                  "again with more room", short["obstacle"], short["separation"])
     else:

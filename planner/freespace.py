@@ -75,6 +75,23 @@ class FreeSpaceChecker:
         dist = segment_box_distance(a, b, self._centres[idx], self._half)
         return float(dist.min()) - self.radius
 
+    def segment_clearance_lower_bounds(self, a, b) -> np.ndarray:
+        """For many segments a[i]-b[i] at once, a number no larger than each one's
+        ``segment_clearance``: an endpoint is at least (nearest border-cell centre - half a
+        diagonal) from every square, and no point of a segment is further than half its length
+        from an endpoint. Lets a caller skip the exact test where it cannot matter."""
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        b = np.atleast_2d(np.asarray(b, dtype=float))
+        if self._tree is None:
+            return np.full(len(a), math.inf)
+        da, _ = self._tree.query(a)
+        db, _ = self._tree.query(b)
+        ends = np.maximum(np.minimum(da, db) - self._half * math.sqrt(2.0), 0.0)
+        bound = np.maximum(ends - np.hypot(*(b - a).T) / 2.0, 0.0) - self.radius
+        inside = self.grid.is_occupied_at(a) | self.grid.is_occupied_at(b)
+        bound[inside] = -self.radius
+        return bound - 1e-9
+
     def segment_is_free(self, a, b, tol: float = 1e-9) -> bool:
         """Whether every point of segment a-b is free."""
         return self.segment_clearance(a, b) >= -tol

@@ -121,13 +121,21 @@ def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path
                                         float(t[k]), tuple(map(float, xy[k]))))
     if len(xy) == 1 and checker.point_clearance(xy)[0] < -1e-9:
         rep.violations.append(Violation("obstacle", u.name, "stands in an obstacle", 0.0, tuple(map(float, xy[0]))))
-    for k in range(len(xy) - 1):
-        if step[k] == 0 and k > 0:
-            continue
+    # exact clearances only where they can matter: a segment whose lower bound is above both 0
+    # and the smallest clearance found so far can neither violate nor be the minimum
+    segs = [k for k in range(len(xy) - 1) if not (step[k] == 0 and k > 0)]
+    if not segs:
+        return
+    bounds = checker.segment_clearance_lower_bounds(xy[segs], xy[[k + 1 for k in segs]])
+    found = []
+    for j in np.argsort(bounds, kind="stable"):
+        if bounds[j] >= max(0.0, rep.min_clearance_m):
+            break
+        k = segs[j]
         c = checker.segment_clearance(xy[k], xy[k + 1])
         if c < rep.min_clearance_m:
             rep.min_clearance_m, rep.min_clearance_uav = float(c), u.name
         if c < -1e-9:
-            rep.violations.append(Violation("obstacle", u.name,
-                                            f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
-                                            float(t[k]), tuple(map(float, xy[k])), None, -c))
+            found.append(Violation("obstacle", u.name, f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
+                                   float(t[k]), tuple(map(float, xy[k])), None, -c))
+    rep.violations.extend(sorted(found, key=lambda x: x.t_s))

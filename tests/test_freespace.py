@@ -91,3 +91,12 @@ def test_certified_segments_are_free_and_clear_ones_are_certified(seed, a, b, ra
     batch = field.certify_segments(pts, pts[::-1])
     singles = [bool(field.certify_segments(p[None], q[None])[0]) for p, q in zip(pts, pts[::-1])]
     assert batch.tolist() == singles
+
+
+@settings(max_examples=80, deadline=None)
+@given(seed=st.sampled_from(sorted(GRIDS)), a=points, b=points, radius=st.sampled_from([0.0, 0.15]))
+def test_segment_lower_bounds_never_exceed_the_exact_clearance(seed, a, b, radius):
+    """The verifier skips the exact test where this bound says it cannot matter."""
+    exact = FreeSpaceChecker(GRIDS[seed], radius)
+    bound = exact.segment_clearance_lower_bounds(np.array([a]), np.array([b]))[0]
+    assert bound <= exact.segment_clearance(np.array(a), np.array(b)) + 1e-12

@@ -132,7 +132,9 @@ def test_a_vehicle_30_percent_slower_slows_the_fleet_clock_and_separation_holds(
     assert error is None, error
     assert flight.report.slow_s > 1.0, "the clock ran slow for the whole fleet"
     assert flown.ok, flown.summary()
-    assert flight.report.max_error_m["uav1"] <= plan4.margin_m * 1.5
+    # the others are kept where the plan has them at the fleet's time: the clock waits for uav1
+    assert all(e <= plan4.margin_m * 1.25 for n, e in flight.report.max_error_m.items() if n != "uav1"), \
+        flight.report.max_error_m
 
 
 def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet4, plan4, tmp_path):

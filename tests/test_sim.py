@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 import pytest
+from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from sim.flightlog import FlightLog, arrival_time, min_separation, read_log
@@ -358,7 +359,12 @@ def test_stepped_clock_moves_only_when_advanced():
     s = SimServer([VehicleConfig(1, 0, float(lat), float(lon), HOME_[2], readiness_s=0.0, upload_grace_s=0.0)],
                   clock).start()
     try:
-        c = client(s.ports[0])
+        # a stopped clock sends no HEARTBEAT (it is due once a vehicle second): be known first
+        c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{s.ports[0]}", source_system=255, source_component=190)
+        c.mav.heartbeat_send(6, 8, 0, 0, 0)
+        time.sleep(0.05)
+        clock.advance(1.0)
+        assert recv(c, "HEARTBEAT") is not None
         for cmd in ((176, 1, 4), (400, 1, 0)):
             c.mav.command_long_send(1, 1, cmd[0], 0, cmd[1], cmd[2], 0, 0, 0, 0, 0)
             assert recv(c, "COMMAND_ACK", cond=lambda m, k=cmd[0]: m.command == k).result == 0
