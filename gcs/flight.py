@@ -108,9 +108,9 @@ class Flight:
             return self.report
         except FlightFailed as exc:
             self.error = str(exc)
-            aborted = self.cancel.is_set()
-            self.state = FlightState.ABORTED if aborted else FlightState.FAILED
-            self._safe_end()
+            failed_in = self.state
+            self.state = FlightState.ABORTED if self.cancel.is_set() else FlightState.FAILED
+            self._safe_end(failed_in)
             raise
         finally:
             self._restore_params()
@@ -240,21 +240,23 @@ class Flight:
             time.sleep(0.1)
         log.warning("not every vehicle disarmed within %.0f s of landing", timeout_s)
 
-    def _safe_end(self) -> None:
-        """After a failure or an abort: hold the fleet where it is, then land whoever flies."""
-        airborne = [n for n in self.names if (self._vehicle(n)[0].telemetry.alt_rel_m or 0.0) > 0.3]
-        on_ground = [n for n in self.names if n not in airborne]
-        if self.state is FlightState.ABORTED or self.settings.land_if_takeoff_fails or self.supervisor is not None:
-            self._hold_then_land(airborne)
-        else:
-            self._set_mode(airborne, "LOITER")
-        for n in on_ground:
-            link, _ = self._vehicle(n)
-            if link.telemetry.armed:
+    def _safe_end(self, failed_in: "FlightState") -> None:
+        """After a failure or an abort: before take-off everybody disarms; from take-off on,
+        the fleet holds where it is and every armed vehicle lands in place (a vehicle that is
+        still climbing refuses to disarm: it must be landed)."""
+        armed = [n for n in self.names if self._vehicle(n)[0].telemetry.armed]
+        if failed_in in (FlightState.CHECKING, FlightState.ARMING, FlightState.IDLE):
+            for n in armed:
                 try:
-                    protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, name="disarm")
+                    protocol.command(self._vehicle(n)[0], mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, name="disarm")
                 except GcsError as exc:
                     log.warning("%s", exc)
+                    self._set_mode([n], "LAND")
+            return
+        if self.cancel.is_set() or self.settings.land_if_takeoff_fails or self.supervisor is not None:
+            self._hold_then_land(armed)
+        else:
+            self._set_mode(armed, "LOITER")
 
     def _hold_then_land(self, names) -> None:
         if self.supervisor is not None and names:
