@@ -204,10 +204,9 @@ class SmoothPath:
 
     def sampled(self, dt_s: float = SAMPLE_DT_S, t_end_s: float | None = None) -> TimedPath:
         """The trajectory as a timed path sampled every ``dt_s`` from fleet time 0."""
-        end = max(self.arrival_s, t_end_s or 0.0, dt_s)
-        ts = np.arange(0.0, end + dt_s, dt_s)
-        ts[-1] = end
-        ts = ts[: np.searchsorted(ts, end) + 1]
+        end = max(self.arrival_s, t_end_s or 0.0)
+        ts = np.arange(0.0, end, dt_s)
+        ts = np.append(ts[ts < end - 1e-6], end) if end > 0 else np.zeros(1)
         return TimedPath(self.name, ts, self.state(ts)[0])
 
 

@@ -2,35 +2,21 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
 
 from planner.flyable import MotionLimits, SmoothPath, flyable_plan
 from planner.solution import SOLVED, Solution, TimedPath
 
-
-@st.composite
-def timed_paths(draw):
-    n = draw(st.integers(2, 10))
-    pts, ts = [np.zeros(2)], [0.0]
-    for _ in range(n - 1):
-        if draw(st.booleans()) and len(pts) > 1:
-            ts.append(ts[-1] + draw(st.floats(0.1, 4.0)))  # a wait
-            pts.append(pts[-1])
-        else:
-            step = np.array([draw(st.floats(-6, 6)), draw(st.floats(-6, 6))])
-            length = float(np.hypot(*step))
-            assume(length > 0.05)
-            ts.append(ts[-1] + length / draw(st.floats(0.2, 1.0)))
-            pts.append(pts[-1] + step)
-    return TimedPath("u", np.array(ts), np.array(pts))
+from .strategies import timed_paths
 
 
 LIMITS = MotionLimits(2.5, 5.0)
 
 
 @settings(max_examples=60, deadline=None)
-@given(p=timed_paths())
+@given(p=timed_paths(10, 6.0, 4.0, 0.2))
 def test_acceleration_and_speed_stay_within_the_limits(p):
+    assume(len(p.t_s) > 1)  # a UAV that stands still has no limits to keep
     s = SmoothPath(p, LIMITS, straight_tol_m=0.0)
     ts = np.linspace(s.start_s - 0.5, s.arrival_s + 0.5, 3000)
     _, vel, acc = s.state(ts)
@@ -40,7 +26,7 @@ def test_acceleration_and_speed_stay_within_the_limits(p):
 
 
 @settings(max_examples=60, deadline=None)
-@given(p=timed_paths())
+@given(p=timed_paths(10, 6.0, 4.0, 0.2))
 def test_it_keeps_the_plan_outside_the_blend_windows_and_ends_at_the_goal(p):
     s = SmoothPath(p, LIMITS, straight_tol_m=0.0)
     q = s.planned
@@ -53,7 +39,7 @@ def test_it_keeps_the_plan_outside_the_blend_windows_and_ends_at_the_goal(p):
 
 
 @settings(max_examples=30, deadline=None)
-@given(a=timed_paths(), b=timed_paths())
+@given(a=timed_paths(10, 6.0, 4.0, 0.2), b=timed_paths(10, 6.0, 4.0, 0.2))
 def test_nobody_moves_before_fleet_time_zero_and_all_share_one_delay(a, b):
     b = TimedPath("v", b.t_s, b.xy_m + 20.0)
     fp = flyable_plan(Solution(SOLVED, [a, TimedPath("v", b.t_s, b.xy_m)]), LIMITS)

@@ -18,6 +18,8 @@ from mission_io.plan_file import plan_json, read_plan, write_plan
 from mission_io.wpl import read_waypoints, write_waypoints
 from planner.solution import TimedPath
 
+from .strategies import timed_paths
+
 FRAME = GeoFrame(47.397742, 8.545594, 488.0, 30.0)
 
 
@@ -99,24 +101,6 @@ def test_end_actions(end, last):
 def test_a_leg_faster_than_the_vehicle_is_refused_by_name():
     with pytest.raises(MissionFormatError, match=r"uav7: leg to \(2.000, 0.000\): needs 1.99\d m/s, faster than the vehicle.s 1.5 m/s"):
         build_mission(path([0, 1], [[0, 0], [2, 0]], "uav7"), FRAME, MissionOptions(max_speed_m_s=1.5))
-
-
-@st.composite
-def timed_paths(draw):
-    n = draw(st.integers(2, 12))
-    pts, ts = [np.zeros(2)], [0.0]
-    for _ in range(n - 1):
-        if draw(st.booleans()) and len(pts) > 1:
-            ts.append(ts[-1] + draw(st.floats(0.1, 5.0)))  # a wait
-            pts.append(pts[-1])
-        else:
-            step = np.array([draw(st.floats(-20, 20)), draw(st.floats(-20, 20))])
-            length = float(np.hypot(*step))
-            if length < 0.05:
-                continue
-            ts.append(ts[-1] + length / draw(st.floats(0.3, 1.0)))
-            pts.append(pts[-1] + step)
-    return path(ts, pts)
 
 
 def _check_reproduces(p, m, pos_tol=0.01, t_tol=0.01):
