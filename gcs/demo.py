@@ -69,7 +69,7 @@ def print_report(flight: Flight, plan: FleetPlan, flown: VerifyReport | None = N
     if rep is None:
         return
     say(f"fleet clock: flight {rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan; below full rate "
-        f"{rep.slow_s:.1f} s (the first ramp up included), stood still {rep.stopped_s:.1f} s, "
+        f"{rep.slow_s:.1f} s, stood still {rep.stopped_s:.1f} s, "
         f"{rep.lost_s:.1f} s behind the plan")
     for when, why in rep.holds:
         say(f"  hold at tau {when:.1f} s: {why}")

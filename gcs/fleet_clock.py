@@ -37,7 +37,7 @@ class FleetClock:
     rate: float = 0.0
     rate_per_s: float = 0.0  # d(rate)/dt now (the targets' acceleration feed-forward)
     elapsed_s: float = 0.0  # vehicle seconds since the clock started
-    slow_s: float = 0.0  # of which at a rate below 1 (the first ramp up included)
+    slow_s: float = 0.0  # of which at a rate below 1
     stopped_s: float = 0.0  # ... and standing still
 
     @property

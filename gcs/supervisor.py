@@ -111,7 +111,7 @@ class Snapshot:
 class FlightReport:
     end_tau_s: float = 0.0
     vehicle_seconds: float = 0.0  # from the start of the clock to the end
-    slow_s: float = 0.0  # below full rate (the first ramp up included)
+    slow_s: float = 0.0  # below full rate
     stopped_s: float = 0.0
     lost_s: float = 0.0  # elapsed - tau: how far the fleet fell behind the plan
     min_separation_m: float = math.inf
@@ -130,7 +130,9 @@ class Supervisor:
         self.checker = FreeSpaceChecker(grid, uav_radius_m)
         self.period_s = 1.0 / target_rate_hz
         self.clock = clock or MonotonicClock()
-        self.fleet_clock = FleetClock()
+        # full rate from the start: every flyable trajectory leaves its start from rest, so the
+        # clock's rate multiplies a zero velocity there (a ramp up would only make everyone late)
+        self.fleet_clock = FleetClock(rate=1.0)
         self.state = SupervisorState.RUNNING
         self.views = {n: VehicleView() for n in self.names}
         self.report = FlightReport(max_error_m={n: 0.0 for n in self.names})
