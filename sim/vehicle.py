@@ -298,6 +298,8 @@ class Vehicle:
             return False
         if mode not in self.modes:
             return False
+        if mode == self.mode:
+            return True  # as ArduCopter: the same mode again changes nothing (a GUIDED target is kept)
         if mode in NEEDS_POSITION and not self.has_position():
             self.statustext(f"Mode change to {mode.name} failed: requires position")
             return False

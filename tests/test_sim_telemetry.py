@@ -6,7 +6,8 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .simtools import client, command, drain, fresh, guided_takeoff, latlon_e7, recv, request_streams, start_sim
+from .simtools import client, command, drain, fresh, guided_takeoff, latlon_e7, recv, request_streams, set_mode, \
+    start_sim
 
 M = mav
 # HEARTBEAT always; TIMESYNC and PARAM_VALUE are what ArduCopter also sends unasked
@@ -177,6 +178,8 @@ def test_a_guided_target_gets_no_ack_and_is_echoed(sim):
                 or (m.lat_int, m.lon_int) == (lat, lon))
     assert echo.get_type() == "POSITION_TARGET_GLOBAL_INT"
     assert echo.type_mask == 0x9F8 and abs(echo.alt - 4.0) < 1e-6
+    assert set_mode(c, "GUIDED") == M.MAV_RESULT_ACCEPTED  # the same mode again: the target is kept
+    assert (fresh(c, "POSITION_TARGET_GLOBAL_INT").lat_int, recv(c, "POSITION_TARGET_GLOBAL_INT").lon_int) == (lat, lon)
 
 
 def test_timesync_is_answered(sim):
