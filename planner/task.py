@@ -1,7 +1,9 @@
 """A planning task: the UAVs, their starts and goals, separation and speed (``task.toml``)."""
 from __future__ import annotations
 
+import difflib
 import math
+import numbers
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -9,6 +11,9 @@ from pathlib import Path
 import numpy as np
 
 from .errors import TaskError
+
+# sane bounds of a task's numbers (speed is > its lower bound, the others >=)
+TASK_RANGES = {"d_min_m": (0.0, 100.0), "speed_m_s": (0.0, 100.0), "uav_radius_m": (0.0, 10.0)}
 
 
 @dataclass(frozen=True)
@@ -32,25 +37,24 @@ class Task:
     source: str = "<task>"
 
     def __post_init__(self) -> None:
-        for key in ("d_min_m", "speed_m_s", "uav_radius_m"):
+        for key, (lo, hi) in TASK_RANGES.items():
             value = getattr(self, key)
-            if not (isinstance(value, (int, float)) and math.isfinite(value)):
-                raise TaskError(f"{self.source}: {key} must be a finite number, got {value!r}")
-        if self.speed_m_s <= 0:
-            raise TaskError(f"{self.source}: speed_m_s must be > 0, got {self.speed_m_s}")
-        if self.d_min_m < 0 or self.uav_radius_m < 0:
-            raise TaskError(f"{self.source}: d_min_m and uav_radius_m must be >= 0")
+            if not is_number(value):
+                raise TaskError(f"{self.source}: {key}: must be a finite number, got {value!r}")
+            if not (lo < value <= hi if key == "speed_m_s" else lo <= value <= hi):
+                bounds = f"> {lo} and <= {hi}" if key == "speed_m_s" else f"between {lo} and {hi}"
+                raise TaskError(f"{self.source}: {key}: must be {bounds}, got {value!r}")
         if not self.uavs:
             raise TaskError(f"{self.source}: the task has no UAVs (M = 0)")
         names = [u.name for u in self.uavs]
         dup = {n for n in names if names.count(n) > 1}
         if dup:
-            raise TaskError(f"{self.source}: UAV names must be unique, repeated: {sorted(dup)}")
+            raise TaskError(f"{self.source}: uav.name: UAV names must be unique, repeated: {sorted(dup)}")
         for u in self.uavs:
             for what in ("start", "goal"):
                 p = getattr(u, what)
-                if len(p) != 2 or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in p):
-                    raise TaskError(f"{self.source}: UAV {u.name!r}: {what} must be two finite numbers, got {p!r}")
+                if len(p) != 2 or not all(is_number(v) for v in p):
+                    raise TaskError(f"{self.source}: UAV {u.name!r}: {what}: must be two finite numbers, got {p!r}")
         self._check_spacing("start")
         self._check_spacing("goal")
 
@@ -80,29 +84,62 @@ class Task:
         return cls(uavs, **kw)
 
 
+TASK_KEYS = ("d_min_m", "speed_m_s", "uav_radius_m", "land_at_goal", "uav")
+UAV_KEYS = ("name", "start", "goal")
+
+
+def unknown_key_message(key: str, known) -> str:
+    """'unknown key' with the closest known key as a hint (a typo such as ``d_mni_m``)."""
+    close = difflib.get_close_matches(str(key), list(known), n=1)
+    hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(sorted(known))}"
+    return f"unknown key; {hint}"
+
+
+def is_number(v) -> bool:
+    """A finite real number; a bool is not a number (TOML ``true`` is not 1)."""
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v)
+
+
+def _point(v, where: str) -> tuple[float, float]:
+    if not (isinstance(v, list) and len(v) == 2 and all(is_number(c) for c in v)):
+        raise TaskError(f"{where} must be [x, y], two finite numbers in metres, got {v!r}")
+    return float(v[0]), float(v[1])
+
+
 def task_from_mapping(data: dict, source: str) -> Task:
-    """A task from parsed TOML (the ``task.toml`` layout of DESIGN.md)."""
+    """A task from parsed TOML (the ``task.toml`` layout of DESIGN.md), every key checked."""
+    for key in data:
+        if key not in TASK_KEYS:
+            raise TaskError(f"{source}: {key}: {unknown_key_message(key, TASK_KEYS)}")
     uavs = data.get("uav")
-    if not isinstance(uavs, list) or not uavs:
-        raise TaskError(f"{source}: no [[uav]] entries (M = 0)")
+    if uavs is None or uavs == []:
+        raise TaskError(f"{source}: uav: no [[uav]] entries (M = 0)")
+    if not isinstance(uavs, list) or not all(isinstance(u, dict) for u in uavs):
+        raise TaskError(f"{source}: uav: must be [[uav]] tables with name, start and goal, got {uavs!r}"[:300])
     out = []
     for i, u in enumerate(uavs):
+        for key in u:
+            if key not in UAV_KEYS:
+                raise TaskError(f"{source}: uav[{i}].{key}: {unknown_key_message(key, UAV_KEYS)}")
         name = u.get("name", f"uav{i + 1}")
+        if not isinstance(name, str) or not name.strip():
+            raise TaskError(f"{source}: uav[{i}].name: must be a non-empty string, got {name!r}")
         for key in ("start", "goal"):
             if key not in u:
-                raise TaskError(f"{source}: UAV {name!r}: missing key {key!r}")
-            v = u[key]
-            if not (isinstance(v, list) and len(v) == 2 and all(isinstance(c, (int, float)) for c in v)):
-                raise TaskError(f"{source}: UAV {name!r}: {key} must be [x, y] in metres, got {v!r}")
-        out.append(UavTask(str(name), tuple(map(float, u["start"])), tuple(map(float, u["goal"]))))
+                raise TaskError(f"{source}: uav[{i}] {name!r}: {key}: required key is missing")
+        start = _point(u["start"], f"{source}: uav[{i}] {name!r}: start:")
+        goal = _point(u["goal"], f"{source}: uav[{i}] {name!r}: goal:")
+        out.append(UavTask(name, start, goal))
     kw = {}
     for key in ("d_min_m", "speed_m_s", "uav_radius_m"):
         if key in data:
-            if not isinstance(data[key], (int, float)):
-                raise TaskError(f"{source}: {key} must be a number, got {data[key]!r}")
+            if not is_number(data[key]):
+                raise TaskError(f"{source}: {key}: must be a finite number, got {data[key]!r}")
             kw[key] = float(data[key])
     if "land_at_goal" in data:
-        kw["land_at_goal"] = bool(data["land_at_goal"])
+        if not isinstance(data["land_at_goal"], bool):
+            raise TaskError(f"{source}: land_at_goal: must be true or false, got {data['land_at_goal']!r}")
+        kw["land_at_goal"] = data["land_at_goal"]
     return Task(tuple(out), source=source, **kw)
 
 
@@ -113,6 +150,8 @@ def load_task(path) -> Task:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
         raise TaskError(f"{path}: cannot read the task file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise TaskError(f"{path}: not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise TaskError(f"{path}: not valid TOML: {exc}") from None
     return task_from_mapping(data, str(path))

@@ -122,9 +122,9 @@ def test_no_uavs():
 
 
 def test_non_finite_numbers():
-    with pytest.raises(TaskError, match="UAV 'a': goal must be two finite numbers"):
+    with pytest.raises(TaskError, match="UAV 'a': goal: must be two finite numbers"):
         Task((UavTask("a", (1, 1), (float("nan"), 2)),))
-    with pytest.raises(TaskError, match="speed_m_s must be a finite number"):
+    with pytest.raises(TaskError, match="speed_m_s: must be a finite number"):
         Task((UavTask("a", (1, 1), (2, 2)),), speed_m_s=float("inf"))
 
 
@@ -188,7 +188,7 @@ def test_cli_plan_bad_task_is_one_line(tmp_path, capsys):
     task.write_text('[[uav]]\nname = "a"\nstart = [0.6, 0.6]\n')
     code = main(["plan", "--map", str(bundled_map_path("scenario1")), "--task", str(task)])
     err = capsys.readouterr().err
-    assert code == 2 and "UAV 'a': missing key 'goal'" in err and "Traceback" not in err
+    assert code == 2 and "uav[0] 'a': goal: required key is missing" in err and "Traceback" not in err
 
 
 def test_shortcut_embedding_adds_only_free_edges(scenario1_grid, scenario1_env):
