@@ -75,14 +75,14 @@ def test_guid_timeout_sets_how_long_a_lost_stream_is_flown_on(tmp_path):
         for _ in range(30):  # 3 s north at 1 m/s (velocity targets), then silence
             c.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0xDC7, 0, 0, 0, 1.0, 0, 0,
                                                      0, 0, 0, 0, 0)
+            t_last = s.clock.now()
             time.sleep(0.1 / s.clock.speedup)
-        t_last = s.clock.now()
         time.sleep(5.0 / s.clock.speedup)
         rows = read_log_rows(s.write_logs(tmp_path)[0])
     finally:
         s.stop()
     at_last = min(rows, key=lambda r: abs(r["t_s"] - t_last))["y_m"]
-    assert 0.8 <= rows[-1]["y_m"] - at_last <= 1.6  # about 1 s on at 1 m/s, then a short stop
+    assert 1.1 <= rows[-1]["y_m"] - at_last <= 1.8  # 1 s on at 1 m/s, then a stop of about 0.5 m
 
 
 def test_wpnav_speed_is_the_cruise_speed_of_a_mission_without_change_speed(tmp_path):
