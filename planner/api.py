@@ -75,13 +75,25 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
 
 
 def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, deadline_s: float = 30.0,
-         env: Environment | None = None) -> Solution:
-    """Plan deconflicted timed paths for every UAV of ``task`` within ``deadline_s`` seconds."""
+         env: Environment | None = None, progress=None) -> Solution:
+    """Plan deconflicted timed paths for every UAV of ``task`` within ``deadline_s`` seconds.
+
+    ``progress(stage, elapsed_s, detail)``, if given, is called as each stage begins
+    (``environment``, ``attach``, ``shortcuts``, ``hcbs``, ``cdps``) and once more with ``done``;
+    ``detail`` is a short text on what the stage before gave. It does not change the plan."""
     config = config or PlannerConfig()
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s
     stats: dict = {}
+
+    def stage(name: str, detail: str = "") -> None:
+        elapsed = time.perf_counter() - t_begin
+        log.info("planning: %s at %.3f s%s", name, elapsed, f" ({detail})" if detail else "")
+        if progress is not None:
+            progress(name, elapsed, detail)
+
     if env is None:
+        stage("environment")
         env = Environment.build(grid, task.uav_radius_m, config.lam, config.max_cell_m)
         stats.update(env.timings_s)
     elif abs(env.field.uav_radius_m - task.uav_radius_m) > 1e-12:
@@ -90,6 +102,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     checker = FreeSpaceChecker(grid, task.uav_radius_m)
     validate_points(grid, env.field, task, checker)
 
+    sizes = env.sizes()
+    stage("attach", f"LRCG of {sizes['vertices']} vertices, {sizes['edges']} edges")
     t0 = time.perf_counter()
     base = env.lrcg.copy()
     index = CentreIndex(env.lrcg)
@@ -113,10 +127,12 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     if config.shortcut_embedding:
         from .shortcut import embed_shortcuts
 
+        stage("shortcuts")
         t0 = time.perf_counter()
         stats["shortcut_vertices"], shortcuts = embed_shortcuts(base, starts, goals, config)
         stats["shortcut_s"] = time.perf_counter() - t0
 
+    stage("hcbs", f"{len(task.uavs)} UAVs attached")
     t0 = time.perf_counter()
     cache = RefinementCache(base, config.chord_margin)
     names = [u.name for u in task.uavs]
@@ -130,13 +146,19 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         msg = "out of time or constraint-tree nodes" if result.status == TIMEOUT else "the search space is exhausted"
         if "failed_uav" in result.stats:
             msg = f"no path for UAV {result.stats['failed_uav']!r}: {msg}"
+        stage("done", f"{result.status}: {msg}")
         return Solution(result.status, [], time.perf_counter() - t_begin, stats, message=msg)
     paths = result.timed
     stats["cost_before_post_s"] = float(sum(p.arrival_s for p in paths))
+    hcbs_detail = (f"{stats.get('ct_nodes', 0)} constraint-tree node(s), {stats.get('root_conflicts', 0)} conflicts at the root, "
+                   f"sum of arrival times {stats['cost_before_post_s']:.2f} s")
     if config.post_processing:
         from .cdps import post_process
 
+        stage("cdps", hcbs_detail)
         t0 = time.perf_counter()
         paths = post_process(paths, env.field, task, config, shortcuts, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
+        hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
+    stage("done", f"solved: {hcbs_detail}")
     return Solution(SOLVED, paths, time.perf_counter() - t_begin, stats)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import os
 import sys
 from pathlib import Path
 
@@ -10,6 +11,16 @@ from .environment import Environment
 from .errors import PlannerError
 from .mapio import load_map
 from .refine import GraphView, RefinementCache
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Option help ends with "(default: ...)" where there is a default worth saying (not for
+    required options, flags or options that are off unless given)."""
+
+    def _get_help_string(self, action):
+        if any(action.default is v for v in (None, False, argparse.SUPPRESS)) or action.required or "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _cmd_show(args) -> int:
@@ -30,16 +41,19 @@ def _cmd_show(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m planner", description="LRCG multi-UAV planner")
-    parser.add_argument("-v", "--verbose", action="store_true", help="log progress")
+    fmt = HelpFormatter
+    parser = argparse.ArgumentParser(prog="python -m planner", description="LRCG multi-UAV planner", formatter_class=fmt)
+    parser.add_argument("-v", "--verbose", action="store_true", help="log each planning stage as it begins")
     sub = parser.add_subparsers(dest="command", required=True)
-    show = sub.add_parser("show", help="draw a map's GVD and LRCG to a PNG")
-    show.add_argument("map", type=Path, help="ROS .yaml or Moving AI .map")
-    show.add_argument("--out", type=Path, default=Path("lrcg.png"))
-    show.add_argument("--refine-all", type=int, default=0, metavar="L", help="refine every edge into L sub-paths")
-    show.add_argument("--resolution", type=float, default=0.5, help="metres per cell of a Moving AI map")
-    show.add_argument("--uav-radius", type=float, default=0.15, help="obstacle inflation (m)")
-    show.add_argument("--lam", type=float, default=0.6, help="simplification coefficient lambda")
+    show = sub.add_parser("show", help="draw a map's GVD and LRCG to a PNG", formatter_class=fmt)
+    show.add_argument("map", type=Path, help="map file: ROS map_server .yaml or Moving AI .map")
+    show.add_argument("--out", type=Path, default=Path("lrcg.png"), help="the PNG to write")
+    show.add_argument("--refine-all", type=int, default=0, metavar="L",
+                      help="refine every edge into L sub-paths (0: none)")
+    show.add_argument("--resolution", type=float, default=0.5,
+                      help="metres per cell of a Moving AI .map (ROS maps carry their own)")
+    show.add_argument("--uav-radius", type=float, default=0.15, help="obstacle inflation, metres")
+    show.add_argument("--lam", type=float, default=0.6, help="simplification coefficient lambda of eq. (14), in (0, 1]")
     show.set_defaults(func=_cmd_show)
     _add_plan_parser(sub)
     return parser
@@ -53,14 +67,33 @@ def _add_plan_parser(sub) -> None:
     add_plan_parser(sub)
 
 
+def quiet_on_closed_pipe(run) -> int:
+    """``run()``'s exit code; when the reader of stdout has gone (``| head``), stop quietly with
+    141 (128 + SIGPIPE, what a shell reports for a killed writer) instead of an error."""
+    try:
+        code = run()
+        sys.stdout.flush()
+        return code
+    except BrokenPipeError:
+        try:  # the interpreter flushes stdout again at exit: point it at /dev/null first
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return 141
+
+
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    return quiet_on_closed_pipe(lambda: _run(args))
+
+
+def _run(args) -> int:
     try:
         return args.func(args)
-    except PlannerError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
+    except BrokenPipeError:
+        raise
+    except (PlannerError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -1,36 +1,128 @@
 """``python -m planner plan``: plan a task on a map, print a summary, write solution.json and a PNG."""
 from __future__ import annotations
 
+import sys
+import threading
+import time
 from pathlib import Path
 
 from .api import PlannerConfig, plan
+from .cli import HelpFormatter
 from .mapio import load_map
 from .task import load_task
 from .verify import verify
 
+STAGE_NAMES = {"environment": "distance field, GVD and LRCG", "attach": "joining starts and goals",
+               "shortcuts": "shortcut-path embedding", "hcbs": "LRCG-HCBS search", "cdps": "CDPS post-processing"}
+
+
+class TerminalProgress:
+    """A ``progress`` callback for ``planner.api.plan``: on a terminal, one status line rewritten
+    in place (the stage, seconds since planning began, what the stage before gave), refreshed
+    while a long stage runs; off a terminal it writes nothing (``-v`` logs the stages instead)."""
+
+    def __init__(self, stream=None, enabled: bool | None = None, interval_s: float = 0.5):
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = self.stream.isatty() if enabled is None else enabled
+        self.interval_s = interval_s
+        self._stage, self._detail, self._t0 = "", "", time.monotonic()
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._width = 0
+
+    def __call__(self, stage: str, elapsed_s: float, detail: str) -> None:
+        with self._lock:
+            self._stage, self._detail = stage, detail
+            self._t0 = time.monotonic() - elapsed_s
+        if not self.enabled:
+            return
+        if stage == "done":
+            self.close()
+            return
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._tick, name="plan-progress", daemon=True)
+            self._thread.start()
+        self._draw()
+
+    def line(self) -> str:
+        with self._lock:
+            stage, detail, t0 = self._stage, self._detail, self._t0
+        last = f" | {detail}" if detail else ""
+        return f"planning: {STAGE_NAMES.get(stage, stage)}, {time.monotonic() - t0:.1f} s elapsed{last}"
+
+    def _draw(self) -> None:
+        text = self.line()
+        pad = max(0, self._width - len(text))
+        self._width = len(text)
+        self.stream.write("\r" + text + " " * pad)
+        self.stream.flush()
+
+    def _tick(self) -> None:
+        while not self._stop.wait(self.interval_s):
+            self._draw()
+
+    def close(self) -> None:
+        """Stop refreshing and clear the status line."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(1.0)
+            self._thread = None
+            self.stream.write("\r" + " " * self._width + "\r")
+            self.stream.flush()
+
 
 def add_plan_parser(sub) -> None:
-    p = sub.add_parser("plan", help="plan deconflicted timed paths for a task")
-    p.add_argument("--map", type=Path, required=True, help="ROS .yaml or Moving AI .map")
-    p.add_argument("--task", type=Path, required=True, help="task.toml")
-    p.add_argument("--out", type=Path, help="write the solution here (solution.json format)")
-    p.add_argument("--png", type=Path, help="draw the paths on the map")
-    p.add_argument("--resolution", type=float, default=0.5, help="metres per cell of a Moving AI map")
-    p.add_argument("--time-limit", type=float, default=30.0, help="planning deadline (s)")
-    p.add_argument("--lam", type=float, default=0.6, help="simplification coefficient lambda")
-    p.add_argument("--seed", type=int, default=0)
+    p = sub.add_parser("plan", help="plan deconflicted timed paths for a task",
+                       formatter_class=HelpFormatter,
+                       description="Plan deconflicted timed paths (LRCG-HCBS + CDPS); print each UAV's arrival "
+                                   "time and path length; exit 0 when solved and verified, 1 otherwise.")
+    p.add_argument("--map", type=Path, required=True, help="map file: ROS map_server .yaml or Moving AI .map")
+    p.add_argument("--task", type=Path, required=True, help="task.toml: d_min, speed, UAV radius, starts and goals")
+    p.add_argument("--out", type=Path, help="write the solution here (solution.json format); none when not given")
+    p.add_argument("--png", type=Path, help="draw the planned paths on the map into this PNG; none when not given")
+    p.add_argument("--resolution", type=float, default=0.5,
+                   help="metres per cell of a Moving AI .map (ROS maps carry their own)")
+    p.add_argument("--time-limit", type=float, default=30.0, help="planning deadline, seconds")
+    p.add_argument("--max-ct-nodes", type=int, default=PlannerConfig.max_ct_nodes,
+                   help="constraint-tree node limit of LRCG-HCBS")
+    p.add_argument("--lam", type=float, default=0.6, help="simplification coefficient lambda of eq. (14), in (0, 1]")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random choice (same seed, same plan)")
     p.add_argument("--no-shortcuts", action="store_true", help="ablation NSE: no shortcut-path embedding")
     p.add_argument("--no-post", action="store_true", help="ablation NPP: no CDPS post-processing")
+    p.add_argument("--progress", choices=("auto", "always", "never"), default="auto",
+                   help="status line of the planning stages on stderr (auto: only on a terminal and without -v)")
     p.set_defaults(func=run_plan)
+
+
+def timeout_reason(sol, time_limit_s: float, max_ct_nodes: int) -> str:
+    """Which limit ran out, as far as the solution's statistics tell."""
+    nodes = sol.stats.get("ct_nodes")
+    if nodes is not None and nodes >= max_ct_nodes:
+        return f"the constraint-tree node limit ran out ({nodes} of {max_ct_nodes} nodes, --max-ct-nodes)"
+    if sol.planning_time_s >= time_limit_s:
+        return f"the time limit ran out ({sol.planning_time_s:.1f} s of {time_limit_s:g} s, --time-limit)"
+    return "the solution does not say which limit ran out"
 
 
 def run_plan(args) -> int:
     grid = load_map(args.map, args.resolution)
     task = load_task(args.task)
     config = PlannerConfig(lam=args.lam, seed=args.seed, shortcut_embedding=not args.no_shortcuts,
-                           post_processing=not args.no_post)
-    sol = plan(grid, task, config, deadline_s=args.time_limit)
+                           post_processing=not args.no_post, max_ct_nodes=args.max_ct_nodes)
+    mode = getattr(args, "progress", "auto")
+    if mode == "auto":  # -v logs every stage on its own line; a status line rewritten in place would garble them
+        enabled = None if not getattr(args, "verbose", False) else False
+    else:
+        enabled = mode == "always"
+    progress = TerminalProgress(enabled=enabled)
+    try:
+        sol = plan(grid, task, config, deadline_s=args.time_limit, progress=progress)
+    finally:
+        progress.close()
     print(f"status: {sol.status}" + (f" ({sol.message})" if sol.message else ""))
+    if sol.status == "timeout":
+        print(f"timeout: {timeout_reason(sol, args.time_limit, args.max_ct_nodes)}")
     print(f"planning time: {sol.planning_time_s:.3f} s")
     code = 0 if sol.status == "solved" else 1
     if sol.paths:
@@ -41,7 +133,7 @@ def run_plan(args) -> int:
             print(f"verifier: {report.summary()}")
             code = 1
         for p in sol.paths:
-            print(f"  {p.name}: arrives at {p.arrival_s:.2f} s, {p.length_m:.2f} m")
+            print(f"  {p.name}: arrives at {p.arrival_s:.2f} s, path {p.length_m:.2f} m")
     if args.out:
         sol.save(args.out, task)
         print(f"wrote {args.out}")
