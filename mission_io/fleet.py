@@ -35,15 +35,26 @@ import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, field
+
+from planner.task import is_number, unknown_key_message
 from pathlib import Path
 
 from .build import END_ACTIONS
 from .errors import MissionFormatError
 from .geo import GeoFrame
 
-PLANNER_KEYS = {"lam": float, "seed": int, "time_limit_s": float, "wait_s": float, "shortcut_embedding": bool,
-                "post_processing": bool, "max_ct_nodes": int, "tracking_margin_m": float, "obstacle_margin_m": float}
-URL_PREFIXES = ("udpin:", "udpout:", "udp:", "tcp:", "tcpin:", "/dev/", "com", "COM")
+# [planner]: kind and (low, high, low is allowed); numbers outside are refused on load
+PLANNER_KEYS = {"lam": (float, (0.0, 1.0, False)), "seed": (int, (0, 2**63 - 1, True)),
+                "time_limit_s": (float, (0.0, 86400.0, False)), "wait_s": (float, (0.0, 3600.0, False)),
+                "shortcut_embedding": (bool, None), "post_processing": (bool, None),
+                "max_ct_nodes": (int, (1, 10**9, True)), "tracking_margin_m": (float, (0.0, 100.0, True)),
+                "obstacle_margin_m": (float, (0.0, 100.0, True))}
+TOP_KEYS = ("map", "d_min_m", "speed_m_s", "max_speed_m_s", "uav_radius_m", "geo", "planner", "flight", "uav")
+GEO_KEYS = ("lat_deg", "lon_deg", "alt_amsl_m", "yaw_deg")
+UAV_KEYS = ("name", "url", "sysid", "alt_rel_m", "start", "goal", "end")
+ALT_REL_RANGE_M = (0.0, 120.0)  # above ground: > 0 and within the usual 120 m ceiling for small UAVs
+NETWORK_SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")
+URL_PREFIXES = tuple(f"{s}:" for s in NETWORK_SCHEMES) + ("/dev/", "com", "COM")
 
 
 @dataclass(frozen=True)
@@ -52,9 +63,9 @@ class FlightSettings:
 
     accel_m_s2: float = 2.5  # the vehicle's acceleration limit (WPNAV_ACCEL 250 cm/s^2)
     jerk_m_s3: float = 5.0  # and jerk limit (PSC_JERK_XY 5 m/s^3)
-    trajectory_share: float = 0.4  # of those limits the flown trajectories use; the rest corrects errors
+    trajectory_share: float = field(default=0.4, metadata={"max": 1.0})  # of those limits the flown trajectories use; the rest corrects errors
     start_tolerance_m: float = 0.3  # a vehicle further than this from its planned start is not armed
-    min_battery_pct: float = 30.0  # nor one with less charge
+    min_battery_pct: float = field(default=30.0, metadata={"max": 100.0})  # nor one with less charge
     guid_timeout_s: float = 0.5  # GUID_TIMEOUT while flying: how long a vehicle flies on if targets stop
     target_rate_hz: float = 10.0  # GUIDED targets per second of vehicle time
     takeoff_timeout_s: float = 40.0  # vehicle seconds to reach the altitude layer
@@ -65,6 +76,8 @@ class FlightSettings:
             v = getattr(self, f.name)
             if f.type == "float" and not (v > 0 and math.isfinite(v)):
                 raise MissionFormatError("flight settings", f.name, f"must be a finite number > 0, got {v!r}")
+            if f.type == "float" and v > f.metadata.get("max", math.inf):
+                raise MissionFormatError("flight settings", f.name, f"must be <= {f.metadata['max']}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -92,89 +105,136 @@ class Fleet:
     flight: FlightSettings = field(default_factory=FlightSettings)
 
 
-def _number(data: dict, key: str, where: str, src: str, default=None, positive=False) -> float:
+def _number(data: dict, key: str, where: str, src: str, default=None, positive=False,
+            high: float = math.inf) -> float:
     v = data.get(key, default)
     if v is None:
         raise MissionFormatError(src, where + key, "required key is missing")
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+    if not is_number(v):
         raise MissionFormatError(src, where + key, f"must be a finite number, got {v!r}")
     if positive and v <= 0:
-        raise MissionFormatError(src, where + key, f"must be > 0, got {v!r}")
+        raise MissionFormatError(src, where + key, f"must be > 0" + (f" and <= {high:g}" if high < math.inf else "")
+                                 + f", got {v!r}")
+    if v > high:
+        raise MissionFormatError(src, where + key, f"must be <= {high:g}, got {v!r}")
     return float(v)
 
 
+def _known(table: dict, known, where: str, src: str) -> None:
+    for key in table:
+        if key not in known:
+            raise MissionFormatError(src, f"{where}{key}", unknown_key_message(key, known))
+
+
+def _url(url, where: str, src: str) -> str:
+    """A pymavlink connection string: SCHEME:HOST:PORT with a port 1-65535, or a serial device."""
+    text = f"must be a pymavlink connection string (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a " \
+           f"serial device), got {url!r}"
+    if not isinstance(url, str) or not url.startswith(URL_PREFIXES):
+        raise MissionFormatError(src, where, text)
+    scheme, _, rest = url.partition(":")
+    if scheme in NETWORK_SCHEMES:
+        host, _, port = rest.rpartition(":")
+        if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
+            raise MissionFormatError(src, where, f"needs HOST:PORT with a port 1-65535, got {url!r}")
+    return url
+
+
 def _point(v, where: str, src: str) -> tuple[float, float]:
-    if not (isinstance(v, list) and len(v) == 2 and all(isinstance(c, (int, float)) and not isinstance(c, bool)
-                                                         and math.isfinite(c) for c in v)):
+    if not (isinstance(v, list) and len(v) == 2 and all(is_number(c) for c in v)):
         raise MissionFormatError(src, where, f"must be [x, y] in metres, got {v!r}")
     return float(v[0]), float(v[1])
 
 
 def load_fleet(path) -> Fleet:
-    """Read and validate a fleet file."""
+    """Read and validate a fleet file: unknown keys, wrong types, out-of-range values and
+    repeated names, URLs or system ids are errors naming the file, the key and the vehicle."""
     path = Path(path)
     src = str(path)
     try:
         data = tomllib.loads(path.read_text())
     except OSError as exc:
         raise MissionFormatError(src, None, f"cannot read the fleet file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise MissionFormatError(src, None, "not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise MissionFormatError(src, None, f"not valid TOML: {exc}") from None
-    if "map" not in data or not isinstance(data["map"], str):
+    _known(data, TOP_KEYS, "", src)
+    if "map" not in data:
         raise MissionFormatError(src, "map", "required key is missing (the map file, relative to the fleet file)")
+    if not isinstance(data["map"], str) or not data["map"].strip() or "\0" in data["map"]:
+        raise MissionFormatError(src, "map", f"must be a file name, got {data['map']!r}")
     map_path = (path.parent / data["map"]).resolve() if not Path(data["map"]).is_absolute() else Path(data["map"])
     geo = data.get("geo")
     if not isinstance(geo, dict):
         raise MissionFormatError(src, "geo", "required table is missing ([geo] with lat_deg, lon_deg, alt_amsl_m, yaw_deg)")
+    _known(geo, GEO_KEYS, "geo.", src)
     try:
         frame = GeoFrame(_number(geo, "lat_deg", "geo.", src), _number(geo, "lon_deg", "geo.", src),
                          _number(geo, "alt_amsl_m", "geo.", src, 0.0), _number(geo, "yaw_deg", "geo.", src, 0.0))
     except MissionFormatError as exc:
+        if exc.source == src:
+            raise
         raise MissionFormatError(src, f"geo.{exc.where}", str(exc).split(": ", 2)[-1]) from None
     planner = data.get("planner", {})
     if not isinstance(planner, dict):
         raise MissionFormatError(src, "planner", "must be a table")
+    _known(planner, PLANNER_KEYS, "planner.", src)
     for key, value in planner.items():
-        kind = PLANNER_KEYS.get(key)
-        if kind is None:
-            raise MissionFormatError(src, f"planner.{key}", f"unknown key; known: {sorted(PLANNER_KEYS)}")
-        ok = isinstance(value, kind) if kind is not float else isinstance(value, (int, float)) and not isinstance(value, bool)
+        kind, bounds = PLANNER_KEYS[key]
+        ok = is_number(value) if kind is float else isinstance(value, kind) and not (
+            kind is int and isinstance(value, bool))
         if not ok:
             raise MissionFormatError(src, f"planner.{key}", f"must be {kind.__name__}, got {value!r}")
+        if bounds is not None:
+            lo, hi, lo_ok = bounds
+            if not ((lo <= value if lo_ok else lo < value) and value <= hi):
+                raise MissionFormatError(src, f"planner.{key}", f"must be {'>=' if lo_ok else '>'} {lo} and "
+                                                                f"<= {hi}, got {value!r}")
     flight = _flight_settings(data.get("flight", {}), src)
     uavs = data.get("uav")
-    if not isinstance(uavs, list) or not uavs:
+    if uavs is None or uavs == []:
         raise MissionFormatError(src, "uav", "no [[uav]] entries")
-    vehicles, names, sysids = [], set(), set()
+    if not isinstance(uavs, list) or not all(isinstance(u, dict) for u in uavs):
+        raise MissionFormatError(src, "uav", f"must be [[uav]] tables, got {uavs!r}"[:300])
+    vehicles: list[VehicleSpec] = []
+    names, sysids, urls = set(), set(), set()
     for i, u in enumerate(uavs):
+        _known(u, UAV_KEYS, f"uav[{i}].", src)
         name = u.get("name")
-        if not isinstance(name, str) or not name:
-            raise MissionFormatError(src, f"uav[{i}].name", "required: a non-empty string")
+        if not isinstance(name, str) or not name.strip():
+            raise MissionFormatError(src, f"uav[{i}].name", f"required: a non-empty string, got {name!r}")
         where = f"uav[{i}] {name!r}: "
         if name in names:
             raise MissionFormatError(src, where + "name", "repeats another vehicle's name")
         names.add(name)
-        url = u.get("url")
-        if not isinstance(url, str) or not url.startswith(URL_PREFIXES):
-            raise MissionFormatError(src, where + "url", f"must be a pymavlink connection string (udpin:HOST:PORT, "
-                                                         f"udpout:HOST:PORT, tcp:HOST:PORT or a serial device), got {url!r}")
+        url = _url(u.get("url"), where + "url", src)
+        if url in urls:
+            raise MissionFormatError(src, where + "url", f"{url!r} is used by another vehicle")
+        urls.add(url)
         sysid = u.get("sysid")
         if not isinstance(sysid, int) or isinstance(sysid, bool) or not 1 <= sysid <= 254:
             raise MissionFormatError(src, where + "sysid", f"must be a whole number 1-254, got {sysid!r}")
         if sysid in sysids:
             raise MissionFormatError(src, where + "sysid", f"{sysid} is used by another vehicle")
         sysids.add(sysid)
-        alt = _number(u, "alt_rel_m", where, src, None, positive=True)
+        alt = _number(u, "alt_rel_m", where, src, None, positive=True, high=ALT_REL_RANGE_M[1])
         start = None if u.get("start") == "telemetry" else _point(u.get("start"), where + "start", src)
         goal = _point(u.get("goal"), where + "goal", src)
         end = u.get("end", "hover")
-        if end not in END_ACTIONS:
+        if not isinstance(end, str) or end not in END_ACTIONS:
             raise MissionFormatError(src, where + "end", f"must be one of {END_ACTIONS}, got {end!r}")
         vehicles.append(VehicleSpec(name, url, sysid, alt, start, goal, end))
-    return Fleet(path, map_path, frame, vehicles, _number(data, "d_min_m", "", src, 0.5),
-                 _number(data, "speed_m_s", "", src, 1.0, positive=True),
-                 _number(data, "max_speed_m_s", "", src, 1.05, positive=True),
-                 _number(data, "uav_radius_m", "", src, 0.15), dict(planner), flight)
+    speed = _number(data, "speed_m_s", "", src, 1.0, positive=True, high=100.0)
+    max_speed = _number(data, "max_speed_m_s", "", src, max(1.05, speed), positive=True, high=100.0)
+    if max_speed < speed:
+        raise MissionFormatError(src, "max_speed_m_s", f"must be >= speed_m_s ({speed}), got {max_speed}")
+    d_min = _number(data, "d_min_m", "", src, 0.5, high=100.0)
+    radius = _number(data, "uav_radius_m", "", src, 0.15, high=10.0)
+    for key, v in (("d_min_m", d_min), ("uav_radius_m", radius)):
+        if v < 0:
+            raise MissionFormatError(src, key, f"must be >= 0, got {v!r}")
+    return Fleet(path, map_path, frame, vehicles, d_min, speed, max_speed, radius, dict(planner), flight)
 
 
 def _flight_settings(table, src: str) -> FlightSettings:
@@ -186,13 +246,13 @@ def _flight_settings(table, src: str) -> FlightSettings:
     for key, value in table.items():
         f = fields.get(key)
         if f is None:
-            raise MissionFormatError(src, f"flight.{key}", f"unknown key; known: {sorted(fields)}")
+            raise MissionFormatError(src, f"flight.{key}", unknown_key_message(key, fields))
         if f.type == "bool":
             if not isinstance(value, bool):
                 raise MissionFormatError(src, f"flight.{key}", f"must be true or false, got {value!r}")
             values[key] = value
         else:
-            values[key] = _number(table, key, "flight.", src, positive=True)
+            values[key] = _number(table, key, "flight.", src, positive=True, high=f.metadata.get("max", math.inf))
     return FlightSettings(**values)
 
 
