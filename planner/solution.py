@@ -137,26 +137,73 @@ def _plain(obj):
     return obj
 
 
+SOLUTION_KEYS = ("format", "version", "status", "planner", "d_min_m", "speed_m_s", "uav_radius_m",
+                 "planning_time_s", "stats", "message", "sum_of_arrival_times_s", "paths")
+PATH_KEYS = ("name", "t_s", "xy_m")
+
+
 def load_solution(path) -> Solution:
-    """Read a ``solution.json`` (format lrcg-solution, version 1)."""
+    """Read a ``solution.json`` (format lrcg-solution, version 1): unknown keys, wrong types and
+    shapes, and repeated names are errors naming the file and the key."""
+    from .task import is_number, unknown_key_message
+
     path = Path(path)
     try:
         data = json.loads(path.read_text())
     except OSError as exc:
         raise PlannerError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise PlannerError(f"{path}: not valid JSON (not UTF-8 text)") from None
     except json.JSONDecodeError as exc:
         raise PlannerError(f"{path}: line {exc.lineno}: not valid JSON ({exc.msg})") from None
+    except RecursionError:
+        raise PlannerError(f"{path}: not valid JSON (nested too deeply)") from None
     if not isinstance(data, dict) or data.get("format") != "lrcg-solution":
         raise PlannerError(f"{path}: format: expected 'lrcg-solution'")
-    if data.get("version") != 1:
+    for key in data:
+        if key not in SOLUTION_KEYS:
+            raise PlannerError(f"{path}: {key}: {unknown_key_message(key, SOLUTION_KEYS)}")
+    if data.get("version") != 1 or isinstance(data.get("version"), bool):
         raise PlannerError(f"{path}: version: expected 1, got {data.get('version')!r}")
     if data.get("status") not in STATUSES:
         raise PlannerError(f"{path}: status: expected one of {STATUSES}, got {data.get('status')!r}")
-    paths = []
-    for i, p in enumerate(data.get("paths", [])):
-        try:
-            paths.append(TimedPath(str(p["name"]), p["t_s"], p["xy_m"]))
-        except (KeyError, TypeError, ValueError) as exc:
-            raise PlannerError(f"{path}: paths[{i}]: expected name, t_s and xy_m ({exc})") from None
+    for key in ("d_min_m", "speed_m_s", "uav_radius_m", "planning_time_s", "sum_of_arrival_times_s"):
+        if key in data and not (is_number(data[key]) and data[key] >= 0):
+            raise PlannerError(f"{path}: {key}: must be a finite number >= 0, got {data[key]!r}")
+    for key, kind in (("stats", dict), ("planner", str), ("message", str)):
+        if key in data and not isinstance(data[key], kind):
+            raise PlannerError(f"{path}: {key}: must be a {'table' if kind is dict else 'string'}, got {data[key]!r}")
+    raw = data.get("paths", [])
+    if not isinstance(raw, list):
+        raise PlannerError(f"{path}: paths: must be a list of {{name, t_s, xy_m}}, got {raw!r}"[:300])
+    paths, names = [], set()
+    for i, p in enumerate(raw):
+        where = f"{path}: paths[{i}]"
+        if not isinstance(p, dict):
+            raise PlannerError(f"{where}: must be {{name, t_s, xy_m}}, got {p!r}"[:300])
+        for key in p:
+            if key not in PATH_KEYS:
+                raise PlannerError(f"{where}.{key}: {unknown_key_message(key, PATH_KEYS)}")
+        for key in PATH_KEYS:
+            if key not in p:
+                raise PlannerError(f"{where}.{key}: required key is missing")
+        name, t, xy = p["name"], p["t_s"], p["xy_m"]
+        if not isinstance(name, str) or not name.strip():
+            raise PlannerError(f"{where}.name: must be a non-empty string, got {name!r}")
+        if name in names:
+            raise PlannerError(f"{where}.name: {name!r} repeats another path's name")
+        names.add(name)
+        if not (isinstance(t, list) and t and all(_is_float(v) for v in t)):
+            raise PlannerError(f"{where} {name!r}: t_s: must be a non-empty list of numbers, got {t!r}"[:300])
+        if not (isinstance(xy, list) and len(xy) == len(t) and all(
+                isinstance(q, list) and len(q) == 2 and all(_is_float(v) for v in q) for q in xy)):
+            raise PlannerError(f"{where} {name!r}: xy_m: must be {len(t)} points [x, y] (one per time), "
+                               f"got {xy!r}"[:300])
+        paths.append(TimedPath(name, t, xy))
     return Solution(data["status"], paths, float(data.get("planning_time_s", 0.0)), data.get("stats", {}),
-                    data.get("planner", "lrcg"))
+                    data.get("planner", "lrcg"), data.get("message", ""))
+
+
+def _is_float(v) -> bool:
+    """A JSON number (NaN and infinities included: whoever uses the times judges them)."""
+    return isinstance(v, (int, float)) and not isinstance(v, bool)
