@@ -60,7 +60,7 @@ def judge_flight(plan: FleetPlan, logs: list[FlightLog], names: list[str]) -> Ve
     """``planner.verify`` on what was flown: separation (d_min) and obstacle clearance (the UAV
     radius) of the logged true positions, exact between the simulator's common samples."""
     paths = [TimedPath(n, lg.t_s - lg.t_s[0], lg.xy_m) for n, lg in zip(names, logs)]
-    task = dataclasses.replace(plan.task, speed_m_s=1e3)  # the flown speed is not the question here
+    task = dataclasses.replace(plan.task, speed_m_s=100.0)  # the flown speed is not the question here
     return verify(plan.grid, task, Solution(SOLVED, paths, planner="flown"), endpoint_tol_m=math.inf)
 
 
