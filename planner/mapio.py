@@ -16,6 +16,7 @@ from .grid import OccupancyGrid
 ROS_REQUIRED_KEYS = ("image", "resolution", "origin")
 MOVINGAI_FREE = frozenset(".GS")
 MOVINGAI_BLOCKED = frozenset("@OTW")
+MAX_MAP_PIXELS = 50_000_000  # a map image or grid larger than this is refused before decoding
 
 
 def load_map(path, resolution_m: float | None = None) -> OccupancyGrid:
@@ -45,8 +46,12 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
         text = yaml_path.read_text()
     except OSError as exc:
         raise MapError(yaml_path, f"cannot read the map file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise MapError(yaml_path, "not valid YAML: not UTF-8 text") from None
     try:
         meta = yaml.safe_load(text)
+    except RecursionError:
+        raise MapError(yaml_path, "not valid YAML: nested too deeply") from None
     except yaml.YAMLError as exc:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         where = f"line {line + 1}" if line is not None else None
@@ -64,6 +69,8 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
     if not (isinstance(origin, (list, tuple)) and len(origin) in (2, 3)):
         raise MapError(yaml_path, f"must be [x, y, yaw], got {origin!r}", "origin")
     try:
+        if any(isinstance(v, bool) for v in origin):
+            raise TypeError
         origin = [float(v) for v in origin]
     except (TypeError, ValueError):
         raise MapError(yaml_path, f"must be numbers, got {origin!r}", "origin") from None
@@ -72,30 +79,78 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
     if len(origin) == 3 and abs(origin[2]) > 1e-9:
         raise MapError(yaml_path, "a rotated map origin (yaw != 0) is not supported; put the rotation "
                        "in the fleet file's [geo] yaw_deg instead", "origin")
-    negate = int(meta.get("negate", 0))
+    negate = meta.get("negate", 0)
+    if negate not in (0, 1) or isinstance(negate, float):
+        raise MapError(yaml_path, f"must be 0 or 1, got {negate!r}", "negate")
     occ_th = _number(meta, "occupied_thresh", yaml_path, default=0.65)
     free_th = _number(meta, "free_thresh", yaml_path, default=0.196)
     if not (0.0 <= free_th < occ_th <= 1.0):
         raise MapError(yaml_path, f"need 0 <= free_thresh < occupied_thresh <= 1, got {free_th} and {occ_th}",
                        "occupied_thresh")
-    mode = str(meta.get("mode", "trinary")).lower()
-    if mode not in ("trinary", "scale", "raw"):
+    mode = meta.get("mode", "trinary")
+    if not isinstance(mode, str) or mode.lower() not in ("trinary", "scale", "raw"):
         raise MapError(yaml_path, f"must be trinary, scale or raw, got {mode!r}", "mode")
-
-    image_path = Path(str(meta["image"]))
+    mode = mode.lower()
+    if not isinstance(meta["image"], str) or not meta["image"].strip() or "\0" in meta["image"]:
+        raise MapError(yaml_path, f"must be an image file name, got {meta['image']!r}", "image")
+    image_path = Path(meta["image"])
     if not image_path.is_absolute():
         image_path = yaml_path.parent / image_path
     if not image_path.is_file():
         raise MapError(yaml_path, f"image file {image_path} does not exist", "image")
-    image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    width, height = _image_size(image_path, yaml_path)
+    if width * height > MAX_MAP_PIXELS:
+        raise MapError(yaml_path, f"{image_path} claims {width} x {height} pixels, more than the "
+                                  f"{MAX_MAP_PIXELS} a map may have", "image")
+    try:
+        image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        image = None
     if image is None or image.ndim not in (2, 3) or image.size == 0:
         raise MapError(yaml_path, f"{image_path} is not an image OpenCV can read", "image")
     occupied = _occupancy_from_image(image, mode, negate, occ_th, free_th)
     return OccupancyGrid(occupied, resolution, (origin[0], origin[1]), str(yaml_path))
 
 
+def _image_size(image_path: Path, yaml_path: Path) -> tuple[int, int]:
+    """Width and height from the image's header, read before decoding it (PNG, PNM, BMP)."""
+    try:
+        with open(image_path, "rb") as f:
+            head = f.read(4096)
+    except OSError as exc:
+        raise MapError(yaml_path, f"cannot read {image_path} ({exc.strerror})", "image") from None
+    if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24 and head[12:16] == b"IHDR":
+        return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+    if head[:2] == b"BM" and len(head) >= 26:
+        return abs(int.from_bytes(head[18:22], "little", signed=True)), \
+            abs(int.from_bytes(head[22:26], "little", signed=True))
+    if len(head) >= 2 and head[0:1] == b"P" and head[1:2] in b"123456":
+        # magic, then width and height as decimal numbers between whitespace and # comments
+        fields, k = [], 2
+        while len(fields) < 2 and k < len(head):
+            c = head[k:k + 1]
+            if c == b"#":
+                while k < len(head) and head[k:k + 1] not in b"\r\n":
+                    k += 1
+            elif c.isdigit():
+                j = k
+                while j < len(head) and head[j:j + 1].isdigit():
+                    j += 1
+                fields.append(int(head[k:j]))
+                k = j
+                continue
+            elif not c.isspace():
+                break
+            k += 1
+        if len(fields) == 2:
+            return fields[0], fields[1]
+    raise MapError(yaml_path, f"{image_path} is not an image: no PNG, PGM/PPM/PBM or BMP header", "image")
+
+
 def _number(meta: dict, key: str, path: Path, default: float | None = None) -> float:
     value = meta.get(key, default)
+    if isinstance(value, bool):
+        raise MapError(path, f"must be a number, got {value!r}", key)
     try:
         value = float(value)
     except (TypeError, ValueError):
@@ -133,6 +188,8 @@ def load_movingai_map(path, resolution_m: float) -> OccupancyGrid:
         lines = path.read_text().splitlines()
     except OSError as exc:
         raise MapError(path, f"cannot read the map file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise MapError(path, "not a Moving AI map: not text") from None
     header: dict[str, str] = {}
     n = 0
     while n < len(lines) and lines[n].strip().lower() != "map":
@@ -147,6 +204,9 @@ def load_movingai_map(path, resolution_m: float) -> OccupancyGrid:
         if key not in header or not header[key].isdigit() or int(header[key]) < 2:
             raise MapError(path, f"header needs a whole number >= 2, got {header.get(key)!r}", key)
     height, width = int(header["height"]), int(header["width"])
+    if height * width > MAX_MAP_PIXELS:
+        raise MapError(path, f"claims {width} x {height} cells, more than the {MAX_MAP_PIXELS} a map may have",
+                       "height")
     rows = lines[n + 1:n + 1 + height]
     if len(rows) != height:
         raise MapError(path, f"expected {height} rows, found {len(rows)}", "height")
