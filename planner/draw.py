@@ -1,6 +1,13 @@
-"""Pictures of maps, GVDs, LRCGs and plans (OpenCV), for people to look at."""
+"""Pictures of maps, GVDs, LRCGs and plans (OpenCV), for people to look at.
+
+Every picture has axes in metres (map frame) with ticks and a scale bar; plans have a legend
+(start ring, goal dot, planned path solid, flown track dashed) and one colour per vehicle from
+a palette of distinct, saturated hues (never grey, up to 64 vehicles and more).
+"""
 from __future__ import annotations
 
+import functools
+import math
 from pathlib import Path
 
 import cv2
@@ -9,41 +16,206 @@ import numpy as np
 from .grid import OccupancyGrid
 from .mapio import atomic_write_bytes
 
-PALETTE = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189), (140, 86, 75),
-           (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
+FONT = cv2.FONT_HERSHEY_SIMPLEX
+INK = (30, 30, 30)
+FLOWN_DASH_PX = (8, 5)  # on, off
+
+
+@functools.lru_cache(maxsize=8)
+def _palette_lab(n: int) -> np.ndarray:
+    """Farthest-point sampling in CIE Lab over strongly coloured, in-gamut candidates."""
+    hue = np.radians(np.arange(0.0, 360.0, 5.0))
+    cand = np.array([[lum, c * math.cos(h), c * math.sin(h)] for lum in (35.0, 45.0, 55.0, 65.0, 75.0)
+                     for c in (45.0, 60.0, 75.0, 90.0) for h in hue], dtype=np.float32)
+    rgb = cv2.cvtColor(cand[None], cv2.COLOR_Lab2RGB)[0]
+    back = cv2.cvtColor(np.clip(rgb, 0, 1)[None], cv2.COLOR_RGB2Lab)[0]
+    cand = cand[np.linalg.norm(back - cand, axis=1) < 1.0]  # only colours sRGB can show
+    chosen = [int(np.argmin(np.linalg.norm(cand - [50.0, 60.0, -50.0], axis=1)))]  # a blue first
+    dist = np.linalg.norm(cand - cand[chosen[0]], axis=1)
+    while len(chosen) < min(n, len(cand)):
+        k = int(np.argmax(dist))
+        chosen.append(k)
+        dist = np.minimum(dist, np.linalg.norm(cand - cand[k], axis=1))
+    return cand[chosen]
+
+
+def palette(n: int) -> list[tuple[int, int, int]]:
+    """``n`` distinct RGB colours, deterministic: picked one after another as far as possible (in
+    CIE Lab, a perceptual space) from those already picked, among colours of chroma >= 45 (none
+    reads as grey); beyond the few hundred candidates the list repeats."""
+    lab = _palette_lab(max(1, n))
+    rgb = np.clip(cv2.cvtColor(lab[None], cv2.COLOR_Lab2RGB)[0] * 255.0, 0, 255)
+    out = [tuple(int(round(c)) for c in v) for v in rgb]
+    return [out[k % len(out)] for k in range(n)]
+
+
+def nice_step(span: float, target_ticks: int = 8) -> float:
+    """A tick spacing of 1, 2 or 5 times a power of ten giving about ``target_ticks`` ticks."""
+    raw = max(span, 1e-9) / target_ticks
+    power = 10.0 ** math.floor(math.log10(raw))
+    return next(m * power for m in (1, 2, 5, 10) if m * power >= raw)
 
 
 class Canvas:
-    """A scaled picture of a grid; draws map-frame geometry onto it."""
+    """A scaled picture of a grid inside a frame with metre axes; draws map-frame geometry onto it."""
+
+    MARGIN = (58, 16, 16, 44)  # left, top, right, bottom (px)
 
     def __init__(self, grid: OccupancyGrid, max_side_px: int = 1200):
         self.grid = grid
         self.scale = max(1.0, min(8.0, max_side_px / max(grid.width, grid.height)))
         base = np.where(grid.occupied, 60, 245).astype(np.uint8)
         w, h = int(grid.width * self.scale), int(grid.height * self.scale)
-        self.image = cv2.cvtColor(cv2.resize(base, (w, h), interpolation=cv2.INTER_NEAREST), cv2.COLOR_GRAY2BGR)
+        left, top, right, bottom = self.MARGIN
+        self.offset = np.array([left, top], dtype=float)
+        self.map_size_px = (w, h)
+        self.image = np.full((h + top + bottom, w + left + right, 3), 255, np.uint8)
+        self.image[top:top + h, left:left + w] = cv2.cvtColor(
+            cv2.resize(base, (w, h), interpolation=cv2.INTER_NEAREST), cv2.COLOR_GRAY2BGR)
+        self._taken: list[tuple[int, int, int, int]] = []  # boxes labels must not cover (x0, y0, x1, y1)
+        self._axes()
+
+    @property
+    def px_per_m(self) -> float:
+        return self.scale / self.grid.resolution_m
 
     def px(self, xy) -> np.ndarray:
         row, col = self.grid.xy_to_cell_float(np.asarray(xy, dtype=float))
-        return np.stack([col * self.scale, row * self.scale], axis=-1)
+        return np.stack([col * self.scale, row * self.scale], axis=-1) + self.offset
+
+    def _ipx(self, xy) -> tuple[int, int]:
+        c = np.round(self.px(xy)).astype(int)
+        return int(c[0]), int(c[1])
 
     def polyline(self, pts, colour, thickness=1):
         p = np.round(self.px(pts)).astype(np.int32).reshape(-1, 1, 2)
         cv2.polylines(self.image, [p], False, colour[::-1], thickness, cv2.LINE_AA)
 
+    def dashed(self, pts, colour, thickness=1, dash_px=FLOWN_DASH_PX):
+        """A polyline drawn as dashes of ``dash_px`` = (on, off) pixels along its length."""
+        p = self.px(np.asarray(pts, dtype=float))
+        if len(p) < 2:
+            return
+        seg = np.diff(p, axis=0)
+        lengths = np.hypot(seg[:, 0], seg[:, 1])
+        s = np.concatenate([[0.0], np.cumsum(lengths)])
+        period = float(sum(dash_px))
+        for a in np.arange(0.0, s[-1], period):
+            b = min(a + dash_px[0], s[-1])
+            along = np.concatenate([[a], s[(s > a) & (s < b)], [b]])
+            q = np.stack([np.interp(along, s, p[:, 0]), np.interp(along, s, p[:, 1])], axis=-1)
+            cv2.polylines(self.image, [np.round(q).astype(np.int32).reshape(-1, 1, 2)], False, colour[::-1],
+                          thickness, cv2.LINE_AA)
+
+    def ring_px(self, radius_m: float) -> int:
+        return max(1, int(round(radius_m * self.px_per_m)))
+
     def circle(self, xy, radius_m, colour, thickness=1):
-        c = np.round(self.px(xy)).astype(int)
-        r = max(1, int(round(radius_m / self.grid.resolution_m * self.scale)))
-        cv2.circle(self.image, (int(c[0]), int(c[1])), r, colour[::-1], thickness, cv2.LINE_AA)
+        cv2.circle(self.image, self._ipx(xy), self.ring_px(radius_m), colour[::-1], thickness, cv2.LINE_AA)
 
     def dot(self, xy, colour, radius_px=3):
-        c = np.round(self.px(xy)).astype(int)
-        cv2.circle(self.image, (int(c[0]), int(c[1])), radius_px, colour[::-1], -1, cv2.LINE_AA)
+        cv2.circle(self.image, self._ipx(xy), radius_px, colour[::-1], -1, cv2.LINE_AA)
 
-    def text(self, xy, label, colour=(0, 0, 0)):
-        c = np.round(self.px(xy)).astype(int)
-        cv2.putText(self.image, label, (int(c[0]) + 4, int(c[1]) - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.4, colour[::-1], 1,
-                    cv2.LINE_AA)
+    def keep_clear(self, xy, radius_px: int) -> None:
+        """Labels placed later stay off this disc (its bounding box)."""
+        x, y = self._ipx(xy)
+        self._taken.append((x - radius_px, y - radius_px, x + radius_px, y + radius_px))
+
+    def text(self, xy, label, colour=INK):
+        x, y = self._ipx(xy)
+        cv2.putText(self.image, label, (x + 4, y - 4), FONT, 0.4, colour[::-1], 1, cv2.LINE_AA)
+
+    def label(self, xy, label: str, colour=INK, clear_px: int = 6) -> tuple[int, int, int, int]:
+        """A label beside ``xy``, ``clear_px`` away from it, on the first of eight sides where it
+        covers no other label or kept-clear disc (else the least crowded side), on a white box."""
+        (tw, th), base = cv2.getTextSize(label, FONT, 0.4, 1)
+        x, y = self._ipx(xy)
+        g = clear_px + 2
+        sides = [(g, -g - th), (g, g), (-g - tw, -g - th), (-g - tw, g), (-tw // 2, -g - th - 2), (-tw // 2, g + 2),
+                 (g + 2, -th // 2), (-g - tw - 2, -th // 2)]
+        h_img, w_img = self.image.shape[:2]
+
+        def overlap(box):
+            return sum(max(0, min(box[2], o[2]) - max(box[0], o[0])) * max(0, min(box[3], o[3]) - max(box[1], o[1]))
+                       for o in self._taken)
+
+        best = None
+        for dx, dy in sides:
+            box = (x + dx - 1, y + dy - 1, x + dx + tw + 1, y + dy + th + base + 1)
+            if box[0] < 0 or box[1] < 0 or box[2] >= w_img or box[3] >= h_img:
+                continue
+            score = overlap(box)
+            if best is None or score < best[0]:
+                best = (score, box)
+            if score == 0:
+                break
+        if best is None:
+            best = (0, (x + g, y + g, x + g + tw + 2, y + g + th + base + 2))
+        box = best[1]
+        cv2.rectangle(self.image, box[:2], (box[2], box[3]), (255, 255, 255), -1)
+        cv2.putText(self.image, label, (box[0] + 1, box[1] + 1 + th), FONT, 0.4, colour[::-1], 1, cv2.LINE_AA)
+        self._taken.append(box)
+        return box
+
+    def _axes(self) -> None:
+        """A frame around the map, ticks and labels in metres on the left and bottom, a scale bar."""
+        x0, y0, x1, y1 = self.grid.bounds_m
+        (left, top), (w, h) = self.offset.astype(int), self.map_size_px
+        cv2.rectangle(self.image, (left - 1, top - 1), (left + w, top + h), INK, 1)
+        step = nice_step(max(x1 - x0, y1 - y0))
+        for v in np.arange(math.ceil(x0 / step) * step, x1 + 1e-9, step):
+            px = int(round(self.px([v, y0])[0]))
+            cv2.line(self.image, (px, top + h), (px, top + h + 5), INK, 1)
+            text = f"{v:g}"
+            (tw, th), _ = cv2.getTextSize(text, FONT, 0.4, 1)
+            cv2.putText(self.image, text, (px - tw // 2, top + h + 8 + th), FONT, 0.4, INK, 1, cv2.LINE_AA)
+        for v in np.arange(math.ceil(y0 / step) * step, y1 + 1e-9, step):
+            py = int(round(self.px([x0, v])[1]))
+            cv2.line(self.image, (left - 6, py), (left - 1, py), INK, 1)
+            text = f"{v:g}"
+            (tw, th), _ = cv2.getTextSize(text, FONT, 0.4, 1)
+            cv2.putText(self.image, text, (left - 9 - tw, py + th // 2), FONT, 0.4, INK, 1, cv2.LINE_AA)
+        cv2.putText(self.image, "x (m)", (left + w // 2 - 16, top + h + 36), FONT, 0.45, INK, 1, cv2.LINE_AA)
+        cv2.putText(self.image, "y (m)", (4, top + 12), FONT, 0.45, INK, 1, cv2.LINE_AA)
+        # scale bar, bottom right under the axis labels' line
+        bar_m = nice_step(x1 - x0, 10)
+        bar_px = int(round(bar_m * self.px_per_m))
+        bx1, by = left + w, top + h + 32
+        bx0 = bx1 - bar_px
+        cv2.rectangle(self.image, (bx0, by - 3), (bx1, by + 1), INK, -1)
+        text = f"{bar_m:g} m"
+        (tw, th), _ = cv2.getTextSize(text, FONT, 0.4, 1)
+        cv2.putText(self.image, text, (bx0 - tw - 6, by + 2), FONT, 0.4, INK, 1, cv2.LINE_AA)
+
+    def legend(self, entries) -> None:
+        """A key in the top-right corner of the map: ``entries`` are (kind, label, colour) with kind
+        ``start`` (ring), ``goal`` (dot), ``planned`` (solid line), ``flown`` (dashed line)."""
+        rows = list(entries)
+        if not rows:
+            return
+        width = max(cv2.getTextSize(label, FONT, 0.4, 1)[0][0] for _, label, _ in rows) + 44
+        height = 16 * len(rows) + 8
+        (left, top), (w, _) = self.offset.astype(int), self.map_size_px
+        x, y = left + w - width - 6, top + 6
+        sub = self.image[y:y + height, x:x + width]
+        sub[:] = (0.15 * sub + 0.85 * 255).astype(np.uint8)
+        cv2.rectangle(self.image, (x, y), (x + width, y + height), INK, 1)
+        for k, (kind, label, colour) in enumerate(rows):
+            cy = y + 12 + 16 * k
+            c = colour[::-1]
+            if kind == "start":
+                cv2.circle(self.image, (x + 18, cy), 5, c, 2, cv2.LINE_AA)
+            elif kind == "goal":
+                cv2.circle(self.image, (x + 18, cy), 4, c, -1, cv2.LINE_AA)
+            elif kind == "planned":
+                cv2.line(self.image, (x + 6, cy), (x + 30, cy), c, 2, cv2.LINE_AA)
+            elif kind == "flown":
+                for a in range(6, 30, sum(FLOWN_DASH_PX)):
+                    cv2.line(self.image, (x + a, cy), (x + min(30, a + FLOWN_DASH_PX[0]), cy), c, 1, cv2.LINE_AA)
+            else:
+                cv2.circle(self.image, (x + 18, cy), 3, c, -1, cv2.LINE_AA)
+            cv2.putText(self.image, label, (x + 38, cy + 4), FONT, 0.4, INK, 1, cv2.LINE_AA)
+        self._taken.append((x, y, x + width, y + height))
 
     def save(self, path) -> None:
         ok, data = cv2.imencode(".png", self.image)
@@ -72,18 +244,36 @@ def draw_environment(env, view=None, max_side_px: int = 1200) -> Canvas:
         cv.polyline(ch.centres, (30, 60, 220), 2)
     for p, kind in zip(env.lrcg.points, env.lrcg.kinds):
         cv.dot(p, (220, 30, 30) if kind == "joint" else (30, 160, 30), 4)
+    key = [("vertex", "joint vertex", (220, 30, 30)), ("vertex", "terminal vertex", (30, 160, 30)),
+           ("planned", "channel centre line", (30, 60, 220)), ("start", "channel disc", (190, 210, 255))]
+    if view is not None:
+        key.append(("planned", "refined sub-path", (40, 170, 40)))
+    cv.legend(key)
     return cv
 
 
 def draw_plan(grid: OccupancyGrid, paths, task=None, flown=None, max_side_px: int = 1200) -> Canvas:
-    """Planned paths in colour (start: ring, goal: dot), optionally the flown ones dashed grey."""
+    """Planned paths, one colour per vehicle (start: ring, goal: dot, name beside the start);
+    given ``flown`` (one xy track per path, or None), the flown tracks dashed in the same colour.
+    ``task`` gives the UAV radius the start rings are drawn with."""
     cv = Canvas(grid, max_side_px)
-    for k, p in enumerate(paths):
-        colour = PALETTE[k % len(PALETTE)]
+    colours = palette(len(paths))
+    ring_m = getattr(task, "uav_radius_m", None) or 0.12
+    tracks = [None] * len(paths) if flown is None else list(flown) + [None] * max(0, len(paths) - len(flown))
+    for p, colour, track in zip(paths, colours, tracks):
+        if track is not None and len(track) > 1:
+            cv.dashed(np.asarray(track, dtype=float), colour, 1)
         cv.polyline(p.xy_m, colour, 2)
-        cv.circle(p.xy_m[0], 0.12, colour, 2)
+    ring_px = cv.ring_px(ring_m)
+    for p, colour in zip(paths, colours):
+        cv.circle(p.xy_m[0], ring_m, colour, 2)
         cv.dot(p.xy_m[-1], colour, 4)
-        cv.text(p.xy_m[0], p.name, colour)
-        if flown is not None and k < len(flown) and flown[k] is not None and len(flown[k]) > 1:
-            cv.polyline(np.asarray(flown[k]), (90, 90, 90), 1)
+        cv.keep_clear(p.xy_m[0], ring_px + 2)
+        cv.keep_clear(p.xy_m[-1], 5)
+    key = [("start", "start", INK), ("goal", "goal", INK), ("planned", "planned path", INK)]
+    if flown is not None:
+        key.append(("flown", "flown track", INK))
+    cv.legend(key)
+    for p, colour in zip(paths, colours):
+        cv.label(p.xy_m[0], p.name, colour, clear_px=ring_px + 2)
     return cv
