@@ -1,16 +1,25 @@
 """Solutions to mission files: one ``.plan`` or ``.waypoints`` file per UAV, named after it."""
 from __future__ import annotations
 
+import dataclasses
+import os
+import shutil
+import tempfile
 from pathlib import Path
 
+import numpy as np
+
 from planner.mapio import load_map
-from planner.solution import Solution
+from planner.solution import SOLVED, Solution
 
 from .build import MissionOptions, build_mission
-from .fleet import Fleet
+from .errors import MissionFormatError
+from .fleet import Fleet, fleet_task
 from .items import Mission
 from .plan_file import write_plan
 from .wpl import write_waypoints
+
+SPEED_TOL = 1e-6  # relative: a leg planned at exactly the limit is not refused for rounding
 
 
 def fleet_missions(solution: Solution, fleet: Fleet, start_utc_s: float | None = None,
@@ -40,18 +49,72 @@ def map_fence(fleet: Fleet) -> list[tuple[float, float]]:
     return [(float(a), float(b)) for a, b in zip(lat, lon)]
 
 
+def check_solution(solution: Solution, fleet: Fleet, source, grid=None) -> None:
+    """Refuse a solution that must not become missions, naming ``source``, the UAV and the fault:
+    not solved, names not exactly the fleet's, times not finite or not strictly increasing,
+    positions not finite, a leg faster than the fleet's ``max_speed_m_s``; and, given the map's
+    ``grid``, anything ``planner.verify`` finds (obstacles, separation, start and goal)."""
+    src = str(source)
+    if solution.status != SOLVED:
+        raise MissionFormatError(src, "status", f"is {solution.status!r}; only a solved plan becomes missions")
+    have = [p.name for p in solution.paths]
+    want = [v.name for v in fleet.vehicles]
+    missing, extra = [n for n in want if n not in have], [n for n in have if n not in want]
+    if missing or extra:
+        parts = ([f"no path for vehicle(s) {', '.join(missing)}"] if missing else []) + \
+                ([f"path(s) for {', '.join(extra)} not in the fleet {fleet.source}"] if extra else [])
+        raise MissionFormatError(src, "paths", "; ".join(parts))
+    for p in solution.paths:
+        where = f"UAV {p.name!r}"
+        if not np.isfinite(p.t_s).all():
+            raise MissionFormatError(src, where, f"t_s: times must be finite, got {p.t_s[~np.isfinite(p.t_s)][0]}")
+        if not np.isfinite(p.xy_m).all():
+            raise MissionFormatError(src, where, "xy_m: positions must be finite")
+        dt = np.diff(p.t_s)
+        if len(dt) and not (dt > 0).all():
+            k = int(np.argmax(dt <= 0))
+            raise MissionFormatError(src, where, f"t_s: times must strictly increase, t_s[{k + 1}] = {p.t_s[k + 1]} "
+                                                 f"after t_s[{k}] = {p.t_s[k]}")
+        if len(dt):
+            speed = np.hypot(*np.diff(p.xy_m, axis=0).T) / dt
+            k = int(np.argmax(speed))
+            if speed[k] > fleet.max_speed_m_s * (1 + SPEED_TOL):
+                raise MissionFormatError(src, where, f"leg {k + 1} at t = {p.t_s[k]:.2f} s is {speed[k]:.3f} m/s, "
+                                                     f"faster than max_speed_m_s = {fleet.max_speed_m_s}")
+    if grid is not None:
+        from planner.verify import verify
+
+        starts = {p.name: tuple(map(float, p.xy_m[0])) for p in solution.paths}
+        task = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.max_speed_m_s)
+        report = verify(grid, task, solution)
+        if not report.ok:
+            v = report.violations[0]
+            raise MissionFormatError(src, f"UAV {v.uav!r}", f"{v.kind}: {v.detail} (planner.verify on "
+                                                            f"{fleet.map_path.name}; {len(report.violations)} violation(s))")
+
+
 def write_files(missions: dict[str, Mission], out_dir, fmt: str, fence=None) -> list[Path]:
-    """Write one file per vehicle (atomic writes); returns the paths written."""
+    """Write one file per vehicle as one set: every file is encoded and written to a temporary
+    folder beside ``out_dir`` (same file system) first, and only when all of them were written
+    are they moved into ``out_dir`` with ``os.replace``; if anything fails before that, no file
+    in ``out_dir`` changes. Returns the paths written."""
+    if fmt not in ("plan", "waypoints"):
+        raise ValueError(f"unknown format {fmt!r}: plan or waypoints")
     out_dir = Path(out_dir)
-    paths = []
-    for name, mission in missions.items():
-        if fmt == "plan":
-            p = out_dir / f"{name}.plan"
-            write_plan(p, mission, fence)
-        elif fmt == "waypoints":
-            p = out_dir / f"{name}.waypoints"
-            write_waypoints(p, mission)
-        else:
-            raise ValueError(f"unknown format {fmt!r}: plan or waypoints")
-        paths.append(p)
-    return paths
+    out_dir.mkdir(parents=True, exist_ok=True)
+    targets = {name: out_dir / f"{name}.{fmt}" for name in missions}
+    for name, target in targets.items():
+        if target.is_dir():
+            raise MissionFormatError(str(target), None, f"is a folder; cannot write vehicle {name!r}'s mission")
+    stage = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.", suffix=".new"))
+    try:
+        staged = {}
+        for name, mission in missions.items():
+            path = stage / targets[name].name
+            (write_plan(path, mission, fence) if fmt == "plan" else write_waypoints(path, mission))
+            staged[name] = path
+        for name, path in staged.items():  # renames within one file system: each is atomic, none can half-fail
+            os.replace(path, targets[name])
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return list(targets.values())
