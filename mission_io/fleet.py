@@ -116,7 +116,8 @@ def _number(data: dict, key: str, where: str, src: str, default=None, positive=F
         raise MissionFormatError(src, where + key, f"must be > 0" + (f" and <= {high:g}" if high < math.inf else "")
                                  + f", got {v!r}")
     if v > high:
-        raise MissionFormatError(src, where + key, f"must be <= {high:g}, got {v!r}")
+        raise MissionFormatError(src, where + key, ("must be > 0 and " if positive else "must be ")
+                                 + f"<= {high:g}, got {v!r}")
     return float(v)
 
 
