@@ -1,4 +1,4 @@
-"""``gcs``: plan-and-upload, export, start, status, abort, demo.
+"""``gcs``: plan-and-upload, export, upload, start, status, abort, daemon, demo.
 
 Every error is one line naming what was wrong (vehicle and endpoint, the mission result, the
 fleet file and key, why planning failed) and a non-zero exit code; no tracebacks for bad input.
@@ -6,6 +6,8 @@ fleet file and key, why planning failed) and a non-zero exit code; no tracebacks
 from __future__ import annotations
 
 import argparse
+import calendar
+import dataclasses
 import logging
 import sys
 import time
@@ -14,6 +16,7 @@ from pathlib import Path
 from mission_io.convert import map_fence, write_files
 from mission_io.errors import MissionFormatError
 from mission_io.fleet import load_fleet
+from planner.cli import HelpFormatter, quiet_on_closed_pipe
 from planner.errors import PlannerError
 
 from .errors import GcsError
@@ -158,15 +161,93 @@ def _print_plan(fp) -> None:
           f"(d_min {fp.task.d_min_m} m)")
 
 
+def parse_start_at(text: str, now_s: float | None = None) -> float:
+    """The UNIX time of the next ``HH:MM:SS`` UTC at or after now (today, else tomorrow)."""
+    try:
+        h, m, sec = (int(x) for x in text.split(":"))
+        if not (0 <= h < 24 and 0 <= m < 60 and 0 <= sec < 60):
+            raise ValueError
+    except ValueError:
+        raise GcsError(f"--start-at {text!r}: expected a UTC time of day HH:MM:SS") from None
+    now_s = time.time() if now_s is None else now_s
+    day = time.gmtime(now_s)
+    t = float(calendar.timegm((day.tm_year, day.tm_mon, day.tm_mday, h, m, sec)))
+    return t if t >= now_s else t + 86400.0
+
+
+def describe_start(start_utc_s: float | None, start_delay_s: float | None, now_s: float | None = None) -> str:
+    """One line on the start the missions were written with."""
+    if start_utc_s is not None:
+        now_s = time.time() if now_s is None else now_s
+        when = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(start_utc_s))
+        return (f"start: every mission waits after take-off until {when} UTC (NAV_DELAY to that time of day; "
+                f"UNIX time {start_utc_s:.0f}, {start_utc_s - now_s:.0f} s from now)")
+    if start_delay_s is not None:
+        return (f"start: every mission waits {start_delay_s:g} s after its own take-off (relative NAV_DELAY): "
+                "a common start only if the vehicles take off together")
+    return ("start: none: the missions have no common start (no start NAV_DELAY; each vehicle begins its path "
+            "as soon as it has taken off); give --start-at HH:MM:SS or --start-delay S for one")
+
+
 def cmd_export(args) -> int:
     fleet = load_fleet(args.fleet)
     from .planning import plan_fleet
 
-    fp = plan_fleet(fleet, args.map)
+    start_utc_s = parse_start_at(args.start_at) if args.start_at else None
+    fp = plan_fleet(fleet, args.map, start_utc_s=start_utc_s, start_delay_s=args.start_delay,
+                    common_start=start_utc_s is not None or args.start_delay is not None)
     _print_plan(fp)
     for p in write_files(fp.missions, args.out, args.format, map_fence(fleet) if args.format == "plan" else None):
         print(f"wrote {p}")
+    print(describe_start(start_utc_s, args.start_delay))
     return 0
+
+
+def cmd_upload(args) -> int:
+    """Upload edited .plan files (one per vehicle, named after it) once the verifier has judged
+    them, as encoded, against the fleet's task; refused with the reason when they fail it."""
+    from mission_io.fleet import fleet_task
+    from mission_io.plan_file import read_plan
+    from planner.mapio import load_map
+    from planner.task import UavTask
+
+    from .planning import judge_missions
+
+    fleet = load_fleet(args.fleet)
+    missions = {}
+    for v in fleet.vehicles:
+        path = Path(args.plan_dir) / f"{v.name}.plan"
+        if not path.is_file():
+            raise GcsError(f"{path}: no .plan file for vehicle {v.name!r} in {args.plan_dir}")
+        missions[v.name] = dataclasses.replace(read_plan(path), name=v.name)
+    grid = load_map(args.map or fleet.map_path)
+    with FleetLinks(fleet) as fl:
+        starts = None
+        if any(v.start is None for v in fleet.vehicles):  # starts from telemetry: connect first
+            if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
+                return 3
+            starts = _telemetry_starts(fl)
+        task = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.max_speed_m_s)
+        returning = {v.name for v in fleet.vehicles if v.end == "rtl"}  # a planned return ends at the start
+        task = dataclasses.replace(task, uavs=tuple(UavTask(u.name, u.start, u.start if u.name in returning else u.goal)
+                                                    for u in task.uavs))
+        report = judge_missions(grid, task, missions, fleet)
+        if not report.ok:
+            print(f"upload refused: the missions in {args.plan_dir} do not keep the fleet's task "
+                  f"(d_min {task.d_min_m} m, UAV radius {task.uav_radius_m} m, speed {task.speed_m_s} m/s): "
+                  f"{report.summary()}")
+            return 4
+        print(f"verifier: the missions in {args.plan_dir} keep the task: {report.min_separation_m:.3f} m apart "
+              f"at the closest (d_min {task.d_min_m} m)")
+        if starts is None:
+            print(f"connecting to {len(fleet.vehicles)} vehicle(s)")
+            if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
+                return 3
+        print("uploading and verifying")
+        t0 = time.monotonic()
+        ok = _print_results(fl.upload_and_verify(missions, progress=_progress), "holds the verified mission")
+        print(f"upload and verify: {time.monotonic() - t0:.2f} s")
+        return 0 if ok else 4
 
 
 def cmd_status(args) -> int:
@@ -240,47 +321,68 @@ def cmd_start(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gcs", description="LRCG ground station")
-    p.add_argument("-v", "--verbose", action="store_true")
+    fmt = HelpFormatter
+    p = argparse.ArgumentParser(prog="gcs", description="LRCG ground station", formatter_class=fmt)
+    p.add_argument("-v", "--verbose", action="store_true", help="log what the GCS does (planning stages, links)")
     sub = p.add_subparsers(dest="command", required=True)
+    fleet_help = "fleet.toml: map, geodetic origin, planner parameters, vehicles and their endpoints"
+    map_help = "use this map (ROS .yaml or Moving AI .map) instead of the fleet file's"
 
     def fleet_cmd(name, help_, func):
-        c = sub.add_parser(name, help=help_)
-        c.add_argument("--fleet", type=Path, required=True)
-        c.add_argument("--heartbeat-timeout", type=float, default=10.0)
+        c = sub.add_parser(name, help=help_, description=help_, formatter_class=fmt)
+        c.add_argument("--fleet", type=Path, required=True, help=fleet_help)
+        c.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
+                       help="seconds to wait for every vehicle's first heartbeat")
         c.set_defaults(func=func)
         return c
 
     c = fleet_cmd("plan-and-upload", "plan, upload and verify every mission; optionally start", cmd_plan_and_upload)
-    c.add_argument("--map", type=Path, default=None, help="use this map instead of the fleet file's")
-    c.add_argument("--export", type=Path, default=None, help="also write the .plan files here")
+    c.add_argument("--map", type=Path, default=None, help=map_help)
+    c.add_argument("--export", type=Path, default=None, metavar="DIR", help="also write the .plan files here")
     c.add_argument("--start", action="store_true",
                    help="then check, arm, take off and fly every vehicle on one fleet clock (Ctrl-C holds)")
-    c = sub.add_parser("export", help="plan and write mission files, no vehicles needed")
-    c.add_argument("--fleet", type=Path, required=True)
-    c.add_argument("--map", type=Path, default=None)
-    c.add_argument("--format", choices=("plan", "waypoints"), default="plan")
-    c.add_argument("--out", type=Path, required=True)
+    c = sub.add_parser("export", help="plan and write mission files, no vehicles needed", formatter_class=fmt,
+                       description="Plan and write one mission file per vehicle; no vehicles needed. Without "
+                                   "--start-at or --start-delay the missions have no common start.")
+    c.add_argument("--fleet", type=Path, required=True, help=fleet_help)
+    c.add_argument("--map", type=Path, default=None, help=map_help)
+    c.add_argument("--format", choices=("plan", "waypoints"), default="plan",
+                   help="QGroundControl .plan (JSON, with the map's geofence) or MAVLink .waypoints (WPL 110)")
+    c.add_argument("--out", type=Path, required=True, metavar="DIR", help="folder for the files, one per vehicle")
+    start = c.add_mutually_exclusive_group()
+    start.add_argument("--start-at", default=None, metavar="HH:MM:SS",
+                       help="common start: every mission waits after take-off until this UTC time of day (the next "
+                            "one from now); none unless given")
+    start.add_argument("--start-delay", type=float, default=None, metavar="S",
+                       help="start: every mission waits S seconds after its own take-off; none unless given")
     c.set_defaults(func=cmd_export)
+    c = fleet_cmd("upload", "check edited .plan files with the verifier against the fleet, then upload and verify "
+                            "them", cmd_upload)
+    c.add_argument("--plan-dir", type=Path, required=True, metavar="DIR",
+                   help="folder with one VEHICLE.plan per vehicle of the fleet (as gcs export writes them)")
+    c.add_argument("--map", type=Path, default=None, help=map_help)
     c = fleet_cmd("status", "mode, arming, position, GPS, battery, link age and mission item of every vehicle",
                   cmd_status)
     c.add_argument("--json", action="store_true", help="one JSON list instead of lines")
     c = fleet_cmd("start", "fly vehicles that hold the fleet's missions, on one fleet clock (Ctrl-C holds)", cmd_start)
-    c.add_argument("--map", type=Path, default=None, help="use this map instead of the fleet file's")
+    c.add_argument("--map", type=Path, default=None, help=map_help)
     fleet_cmd("abort", "every vehicle stops where it is and lands in place", cmd_abort)
     c = fleet_cmd("daemon", "keep the links and serve the JSON HTTP API", cmd_daemon)
-    c.add_argument("--host", default="127.0.0.1")
-    c.add_argument("--port", type=int, default=8765)
-    c.add_argument("--token", default=None, help="required when binding to a non-loopback address")
+    c.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    c.add_argument("--port", type=int, default=8765, help="TCP port to listen on")
+    c.add_argument("--token", default=None,
+                   help="bearer token clients must send; required when binding to a non-loopback address")
     for name in ("status", "start", "abort", "plan-and-upload"):
         sub.choices[name].add_argument("--daemon", default=None, metavar="URL",
-                                       help="talk to a running gcs daemon instead of the vehicles")
-        sub.choices[name].add_argument("--token", default=None)
-    c = sub.add_parser("demo", help="the whole loop against the built-in simulator, on the bundled defaults")
-    c.add_argument("--out", type=Path, default=Path("gcs-demo"),
-                   help="folder for the .plan files, flight logs and paths.png (default: gcs-demo)")
+                                       help="talk to a running gcs daemon (e.g. http://127.0.0.1:8765) instead of "
+                                            "the vehicles")
+        sub.choices[name].add_argument("--token", default=None, help="the daemon's bearer token, if it has one")
+    c = sub.add_parser("demo", help="the whole loop against the built-in simulator, on the bundled defaults",
+                       formatter_class=fmt)
+    c.add_argument("--out", type=Path, default=Path("gcs-demo"), metavar="DIR",
+                   help="folder for the .plan files, flight logs and paths.png")
     c.add_argument("--speedup", type=float, default=5.0,
-                   help="simulated seconds per real second (default: 5)")
+                   help="simulated seconds per real second")
     c.add_argument("--fleet", type=Path, default=None,
                    help="fly this fleet file's task instead of the bundled 8-UAV one (its urls are ignored)")
     c.set_defaults(func=lambda a: __import__("gcs.demo", fromlist=["run"]).run(a))
@@ -290,8 +392,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    return quiet_on_closed_pipe(lambda: _run(args))
+
+
+def _run(args) -> int:
     try:
         return args.func(args)
+    except BrokenPipeError:
+        raise
     except (GcsError, MissionFormatError, PlannerError, OSError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

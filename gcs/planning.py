@@ -87,8 +87,11 @@ def obstacle_margin_of(fleet: Fleet) -> float:
 
 
 def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_utc_s: float | None = None,
-               map_resolution_m: float = 0.5) -> FleetPlan:
-    """Plan, make flyable, encode and judge one mission per vehicle (NAV_DELAY until ``start_utc_s``)."""
+               map_resolution_m: float = 0.5, start_delay_s: float | None = None,
+               common_start: bool = True) -> FleetPlan:
+    """Plan, make flyable, encode and judge one mission per vehicle (NAV_DELAY until ``start_utc_s``,
+    or of ``start_delay_s`` after take-off; with neither, an hour from now unless ``common_start``
+    is False: then the missions have no start NAV_DELAY)."""
     grid = load_map(map_path or fleet.map_path, map_resolution_m)
     required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
     m, m_o = margin_of(fleet), obstacle_margin_of(fleet)
@@ -127,7 +130,9 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
         raise GcsError(f"after {FLYABLE_ROUNDS} rounds the flyable trajectories still miss the tracking margin "
                        f"{m} m: {flyable_report.summary()}")
     ends = {v.name: "land" for v in fleet.vehicles if v.end == "rtl"}
-    missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s or float(int(time.time()) + 3600),
+    if common_start and start_utc_s is None and start_delay_s is None:
+        start_utc_s = float(int(time.time()) + 3600)
+    missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s, start_delay_s=start_delay_s,
                               straight_tol_m=STRAIGHT_TOL_M, ends=ends)
     required_whole = dataclasses.replace(whole, d_min_m=required.d_min_m, uav_radius_m=required.uav_radius_m,
                                          speed_m_s=fleet.max_speed_m_s)
