@@ -55,7 +55,8 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
     except yaml.YAMLError as exc:
         line = getattr(getattr(exc, "problem_mark", None), "line", None)
         where = f"line {line + 1}" if line is not None else None
-        raise MapError(yaml_path, f"not valid YAML: {getattr(exc, 'problem', exc)}", where) from None
+        problem = " ".join(str(getattr(exc, "problem", None) or exc).split())  # one line
+        raise MapError(yaml_path, f"not valid YAML: {problem}", where) from None
     if not isinstance(meta, dict):
         raise MapError(yaml_path, "a ROS map YAML must be a mapping of keys")
     for key in ROS_REQUIRED_KEYS:
@@ -102,10 +103,14 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
     if width * height > MAX_MAP_PIXELS:
         raise MapError(yaml_path, f"{image_path} claims {width} x {height} pixels, more than the "
                                   f"{MAX_MAP_PIXELS} a map may have", "image")
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # a broken image is our one-line error
     try:
         image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
     except cv2.error:
         image = None
+    finally:
+        cv2.utils.logging.setLogLevel(level)
     if image is None or image.ndim not in (2, 3) or image.size == 0:
         raise MapError(yaml_path, f"{image_path} is not an image OpenCV can read", "image")
     occupied = _occupancy_from_image(image, mode, negate, occ_th, free_th)
