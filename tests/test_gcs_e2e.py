@@ -336,3 +336,15 @@ def test_ctrl_c_holds_the_fleet_and_a_second_ctrl_c_lands_everyone(fleet, tmp_pa
         wait_for(lambda: all(not server.vehicle(v.sysid).armed for v in two.vehicles), 60, "everyone landed")
     finally:
         server.stop()
+
+
+def test_flown_tracks_are_judged_exactly_between_log_samples(plan4):
+    """Two vehicles that cross between two samples of their logs: the verifier finds it."""
+    from sim.flightlog import FlightLog
+
+    t = np.array([0.0, 1.0])
+    a = FlightLog(1, t, np.array([[6.0, 7.0], [7.0, 8.0]]), np.full(2, 3.0), np.ones(2, bool))
+    b = FlightLog(2, t, np.array([[7.0, 7.0], [6.0, 8.0]]), np.full(2, 3.0), np.ones(2, bool))
+    flown = judge_flight(plan4, [a, b, a, b], ["uav1", "uav2", "uav3", "uav4"])
+    crossing = [v for v in flown.violations if v.kind == "separation" and {v.uav, v.other} == {"uav1", "uav2"}]
+    assert crossing and abs(crossing[0].t_s - 0.5) < 1e-9 and crossing[0].shortfall_m == pytest.approx(0.5)

@@ -9,7 +9,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from sim.flightlog import FlightLog, arrival_time, min_separation, read_log
+from sim.flightlog import read_log
 from sim.link import Faults
 
 from .simtools import HOME as HOME_, client, download_with_retries, drain, fresh, latlon_e7, recv, start_sim, \
@@ -291,15 +291,6 @@ def test_reboot_loses_the_mission(sim):
     sim.reboot(1)
     time.sleep(0.1)
     assert len(download_raw(c)) == 1
-
-
-def test_flight_log_separation_is_exact_between_samples(tmp_path):
-    t = np.array([0.0, 1.0])
-    a = FlightLog(1, t, np.array([[0.0, 0.0], [1.0, 1.0]]), np.ones(2), np.ones(2, bool))
-    b = FlightLog(2, t, np.array([[1.0, 0.0], [0.0, 1.0]]), np.ones(2), np.ones(2, bool))
-    d, when, i, j, where = min_separation([a, b])
-    assert d < 1e-12 and abs(when - 0.5) < 1e-12 and (i, j) == (1, 2)
-    assert arrival_time(a, (1.0, 1.0), 0.1) == 1.0
 
 
 def test_flight_logs_are_written_and_read(sim, tmp_path):
