@@ -8,16 +8,34 @@ ArduCopter sends nothing but HEARTBEAT (and TIMESYNC, PARAM_VALUE) on a GCS link
 (shared/ARDUCOPTER.md). So every second the link asks, with MAV_CMD_SET_MESSAGE_INTERVAL, for
 each message of ``STREAMS`` that has not arrived for three of its intervals: at the start, after
 a reboot (which forgets the rates) and when a request was lost.
+
+A link believes only its own vehicle: packets from another system id, from a component other
+than the autopilot (1; other components of the vehicle may only send STATUSTEXT) and, on UDP,
+datagrams from any address but the vehicle's are dropped and counted in ``dropped`` by reason.
+On UDP the link reads the socket itself, one datagram at a time, so that every packet is
+attributed to the address it came from: for ``udpout`` the vehicle's address is the one
+dialled; for ``udpin``/``udpbcast`` it is the address the vehicle first spoke from, and sends
+go only there (pymavlink would send to every client that ever spoke, or follow the last one).
+Not done here: MAVLink 2 signing and serial links.
+
+With ``tlog_path`` every packet received from the vehicle and every packet sent to it is
+recorded as MAVProxy's .tlog: an 8-byte big-endian microsecond UNIX time, then the raw packet
+(``mavutil.mavlink_connection(path)`` reads it back).
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import math
 import os
 import queue
+import select
+import socket
+import struct
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")  # pymavlink reads this when it loads its dialect
 from pymavlink import mavutil  # noqa: E402
@@ -30,6 +48,26 @@ GCS_SYSID, GCS_COMPID = 255, 190
 #: ArduCopter's custom mode numbers by name, from pymavlink (GUIDED 4, LOITER 5, LAND 9, BRAKE 17, ...)
 COPTER_MODES = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 LOST_AFTER_S = 3.0
+AUTOPILOT_COMPID = 1
+#: why a packet was dropped: another system id, another component than the autopilot, another address
+DROP_REASONS = ("system", "component", "address")
+#: messages other components of the vehicle's system may send (everything else must come from the autopilot)
+OTHER_COMPONENTS_MAY_SEND = {"STATUSTEXT"}
+_tlog_dir: Path | None = None
+
+
+@contextlib.contextmanager
+def tlogs_in(directory):
+    """Within this block every VehicleLink opened without a ``tlog_path`` records its traffic
+    as DIRECTORY/NAME.tlog (None: no recording). For callers that open links through code that
+    does not pass ``tlog_path`` on (FleetLinks)."""
+    global _tlog_dir
+    before = _tlog_dir
+    _tlog_dir = None if directory is None else Path(directory)
+    try:
+        yield
+    finally:
+        _tlog_dir = before
 #: a LOCAL_POSITION_NED this close to a GLOBAL_POSITION_INT (vehicle time) locates the local frame;
 #: the local position is carried to the global fix's instant with its velocity (1 m/s^2 x 0.15 s^2 / 2 ~ 1 cm)
 PAIR_WITHIN_MS = 150
@@ -84,8 +122,15 @@ class Telemetry:
 class VehicleLink:
     """A connection to one vehicle, its reader thread and telemetry cache."""
 
-    def __init__(self, name: str, url: str, sysid: int):
+    def __init__(self, name: str, url: str, sysid: int, tlog_path: str | os.PathLike | None = None):
         self.name, self.url, self.sysid = name, url, sysid
+        #: packets not believed, by reason (DROP_REASONS)
+        self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
+        #: on UDP, the (ip, port) the vehicle speaks from once known
+        self.peer: tuple[str, int] | None = None
+        self._udp = False
+        self._tlog = None
+        self._tlog_lock = threading.Lock()
         self.telemetry = Telemetry()
         self._send_lock = threading.Lock()
         self._waiters: list[tuple[set, queue.Queue]] = []
@@ -100,7 +145,31 @@ class VehicleLink:
         except Exception as exc:  # pymavlink raises many kinds for a bad endpoint
             raise LinkError(name, url, f"cannot open the link ({exc})") from None
         self.conn.mav.robust_parsing = True
-        self._threads = [threading.Thread(target=self._read, name=f"link-{name}", daemon=True),
+        if isinstance(self.conn, mavutil.mavudp):
+            self._udp = True
+            if not self.conn.udp_server and not self.conn.broadcast:
+                host, port = self.conn.destination_addr
+                try:
+                    self.peer = (socket.gethostbyname(host), int(port))
+                except OSError as exc:
+                    self.conn.close()
+                    raise LinkError(name, url, f"cannot resolve {host} ({exc})") from None
+            self.conn.write = self._udp_write  # only ever to the vehicle (pymavlink's mavfile writes via self.write)
+        if tlog_path is None and _tlog_dir is not None:
+            tlog_path = _tlog_dir / f"{name}.tlog"
+        if tlog_path is not None:
+            try:
+                Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
+                self._tlog = open(tlog_path, "wb")
+            except OSError as exc:
+                self.conn.close()
+                raise LinkError(name, url, f"cannot write the tlog {tlog_path} ({exc})") from None
+            self.tlog_path = Path(tlog_path)
+        else:
+            self.tlog_path = None
+        self.conn.mav.set_send_callback(self._record_sent)
+        self._threads = [threading.Thread(target=self._read_udp if self._udp else self._read, name=f"link-{name}",
+                                          daemon=True),
                          threading.Thread(target=self._beat, name=f"hb-{name}", daemon=True)]
         for t in self._threads:
             t.start()
@@ -131,7 +200,88 @@ class VehicleLink:
                 self.send("command_long", self.sysid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
                           0, 0, 0, 0, 0)
 
+    def _udp_write(self, buf) -> None:
+        peer = self.peer
+        if peer is None:
+            if not self.conn.broadcast:
+                return  # udpin: nobody to talk to until the vehicle speaks
+            peer = self.conn.destination_addr
+        try:
+            self.conn.port.sendto(buf, peer)
+        except OSError:
+            pass
+
+    # --- the tlog -----------------------------------------------------------------------
+    def _record(self, packet: bytes) -> None:
+        if self._tlog is None:
+            return
+        with self._tlog_lock:
+            if self._tlog is not None and not self._tlog.closed:
+                self._tlog.write(struct.pack(">Q", int(time.time() * 1e6)) + bytes(packet))
+
+    def _record_sent(self, msg) -> None:
+        self._record(msg.get_msgbuf())
+
     # --- receiving ----------------------------------------------------------------------
+    def _drop(self, reason: str) -> None:
+        self.dropped[reason] += 1
+
+    def _believe(self, msg) -> bool:
+        """True for a packet of our own vehicle's autopilot (counts the others)."""
+        if msg.get_srcSystem() != self.sysid:
+            self._drop("system")
+            return False
+        if msg.get_srcComponent() != AUTOPILOT_COMPID and msg.get_type() not in OTHER_COMPONENTS_MAY_SEND:
+            self._drop("component")
+            return False
+        return True
+
+    def _deliver(self, msg) -> None:
+        self._record(msg.get_msgbuf())
+        self._cache(msg)
+        with self._waiters_lock:
+            for types, q in self._waiters:
+                if msg.get_type() in types:
+                    q.put(msg)
+
+    def _read_udp(self) -> None:
+        """Datagram by datagram: from another address than the vehicle's, dropped unparsed."""
+        sock, parser = self.conn.port, self.conn.mav
+        while not self._stop.is_set():
+            try:
+                ready, _, _ = select.select([sock], [], [], 0.2)
+                if not ready:
+                    continue
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except (OSError, ValueError) as exc:  # a closed socket
+                if self._stop.is_set():
+                    return
+                log.debug("%s: read error: %s", self.name, exc)
+                time.sleep(0.05)
+                continue
+            addr = (addr[0], addr[1])
+            if self.peer is not None and addr != self.peer:
+                self._drop("address")
+                continue
+            # a datagram holds whole packets: nothing of another datagram is parsed with it
+            parser.buf, parser.buf_index, parser.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception as exc:  # robust parsing returns BAD_DATA; anything else is a broken datagram
+                log.debug("%s: unparsable datagram: %s", self.name, exc)
+                continue
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA" or not self._believe(msg):
+                    continue
+                if self.peer is None:  # udpin / broadcast: the vehicle's autopilot spoke first from here
+                    self.peer = addr
+                    self.conn.last_address = addr
+                    log.info("%s: vehicle speaks from %s:%d", self.name, *addr)
+                self.conn.post_message(msg)
+                self._deliver(msg)
+
     def _read(self) -> None:
         while not self._stop.is_set():
             try:
@@ -143,13 +293,8 @@ class VehicleLink:
                 continue
             if msg is None or msg.get_type() == "BAD_DATA":
                 continue
-            if msg.get_srcSystem() != self.sysid:
-                continue
-            self._cache(msg)
-            with self._waiters_lock:
-                for types, q in self._waiters:
-                    if msg.get_type() in types:
-                        q.put(msg)
+            if self._believe(msg):
+                self._deliver(msg)
 
     def _cache(self, msg) -> None:
         t = self.telemetry
@@ -248,3 +393,6 @@ class VehicleLink:
             self.conn.close()
         except OSError:
             pass
+        with self._tlog_lock:
+            if self._tlog is not None:
+                self._tlog.close()
