@@ -20,6 +20,7 @@ from planner.cli import HelpFormatter, quiet_on_closed_pipe
 from planner.errors import PlannerError
 
 from .errors import GcsError
+from .link import tlogs_in
 from .operations import FleetLinks
 
 
@@ -71,7 +72,7 @@ def cmd_plan_and_upload(args) -> int:
         steps = [("POST", "/plan", "plan"), ("POST", "/upload", "upload")]
         return _via_daemon(args, steps + ([("POST", "/start", "start")] if args.start else []))
     fleet = load_fleet(args.fleet)
-    with FleetLinks(fleet) as fl:
+    with tlogs_in(args.tlog_dir), FleetLinks(fleet) as fl:
         print(f"connecting to {len(fleet.vehicles)} vehicle(s)")
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
@@ -275,7 +276,9 @@ def cmd_status(args) -> int:
                          "y_m": None if xy is None else round(float(xy[1]), 3),
                          "alt_rel_m": None if not t else t.alt_rel_m, "gps_fix": None if not t else t.gps_fix,
                          "satellites": None if not t else t.satellites,
-                         "battery_pct": None if not t else t.battery_pct, "mission_item": None if not t else t.mission_seq})
+                         "battery_pct": None if not t else t.battery_pct, "mission_item": None if not t else t.mission_seq,
+                         "dropped_packets": None if not link else dict(link.dropped),
+                         "peer": None if not link or link.peer is None else f"{link.peer[0]}:{link.peer[1]}"})
         if args.json:
             print(json.dumps(rows, indent=1))
         else:
@@ -310,7 +313,7 @@ def cmd_start(args) -> int:
     if args.daemon:
         return _via_daemon(args, [("POST", "/start", "start")])
     fleet = load_fleet(args.fleet)
-    with FleetLinks(fleet) as fl:
+    with tlogs_in(args.tlog_dir), FleetLinks(fleet) as fl:
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
         from .planning import plan_fleet
@@ -327,6 +330,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     fleet_help = "fleet.toml: map, geodetic origin, planner parameters, vehicles and their endpoints"
     map_help = "use this map (ROS .yaml or Moving AI .map) instead of the fleet file's"
+    tlog_help = "record every vehicle's MAVLink traffic (both directions) as DIR/VEHICLE.tlog; none unless given"
 
     def fleet_cmd(name, help_, func):
         c = sub.add_parser(name, help=help_, description=help_, formatter_class=fmt)
@@ -338,6 +342,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = fleet_cmd("plan-and-upload", "plan, upload and verify every mission; optionally start", cmd_plan_and_upload)
     c.add_argument("--map", type=Path, default=None, help=map_help)
+    c.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR", help=tlog_help)
     c.add_argument("--export", type=Path, default=None, metavar="DIR", help="also write the .plan files here")
     c.add_argument("--start", action="store_true",
                    help="then check, arm, take off and fly every vehicle on one fleet clock (Ctrl-C holds)")
@@ -366,6 +371,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true", help="one JSON list instead of lines")
     c = fleet_cmd("start", "fly vehicles that hold the fleet's missions, on one fleet clock (Ctrl-C holds)", cmd_start)
     c.add_argument("--map", type=Path, default=None, help=map_help)
+    c.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR", help=tlog_help)
     fleet_cmd("abort", "every vehicle stops where it is and lands in place", cmd_abort)
     c = fleet_cmd("daemon", "keep the links and serve the JSON HTTP API", cmd_daemon)
     c.add_argument("--host", default="127.0.0.1", help="address to listen on")

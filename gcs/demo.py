@@ -6,7 +6,7 @@ the missions, checks every vehicle, arms, takes off and flies the fleet on one c
 reports planning and upload times, the separation and obstacle clearance actually flown (the
 flight logs judged by ``planner.verify``), each vehicle's arrival error, how long the fleet clock
 ran slow or stood still, and the whole flight time against the plan's. It writes the .plan
-files, the flight logs and a PNG of planned and flown paths.
+files, the flight logs, a .tlog per vehicle (OUT/tlogs) and a PNG of planned and flown paths.
 """
 from __future__ import annotations
 
@@ -29,6 +29,7 @@ from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
 from .flight import Flight
+from .link import tlogs_in
 from .operations import FleetLinks
 from .planning import FleetPlan, plan_fleet
 
@@ -91,7 +92,7 @@ def run(args) -> int:
     server = sim_for_fleet(fleet, args.speedup).start()
     try:
         fleet = server.fleet
-        with FleetLinks(fleet) as fl:
+        with tlogs_in(out / "tlogs"), FleetLinks(fleet) as fl:
             print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
                   f"{server.ports[-1]}, speed-up {args.speedup:g}x")
             conn = fl.connect(10.0)
@@ -126,7 +127,7 @@ def run(args) -> int:
     files = write_files(fp.missions, out, "plan", map_fence(fleet))
     picture = out / "paths.png"
     draw_plan(fp.grid, fp.solution.paths, fp.task, [lg.xy_m[lg.alt_rel_m > 0.3] for lg in logs]).save(picture)
-    print(f"wrote {len(files)} .plan files, flight logs and {picture} to {out}/")
+    print(f"wrote {len(files)} .plan files, flight logs, tlogs and {picture} to {out}/")
     return 0 if flown.ok and len(flight.report.arrival_error_s) == len(names) else 6
 
 
