@@ -76,6 +76,7 @@ class Flight:
         self.snapshot = None
         self.error: str | None = None
         self._say = say or (lambda text: log.info(text))
+        self._armed: set[str] = set()  # vehicles whose arming this flight saw acknowledged
         self._clock = clock
 
     def say(self, text: str) -> None:
@@ -166,6 +167,7 @@ class Flight:
             link, _ = self._vehicle(name)
             protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["GUIDED"], name="set mode GUIDED")
             protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, name="arm")
+            self._armed.add(name)
         res = parallel(one, self.names)
         bad = [r for r in res.values() if not r.ok]
         if bad:
@@ -244,7 +246,8 @@ class Flight:
         """After a failure or an abort: before take-off everybody disarms; from take-off on,
         the fleet holds where it is and every armed vehicle lands in place (a vehicle that is
         still climbing refuses to disarm: it must be landed)."""
-        armed = [n for n in self.names if self._vehicle(n)[0].telemetry.armed]
+        # a vehicle armed a moment ago may not have said so yet (HEARTBEAT comes once a second)
+        armed = [n for n in self.names if self._vehicle(n)[0].telemetry.armed or n in self._armed]
         if failed_in in (FlightState.CHECKING, FlightState.ARMING, FlightState.IDLE):
             for n in armed:
                 try:

@@ -82,8 +82,13 @@ def test_abort_through_the_api_cancels_a_start_in_progress():
             call(api.url, "POST", "/upload")  # no mission re-upload while a flight runs
         status = call(api.url, "POST", "/abort")
         assert status["state"] == "aborted" and status["error"] == "aborted by the operator"
-        for v in call(api.url, "GET", "/vehicles"):  # landing in place, or disarmed on the ground
-            assert v["telemetry"]["mode"] == 9 or not v["telemetry"]["armed"], v
+        # landing in place, or disarmed on the ground (asked of the simulated vehicles themselves:
+        # the GCS hears a new mode only with the next once-a-second HEARTBEAT)
+        deadline = time.monotonic() + 5
+        vehicles = [server.vehicle(v.sysid) for v in server.fleet.vehicles]
+        while not all(v.mode == 9 or not v.armed for v in vehicles):
+            assert time.monotonic() < deadline, [(v.mode, v.armed) for v in vehicles]
+            time.sleep(0.05)
     finally:
         api.stop()
         station.close()
