@@ -1,0 +1,219 @@
+"""Spoofing a vehicle from another local UDP port changes nothing (issue 13).
+
+Each test runs the built-in simulator on loopback (ports chosen free at run time), opens a GCS
+link to it, and replays one attack from a socket of its own that sends packets carrying the
+vehicle's system id and the autopilot's component id straight to the GCS's local port: a fake
+MISSION_ACK (denied) during an upload, a fake COMMAND_ACK for "set mode RTL", fake HEARTBEATs
+for a vehicle gone silent, a fake mission read-back during verification.
+"""
+from __future__ import annotations
+
+import socket
+import threading
+import time
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs import protocol
+from gcs.errors import CommandFailed, VerifyFailed
+from gcs.link import COPTER_MODES, VehicleLink
+from mission_io.items import MissionItem
+from tests.simtools import latlon_e7, start_sim
+
+FRAME = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT
+
+
+def mission(n: int) -> list[MissionItem]:
+    """Home, take-off, then waypoints on a line: n items in all."""
+    lat, lon = latlon_e7(0.0, 0.0)
+    items = [MissionItem(0, FRAME, mav.MAV_CMD_NAV_WAYPOINT, x=lat, y=lon),
+             MissionItem(1, FRAME, mav.MAV_CMD_NAV_TAKEOFF, z=2.0, x=lat, y=lon)]
+    for k in range(2, n):
+        lat, lon = latlon_e7(0.5 * k, 0.0)
+        items.append(MissionItem(k, FRAME, mav.MAV_CMD_NAV_WAYPOINT, x=lat, y=lon, z=2.0))
+    return items
+
+
+class Spoofer:
+    """Another local UDP socket that pretends to be vehicle ``sysid``'s autopilot and sends
+    ``packets()`` (a function returning MAVLink messages) to the link's local port every
+    ``period_s`` until stopped."""
+
+    def __init__(self, link: VehicleLink, sysid: int, packets, period_s: float = 0.01):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.target = ("127.0.0.1", link.conn.port.getsockname()[1])
+        self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.packets, self.period_s, self.sent = packets, period_s, 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def burst(self):
+        for msg in self.packets():
+            self.sock.sendto(msg.pack(self.mav), self.target)
+            self.sent += 1
+
+    def _run(self):
+        while not self._stop.is_set():
+            self.burst()
+            self._stop.wait(self.period_s)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+
+@pytest.fixture
+def sim_link():
+    """One simulated vehicle (system 1) and a GCS link to it; the vehicle gets no position (so it
+    refuses RTL)."""
+    server = start_sim(1, speedup=10.0, readiness_s=1e6)
+    link = VehicleLink("uav1", f"udpout:127.0.0.1:{server.ports[0]}", 1)
+    try:
+        link.wait_heartbeat(10.0)
+        yield server, link
+    finally:
+        link.close()
+        server.stop()
+
+
+def test_the_link_knows_where_its_vehicle_speaks_from(sim_link):
+    server, link = sim_link
+    assert link.peer == ("127.0.0.1", server.ports[0])
+    assert link.dropped == {"system": 0, "component": 0, "address": 0}
+
+
+def test_a_fake_denied_mission_ack_does_not_abort_an_upload(sim_link):
+    _, link = sim_link
+    items = mission(100)
+    denied = mav.MAVLink_mission_ack_message(255, 190, mav.MAV_MISSION_DENIED, mav.MAV_MISSION_TYPE_MISSION)
+    with Spoofer(link, 1, lambda: [denied] * 3) as spoofer:
+        # and right after item 22 went out, as in the attack that left 23 items on the vehicle
+        protocol.upload(link, items, progress=lambda k, n: spoofer.burst() if k in (23, 50, 99) else None)
+        protocol.verify(link, items)
+    assert spoofer.sent >= 9
+    assert link.dropped["address"] > 0
+
+
+def test_a_fake_command_ack_does_not_fake_a_mode_change(sim_link):
+    server, link = sim_link
+    mode_before = link.telemetry.mode
+    accepted = mav.MAVLink_command_ack_message(mav.MAV_CMD_DO_SET_MODE, mav.MAV_RESULT_ACCEPTED, 0, 0, 255, 190)
+    rtl = COPTER_MODES["RTL"]
+    with Spoofer(link, 1, lambda: [accepted]):
+        # the real vehicle has no position and refuses RTL: its refusal is what the GCS reports
+        with pytest.raises(CommandFailed, match="MAV_RESULT_FAILED"):
+            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, rtl, name="set mode RTL", timeout_s=0.5, retries=2)
+        time.sleep(0.5)
+        assert link.telemetry.mode == mode_before != rtl
+        assert server.vehicles[0].mode.value == mode_before
+        # a vehicle that never hears the command: no answer, whatever the spoofer says
+        server.stop()
+        with pytest.raises(CommandFailed, match="no answer"):
+            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, rtl, name="set mode RTL", timeout_s=0.3, retries=2)
+    assert link.dropped["address"] > 0
+
+
+def test_fake_heartbeats_do_not_keep_a_silent_vehicle_connected(sim_link):
+    server, link = sim_link
+    assert not link.lost
+    hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                       mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODES["STABILIZE"],
+                                       mav.MAV_STATE_STANDBY, 3)
+    with Spoofer(link, 1, lambda: [hb], period_s=0.05):
+        server.stop()  # the vehicle falls silent
+        deadline = time.monotonic() + 10.0
+        while not link.lost and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert link.lost
+        assert link.age_s("HEARTBEAT") > 3.0
+    assert link.dropped["address"] > 10
+
+
+def test_a_fake_read_back_does_not_make_verification_pass(sim_link):
+    _, link = sim_link
+    items = mission(100)
+    protocol.upload(link, items[:23])  # what the vehicle really holds: 23 of the 100 items
+
+    def fake_read_back():
+        out = [mav.MAVLink_mission_count_message(255, 190, len(items), mav.MAV_MISSION_TYPE_MISSION)]
+        for it in items:
+            it = protocol.as_stored(it)
+            out.append(mav.MAVLink_mission_item_int_message(
+                255, 190, it.seq, it.frame, it.command, 0, it.autocontinue, it.param1, it.param2, it.param3,
+                it.param4, it.x, it.y, it.z, mav.MAV_MISSION_TYPE_MISSION))
+        return out
+
+    with Spoofer(link, 1, fake_read_back, period_s=0.02):
+        with pytest.raises(VerifyFailed, match="23 items on the vehicle, 100 sent"):
+            protocol.verify(link, items)
+    assert link.dropped["address"] > 100
+
+
+def test_other_systems_and_components_are_dropped_and_counted():
+    """Packets of another system, or of another component than the autopilot (except
+    STATUSTEXT), are not believed even from the vehicle's own address."""
+    from gcs.link import OTHER_COMPONENTS_MAY_SEND
+
+    link = VehicleLink.__new__(VehicleLink)
+    link.sysid, link.dropped = 1, {"system": 0, "component": 0, "address": 0}
+    enc = {key: mav.MAVLink(None, srcSystem=key[0], srcComponent=key[1]) for key in [(1, 1), (2, 1), (1, 154)]}
+
+    def message(key, msg):
+        return enc[key].decode(bytearray(msg.pack(enc[key])))
+
+    hb = mav.MAVLink_heartbeat_message(2, 3, 0, 0, 0, 3)
+    text = mav.MAVLink_statustext_message(6, b"gimbal ok")
+    assert link._believe(message((1, 1), hb))
+    assert not link._believe(message((2, 1), hb))
+    assert not link._believe(message((1, 154), hb))
+    assert "STATUSTEXT" in OTHER_COMPONENTS_MAY_SEND and link._believe(message((1, 154), text))
+    assert link.dropped == {"system": 1, "component": 1, "address": 0}
+
+
+def test_udpin_sends_only_to_the_vehicle_that_spoke_first():
+    """On udpin the vehicle dials us: sends go to the address it first spoke from, never to a
+    spoofer that spoke later (pymavlink itself would send to every address that ever spoke)."""
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    link = VehicleLink("uav1", f"udpin:127.0.0.1:{port}", 1)
+    vehicle, spoofer = (socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2))
+    try:
+        for s in (vehicle, spoofer):
+            s.bind(("127.0.0.1", 0))
+            s.settimeout(0.2)
+        hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3, 3)
+        real = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+        vehicle.sendto(hb.pack(real), ("127.0.0.1", port))
+        link.wait_heartbeat(5.0)
+        assert link.peer == vehicle.getsockname()
+        fake = mav.MAVLink(None, srcSystem=1, srcComponent=1)
+        for _ in range(5):
+            spoofer.sendto(hb.pack(fake), ("127.0.0.1", port))
+        time.sleep(0.3)
+        assert link.dropped["address"] == 5 and link.peer == vehicle.getsockname()
+        link.send("command_long", 1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, 0, 0, 0, 0, 0, 0, 0)
+        got_vehicle = 0
+        deadline = time.monotonic() + 2.0
+        while time.monotonic() < deadline and not got_vehicle:
+            try:
+                vehicle.recv(1024)
+                got_vehicle += 1
+            except socket.timeout:
+                pass
+        assert got_vehicle
+        with pytest.raises(socket.timeout):
+            while True:
+                spoofer.recv(1024)  # nothing ever arrives here
+    finally:
+        link.close()
+        vehicle.close()
+        spoofer.close()
