@@ -1,0 +1,78 @@
+"""Every link can be recorded as a .tlog (MAVProxy's format: an 8-byte big-endian microsecond
+UNIX time before each raw packet) that pymavlink reads back, both directions in it."""
+from __future__ import annotations
+
+import struct
+import time
+
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from gcs import protocol
+from gcs.link import VehicleLink, tlogs_in
+from tests.simtools import start_sim
+from tests.test_link_security import mission
+
+
+def read_tlog(path):
+    log = mavutil.mavlink_connection(str(path))
+    out = []
+    while True:
+        m = log.recv_match()
+        if m is None:
+            return out
+        out.append(m)
+
+
+def test_a_recorded_tlog_holds_heartbeats_and_the_mission_both_ways(tmp_path):
+    server = start_sim(1, speedup=10.0, readiness_s=1.0)
+    items = mission(30)
+    t0 = time.time()
+    try:
+        link = VehicleLink("uav1", f"udpout:127.0.0.1:{server.ports[0]}", 1, tlog_path=tmp_path / "uav1.tlog")
+        try:
+            link.wait_heartbeat(10.0)
+            protocol.upload(link, items)
+            protocol.verify(link, items)
+        finally:
+            link.close()
+    finally:
+        server.stop()
+    path = tmp_path / "uav1.tlog"
+    raw = path.read_bytes()
+    (first_usec,) = struct.unpack(">Q", raw[:8])
+    assert t0 - 1 < first_usec / 1e6 < time.time() + 1
+    msgs = read_tlog(path)
+    assert not [m for m in msgs if m.get_type() == "BAD_DATA"]
+    kinds = {(m.get_srcSystem(), m.get_type()) for m in msgs}
+    assert (1, "HEARTBEAT") in kinds and (255, "HEARTBEAT") in kinds  # the vehicle's and ours
+    stamps = [m._timestamp for m in msgs]
+    assert stamps == sorted(stamps) and t0 - 1 < stamps[0] <= stamps[-1] < time.time() + 1
+    sent = {m.seq for m in msgs if m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == 255}
+    read_back = {m.seq: m for m in msgs if m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == 1}
+    assert sent == set(range(len(items))) and set(read_back) == set(range(len(items)))
+    assert all(read_back[k].x == items[k].x and read_back[k].y == items[k].y for k in range(1, len(items)))
+    assert any(m.get_type() == "MISSION_ACK" and m.get_srcSystem() == 1 and m.type == mav.MAV_MISSION_ACCEPTED
+               for m in msgs)
+
+
+def test_tlogs_in_a_directory(tmp_path):
+    server = start_sim(2, speedup=10.0)
+    try:
+        with tlogs_in(tmp_path / "tlogs"):
+            links = [VehicleLink(f"uav{k}", f"udpout:127.0.0.1:{port}", k) for k, port in enumerate(server.ports, 1)]
+        try:
+            for link in links:
+                link.wait_heartbeat(10.0)
+        finally:
+            for link in links:
+                link.close()
+        plain = VehicleLink("uav9", f"udpout:127.0.0.1:{server.ports[0]}", 1)  # outside the block: no tlog
+        plain.close()
+    finally:
+        server.stop()
+    assert sorted(p.name for p in (tmp_path / "tlogs").iterdir()) == ["uav1.tlog", "uav2.tlog"]
+    for k in (1, 2):
+        assert any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == k for m in read_tlog(tmp_path / "tlogs" /
+                                                                                           f"uav{k}.tlog"))
+    assert plain.tlog_path is None
