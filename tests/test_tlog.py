@@ -76,3 +76,31 @@ def test_tlogs_in_a_directory(tmp_path):
         assert any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == k for m in read_tlog(tmp_path / "tlogs" /
                                                                                            f"uav{k}.tlog"))
     assert plain.tlog_path is None
+
+
+def test_cli_records_tlogs_and_status_shows_dropped_packets(tmp_path, capsys):
+    import json
+
+    from gcs.cli import main
+    from gcs.demo import DEMO_FLEET, sim_for_fleet
+    from mission_io.fleet import load_fleet
+    from tests.test_gcs_e2e import _fleet_file
+
+    server = sim_for_fleet(load_fleet(DEMO_FLEET), speedup=20.0).start()
+    try:
+        fleet_file = _fleet_file(tmp_path, server, keep=2)
+        code = main(["plan-and-upload", "--fleet", fleet_file, "--tlog-dir", str(tmp_path / "tlogs")])
+        out = capsys.readouterr().out
+        assert code == 0, out
+        assert main(["status", "--fleet", fleet_file, "--json"]) == 0
+        rows = json.loads(capsys.readouterr().out)
+    finally:
+        server.stop()
+    assert sorted(p.name for p in (tmp_path / "tlogs").iterdir()) == ["uav1.tlog", "uav2.tlog"]
+    for k in (1, 2):
+        msgs = read_tlog(tmp_path / "tlogs" / f"uav{k}.tlog")
+        assert any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == k for m in msgs)
+        assert any(m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == k for m in msgs)
+    for row, port in zip(rows, server.ports):
+        assert row["dropped_packets"] == {"system": 0, "component": 0, "address": 0}
+        assert row["peer"] == f"127.0.0.1:{port}"
