@@ -45,7 +45,7 @@ class Settings:
 
 
 QUICK = Settings(instances=2, counts=(2, 4), grid_counts=(2,), prm_sizes=(100, 500), lams=(0.2, 1.0), lam_uavs=4,
-                 deadline_s=10.0, figure_deadline_s=5.0, grid_spacing_m=0.2, coarse_spacing_m=0.0,
+                 deadline_s=3.0, figure_deadline_s=3.0, grid_spacing_m=0.2, coarse_spacing_m=0.0,
                  table_tasks=(("swap", 1), ("swap", 2), ("edge", 8)), eight_uav_maps=("scenario1",),
                  public_uavs=2, public_only=("movingai/room-64-64-8",))
 
