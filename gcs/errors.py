@@ -22,10 +22,11 @@ class LinkError(GcsError):
 class MissionRejected(GcsError):
     """The vehicle refused the mission with a MAV_MISSION_RESULT."""
 
-    def __init__(self, vehicle: str, url: str, result: int, operation: str):
-        self.vehicle, self.url, self.result, self.operation = vehicle, url, result, operation
+    def __init__(self, vehicle: str, url: str, result: int, operation: str, cause: str | None = None):
+        self.vehicle, self.url, self.result, self.operation, self.cause = vehicle, url, result, operation, cause
         name = MISSION_RESULTS.get(result, f"result {result}")
-        super().__init__(f"vehicle {vehicle!r} ({url}): {operation} rejected: {name}")
+        why = f" after it {cause}" if cause else ""
+        super().__init__(f"vehicle {vehicle!r} ({url}): {operation} rejected{why}: {name}")
 
 
 class CommandFailed(GcsError):

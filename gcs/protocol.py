@@ -57,6 +57,22 @@ def _first(q: queue.Queue, accept, timeout_s: float):
             return msg
 
 
+def cause(link: VehicleLink, reboots_before: int) -> str | None:
+    """Why a vehicle stopped answering, if the link knows: it rebooted (its boot time went back)
+    or it is lost (no heartbeat)."""
+    t = link.telemetry
+    if t.reboots > reboots_before:
+        return "rebooted (its boot time went back)"
+    if link.lost:
+        hb = t.last_heartbeat
+        return "lost (no HEARTBEAT ever)" if hb is None else f"lost (no HEARTBEAT for {time.monotonic() - hb:.1f} s)"
+    return None
+
+
+def _because(why: str | None) -> str:
+    return f"{why}: " if why else ""
+
+
 def upload(link: VehicleLink, items: list[MissionItem], timeout_s: float = TIMEOUT_S, retries: int = RETRIES,
            progress=None) -> None:
     """Upload a mission (item 0 is the home placeholder); raises with the vehicle's result."""
@@ -72,6 +88,7 @@ def upload(link: VehicleLink, items: list[MissionItem], timeout_s: float = TIMEO
 
 def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None:
     q = link.subscribe("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
+    reboots = link.telemetry.reboots
     try:
         count = len(items)
         last = ("mission_count", link.sysid, 1, count, MISSION)
@@ -87,8 +104,9 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
                 if time.monotonic() - progress_at > timeout_s * (retries + 1):
                     if sent_max == count - 1 and compare(items, download(link, timeout_s, retries)) is None:
                         return  # every item went out and the vehicle holds them: only the ACK was lost
-                    what = "MISSION_REQUEST" if sent_max < 0 else f"a request after item {sent_max} or MISSION_ACK"
-                    raise LinkError(link.name, link.url, f"no {what} after {retries} retries of {timeout_s} s") from None
+                    what = "MISSION_REQUEST" if sent_max < 0 else f"request after item {sent_max} or MISSION_ACK"
+                    raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no {what} after {retries} "
+                                                         f"retries of {timeout_s} s") from None
                 link.send(*last)
                 continue
             if getattr(msg, "mission_type", MISSION) != MISSION:
@@ -102,7 +120,7 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
                     continue  # a duplicate of ours arrived late; the vehicle asks again
                 if msg.type == mav.MAV_MISSION_ACCEPTED:
                     continue  # a stale ACK of an earlier operation
-                raise MissionRejected(link.name, link.url, msg.type, "mission upload")
+                raise MissionRejected(link.name, link.url, msg.type, "mission upload", cause(link, reboots))
             seq = msg.seq
             if not 0 <= seq < count:
                 continue
@@ -122,6 +140,7 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
 def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RETRIES) -> list[MissionItem]:
     """Read the vehicle's mission back."""
     q = link.subscribe("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK")
+    reboots = link.telemetry.reboots
     try:
         count = None
         give_up = time.monotonic() + timeout_s * (retries + 1)
@@ -132,7 +151,8 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
             if msg is not None:
                 count = msg.count
         if count is None:
-            raise LinkError(link.name, link.url, f"no MISSION_COUNT after {retries} retries of {timeout_s} s")
+            raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no MISSION_COUNT after {retries} "
+                                                 f"retries of {timeout_s} s")
         # requests go out WINDOW at a time; a missing item is asked for again after
         # REREQUEST_S, and the download fails when nothing new arrives for timeout_s x retries
         got: dict[int, object] = {}
@@ -149,8 +169,8 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
                 msg = q.get(timeout=REREQUEST_S)
             except queue.Empty:
                 if time.monotonic() - last_progress > timeout_s * (retries + 1):
-                    raise LinkError(link.name, link.url, f"no MISSION_ITEM_INT {missing[0]} after {retries} "
-                                                         f"retries of {timeout_s} s") from None
+                    raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no MISSION_ITEM_INT "
+                                                         f"{missing[0]} after {retries} retries of {timeout_s} s") from None
                 continue
             if msg.get_type() == "MISSION_ITEM_INT" and 0 <= msg.seq < count and msg.seq not in got:
                 got[msg.seq] = msg
@@ -205,9 +225,16 @@ def compare(sent: list[MissionItem], got: list[MissionItem]) -> str | None:
     return None
 
 
-def verify(link: VehicleLink, sent: list[MissionItem]) -> None:
-    diff = compare(sent, download(link))
+def verify(link: VehicleLink, sent: list[MissionItem], reboots_before: int | None = None) -> None:
+    """Read the mission back and compare; a vehicle whose mission vanished (it holds no more
+    than home) or whose boot time went back since ``reboots_before`` is named as rebooted."""
+    got = download(link)
+    diff = compare(sent, got)
     if diff:
+        rebooted = reboots_before is not None and link.telemetry.reboots > reboots_before
+        if len(got) <= 1 < len(sent) or rebooted:
+            diff = f"rebooted{' (its boot time went back)' if rebooted else ''}: its mission vanished ({diff})" \
+                if len(got) <= 1 < len(sent) else f"rebooted (its boot time went back): {diff}"
         raise VerifyFailed(link.name, link.url, diff)
 
 

@@ -217,3 +217,45 @@ def test_udpin_sends_only_to_the_vehicle_that_spoke_first():
         link.close()
         vehicle.close()
         spoofer.close()
+
+
+# --- a failure names its cause ------------------------------------------------------------
+def test_a_vehicle_lost_mid_upload_is_named_lost(sim_link):
+    from gcs.errors import LinkError
+
+    server, link = sim_link
+    with pytest.raises(LinkError, match=r"lost \(no HEARTBEAT for [0-9.]+ s\): no request after item 22"):
+        protocol.upload(link, mission(100), timeout_s=0.5, retries=5,
+                        progress=lambda k, n: server.silence(1) if k == 23 else None)
+
+
+def test_a_vehicle_rebooted_mid_upload_is_named_rebooted(sim_link):
+    from gcs.errors import GcsError
+
+    server, link = sim_link
+    items = mission(100)
+    deadline = time.monotonic() + 10.0
+    while not (link.clock_rate_known and (link.telemetry.time_boot_s or 0.0) > 5.0) and time.monotonic() < deadline:
+        time.sleep(0.1)  # the link knows the vehicle's boot time (so that it can see it go back)
+    with pytest.raises(GcsError, match=r"rebooted \(its boot time went back\): no request after item 22"):
+        protocol.upload(link, items, timeout_s=1.0, retries=5,
+                        progress=lambda k, n: server.reboot(1) if k == 23 else None)
+
+
+def test_a_mission_that_vanished_is_named_rebooted(sim_link):
+    server, link = sim_link
+    items = mission(30)
+    protocol.upload(link, items)
+    reboots = link.telemetry.reboots
+    server.reboot(1)
+    time.sleep(1.0)
+    with pytest.raises(VerifyFailed, match=r"rebooted.*its mission vanished \(1 items on the vehicle, 30 sent\)"):
+        protocol.verify(link, items, reboots)
+
+
+def test_a_refusal_is_named_by_its_result(sim_link):
+    from gcs.errors import MissionRejected
+
+    _, link = sim_link
+    with pytest.raises(MissionRejected, match="MAV_MISSION_NO_SPACE"):
+        protocol.upload(link, mission(800))
