@@ -20,7 +20,6 @@ from planner.cli import HelpFormatter, quiet_on_closed_pipe
 from planner.errors import PlannerError
 
 from .errors import GcsError
-from .link import tlogs_in
 from .operations import FleetLinks
 
 
@@ -72,7 +71,7 @@ def cmd_plan_and_upload(args) -> int:
         steps = [("POST", "/plan", "plan"), ("POST", "/upload", "upload")]
         return _via_daemon(args, steps + ([("POST", "/start", "start")] if args.start else []))
     fleet = load_fleet(args.fleet)
-    with tlogs_in(args.tlog_dir), FleetLinks(fleet) as fl:
+    with FleetLinks(fleet, args.tlog_dir) as fl:
         print(f"connecting to {len(fleet.vehicles)} vehicle(s)")
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
@@ -313,7 +312,7 @@ def cmd_start(args) -> int:
     if args.daemon:
         return _via_daemon(args, [("POST", "/start", "start")])
     fleet = load_fleet(args.fleet)
-    with tlogs_in(args.tlog_dir), FleetLinks(fleet) as fl:
+    with FleetLinks(fleet, args.tlog_dir) as fl:
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
         from .planning import plan_fleet

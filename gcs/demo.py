@@ -29,7 +29,6 @@ from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
 from .flight import Flight
-from .link import tlogs_in
 from .operations import FleetLinks
 from .planning import FleetPlan, plan_fleet
 
@@ -92,7 +91,7 @@ def run(args) -> int:
     server = sim_for_fleet(fleet, args.speedup).start()
     try:
         fleet = server.fleet
-        with tlogs_in(out / "tlogs"), FleetLinks(fleet) as fl:
+        with FleetLinks(fleet, out / "tlogs") as fl:
             print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
                   f"{server.ports[-1]}, speed-up {args.speedup:g}x")
             conn = fl.connect(10.0)

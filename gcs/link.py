@@ -24,7 +24,6 @@ recorded as MAVProxy's .tlog: an 8-byte big-endian microsecond UNIX time, then t
 """
 from __future__ import annotations
 
-import contextlib
 import logging
 import math
 import os
@@ -53,21 +52,8 @@ AUTOPILOT_COMPID = 1
 DROP_REASONS = ("system", "component", "address")
 #: messages other components of the vehicle's system may send (everything else must come from the autopilot)
 OTHER_COMPONENTS_MAY_SEND = {"STATUSTEXT"}
-_tlog_dir: Path | None = None
 
 
-@contextlib.contextmanager
-def tlogs_in(directory):
-    """Within this block every VehicleLink opened without a ``tlog_path`` records its traffic
-    as DIRECTORY/NAME.tlog (None: no recording). For callers that open links through code that
-    does not pass ``tlog_path`` on (FleetLinks)."""
-    global _tlog_dir
-    before = _tlog_dir
-    _tlog_dir = None if directory is None else Path(directory)
-    try:
-        yield
-    finally:
-        _tlog_dir = before
 #: a LOCAL_POSITION_NED this close to a GLOBAL_POSITION_INT (vehicle time) locates the local frame;
 #: the local position is carried to the global fix's instant with its velocity (1 m/s^2 x 0.15 s^2 / 2 ~ 1 cm)
 PAIR_WITHIN_MS = 150
@@ -155,8 +141,6 @@ class VehicleLink:
                     self.conn.close()
                     raise LinkError(name, url, f"cannot resolve {host} ({exc})") from None
             self.conn.write = self._udp_write  # only ever to the vehicle (pymavlink's mavfile writes via self.write)
-        if tlog_path is None and _tlog_dir is not None:
-            tlog_path = _tlog_dir / f"{name}.tlog"
         if tlog_path is not None:
             try:
                 Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ import concurrent.futures as cf
 import logging
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -49,17 +50,19 @@ def parallel(fn, names: list[str], max_workers: int = 32) -> dict[str, VehicleRe
 
 
 class FleetLinks:
-    """One link per vehicle of a fleet."""
+    """One link per vehicle of a fleet (recording DIR/NAME.tlog of each when ``tlog_dir`` is given)."""
 
-    def __init__(self, fleet: Fleet):
+    def __init__(self, fleet: Fleet, tlog_dir=None):
         self.fleet = fleet
+        self.tlog_dir = None if tlog_dir is None else Path(tlog_dir)
         self.links: dict[str, VehicleLink] = {}
         self.specs: dict[str, VehicleSpec] = {v.name: v for v in fleet.vehicles}
 
     def connect(self, heartbeat_timeout_s: float = 10.0) -> dict[str, VehicleResult]:
         def one(name):
             spec = self.specs[name]
-            link = VehicleLink(name, spec.url, spec.sysid)
+            tlog = None if self.tlog_dir is None else self.tlog_dir / f"{name}.tlog"
+            link = VehicleLink(name, spec.url, spec.sysid, tlog_path=tlog)
             self.links[name] = link
             link.wait_heartbeat(heartbeat_timeout_s)
         return parallel(one, list(self.specs))

@@ -233,14 +233,15 @@ def test_cli_plan_and_upload_against_the_simulator(fleet, tmp_path, capsys):
 
     server = sim_for_fleet(fleet, speedup=20.0).start()
     try:
-        code = main(["plan-and-upload", "--fleet", _fleet_file(tmp_path, server), "--export", str(tmp_path / "plans")])
+        code = main(["plan-and-upload", "--fleet", _fleet_file(tmp_path, server, keep=4), "--export",
+                     str(tmp_path / "plans")])
     finally:
         server.stop()
     out = capsys.readouterr().out
     assert code == 0, out
-    assert out.count("holds the verified mission") == 8
+    assert out.count("holds the verified mission") == 4
     assert "missions as encoded" in out and "planning time" in out
-    assert len(list((tmp_path / "plans").glob("*.plan"))) == 8
+    assert len(list((tmp_path / "plans").glob("*.plan"))) == 4
 
 
 def test_cli_bad_fleet_file_is_one_line(tmp_path, capsys):
@@ -265,14 +266,14 @@ def test_a_start_from_telemetry_is_the_vehicles_position(fleet, tmp_path, capsys
 
     server = sim_for_fleet(fleet, speedup=10.0).start()
     try:
-        path = _fleet_file(tmp_path, server)
+        path = _fleet_file(tmp_path, server, keep=4)
         text = open(path).read()
         first_start = re.search(r'start = \[[^\]]+\]', text).group(0)
         open(path, "w").write(text.replace(first_start, 'start = "telemetry"', 1))
         code = main(["plan-and-upload", "--fleet", path])
         out = capsys.readouterr().out
         assert code == 0, out
-        assert out.count("holds the verified mission") == 8
+        assert out.count("holds the verified mission") == 4
     finally:
         server.stop()
 

@@ -9,7 +9,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs import protocol
-from gcs.link import VehicleLink, tlogs_in
+from gcs.link import VehicleLink
+from gcs.operations import FleetLinks
 from tests.simtools import start_sim
 from tests.test_link_security import mission
 
@@ -56,26 +57,25 @@ def test_a_recorded_tlog_holds_heartbeats_and_the_mission_both_ways(tmp_path):
                for m in msgs)
 
 
-def test_tlogs_in_a_directory(tmp_path):
-    server = start_sim(2, speedup=10.0)
+def test_fleet_links_record_a_tlog_per_vehicle(tmp_path):
+    import dataclasses
+
+    from gcs.demo import DEMO_FLEET, sim_for_fleet
+    from mission_io.fleet import load_fleet
+
+    fleet = load_fleet(DEMO_FLEET)
+    server = sim_for_fleet(dataclasses.replace(fleet, vehicles=fleet.vehicles[:2]), speedup=10.0).start()
     try:
-        with tlogs_in(tmp_path / "tlogs"):
-            links = [VehicleLink(f"uav{k}", f"udpout:127.0.0.1:{port}", k) for k, port in enumerate(server.ports, 1)]
-        try:
-            for link in links:
-                link.wait_heartbeat(10.0)
-        finally:
-            for link in links:
-                link.close()
-        plain = VehicleLink("uav9", f"udpout:127.0.0.1:{server.ports[0]}", 1)  # outside the block: no tlog
-        plain.close()
+        with FleetLinks(server.fleet, tmp_path / "tlogs") as fl:
+            assert all(r.ok for r in fl.connect(10.0).values())
+        with FleetLinks(server.fleet) as fl:  # no directory: no tlog
+            fl.connect(10.0)
     finally:
         server.stop()
     assert sorted(p.name for p in (tmp_path / "tlogs").iterdir()) == ["uav1.tlog", "uav2.tlog"]
     for k in (1, 2):
         assert any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == k for m in read_tlog(tmp_path / "tlogs" /
                                                                                            f"uav{k}.tlog"))
-    assert plain.tlog_path is None
 
 
 def test_cli_records_tlogs_and_status_shows_dropped_packets(tmp_path, capsys):
