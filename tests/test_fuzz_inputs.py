@@ -18,7 +18,7 @@ TASK = ('[[uav]]\nname = "a"\nstart = [1.0, 1.0]\ngoal = [2.0, 2.0]\n'
         '[[uav]]\nname = "b"\nstart = [3.0, 1.0]\ngoal = [4.0, 2.0]\n')
 MAP_YAML = "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n"
 BAD_VALUES = ['[true, 1.0]', '"x"', '[1.0]', '[nan, 1.0]', '{}', '[[1.0, 2.0]]', 'true', '1e400', '""', '-5']
-FUZZ = settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck))
+FUZZ = settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 
 junk = st.binary(max_size=40).map(lambda b: b"\x00[" + b)  # never valid TOML, JSON or YAML
 identifier = st.from_regex(r"zz[a-z_]{0,8}", fullmatch=True)
@@ -37,7 +37,10 @@ def toml_mutation(text: str):
         lines[k] = f"{key} = {value}"
         return ("\n".join(lines) + "\n").encode()
 
-    wrong = st.tuples(st.sampled_from(keys), st.sampled_from(BAD_VALUES)).map(replace)
+    strings = {line.split(" = ")[0] for line in text.splitlines() if " = " in line and line.split(" = ")[1].startswith('"')}
+    # another string where a string belongs can be perfectly valid ("x" for a name): not a mutation
+    wrong = st.tuples(st.sampled_from(keys), st.sampled_from(BAD_VALUES)).filter(
+        lambda kv: not (kv[0] in strings and kv[1] == '"x"')).map(replace)
     truncated = st.integers(1, len(text) - 1).map(lambda n: text[:n].encode() + b"\n[[[")
     return st.one_of(junk, unknown, wrong, truncated)
 
