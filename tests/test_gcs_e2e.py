@@ -111,7 +111,8 @@ def test_a_vehicle_off_its_start_is_refused_and_nobody_arms(fleet4, plan4, tmp_p
 
 
 def test_one_vehicle_failing_take_off_means_nobody_starts(fleet4, plan4, tmp_path):
-    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, options={"uav2": {"fail_takeoff": True}})
+    impatient = dataclasses.replace(fleet4, flight=dataclasses.replace(fleet4.flight, takeoff_timeout_s=10.0))
+    flight, error, logs, flown, _ = fly_in_sim(impatient, plan4, tmp_path, options={"uav2": {"fail_takeoff": True}})
     assert error is not None and "take-off failed, nobody starts" in error and "'uav2'" in error
     assert all(moved_m(lg) < 0.3 for lg in logs), "nobody left its start"
     assert flown.ok
