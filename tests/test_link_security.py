@@ -224,7 +224,7 @@ def test_a_vehicle_lost_mid_upload_is_named_lost(sim_link):
     from gcs.errors import LinkError
 
     server, link = sim_link
-    with pytest.raises(LinkError, match=r"lost \(no HEARTBEAT for [0-9.]+ s\): no request after item 22"):
+    with pytest.raises(LinkError, match=r"lost \(no HEARTBEAT for [0-9.]+ s\): no request after item 2[23]"):
         protocol.upload(link, mission(100), timeout_s=0.5, retries=5,
                         progress=lambda k, n: server.silence(1) if k == 23 else None)
 

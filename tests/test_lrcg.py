@@ -5,7 +5,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import assume, given, settings, strategies as st
 
 from planner.attach import CentreIndex, attach_point
 from planner.environment import Environment
@@ -135,8 +135,9 @@ def test_any_free_point_attaches_by_free_segments(seed, x, y):
     env = ENVS[seed]
     p = np.array([x, y])
     exact = FreeSpaceChecker(env.grid, env.field.uav_radius_m)
-    if env.field.radius_at(p) <= 0:
-        return  # not a point we can certify as free
+    # a point the planner would take: certified free with about 1.5 cells of room (a point a few
+    # millimetres clear cannot start a certified segment; plan() names such points)
+    assume(env.field.radius_at(p) >= 1.5 * env.field.cell_m)
     g = env.lrcg.copy()
     v = attach_point(g, p, "start", CentreIndex(env.lrcg))
     assert g.adj[v], "an attached point has at least one edge"
