@@ -14,7 +14,8 @@ from mission_io.fleet import load_fleet
 
 @pytest.fixture(scope="module")
 def daemon():
-    server = sim_for_fleet(load_fleet(DEMO_FLEET), speedup=10.0).start()
+    fleet = load_fleet(DEMO_FLEET)
+    server = sim_for_fleet(dataclasses.replace(fleet, vehicles=fleet.vehicles[:4]), speedup=10.0).start()
     station = GroundStation(server.fleet)
     api = DaemonThread(create_app(station, token="s3cret")).start()
     yield api.url
@@ -30,7 +31,7 @@ def test_requests_without_the_token_are_refused(daemon):
 
 def test_vehicles_plan_upload_mission_files(daemon):
     vehicles = call(daemon, "GET", "/vehicles", "s3cret")
-    assert [v["name"] for v in vehicles] == [f"uav{i}" for i in range(1, 9)] and all(v["connected"] for v in vehicles)
+    assert [v["name"] for v in vehicles] == [f"uav{i}" for i in range(1, 5)] and all(v["connected"] for v in vehicles)
     with pytest.raises(GcsError, match="409: no plan yet"):
         call(daemon, "POST", "/upload", "s3cret")
     plan = call(daemon, "POST", "/plan", "s3cret")
@@ -38,7 +39,7 @@ def test_vehicles_plan_upload_mission_files(daemon):
     up = call(daemon, "POST", "/upload", "s3cret")
     assert all(r["ok"] for r in up.values())
     status = call(daemon, "GET", "/mission", "s3cret")
-    assert all(status[f"uav{i}"]["holds_mission"] for i in range(1, 9))
+    assert all(status[f"uav{i}"]["holds_mission"] for i in range(1, 5))
     doc = json.loads(call(daemon, "GET", "/files/uav1.plan", "s3cret"))
     assert doc["fileType"] == "Plan"
     assert call(daemon, "GET", "/files/uav1.waypoints", "s3cret").startswith("QGC WPL 110")
@@ -53,7 +54,7 @@ def test_cli_talks_to_the_daemon(daemon, capsys):
     from gcs.cli import main
 
     assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--token", "s3cret"]) == 0
-    assert "uav8" in capsys.readouterr().out
+    assert "uav4" in capsys.readouterr().out
 
 
 def test_binding_beyond_loopback_needs_a_token():

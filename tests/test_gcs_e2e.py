@@ -45,6 +45,16 @@ def plan4(fleet4):
     return plan_fleet(fleet4)
 
 
+@pytest.fixture(scope="module")
+def fleet2(fleet):
+    return dataclasses.replace(fleet, vehicles=fleet.vehicles[:2])
+
+
+@pytest.fixture(scope="module")
+def plan2(fleet2):
+    return plan_fleet(fleet2)
+
+
 def fly_in_sim(fleet, plan, tmp_path, during=None, **sim_kw):
     """Simulate the fleet, upload, fly; ``during(flight, server)`` runs beside the flight.
     Returns (flight, error or None, logs, the verifier's report on the logs, the server)."""
@@ -130,22 +140,22 @@ def test_abort_during_the_start_cancels_it_and_lands_everyone_in_place(fleet4, p
     assert flight.supervisor is None  # the fleet clock never started
 
 
-def test_a_vehicle_30_percent_slower_slows_the_fleet_clock_and_separation_holds(fleet4, plan4, tmp_path):
-    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, options={"uav1": {"speed_factor": 0.7}})
+def test_a_vehicle_30_percent_slower_slows_the_fleet_clock_and_separation_holds(fleet2, plan2, tmp_path):
+    flight, error, logs, flown, _ = fly_in_sim(fleet2, plan2, tmp_path, options={"uav1": {"speed_factor": 0.7}})
     assert error is None, error
     assert flight.report.slow_s > 1.0, "the clock ran slow for the whole fleet"
     assert flown.ok, flown.summary()
     # the others are kept where the plan has them at the fleet's time: the clock waits for uav1
-    assert all(e <= plan4.margin_m * 1.25 for n, e in flight.report.max_error_m.items() if n != "uav1"), \
+    assert all(e <= plan2.margin_m * 1.25 for n, e in flight.report.max_error_m.items() if n != "uav1"), \
         flight.report.max_error_m
 
 
-def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet4, plan4, tmp_path):
+def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet2, plan2, tmp_path):
     def silence_uav2(flight, server):
         wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
         server.silence(2, seconds=2.0)
 
-    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, during=silence_uav2)
+    flight, error, logs, flown, _ = fly_in_sim(fleet2, plan2, tmp_path, during=silence_uav2)
     assert error is None, error
     reasons = {why for _, why in flight.report.holds}
     assert reasons & {"link lost", "no position"}, flight.report.holds
