@@ -35,9 +35,14 @@ def plan(fleet):
     return plan_fleet(fleet)
 
 
+def first(fleet, n: int):
+    """The fleet's first n vehicles (smaller flights for the fault tests)."""
+    return dataclasses.replace(fleet, vehicles=fleet.vehicles[:n])
+
+
 @pytest.fixture(scope="module")
 def fleet4(fleet):
-    return dataclasses.replace(fleet, vehicles=fleet.vehicles[:4])
+    return first(fleet, 4)
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +52,7 @@ def plan4(fleet4):
 
 @pytest.fixture(scope="module")
 def fleet2(fleet):
-    return dataclasses.replace(fleet, vehicles=fleet.vehicles[:2])
+    return first(fleet, 2)
 
 
 @pytest.fixture(scope="module")
@@ -313,7 +318,7 @@ def test_ctrl_c_holds_the_fleet_and_a_second_ctrl_c_lands_everyone(fleet, tmp_pa
     import subprocess
     import sys
 
-    two = dataclasses.replace(fleet, vehicles=fleet.vehicles[:2])
+    two = first(fleet, 2)
     server = sim_for_fleet(two, speedup=3.0).start()
     try:
         path = _fleet_file(tmp_path, server, keep=2)

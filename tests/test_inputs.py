@@ -19,19 +19,11 @@ from planner.mapio import load_ros_map
 from planner.solution import Solution, TimedPath, load_solution
 from planner.task import load_task
 
+from .test_mission_io import FLEET as ONE_VEHICLE_FLEET
+
 TASK = '[[uav]]\nname = "a"\nstart = [1.0, 1.0]\ngoal = [2.0, 2.0]\n'
-FLEET = """map = "m.yaml"
-[geo]
-lat_deg = 47.0
-lon_deg = 8.0
-[[uav]]
-name = "a"
-url = "udpout:127.0.0.1:14560"
-sysid = 1
-alt_rel_m = 3.0
-start = [1.0, 1.0]
-goal = [2.0, 2.0]
-[[uav]]
+# the one-vehicle fleet of the mission_io tests, with a second vehicle
+FLEET = ONE_VEHICLE_FLEET + """[[uav]]
 name = "b"
 url = "udpout:127.0.0.1:14561"
 sysid = 2
