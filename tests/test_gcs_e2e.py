@@ -10,7 +10,6 @@ import time
 import numpy as np
 import pytest
 
-from gcs import protocol
 from gcs.demo import DEMO_FLEET, judge_flight, sim_for_fleet
 from gcs.errors import GcsError
 from gcs.flight import Flight, FlightFailed, FlightState
