@@ -72,6 +72,7 @@ class Telemetry:
     mode: int | None = None
     armed: bool = False
     vel_ne_m_s: tuple[float, float] | None = None  # north, east ground velocity
+    heading_deg: float | None = None  # GLOBAL_POSITION_INT.hdg, 0 = north, clockwise (None: unknown)
     position_at: float | None = None  # time.monotonic() the position arrived
     #: (lat_deg, lon_deg, north m/s, east m/s, arrived) of one GLOBAL_POSITION_INT, replaced as a
     #: whole so that a reader in another thread never mixes two messages
@@ -298,6 +299,7 @@ class VehicleLink:
         elif kind == "GLOBAL_POSITION_INT":
             t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
             t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
+            t.heading_deg = None if msg.hdg == 65535 else msg.hdg / 100.0
             t.position_at = time.monotonic()
             t.fix = (t.lat_deg, t.lon_deg, *t.vel_ne_m_s, t.position_at)
             t._global_for_pairing = (msg.time_boot_ms, t.lat_deg, t.lon_deg, t.alt_rel_m, *t.vel_ne_m_s)
