@@ -162,6 +162,60 @@ def corridor_width_range(grid: OccupancyGrid) -> tuple[float, float]:
     return float(min(widths)), float(max(widths))
 
 
+@dataclass(frozen=True)
+class ClutterSpec:
+    """A square map of random axis-aligned rectangles (the fleet-scale bench family of issue 12)."""
+
+    size_m: float = 15.0
+    resolution_m: float = 0.05
+    obstacle_share: float = 0.30
+    side_range_m: tuple[float, float] = (0.5, 3.0)
+    corridor_m: float = 1.0  # any two rectangles (and a rectangle and the border) overlap or are this far apart
+    seed: int = 0
+
+
+def _rect_gap(a, b) -> float:
+    """Euclidean distance between two axis-aligned rectangles (x0, y0, x1, y1); 0 if they meet."""
+    dx = max(b[0] - a[2], a[0] - b[2], 0.0)
+    dy = max(b[1] - a[3], a[1] - b[3], 0.0)
+    return float(np.hypot(dx, dy))
+
+
+def clutter(spec: ClutterSpec) -> OccupancyGrid:
+    """Rectangles drawn at random until ``obstacle_share`` of the map is covered. A rectangle is
+    kept only if it overlaps or stays ``corridor_m`` away from every other one and from each
+    border, so every passage is at least that wide; free pockets cut off from the largest free
+    region are filled, so free space is connected. Deterministic for its seed."""
+    rng = np.random.default_rng(spec.seed)
+    n = round(spec.size_m / spec.resolution_m)
+    size = n * spec.resolution_m
+    occ = np.zeros((n, n), dtype=bool)
+    rects: list[tuple[float, float, float, float]] = []
+    lo, hi = spec.side_range_m
+    c = spec.corridor_m
+    for _ in range(20000):
+        if occ.mean() >= spec.obstacle_share:
+            break
+        w, h = rng.uniform(lo, hi, size=2)
+        x0, y0 = rng.uniform(-0.3 * w, size - 0.7 * w), rng.uniform(-0.3 * h, size - 0.7 * h)
+        r = (max(x0, 0.0), max(y0, 0.0), min(x0 + w, size), min(y0 + h, size))
+        if any(0 < g < c for g in (r[0], r[1], size - r[2], size - r[3])):
+            continue  # a too-narrow passage along a border
+        if any(0 < _rect_gap(r, q) < c for q in rects):
+            continue
+        rects.append(r)
+        c0, c1 = int(round(r[0] / spec.resolution_m)), int(round(r[2] / spec.resolution_m))
+        r0, r1 = n - int(round(r[3] / spec.resolution_m)), n - int(round(r[1] / spec.resolution_m))
+        occ[r0:r1, c0:c1] = True
+    import scipy.ndimage as ndi
+
+    labels, count = ndi.label(~occ)
+    if count > 1:
+        main = np.bincount(labels.ravel())[1:].argmax() + 1
+        occ |= (labels != main)
+    return OccupancyGrid(occ, spec.resolution_m, (0.0, 0.0), f"<clutter seed {spec.seed}>")
+
+
 def bundled_map_path(name: str) -> Path:
     """The YAML file of a bundled map (``scenario1``, ``scenario2``, ``large``)."""
     return DATA_DIR / f"{name}.yaml"

@@ -17,9 +17,10 @@ def main(argv=None) -> int:
         plan = None
     if plan is not None:
         plan.add_parser(sub)
-    from . import paper
+    from . import paper, scale
 
     paper.add_parser(sub)
+    scale.add_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 
