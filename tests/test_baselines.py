@@ -66,6 +66,7 @@ def test_grid_paths_are_octile_on_an_empty_map():
         assert sol.sum_of_arrival_times_s == pytest.approx(sol.paths[0].length_m / task.speed_m_s)
 
 
+@pytest.mark.slow
 @settings(max_examples=8, deadline=None)
 @given(st.integers(0, 10_000))
 def test_roadmap_edges_are_free_by_the_exact_judge(seed):
@@ -102,6 +103,7 @@ def test_pbs_priorities_stay_a_transitive_partial_order(n, additions):
             assert all(order.index(a) < pos for a in above.get(k, ()) if a in order)
 
 
+@pytest.mark.slow
 def test_lns_never_ends_worse_than_it_started(scenario2_grid, scenario2_env):
     task = random_task(scenario2_env, 6, seed=2)
     sol = plan_lns(scenario2_grid, task, COARSE, field=scenario2_env.field)

@@ -4,7 +4,11 @@ from __future__ import annotations
 import json
 import re
 
+import pytest
+
 from planner.bench.paper import main
+
+pytestmark = pytest.mark.slow  # flights / reports of seconds each
 
 SECTIONS = ["Headline", "Table 1", "Table 2", "Table 3", "Figure 9", "Figure 10", "Figure 11", "Figure 12",
             "Figure 13", "Public maps", "Every run"]

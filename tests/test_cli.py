@@ -80,6 +80,7 @@ def test_verbose_logs_each_stage(caplog):
     assert stages == ["environment", "attach", "shortcuts", "hcbs", "cdps", "done"]
 
 
+@pytest.mark.slow
 def test_the_progress_callback_sees_every_stage_and_changes_nothing():
     grid, task = load_map(MAP), load_task(TASK8)
     seen = []
@@ -128,6 +129,7 @@ def _items(path):
     return json.loads(path.read_text())["mission"]["items"]
 
 
+@pytest.mark.slow
 def test_export_writes_and_prints_the_start(tmp_path, capsys):
     assert gcs_main(["export", "--fleet", str(FLEET4), "--out", str(tmp_path / "a"), "--start-delay", "12"]) == 0
     assert "start: every mission waits 12 s after its own take-off" in capsys.readouterr().out

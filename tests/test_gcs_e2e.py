@@ -21,6 +21,8 @@ from sim.link import Faults
 
 from .test_mavsdk_crosscheck import free_udp_port as free_port
 
+pytestmark = pytest.mark.slow  # flights / reports of seconds each
+
 SPEEDUP = 5.0  # the supervisor closes its loop over real sockets and threads on 2 cores
 
 

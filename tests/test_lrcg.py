@@ -90,6 +90,7 @@ def test_remark1_sub_paths_are_free_and_do_not_cross(envs, L):
         assert refined >= 0.7 * sum(len(ch.radii) > 2 for ch in env.lrcg.edges), "most edges must be refinable"
 
 
+@pytest.mark.slow
 def test_remark2_edges_from_extended_vertices_are_free(envs):
     for env in envs:
         exact = FreeSpaceChecker(env.grid, env.field.uav_radius_m)

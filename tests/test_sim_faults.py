@@ -36,6 +36,7 @@ def noisy_positions(seed: int, n: int, tmp_path=None):
         s.stop()
 
 
+@pytest.mark.slow
 def test_gps_noise_is_on_the_reported_position_only_and_seeded(tmp_path):
     ps, rows = noisy_positions(7, 100, tmp_path)
     assert 0.38 <= np.std(ps.real) <= 0.62 and 0.38 <= np.std(ps.imag) <= 0.62

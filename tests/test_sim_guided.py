@@ -19,6 +19,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from .simtools import client, guided_takeoff, read_log_rows, request_streams, start_sim
 
+pytestmark = pytest.mark.slow  # flights / reports of seconds each
+
 N, E = 1j, 1 + 0j
 SE = (1 - 1j) / abs(1 - 1j)
 LEGS = [(0.0, 6.0, N * 1.0), (6.0, 8.0, 0j), (8.0, 13.0, E * 1.0), (13.0, 21.0, SE * 0.5)]  # (t0, t1, velocity)
