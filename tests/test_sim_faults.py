@@ -4,6 +4,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from .simtools import client, command, enter_mode, guided_takeoff, latlon_e7, read_log_rows, recv, start_mission, \
