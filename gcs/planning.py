@@ -88,10 +88,10 @@ def obstacle_margin_of(fleet: Fleet) -> float:
 
 def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_utc_s: float | None = None,
                map_resolution_m: float = 0.5, start_delay_s: float | None = None,
-               common_start: bool = True) -> FleetPlan:
+               common_start: bool = True, progress=None) -> FleetPlan:
     """Plan, make flyable, encode and judge one mission per vehicle (NAV_DELAY until ``start_utc_s``,
     or of ``start_delay_s`` after take-off; with neither, an hour from now unless ``common_start``
-    is False: then the missions have no start NAV_DELAY)."""
+    is False: then the missions have no start NAV_DELAY). ``progress`` goes to every ``plan()``."""
     grid = load_map(map_path or fleet.map_path, map_resolution_m)
     required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
     m, m_o = margin_of(fleet), obstacle_margin_of(fleet)
@@ -107,7 +107,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     for rounds in range(1, FLYABLE_ROUNDS + 1):
         planning = dataclasses.replace(required, d_min_m=required.d_min_m + 2 * m + extra_separation,
                                        uav_radius_m=required.uav_radius_m + m_o + extra_obstacle)
-        sol, report, whole = _plan_with_returns(grid, planning, cfg, deadline, fleet)
+        sol, report, whole = _plan_with_returns(grid, planning, cfg, deadline, fleet, progress)
         flyable = flyable_plan(sol, limits, hard_limits=hard)
         judge = dataclasses.replace(whole, d_min_m=required.d_min_m + 2 * m + sampling,
                                     uav_radius_m=required.uav_radius_m + m_o + sampling, speed_m_s=fleet.max_speed_m_s)
@@ -170,10 +170,10 @@ def judge_missions(grid: OccupancyGrid, task: Task, missions: dict[str, Mission]
     return verify(grid, task, Solution(SOLVED, paths, planner="missions"), endpoint_tol_m=ENCODED_TOL_M)
 
 
-def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet):
+def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet, progress=None):
     """The plan (verified against ``task``) and, for vehicles ending with ``rtl``, the planned
     return appended; returns (solution, report, the task the whole flight keeps)."""
-    sol = _solve(grid, task, cfg, deadline, "the plan")
+    sol = _solve(grid, task, cfg, deadline, "the plan", progress)
     report = verify(grid, task, sol)
     if not report.ok:
         raise GcsError(f"planning failed: the plan does not verify: {report.summary()}")
@@ -182,7 +182,7 @@ def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet):
         return sol, report, task
     back = dataclasses.replace(task, uavs=tuple(UavTask(u.name, u.goal, u.start if u.name in returning else u.goal)
                                                 for u in task.uavs))
-    sol_back = _solve(grid, back, cfg, deadline, "the return")
+    sol_back = _solve(grid, back, cfg, deadline, "the return", progress)
     if not verify(grid, back, sol_back).ok:
         raise GcsError("planning failed: the return plan does not verify")
     t_back = max(p.arrival_s for p in sol.paths)  # the return starts when everybody has arrived
@@ -203,8 +203,8 @@ def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet):
     return combined, report, whole
 
 
-def _solve(grid, task, cfg, deadline, what: str) -> Solution:
-    sol = plan(grid, task, cfg, deadline_s=deadline)
+def _solve(grid, task, cfg, deadline, what: str, progress=None) -> Solution:
+    sol = plan(grid, task, cfg, deadline_s=deadline, progress=progress)
     if sol.status != SOLVED:
         raise GcsError(f"planning failed ({what}): {sol.status}" + (f" ({sol.message})" if sol.message else ""))
     return sol
