@@ -16,7 +16,20 @@ On UDP the link reads the socket itself, one datagram at a time, so that every p
 attributed to the address it came from: for ``udpout`` the vehicle's address is the one
 dialled; for ``udpin``/``udpbcast`` it is the address the vehicle first spoke from, and sends
 go only there (pymavlink would send to every client that ever spoke, or follow the last one).
-Not done here: MAVLink 2 signing and serial links.
+
+With a ``signing_key`` the link signs what it sends (MAVLink 2 signing, pymavlink's
+``setup_signing``) and refuses every packet that is unsigned or whose signature or timestamp is
+wrong; they are counted as ``unsigned``, ``signature`` and ``replayed``. A forged signature is
+found before pymavlink's timestamp check sees it (pymavlink would store a forged packet's
+timestamp first, and a forger could then make it refuse the vehicle's genuine packets).
+
+The endpoint is checked by ``mission_io.fleet.parse_endpoint``; serial links
+(``serial:/dev/ttyUSB0:57600``) are opened by pymavlink through pyserial.
+
+``state`` is computed from live traffic (``LinkState``): WAITING until the first HEARTBEAT,
+CONNECTED, LOST when heartbeats stop for ``lost_after_s`` (``age_s("HEARTBEAT")`` says how
+long), REBOOTED for REBOOTED_SHOWN_S after the vehicle's boot time went back; a vehicle that
+appears late, or comes back, is CONNECTED again as soon as its heartbeat arrives.
 
 With ``tlog_path`` every packet received from the vehicle and every packet sent to it is
 recorded as MAVProxy's .tlog: an 8-byte big-endian microsecond UNIX time, then the raw packet
@@ -24,6 +37,8 @@ recorded as MAVProxy's .tlog: an 8-byte big-endian microsecond UNIX time, then t
 """
 from __future__ import annotations
 
+import enum
+import hashlib
 import logging
 import math
 import os
@@ -40,6 +55,8 @@ os.environ.setdefault("MAVLINK20", "1")  # pymavlink reads this when it loads it
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 
+from mission_io.fleet import parse_endpoint  # noqa: E402
+
 from .errors import LinkError  # noqa: E402
 
 log = logging.getLogger(__name__)
@@ -47,9 +64,24 @@ GCS_SYSID, GCS_COMPID = 255, 190
 #: ArduCopter's custom mode numbers by name, from pymavlink (GUIDED 4, LOITER 5, LAND 9, BRAKE 17, ...)
 COPTER_MODES = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 LOST_AFTER_S = 3.0
+#: a detected reboot is shown as the link's state this long (real seconds)
+REBOOTED_SHOWN_S = 10.0
 AUTOPILOT_COMPID = 1
-#: why a packet was dropped: another system id, another component than the autopilot, another address
-DROP_REASONS = ("system", "component", "address")
+#: why a packet was dropped: another system id, another component than the autopilot, another
+#: address; with a signing key: no signature, a wrong one, an old timestamp (a replay)
+DROP_REASONS = ("system", "component", "address", "unsigned", "signature", "replayed")
+SIGNING_REASONS = ("unsigned", "signature", "replayed")
+#: how long SYSTEM_TIME samples are kept for the vehicle's clock rate (real seconds)
+CLOCK_RATE_WINDOW_S = 4.0
+
+
+class LinkState(enum.Enum):
+    """What the link knows of its vehicle now (from live traffic, not remembered)."""
+
+    WAITING = "waiting"  # no HEARTBEAT yet
+    CONNECTED = "connected"  # heartbeats arrive
+    LOST = "lost"  # heard before, no HEARTBEAT for lost_after_s
+    REBOOTED = "rebooted"  # heartbeats arrive, and the boot time went back within REBOOTED_SHOWN_S
 #: messages other components of the vehicle's system may send (everything else must come from the autopilot)
 OTHER_COMPONENTS_MAY_SEND = {"STATUSTEXT"}
 
@@ -109,8 +141,16 @@ class Telemetry:
 class VehicleLink:
     """A connection to one vehicle, its reader thread and telemetry cache."""
 
-    def __init__(self, name: str, url: str, sysid: int, tlog_path: str | os.PathLike | None = None):
+    def __init__(self, name: str, url: str, sysid: int, tlog_path: str | os.PathLike | None = None,
+                 signing_key: bytes | None = None, lost_after_s: float = LOST_AFTER_S):
         self.name, self.url, self.sysid = name, url, sysid
+        self.lost_after_s = lost_after_s
+        self.signing = signing_key is not None
+        self._sig_verdict: str | None = None
+        #: packets from the vehicle's address that carried a signature (counted also without a key:
+        #: a vehicle that signs while we do not is named in the failure)
+        self.signed_seen = 0
+        self._rebooted_at: float | None = None
         #: packets not believed, by reason (DROP_REASONS)
         self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         #: on UDP, the (ip, port) the vehicle speaks from once known
@@ -127,11 +167,21 @@ class VehicleLink:
         self._utc_samples: list[tuple[float, float]] = []
         self._seen: dict[str, float] = {}  # message type -> time.monotonic() of the last one
         try:
-            self.conn = mavutil.mavlink_connection(url, source_system=GCS_SYSID, source_component=GCS_COMPID,
+            endpoint = parse_endpoint(url)
+        except ValueError as exc:
+            raise LinkError(name, url, str(exc)) from None
+        if signing_key is not None and (not isinstance(signing_key, bytes) or len(signing_key) != 32):
+            raise LinkError(name, url, "the signing key must be 32 bytes")
+        self.endpoint = endpoint
+        try:
+            self.conn = mavutil.mavlink_connection(endpoint.pymavlink_device, baud=endpoint.baud or 115200,
+                                                   source_system=GCS_SYSID, source_component=GCS_COMPID,
                                                    autoreconnect=True, dialect="ardupilotmega")
         except Exception as exc:  # pymavlink raises many kinds for a bad endpoint
             raise LinkError(name, url, f"cannot open the link ({exc})") from None
         self.conn.mav.robust_parsing = True
+        if signing_key is not None:
+            self._setup_signing(signing_key)
         if isinstance(self.conn, mavutil.mavudp):
             self._udp = True
             if not self.conn.udp_server and not self.conn.broadcast:
@@ -153,11 +203,57 @@ class VehicleLink:
         else:
             self.tlog_path = None
         self.conn.mav.set_send_callback(self._record_sent)
-        self._threads = [threading.Thread(target=self._read_udp if self._udp else self._read, name=f"link-{name}",
-                                          daemon=True),
-                         threading.Thread(target=self._beat, name=f"hb-{name}", daemon=True)]
+        self._threads = [threading.Thread(target=self._guarded(self._read_udp if self._udp else self._read),
+                                          name=f"link-{name}", daemon=True),
+                         threading.Thread(target=self._guarded(self._beat), name=f"hb-{name}", daemon=True)]
         for t in self._threads:
             t.start()
+
+    def _guarded(self, loop):
+        """A thread's body that ends with one logged line, never a traceback, if the link breaks."""
+        def run():
+            try:
+                loop()
+            except Exception as exc:  # e.g. a serial device unplugged: the link goes LOST, the thread ends
+                if not self._stop.is_set():
+                    log.error("%s (%s): link thread %s stopped: %s", self.name, self.url, loop.__name__, exc)
+        return run
+
+    # --- signing ------------------------------------------------------------------------
+    def _setup_signing(self, key: bytes) -> None:
+        """Sign what we send; refuse what is unsigned, forged or replayed (counted by reason)."""
+        parser = self.conn.mav
+        self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._refuse, link_id=0)
+        check_timestamp_and_signature = parser.check_signature
+
+        def check_signature(msgbuf, src_system, src_component) -> bool:
+            # the signature first: pymavlink records a packet's timestamp before checking it
+            if hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+                self._sig_verdict = "signature"
+                return False
+            if not check_timestamp_and_signature(msgbuf, src_system, src_component):
+                self._sig_verdict = "replayed"
+                return False
+            return True
+
+        parser.check_signature = check_signature
+
+    def _refuse(self, _parser, _msg_id) -> bool:
+        """pymavlink asks whether to accept a packet that is unsigned or failed the check: never."""
+        self._drop(self._sig_verdict or "unsigned")
+        self._sig_verdict = None
+        return False
+
+    def signing_problem(self) -> str | None:
+        """Why the vehicle may not be heard, if signing explains it: packets of it were refused,
+        or it signs and we have no key."""
+        refused = {r: self.dropped[r] for r in SIGNING_REASONS if self.dropped[r]}
+        if refused:
+            what = ", ".join(f"{n} {r}" for r, n in refused.items())
+            return f"signing: packets refused ({what}): is the signing key the vehicle's?"
+        if not self.signing and self.signed_seen:
+            return "signing: the vehicle signs its packets but no signing key is set for it (signing_key_file)"
+        return None
 
     # --- sending ------------------------------------------------------------------------
     def send(self, builder, *args) -> None:
@@ -171,7 +267,7 @@ class VehicleLink:
                 self.send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
                 if not self.lost:
                     self.request_missing_streams()
-            except OSError as exc:
+            except (OSError, ValueError) as exc:  # a closed socket or port
                 log.debug("%s: heartbeat not sent: %s", self.name, exc)
             self._stop.wait(1.0)
 
@@ -260,6 +356,7 @@ class VehicleLink:
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA" or not self._believe(msg):
                     continue
+                self._note_signed(msg)
                 if self.peer is None:  # udpin / broadcast: the vehicle's autopilot spoke first from here
                     self.peer = addr
                     self.conn.last_address = addr
@@ -279,7 +376,13 @@ class VehicleLink:
             if msg is None or msg.get_type() == "BAD_DATA":
                 continue
             if self._believe(msg):
+                self._note_signed(msg)
                 self._deliver(msg)
+
+    def _note_signed(self, msg) -> None:
+        header = getattr(msg, "_header", None)
+        if header is not None and header.incompat_flags & mav.MAVLINK_IFLAG_SIGNED:
+            self.signed_seen += 1
 
     def _cache(self, msg) -> None:
         t = self.telemetry
@@ -290,7 +393,9 @@ class VehicleLink:
             boot_s = boot_ms / 1000.0
             if t.time_boot_s is not None and boot_s < t.time_boot_s - 1.0:
                 t.reboots += 1  # its clock went back: the vehicle rebooted (and forgot our streams)
-                self._seen.clear()
+                self._rebooted_at = time.monotonic()
+                for stream in STREAMS:
+                    self._seen.pop(stream, None)
             t.time_boot_s = boot_s
         if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
             t.last_heartbeat = time.monotonic()
@@ -319,8 +424,10 @@ class VehicleLink:
             now = time.monotonic()
             t.vehicle_utc_s, t.vehicle_utc_at = msg.time_unix_usec / 1e6, now
             t.boot_utc_s = t.vehicle_utc_s - msg.time_boot_ms / 1000.0
+            # the rate from the samples of the last CLOCK_RATE_WINDOW_S (a fixed count of samples
+            # would span less than a second at 2 Hz sped up 10x, and the rate would never be known)
+            self._utc_samples = [s for s in self._utc_samples if now - s[0] <= CLOCK_RATE_WINDOW_S][-400:]
             self._utc_samples.append((now, t.vehicle_utc_s))
-            self._utc_samples = self._utc_samples[-20:]
             (a0, u0), (a1, u1) = self._utc_samples[0], self._utc_samples[-1]
             if a1 - a0 > 1.0:
                 self.clock_rate = max(0.01, (u1 - u0) / (a1 - a0))
@@ -350,9 +457,32 @@ class VehicleLink:
 
     @property
     def lost(self) -> bool:
-        """The watchdog: no heartbeat for LOST_AFTER_S."""
+        """The watchdog: no heartbeat for lost_after_s (or none yet)."""
         hb = self.telemetry.last_heartbeat
-        return hb is None or time.monotonic() - hb > LOST_AFTER_S
+        return hb is None or time.monotonic() - hb > self.lost_after_s
+
+    @property
+    def state(self) -> LinkState:
+        """The link's state now, from live traffic (see LinkState)."""
+        hb = self.telemetry.last_heartbeat
+        now = time.monotonic()
+        if hb is None:
+            return LinkState.WAITING
+        if now - hb > self.lost_after_s:
+            return LinkState.LOST
+        if self._rebooted_at is not None and now - self._rebooted_at <= REBOOTED_SHOWN_S:
+            return LinkState.REBOOTED
+        return LinkState.CONNECTED
+
+    def describe_state(self) -> str:
+        """The state in words, for a status line: 'lost (no HEARTBEAT for 4.2 s)'."""
+        state = self.state
+        if state is LinkState.LOST:
+            return f"lost (no HEARTBEAT for {self.age_s('HEARTBEAT'):.1f} s)"
+        if state is LinkState.WAITING:
+            why = self.signing_problem()
+            return "waiting (no HEARTBEAT yet" + (f"; {why})" if why else ")")
+        return state.value
 
     def wait_heartbeat(self, timeout_s: float) -> None:
         deadline = time.monotonic() + timeout_s
@@ -360,7 +490,9 @@ class VehicleLink:
             if not self.lost:
                 return
             time.sleep(0.05)
-        raise LinkError(self.name, self.url, f"no HEARTBEAT from system {self.sysid} within {timeout_s:g} s")
+        why = self.signing_problem()
+        raise LinkError(self.name, self.url, f"no HEARTBEAT from system {self.sysid} within {timeout_s:g} s"
+                                             + (f" ({why})" if why else ""))
 
     def vehicle_utc_now(self) -> float | None:
         return self.telemetry.vehicle_utc_now(self.clock_rate)

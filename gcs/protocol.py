@@ -58,15 +58,17 @@ def _first(q: queue.Queue, accept, timeout_s: float):
 
 
 def cause(link: VehicleLink, reboots_before: int) -> str | None:
-    """Why a vehicle stopped answering, if the link knows: it rebooted (its boot time went back)
-    or it is lost (no heartbeat)."""
+    """Why a vehicle stopped answering, if the link knows: it rebooted (its boot time went back),
+    it is lost (no heartbeat), or signing keeps us apart (a wrong key, or a key on one side only)."""
     t = link.telemetry
     if t.reboots > reboots_before:
         return "rebooted (its boot time went back)"
+    signing = link.signing_problem()
     if link.lost:
         hb = t.last_heartbeat
-        return "lost (no HEARTBEAT ever)" if hb is None else f"lost (no HEARTBEAT for {time.monotonic() - hb:.1f} s)"
-    return None
+        why = "lost (no HEARTBEAT ever)" if hb is None else f"lost (no HEARTBEAT for {time.monotonic() - hb:.1f} s)"
+        return f"{why}; {signing}" if signing else why
+    return signing
 
 
 def _because(why: str | None) -> str:

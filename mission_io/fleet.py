@@ -21,8 +21,11 @@ obstacle_margin_m = 0.1       # how far sideways: kept from obstacles beyond the
 accel_m_s2 = 2.5              # the vehicles' acceleration limit; the trajectories use trajectory_share of it
 [[uav]]
 name = "uav1"
-url = "udpin:127.0.0.1:14550" # a pymavlink connection string: udpin:, udpout:, tcp:, or a serial device
+url = "udpin:127.0.0.1:14550" # udpin:HOST:PORT, udpout:HOST:PORT, udpbcast:, tcp:, tcpin:, or
+                              # serial:DEVICE[:BAUD] (an absolute device path, a standard baud rate)
 sysid = 1
+signing_key_file = "uav1.key" # optional: MAVLink 2 signing with this key (32 bytes, or 64 hex digits),
+                              # relative to this file; unsigned packets are then refused
 alt_rel_m = 3.0
 start = [1.0, 1.0]            # or "telemetry": the vehicle's current position
 goal = [14.0, 14.0]
@@ -32,7 +35,9 @@ end = "hover"                 # hover, land or rtl
 from __future__ import annotations
 
 import dataclasses
+import ipaddress
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 
@@ -51,10 +56,103 @@ PLANNER_KEYS = {"lam": (float, (0.0, 1.0, False)), "seed": (int, (0, 2**63 - 1, 
                 "obstacle_margin_m": (float, (0.0, 100.0, True))}
 TOP_KEYS = ("map", "d_min_m", "speed_m_s", "max_speed_m_s", "uav_radius_m", "geo", "planner", "flight", "uav")
 GEO_KEYS = ("lat_deg", "lon_deg", "alt_amsl_m", "yaw_deg")
-UAV_KEYS = ("name", "url", "sysid", "alt_rel_m", "start", "goal", "end")
+UAV_KEYS = ("name", "url", "sysid", "alt_rel_m", "start", "goal", "end", "signing_key_file")
 ALT_REL_RANGE_M = (0.0, 120.0)  # above ground: > 0 and within the usual 120 m ceiling for small UAVs
-NETWORK_SCHEMES = ("udpin", "udpout", "udp", "tcp", "tcpin")
-URL_PREFIXES = tuple(f"{s}:" for s in NETWORK_SCHEMES) + ("/dev/", "com", "COM")
+NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
+#: ArduPilot's SERIALn_BAUD rates (bits per second)
+STANDARD_BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 111100, 115200, 230400, 256000, 460800, 500000,
+                  921600, 1500000, 2000000)
+DEFAULT_BAUD = 57600  # a telemetry radio's (SiK) and ArduPilot's TELEM1 default
+SIGNING_KEY_BYTES = 32
+_HOST_LABEL = re.compile(r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?\Z")
+_WINDOWS_PORT = re.compile(r"COM[1-9][0-9]{0,2}\Z", re.IGNORECASE)
+URL_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, udpbcast:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or " \
+            "serial:DEVICE[:BAUD]"
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """Where a vehicle is reached: a network scheme with host and port, or a serial device and baud."""
+
+    scheme: str  # one of NETWORK_SCHEMES, or "serial"
+    host: str | None = None
+    port: int | None = None
+    device: str | None = None
+    baud: int | None = None
+
+    @property
+    def pymavlink_device(self) -> str:
+        """The string pymavlink's mavlink_connection takes (the baud rate goes separately)."""
+        return self.device if self.scheme == "serial" else f"{self.scheme}:{self.host}:{self.port}"
+
+
+def _valid_host(host: str) -> bool:
+    try:
+        ipaddress.IPv4Address(host)
+        return True
+    except ValueError:
+        pass
+    if host.replace(".", "").isdigit():
+        return False  # looks like an IPv4 address but is not one (999.1.1.1)
+    labels = host.rstrip(".").split(".")
+    return len(host) <= 253 and all(_HOST_LABEL.match(label) for label in labels)
+
+
+def parse_endpoint(url) -> Endpoint:
+    """A vehicle's connection string, checked: the scheme, a host that is an IPv4 address or a
+    hostname, a port 1-65535; for serial an absolute device path (or COMn) and a standard baud
+    rate. A bare device path (``/dev/ttyUSB0``) is serial at DEFAULT_BAUD. ValueError says what is wrong."""
+    if not isinstance(url, str) or not url or url != url.strip() or any(ord(c) < 32 for c in url):
+        raise ValueError(f"must be a connection string ({URL_FORMS}), got {url!r}")
+    if url.startswith("/") or _WINDOWS_PORT.match(url):
+        url = f"serial:{url}"
+    scheme, sep, rest = url.partition(":")
+    if not sep or scheme not in (*NETWORK_SCHEMES, "serial"):
+        raise ValueError(f"unknown scheme {scheme + sep!r}: must be one of {URL_FORMS}, got {url!r}")
+    if scheme == "serial":
+        device, _, baud_text = rest.rpartition(":")
+        if not baud_text.isdigit():  # no baud rate given (device paths may hold colons: /dev/serial/by-path/...)
+            device, baud_text = rest, str(DEFAULT_BAUD)
+        if not (device.startswith("/") and len(device) > 1 or _WINDOWS_PORT.match(device)):
+            raise ValueError(f"serial needs an absolute device path (serial:/dev/ttyUSB0:57600), got {url!r}")
+        baud = int(baud_text)
+        if baud not in STANDARD_BAUDS:
+            raise ValueError(f"baud rate {baud} is not a standard rate ({', '.join(map(str, STANDARD_BAUDS))}), "
+                             f"got {url!r}")
+        return Endpoint("serial", device=device, baud=baud)
+    host, _, port = rest.rpartition(":")
+    if not host or not port:
+        raise ValueError(f"needs {scheme}:HOST:PORT, got {url!r}")
+    if not port.isdigit() or not 1 <= int(port) <= 65535:
+        raise ValueError(f"needs HOST:PORT with a port 1-65535, got {url!r}")
+    if ":" in host or host.startswith("["):
+        raise ValueError(f"host must be an IPv4 address or a hostname (pymavlink has no IPv6), got {url!r}")
+    if not _valid_host(host):
+        raise ValueError(f"host {host!r} is not an IPv4 address or a hostname, in {url!r}")
+    return Endpoint(scheme, host=host.lower(), port=int(port))
+
+
+def read_signing_key(path) -> bytes:
+    """A MAVLink 2 signing key from a file: 32 raw bytes, or 64 hexadecimal digits (whitespace
+    around them allowed). ValueError says what is wrong with the file."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"cannot read the signing key file {str(path)!r} ({exc.strerror})") from None
+    if len(data) == SIGNING_KEY_BYTES:
+        key = data
+    else:
+        text = data.strip()
+        try:
+            key = bytes.fromhex(text.decode("ascii")) if len(text) == 2 * SIGNING_KEY_BYTES else b""
+        except (UnicodeDecodeError, ValueError):
+            key = b""
+        if len(key) != SIGNING_KEY_BYTES:
+            raise ValueError(f"the signing key file {str(path)!r} must hold {SIGNING_KEY_BYTES} bytes or "
+                             f"{2 * SIGNING_KEY_BYTES} hexadecimal digits, it holds {len(data)} bytes")
+    if not any(key):
+        raise ValueError(f"the signing key in {str(path)!r} is all zeros (MAVLink's way of saying: no signing)")
+    return key
 
 
 @dataclass(frozen=True)
@@ -89,6 +187,9 @@ class VehicleSpec:
     start: tuple[float, float] | None  # None: from telemetry
     goal: tuple[float, float]
     end: str = "hover"
+    #: the MAVLink 2 signing key (None: no signing); kept out of repr so that it is never logged
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_key_file: Path | None = None
 
 
 @dataclass
@@ -127,18 +228,25 @@ def _known(table: dict, known, where: str, src: str) -> None:
             raise MissionFormatError(src, f"{where}{key}", unknown_key_message(key, known))
 
 
-def _url(url, where: str, src: str) -> str:
-    """A pymavlink connection string: SCHEME:HOST:PORT with a port 1-65535, or a serial device."""
-    text = f"must be a pymavlink connection string (udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT or a " \
-           f"serial device), got {url!r}"
-    if not isinstance(url, str) or not url.startswith(URL_PREFIXES):
-        raise MissionFormatError(src, where, text)
-    scheme, _, rest = url.partition(":")
-    if scheme in NETWORK_SCHEMES:
-        host, _, port = rest.rpartition(":")
-        if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
-            raise MissionFormatError(src, where, f"needs HOST:PORT with a port 1-65535, got {url!r}")
-    return url
+def _url(url, where: str, src: str) -> Endpoint:
+    """A vehicle's connection string, checked by parse_endpoint."""
+    try:
+        return parse_endpoint(url)
+    except ValueError as exc:
+        raise MissionFormatError(src, where, str(exc)) from None
+
+
+def _signing_key(u: dict, fleet_path: Path, where: str, src: str) -> tuple[bytes | None, Path | None]:
+    name = u.get("signing_key_file")
+    if name is None:
+        return None, None
+    if not isinstance(name, str) or not name.strip() or "\0" in name:
+        raise MissionFormatError(src, where + "signing_key_file", f"must be a file name, got {name!r}")
+    path = Path(name) if Path(name).is_absolute() else (fleet_path.parent / name).resolve()
+    try:
+        return read_signing_key(path), path
+    except ValueError as exc:
+        raise MissionFormatError(src, where + "signing_key_file", str(exc)) from None
 
 
 def _point(v, where: str, src: str) -> tuple[float, float]:
@@ -199,7 +307,7 @@ def load_fleet(path) -> Fleet:
     if not isinstance(uavs, list) or not all(isinstance(u, dict) for u in uavs):
         raise MissionFormatError(src, "uav", f"must be [[uav]] tables, got {uavs!r}"[:300])
     vehicles: list[VehicleSpec] = []
-    names, sysids, urls = set(), set(), set()
+    names, sysids, endpoints = set(), set(), set()
     for i, u in enumerate(uavs):
         _known(u, UAV_KEYS, f"uav[{i}].", src)
         name = u.get("name")
@@ -209,10 +317,11 @@ def load_fleet(path) -> Fleet:
         if name in names:
             raise MissionFormatError(src, where + "name", "repeats another vehicle's name")
         names.add(name)
-        url = _url(u.get("url"), where + "url", src)
-        if url in urls:
+        url = u.get("url")
+        endpoint = _url(url, where + "url", src)
+        if endpoint in endpoints:
             raise MissionFormatError(src, where + "url", f"{url!r} is used by another vehicle")
-        urls.add(url)
+        endpoints.add(endpoint)
         sysid = u.get("sysid")
         if not isinstance(sysid, int) or isinstance(sysid, bool) or not 1 <= sysid <= 254:
             raise MissionFormatError(src, where + "sysid", f"must be a whole number 1-254, got {sysid!r}")
@@ -225,7 +334,8 @@ def load_fleet(path) -> Fleet:
         end = u.get("end", "hover")
         if not isinstance(end, str) or end not in END_ACTIONS:
             raise MissionFormatError(src, where + "end", f"must be one of {END_ACTIONS}, got {end!r}")
-        vehicles.append(VehicleSpec(name, url, sysid, alt, start, goal, end))
+        key, key_file = _signing_key(u, path, where, src)
+        vehicles.append(VehicleSpec(name, url, sysid, alt, start, goal, end, key, key_file))
     speed = _number(data, "speed_m_s", "", src, 1.0, positive=True, high=100.0)
     max_speed = _number(data, "max_speed_m_s", "", src, max(1.05, speed), positive=True, high=100.0)
     if max_speed < speed:

@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs import protocol
 from gcs.errors import CommandFailed, VerifyFailed
-from gcs.link import COPTER_MODES, VehicleLink
+from gcs.link import COPTER_MODES, DROP_REASONS, VehicleLink
 from mission_io.items import MissionItem
 from tests.simtools import latlon_e7, start_sim
 
@@ -86,7 +86,7 @@ def sim_link():
 def test_the_link_knows_where_its_vehicle_speaks_from(sim_link):
     server, link = sim_link
     assert link.peer == ("127.0.0.1", server.ports[0])
-    assert link.dropped == {"system": 0, "component": 0, "address": 0}
+    assert link.dropped == dict.fromkeys(DROP_REASONS, 0)
 
 
 def test_a_fake_denied_mission_ack_does_not_abort_an_upload(sim_link):
@@ -122,6 +122,7 @@ def test_a_fake_command_ack_does_not_fake_a_mode_change(sim_link):
 
 def test_fake_heartbeats_do_not_keep_a_silent_vehicle_connected(sim_link):
     server, link = sim_link
+    link.lost_after_s = 1.0  # as with the default 3 s, sooner
     assert not link.lost
     hb = mav.MAVLink_heartbeat_message(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                        mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_MODES["STABILIZE"],
@@ -132,7 +133,7 @@ def test_fake_heartbeats_do_not_keep_a_silent_vehicle_connected(sim_link):
         while not link.lost and time.monotonic() < deadline:
             time.sleep(0.1)
         assert link.lost
-        assert link.age_s("HEARTBEAT") > 3.0
+        assert link.age_s("HEARTBEAT") > 1.0
     assert link.dropped["address"] > 10
 
 
@@ -162,7 +163,7 @@ def test_other_systems_and_components_are_dropped_and_counted():
     from gcs.link import OTHER_COMPONENTS_MAY_SEND
 
     link = VehicleLink.__new__(VehicleLink)
-    link.sysid, link.dropped = 1, {"system": 0, "component": 0, "address": 0}
+    link.sysid, link.dropped = 1, dict.fromkeys(DROP_REASONS, 0)
     enc = {key: mav.MAVLink(None, srcSystem=key[0], srcComponent=key[1]) for key in [(1, 1), (2, 1), (1, 154)]}
 
     def message(key, msg):
@@ -174,7 +175,7 @@ def test_other_systems_and_components_are_dropped_and_counted():
     assert not link._believe(message((2, 1), hb))
     assert not link._believe(message((1, 154), hb))
     assert "STATUSTEXT" in OTHER_COMPONENTS_MAY_SEND and link._believe(message((1, 154), text))
-    assert link.dropped == {"system": 1, "component": 1, "address": 0}
+    assert link.dropped == {**dict.fromkeys(DROP_REASONS, 0), "system": 1, "component": 1}
 
 
 def test_udpin_sends_only_to_the_vehicle_that_spoke_first():
@@ -224,8 +225,9 @@ def test_a_vehicle_lost_mid_upload_is_named_lost(sim_link):
     from gcs.errors import LinkError
 
     server, link = sim_link
+    link.lost_after_s = 1.0  # as with the default 3 s, sooner
     with pytest.raises(LinkError, match=r"lost \(no HEARTBEAT for [0-9.]+ s\): no request after item 2[23]"):
-        protocol.upload(link, mission(100), timeout_s=0.5, retries=5,
+        protocol.upload(link, mission(100), timeout_s=0.5, retries=2,
                         progress=lambda k, n: server.silence(1) if k == 23 else None)
 
 

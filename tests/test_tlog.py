@@ -9,7 +9,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs import protocol
-from gcs.link import VehicleLink
+from gcs.link import DROP_REASONS, VehicleLink
 from gcs.operations import FleetLinks
 from tests.simtools import start_sim
 from tests.test_link_security import mission
@@ -102,5 +102,5 @@ def test_cli_records_tlogs_and_status_shows_dropped_packets(tmp_path, capsys):
         assert any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == k for m in msgs)
         assert any(m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == k for m in msgs)
     for row, port in zip(rows, server.ports):
-        assert row["dropped_packets"] == {"system": 0, "component": 0, "address": 0}
+        assert row["dropped_packets"] == dict.fromkeys(DROP_REASONS, 0)
         assert row["peer"] == f"127.0.0.1:{port}"
