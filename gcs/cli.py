@@ -45,24 +45,128 @@ def _progress(name: str, k: int, n: int) -> None:
 
 
 def cmd_daemon(args) -> int:
-    from .daemon import serve
+    from .daemon import read_token, serve
 
-    return serve(load_fleet(args.fleet), args.host, args.port, args.token)
+    return serve(load_fleet(args.fleet), args.host, args.port, read_token(args.token_file), args.heartbeat_timeout,
+                 args.tlog_dir)
+
+
+class _NoTokenArgument(argparse.Action):
+    """``--token`` is refused: a command line is visible to every user of the machine (``ps``)."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        parser.error("--token is not taken on the command line (ps shows it to every user): set GCS_DAEMON_TOKEN "
+                     "or give --token-file FILE")
+
+
+#: exit codes of a job or call that a vehicle failed (as without the daemon); bad input is 2
+_DAEMON_FAILED = {"plan": 2, "upload": 4, "start": 5, "abort": 5, "vehicles": 3}
+
+
+def _print_result(result) -> None:
+    if isinstance(result, list):  # vehicles
+        for v in result:
+            rest = {k: x for k, x in v.items() if k != "name"}
+            print(f"  {v.get('name')}: {rest}")
+        return
+    vehicles = result.get("vehicles") if isinstance(result, dict) else None
+    for k, v in result.items():
+        if k == "kind" or (k == "vehicles" and isinstance(vehicles, dict)):
+            continue
+        print(f"  {k}: {v}")
+    if isinstance(vehicles, dict):
+        for name, r in vehicles.items():
+            print(f"  {name}: " + ("ok" if r.get("ok") else f"FAILED: {r.get('error')}") + f" ({r.get('seconds')} s)")
+
+
+def _job_lines(job: dict, last: dict) -> list[str]:
+    """What changed in a job's progress since ``last`` (updated), as lines to print."""
+    p, kind = job["progress"], job["kind"]
+    if kind == "plan":  # every stage passed since the last answer, the newest with its detail
+        stages = p.get("stages", [])
+        new = stages[len(last.get("stages", [])):]
+        last["stages"] = stages
+        return [f"  planning: {s}" + (f": {p['detail']}" if p.get("detail") and k == len(new) - 1 else "")
+                for k, s in enumerate(new)]
+    lines = []
+    if kind == "upload":
+        line = "  upload: " + ", ".join(f"{n} {v['items_sent']}/{v['items']} {v['state']}"
+                                        for n, v in p.get("vehicles", {}).items())
+    else:
+        messages = p.get("messages", [])
+        lines += [f"  {text}" for text in messages[len(last.get("messages", [])):]]
+        last["messages"] = messages
+        f = p.get("flight") or {}
+        line = f"  flight: {p['stage']}"
+        if f.get("tau_s") is not None and time.monotonic() - last.get("at", 0.0) > 2.0:
+            line += f", fleet clock {f['tau_s']:.1f} s at rate {f['rate']:.2f}"
+    if line != last.get("line"):
+        last.update(line=line, at=time.monotonic())
+        lines.append(line)
+    return lines
+
+
+def _follow(args, job: dict, token, label: str) -> dict:
+    """Follow a job until it ends, printing its progress; during a flight Ctrl-C holds the
+    fleet and a second Ctrl-C aborts (lands everyone in place), as without the daemon."""
+    from .daemon import call, follow_job
+
+    last: dict = {}
+
+    def show(j):
+        for line in _job_lines(j, last):
+            print(line, flush=True)
+    interrupts = 0
+    while True:
+        try:
+            return follow_job(args.daemon, job, token, show)
+        except KeyboardInterrupt:
+            if label != "start":
+                raise
+            interrupts += 1
+            try:
+                if interrupts == 1:
+                    call(args.daemon, "POST", "/hold", token)
+                    print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
+                          "everyone in place", flush=True)
+                else:
+                    call(args.daemon, "POST", "/abort", token)
+                    print("ABORT: holding, then landing in place", flush=True)
+            except GcsError as exc:
+                print(f"  {exc}", flush=True)
+                if interrupts == 1:
+                    call(args.daemon, "POST", "/abort", token)
+                    print("ABORT: holding, then landing in place", flush=True)
 
 
 def _via_daemon(args, steps) -> int:
-    """Run CLI steps against a daemon: steps are (method, path, label)."""
-    from .daemon import call
+    """Run CLI steps against a daemon: steps are (method, path, label). Plan, upload and start
+    answer with a job, followed (``GET /jobs/{id}``) until it ends, its progress printed. The
+    token comes from $GCS_DAEMON_TOKEN or --token-file, as for the daemon."""
+    from .daemon import DaemonRefused, call, read_token
 
+    token = read_token(args.token_file)
     code = 0
     for method, path, label in steps:
-        result = call(args.daemon, method, path, args.token)
+        try:
+            result = call(args.daemon, method, path, token)
+        except DaemonRefused as exc:
+            if exc.status_code != 502:
+                raise  # bad input, conflict, unknown: one line, exit 2
+            print(f"{label} FAILED: {exc}")
+            return _DAEMON_FAILED.get(label, 4)
+        if isinstance(result, dict) and "job" in result and "progress" in result:
+            print(f"{label}: job {result['job']}", flush=True)
+            job = _follow(args, result, token, label)
+            if job["state"] == "failed":
+                err = job["error"]
+                print(f"{label} FAILED ({err['status_code']}): {err['detail']}")
+                return 2 if err["status_code"] in (400, 404, 409, 422) else _DAEMON_FAILED.get(label, 4)
+            result = job["result"]
         print(f"{label}:")
-        items = result.items() if isinstance(result, dict) else enumerate(result)
-        for k, v in items:
-            print(f"  {k}: {v}")
-            if isinstance(v, dict) and v.get("ok") is False:
-                code = 4
+        _print_result(result)
+        if label == "vehicles" and not all(v.get("connected") for v in result):
+            code = 3
     return code
 
 
@@ -78,7 +182,7 @@ def cmd_plan_and_upload(args) -> int:
         starts = _telemetry_starts(fl)
         from .planning import plan_fleet
 
-        fp = plan_fleet(fleet, args.map, starts)
+        fp = _plan_with_progress(plan_fleet, fleet, args.map, starts)
         _print_plan(fp)
         if args.export:
             for p in write_files(fp.missions, args.export, "plan", map_fence(fleet)):
@@ -151,6 +255,17 @@ def _telemetry_starts(fl: FleetLinks) -> dict:
     return starts
 
 
+def _plan_with_progress(plan_fleet, *args, **kwargs):
+    """plan_fleet with the planner's stage line on a terminal (stderr); silent off a terminal."""
+    from planner.plan_cli import TerminalProgress
+
+    progress = TerminalProgress()
+    try:
+        return plan_fleet(*args, progress=progress, **kwargs)
+    finally:
+        progress.close()
+
+
 def _print_plan(fp) -> None:
     s = fp.solution
     print(f"plan: {s.status}, {len(s.paths)} UAVs, planning time {s.planning_time_s:.3f} s, "
@@ -194,8 +309,8 @@ def cmd_export(args) -> int:
     from .planning import plan_fleet
 
     start_utc_s = parse_start_at(args.start_at) if args.start_at else None
-    fp = plan_fleet(fleet, args.map, start_utc_s=start_utc_s, start_delay_s=args.start_delay,
-                    common_start=start_utc_s is not None or args.start_delay is not None)
+    fp = _plan_with_progress(plan_fleet, fleet, args.map, start_utc_s=start_utc_s, start_delay_s=args.start_delay,
+                             common_start=start_utc_s is not None or args.start_delay is not None)
     _print_plan(fp)
     for p in write_files(fp.missions, args.out, args.format, map_fence(fleet) if args.format == "plan" else None):
         print(f"wrote {p}")
@@ -375,13 +490,18 @@ def build_parser() -> argparse.ArgumentParser:
     c = fleet_cmd("daemon", "keep the links and serve the JSON HTTP API", cmd_daemon)
     c.add_argument("--host", default="127.0.0.1", help="address to listen on")
     c.add_argument("--port", type=int, default=8765, help="TCP port to listen on")
-    c.add_argument("--token", default=None,
-                   help="bearer token clients must send; required when binding to a non-loopback address")
+    c.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR", help=tlog_help)
+    token_file_help = ("read the bearer token from this file (else $GCS_DAEMON_TOKEN); required when binding to a "
+                       "non-loopback address")
+    c.add_argument("--token-file", type=Path, default=None, metavar="FILE", help=token_file_help)
+    c.add_argument("--token", action=_NoTokenArgument, help=argparse.SUPPRESS)
     for name in ("status", "start", "abort", "plan-and-upload"):
         sub.choices[name].add_argument("--daemon", default=None, metavar="URL",
                                        help="talk to a running gcs daemon (e.g. http://127.0.0.1:8765) instead of "
                                             "the vehicles")
-        sub.choices[name].add_argument("--token", default=None, help="the daemon's bearer token, if it has one")
+        sub.choices[name].add_argument("--token-file", type=Path, default=None, metavar="FILE",
+                                       help="the daemon's bearer token, read from this file (else $GCS_DAEMON_TOKEN)")
+        sub.choices[name].add_argument("--token", action=_NoTokenArgument, help=argparse.SUPPRESS)
     c = sub.add_parser("demo", help="the whole loop against the built-in simulator, on the bundled defaults",
                        formatter_class=fmt)
     c.add_argument("--out", type=Path, default=Path("gcs-demo"), metavar="DIR",
@@ -390,6 +510,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulated seconds per real second")
     c.add_argument("--fleet", type=Path, default=None,
                    help="fly this fleet file's task instead of the bundled 8-UAV one (its urls are ignored)")
+    c.add_argument("--view", action="store_true",
+                   help="serve the live map on a free loopback port and print its URL (open it in a browser)")
+    c.add_argument("--view-wait", type=float, default=30.0, metavar="S",
+                   help="with --view: seconds the flight waits for a browser to open the page")
     c.set_defaults(func=lambda a: __import__("gcs.demo", fromlist=["run"]).run(a))
     return p
 

@@ -1,221 +1,102 @@
 """``gcs daemon``: keeps the links to a fleet and serves a JSON HTTP API (FastAPI + uvicorn).
 
-Endpoints: ``GET /vehicles`` (links and telemetry), ``POST /plan``, ``POST /upload`` (upload
-and verify the planned missions; refused unless the verifier accepted them as encoded),
-``POST /start`` (the flight of ``gcs.flight`` in the background: checks, arming, take-off, the
-supervisor on one fleet clock), ``GET /flight`` (its state, fleet clock, errors, holds, report),
-``POST /hold``, ``POST /resume``, ``POST /abort`` (hold, then land in place; cancels a start in
-progress), ``GET /mission`` (which vehicles hold their mission), ``GET /files/{vehicle}.plan``
-or ``.waypoints``. It binds to 127.0.0.1; binding to
-any other address requires a token, which every request must then carry as
-``Authorization: Bearer TOKEN``.
+Endpoints (bodies and answers typed in ``gcs.daemon_models``, documented at ``/docs``):
+``GET /vehicles`` and ``/vehicles/{name}`` (each vehicle's link as it is now, and telemetry);
+``POST /plan``, ``POST /upload`` (upload and verify the planned missions, refused unless the
+verifier accepted them as encoded), ``POST /start`` (the flight of ``gcs.flight``: checks,
+arming, take-off, the supervisor on one fleet clock) answer 202 with a job at once and run in
+the background, one at a time: ``GET /jobs/{id}`` gives its state (queued, running, done,
+failed), progress, result or error, ``GET /jobs`` all of them; ``GET /flight`` (state, fleet
+clock, holds, report); ``POST /hold``, ``/resume`` and ``/abort`` act at once (abort: hold,
+then land in place; it cancels a start in progress); ``GET /mission`` (which vehicles hold
+their mission), ``GET /files/{vehicle}.plan`` or ``.waypoints``.
+
+Errors are ``{"detail": "..."}`` naming the vehicle where there is one: 422 bad input (the
+request, the task or map the planner refused), 409 a conflicting operation (one already
+running, no plan yet, hold without a flight), 502 a vehicle failed (lost, refused), 404 an
+unknown vehicle or job; a failed job keeps the same code in its ``error``.
+
+The state of a link is never remembered: every answer reads the live link, so a vehicle that
+comes up after the daemon started is admitted, and one that falls silent is shown lost with the
+age of its last heartbeat.
+
+Bound to loopback by default; any other address needs a token (from ``GCS_DAEMON_TOKEN`` or a
+``--token-file``, never the command line, where ``ps`` shows it), which every request, the
+documentation routes included, then carries as ``Authorization: Bearer TOKEN``.
 """
 from __future__ import annotations
 
+import hmac
 import ipaddress
 import json
+import logging
+import os
 import threading
 import time
-from dataclasses import asdict
+from pathlib import Path
 
 from fastapi import Depends, FastAPI, HTTPException, Request
-from fastapi.responses import PlainTextResponse
+from fastapi.exceptions import RequestValidationError
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 
 from mission_io.fleet import Fleet
-from mission_io.plan_file import plan_json
-from mission_io.wpl import wpl_text
 
+from . import daemon_models as M
 from .errors import GcsError
-from .flight import Flight, FlightFailed, FlightState
-from .operations import FleetLinks
-from .planning import plan_fleet
+from .jobs import JobState
+from .station import DaemonError, GroundStation, NotFound
+
+log = logging.getLogger(__name__)
+TOKEN_ENV = "GCS_DAEMON_TOKEN"
 
 
-class GroundStation:
-    """What the daemon holds: the fleet's links, the last plan, the missions in flight."""
-
-    def __init__(self, fleet: Fleet, heartbeat_timeout_s: float = 10.0):
-        self.fleet = fleet
-        self.links = FleetLinks(fleet)
-        self.connected = self.links.connect(heartbeat_timeout_s)
-        self.plan = None
-        self.flight: Flight | None = None
-        self.flight_thread: threading.Thread | None = None
-        self.lock = threading.Lock()  # one operation at a time
-
-    def vehicles(self) -> list[dict]:
-        out = []
-        for v in self.fleet.vehicles:
-            link = self.links.links.get(v.name)
-            t = link.telemetry if link else None
-            out.append({"name": v.name, "url": v.url, "sysid": v.sysid, "connected": bool(link and not link.lost),
-                        "error": None if self.connected[v.name].ok else self.connected[v.name].error,
-                        "telemetry": None if t is None else {
-                            "lat_deg": t.lat_deg, "lon_deg": t.lon_deg, "alt_rel_m": t.alt_rel_m, "mode": t.mode,
-                            "armed": t.armed, "mission_seq": t.mission_seq, "gps_fix": t.gps_fix,
-                            "battery_pct": t.battery_pct, "vehicle_utc_s": link.vehicle_utc_now()}})
-        return out
-
-    def do_plan(self) -> dict:
-        with self.lock:
-            self._not_flying()
-            self.plan = plan_fleet(self.fleet)
-            s = self.plan.solution
-            return {"status": s.status, "planning_time_s": s.planning_time_s,
-                    "sum_of_arrival_times_s": s.sum_of_arrival_times_s,
-                    "min_separation_m": self.plan.report.min_separation_m,
-                    "flyable_min_separation_m": self.plan.flyable_report.min_separation_m,
-                    "encoded_min_separation_m": self.plan.encoded_min_separation_m,
-                    "missions_verified": self.plan.mission_report.ok}
-
-    def _need_plan(self):
-        if self.plan is None:
-            raise GcsError("no plan yet: POST /plan first")
-        return self.plan
-
-    def _not_flying(self) -> None:
-        if self.flight_thread is not None and self.flight_thread.is_alive():
-            raise GcsError(f"a flight is {self.flight.state.value}: no new plan or upload until it ends")
-
-    def do_upload(self) -> dict:
-        with self.lock:
-            self._not_flying()
-            plan = self._need_plan()
-            names = [n for n, r in self.connected.items() if r.ok]
-            res = self.links.upload_plan(plan, names)
-            return {n: asdict(r) for n, r in res.items()}
-
-    def do_start(self) -> dict:
-        """Start the flight in the background; GET /flight follows it."""
-        with self.lock:
-            self._not_flying()
-            plan = self._need_plan()
-            self.flight = Flight(self.links, plan)
-
-            def work():
-                try:
-                    self.flight.run()
-                except FlightFailed:
-                    pass  # the flight keeps its state and error for GET /flight
-            self.flight_thread = threading.Thread(target=work, name="flight", daemon=True)
-            self.flight_thread.start()
-            return {"state": self.flight.state.value}
-
-    def flight_status(self) -> dict:
-        f = self.flight
-        if f is None:
-            return {"state": FlightState.IDLE.value}
-        snap = f.snapshot
-        return {"state": f.state.value, "error": f.error,
-                "tau_s": None if snap is None else snap.tau_s, "rate": None if snap is None else snap.rate,
-                "holds": [] if snap is None else snap.holds,
-                "errors_m": {} if snap is None else snap.errors_m,
-                "parameters_changed": [asdict(p) for p in f.params],
-                "report": None if f.report is None else asdict(f.report)}
-
-    def do_hold(self) -> dict:
-        if self.flight is None or self.flight.supervisor is None:
-            raise GcsError("no flight is running: nothing to hold")
-        self.flight.hold()
-        return self.flight_status()
-
-    def do_resume(self) -> dict:
-        if self.flight is None or self.flight.supervisor is None:
-            raise GcsError("no flight is running: nothing to resume")
-        self.flight.resume()
-        return self.flight_status()
-
-    def do_abort(self) -> dict:
-        """Cancel the flight (or its start) in progress: hold, then land in place; with no flight,
-        every vehicle stops and lands where it is."""
-        if self.flight_thread is not None and self.flight_thread.is_alive():
-            self.flight.abort()
-            self.flight_thread.join(60.0)
-            return self.flight_status()
-        res = self.links.abort()
-        return {n: asdict(r) for n, r in res.items()}
-
-    def mission_status(self) -> dict:
-        plan = self._need_plan()
-        out = {}
-        for n, m in plan.missions.items():
-            why = self.links.holds_mission(n, m) if self.connected[n].ok else self.connected[n].error
-            out[n] = {"holds_mission": why is None, "detail": why}
-        return out
-
-    def file(self, name: str, fmt: str) -> str:
-        plan = self._need_plan()
-        if name not in plan.missions:
-            raise KeyError(name)
-        m = plan.missions[name]
-        return json.dumps(plan_json(m), indent=4) if fmt == "plan" else wpl_text(m)
-
-    def close(self) -> None:
-        if self.flight_thread is not None and self.flight_thread.is_alive():
-            self.flight.abort()
-            self.flight_thread.join(30.0)
-        self.links.close()
-
-
-def create_app(station: GroundStation, token: str | None = None) -> FastAPI:
-    def auth(request: Request):
-        if token is not None and request.headers.get("authorization") != f"Bearer {token}":
-            raise HTTPException(status_code=401, detail="missing or wrong token")
-
-    app = FastAPI(title="LRCG ground station", dependencies=[Depends(auth)])
-
-    def guard(fn, *args):
+# --- the token ------------------------------------------------------------------------------
+def read_token(token_file: Path | None = None, environ=None) -> str | None:
+    """The daemon's token: the first line of ``token_file`` if given, else ``$GCS_DAEMON_TOKEN``
+    (None when neither is set). A token is printable ASCII without spaces (a header carries it)."""
+    environ = os.environ if environ is None else environ
+    if token_file is not None:
         try:
-            return fn(*args)
-        except GcsError as exc:
-            raise HTTPException(status_code=409, detail=str(exc)) from None
-        except KeyError as exc:
-            raise HTTPException(status_code=404, detail=f"no such vehicle: {exc}") from None
+            token = Path(token_file).read_text().strip()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise GcsError(f"--token-file {token_file}: cannot read it ({getattr(exc, 'strerror', None) or exc})") \
+                from None
+        where = f"--token-file {token_file}"
+    else:
+        token = environ.get(TOKEN_ENV, "").strip()
+        where = f"${TOKEN_ENV}"
+        if not token:
+            return None
+    if not token:
+        raise GcsError(f"{where}: the file is empty")
+    if not (token.isascii() and token.isprintable()) or any(c.isspace() for c in token):
+        raise GcsError(f"{where}: a token is printable ASCII without spaces")
+    return token
 
-    @app.get("/vehicles")
-    def vehicles():
-        return station.vehicles()
 
-    @app.post("/plan")
-    def plan():
-        return guard(station.do_plan)
+def token_matches(request: Request, presented: str | None) -> bool:
+    """Whether ``presented`` is the token of the app serving ``request`` (constant-time; True
+    when that app has no token). For routes that receive the token some other way."""
+    expected = getattr(request.app.state, "token", ...)
+    if expected is None:
+        return True
+    if expected is ... or presented is None:  # an app that never said: refuse
+        return False
+    return hmac.compare_digest(presented.encode(), expected.encode())
 
-    @app.post("/upload")
-    def upload():
-        return guard(station.do_upload)
 
-    @app.post("/start")
-    def start():
-        return guard(station.do_start)
+def token_ok(request: Request) -> bool:
+    """Whether the request carries the app's token as ``Authorization: Bearer TOKEN``."""
+    scheme, _, value = request.headers.get("authorization", "").partition(" ")
+    return token_matches(request, value.strip() if scheme.lower() == "bearer" else None)
 
-    @app.post("/abort")
-    def abort():
-        return guard(station.do_abort)
 
-    @app.post("/hold")
-    def hold():
-        return guard(station.do_hold)
-
-    @app.post("/resume")
-    def resume():
-        return guard(station.do_resume)
-
-    @app.get("/flight")
-    def flight():
-        return guard(station.flight_status)
-
-    @app.get("/mission")
-    def mission():
-        return guard(station.mission_status)
-
-    @app.get("/files/{filename}", response_class=PlainTextResponse)
-    def files(filename: str):
-        name, _, ext = filename.rpartition(".")
-        if ext not in ("plan", "waypoints"):
-            raise HTTPException(status_code=404, detail="files are NAME.plan or NAME.waypoints")
-        return guard(station.file, name, ext)
-
-    return app
+def require_token(request: Request) -> None:
+    """The FastAPI dependency: 401 unless ``token_ok``."""
+    if not token_ok(request):
+        raise HTTPException(status_code=401, detail="missing or wrong token: send Authorization: Bearer TOKEN",
+                            headers={"WWW-Authenticate": "Bearer"})
 
 
 def check_bind(host: str, token: str | None) -> None:
@@ -225,9 +106,130 @@ def check_bind(host: str, token: str | None) -> None:
     except ValueError:
         loopback = host == "localhost"
     if not loopback and not token:
-        raise GcsError(f"binding to {host} exposes the fleet to the network: give a --token")
+        raise GcsError(f"binding to {host} exposes the fleet to the network: set ${TOKEN_ENV} or give "
+                       "--token-file FILE")
 
 
+# --- the app ------------------------------------------------------------------------------------
+ERRORS = {code: {"model": M.ErrorBody, "description": what} for code, what in (
+    (401, "missing or wrong token"), (404, "unknown vehicle or job"), (409, "conflicts with an operation or state"),
+    (422, "bad input"), (502, "a vehicle failed"))}
+
+
+def _errors(*codes: int) -> dict:
+    return {c: ERRORS[c] for c in (401, *codes)}
+
+
+def _validation_detail(exc: RequestValidationError) -> str:
+    parts = []
+    for e in exc.errors():
+        where = ".".join(str(p) for p in e.get("loc", ()))
+        parts.append(f"{where}: {e.get('msg', 'invalid')}")
+    return "bad request: " + "; ".join(parts)
+
+
+def create_app(station: GroundStation, token: str | None = None) -> FastAPI:
+    """The API of ``station``; with a token every route (the documentation too) needs it."""
+    guarded = token is not None
+    app = FastAPI(title="LRCG ground station", dependencies=[Depends(require_token)],
+                  docs_url=None if guarded else "/docs", redoc_url=None if guarded else "/redoc",
+                  openapi_url=None if guarded else "/openapi.json")
+    app.state.token = token
+    app.state.station = station
+
+    @app.exception_handler(DaemonError)
+    def daemon_error(_request, exc: DaemonError):
+        return JSONResponse(status_code=exc.status_code, content={"detail": str(exc)})
+
+    @app.exception_handler(RequestValidationError)
+    def bad_request(_request, exc: RequestValidationError):
+        return JSONResponse(status_code=422, content={"detail": _validation_detail(exc)})
+
+    @app.exception_handler(Exception)
+    def internal(_request, exc: Exception):  # never a bare 500: say what broke (the log has the traceback)
+        log.error("request failed", exc_info=exc)
+        return JSONResponse(status_code=500, content={"detail": station.failure_of(exc).detail})
+
+    if guarded:  # the documentation behind the token as well
+        @app.get("/openapi.json", include_in_schema=False)
+        def openapi():
+            return JSONResponse(app.openapi())
+
+        @app.get("/docs", include_in_schema=False, response_class=HTMLResponse)
+        def docs():
+            return get_swagger_ui_html(openapi_url="/openapi.json", title=app.title)
+
+        @app.get("/redoc", include_in_schema=False, response_class=HTMLResponse)
+        def redoc():
+            return get_redoc_html(openapi_url="/openapi.json", title=app.title)
+
+    @app.get("/vehicles", response_model=list[M.VehicleOut], responses=_errors())
+    def vehicles():
+        """Every vehicle's link as it is now, and its telemetry."""
+        return station.vehicles()
+
+    @app.get("/vehicles/{name}", response_model=M.VehicleOut, responses=_errors(404))
+    def vehicle(name: str):
+        return station.vehicle(name)
+
+    @app.post("/plan", status_code=202, response_model=M.JobOut, responses=_errors(409, 422, 502))
+    def plan(req: M.PlanRequest | None = None):
+        """Plan the fleet in the background: follow the job."""
+        return M.job_out(station.do_plan(req or M.PlanRequest()))
+
+    @app.post("/upload", status_code=202, response_model=M.JobOut, responses=_errors(404, 409, 422, 502))
+    def upload(req: M.UploadRequest | None = None):
+        """Upload and verify the plan's missions in the background (every vehicle must be connected)."""
+        return M.job_out(station.do_upload(req or M.UploadRequest()))
+
+    @app.post("/start", status_code=202, response_model=M.JobOut, responses=_errors(409, 502))
+    def start(req: M.StartRequest | None = None):
+        """Fly the plan: checks, arming, take-off, the fleet clock; the job lasts the flight."""
+        return M.job_out(station.do_start(req or M.StartRequest()))
+
+    @app.get("/jobs", response_model=list[M.JobOut], responses=_errors())
+    def jobs():
+        return [M.job_out(j) for j in station.jobs.all()]
+
+    @app.get("/jobs/{job_id}", response_model=M.JobOut, responses=_errors(404))
+    def job(job_id: str):
+        return M.job_out(station.job(job_id))
+
+    @app.post("/abort", response_model=M.AbortOut, responses=_errors(502))
+    def abort():
+        return station.do_abort()
+
+    @app.post("/hold", response_model=M.FlightStatus, responses=_errors(409))
+    def hold():
+        return station.do_hold()
+
+    @app.post("/resume", response_model=M.FlightStatus, responses=_errors(409))
+    def resume():
+        return station.do_resume()
+
+    @app.get("/flight", response_model=M.FlightStatus, responses=_errors())
+    def flight():
+        return station.flight_status()
+
+    @app.get("/mission", response_model=dict[str, M.MissionHeld], responses=_errors(409))
+    def mission():
+        """Whether each vehicle holds the plan's mission, read back from it now."""
+        return station.mission_status()
+
+    @app.get("/files/{filename}", response_class=PlainTextResponse, responses=_errors(404, 409))
+    def files(filename: str):
+        """A vehicle's mission as a QGroundControl .plan or a .waypoints file."""
+        name, _, ext = filename.rpartition(".")
+        if ext not in ("plan", "waypoints"):
+            raise NotFound("files are NAME.plan or NAME.waypoints")
+        return station.file(name, ext)
+
+    from .web import install as install_live_view  # the operator's page at / (gcs/web)
+    install_live_view(app, station)
+    return app
+
+
+# --- serving and calling -------------------------------------------------------------------------
 class DaemonThread:
     """The API served by uvicorn in a background thread (for tests and ``gcs demo``)."""
 
@@ -245,7 +247,7 @@ class DaemonThread:
         self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))
         self.thread = threading.Thread(target=self.server.run, daemon=True)
 
-    def start(self) -> "DaemonThread":
+    def start(self) -> DaemonThread:
         self.thread.start()
         deadline = time.monotonic() + 10
         while not self.server.started and time.monotonic() < deadline:
@@ -257,14 +259,15 @@ class DaemonThread:
         self.thread.join(5)
 
 
-def serve(fleet: Fleet, host: str, port: int, token: str | None) -> int:
+def serve(fleet: Fleet, host: str, port: int, token: str | None, heartbeat_timeout_s: float = 10.0,
+          tlog_dir=None) -> int:
     import uvicorn
 
     check_bind(host, token)
-    station = GroundStation(fleet)
-    for name, r in station.connected.items():
-        print(f"  {name}: {'connected' if r.ok else r.error}")
-    print(f"gcs daemon on http://{host}:{port}")
+    station = GroundStation(fleet, heartbeat_timeout_s, tlog_dir)
+    for name, r in station.startup.items():
+        print(f"  {name}: {'connected' if r.ok else r.error + ' (admitted when it speaks)'}")
+    print(f"gcs daemon on http://{host}:{port}" + (" (token required)" if token else ""))
     try:
         uvicorn.run(create_app(station, token), host=host, port=port, log_level="warning")
     finally:
@@ -272,25 +275,52 @@ def serve(fleet: Fleet, host: str, port: int, token: str | None) -> int:
     return 0
 
 
-def call(url: str, method: str, path: str, token: str | None = None, timeout_s: float = 120.0):
+class DaemonRefused(GcsError):
+    """The daemon answered with an error status."""
+
+    def __init__(self, text: str, status_code: int):
+        super().__init__(text)
+        self.status_code = status_code
+
+
+def call(url: str, method: str, path: str, token: str | None = None, body: dict | None = None,
+         timeout_s: float = 30.0):
     """One API call to a running daemon; returns the decoded JSON (or text)."""
     import urllib.error
     import urllib.request
 
-    req = urllib.request.Request(url.rstrip("/") + path, method=method)
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url.rstrip("/") + path, method=method, data=data)
+    if data is not None:
+        req.add_header("Content-Type", "application/json")
     if token:
         req.add_header("Authorization", f"Bearer {token}")
     try:
         with urllib.request.urlopen(req, timeout=timeout_s) as resp:
-            body = resp.read().decode()
+            text = resp.read().decode()
             kind = resp.headers.get("content-type", "")
     except urllib.error.HTTPError as exc:
         detail = exc.read().decode()
         try:
             detail = json.loads(detail).get("detail", detail)
-        except ValueError:
+        except (ValueError, AttributeError):
             pass
-        raise GcsError(f"daemon {url}: {method} {path}: {exc.code}: {detail}") from None
-    except urllib.error.URLError as exc:
-        raise GcsError(f"daemon {url}: not reachable ({exc.reason})") from None
-    return json.loads(body) if "json" in kind else body
+        raise DaemonRefused(f"daemon {url}: {method} {path}: {exc.code}: {detail}", exc.code) from None
+    except (urllib.error.URLError, OSError) as exc:
+        raise GcsError(f"daemon {url}: not reachable ({getattr(exc, 'reason', exc)})") from None
+    return json.loads(text) if "json" in kind else text
+
+
+def follow_job(url: str, job: dict, token: str | None = None, on_progress=None, poll_s: float = 0.25) -> dict:
+    """Poll ``GET /jobs/{id}`` until the job is done or failed; ``on_progress(job)`` sees every
+    answer whose progress changed. Returns the last answer."""
+    seen = None
+    while True:
+        if job["progress"] != seen:
+            seen = job["progress"]
+            if on_progress is not None:
+                on_progress(job)
+        if job["state"] in (JobState.DONE.value, JobState.FAILED.value):
+            return job
+        time.sleep(poll_s)
+        job = call(url, "GET", f"/jobs/{job['job']}", token)

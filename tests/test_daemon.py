@@ -1,95 +1,294 @@
-"""The daemon's JSON HTTP API, on loopback, in front of simulated vehicles."""
+"""The daemon's JSON HTTP API, on loopback, in front of simulated vehicles (and of absent ones)."""
 from __future__ import annotations
 
 import dataclasses
 import json
+import socket
+import time
+import urllib.error
+import urllib.request
 
 import pytest
 
-from gcs.daemon import DaemonThread, GroundStation, call, check_bind, create_app
+import gcs.daemon
+import gcs.station
+from gcs.cli import main
+from gcs.daemon import DaemonThread, GroundStation, call, check_bind, create_app, follow_job, read_token
 from gcs.demo import DEMO_FLEET, sim_for_fleet
 from gcs.errors import GcsError
 from mission_io.fleet import load_fleet
 
+TOKEN = "s3cret"
+
+
+def request(url: str, method: str, path: str, body=None, token: str | None = TOKEN):
+    """(HTTP status, decoded body) of one request, errors included."""
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url + path, method=method, data=data,
+                                 headers={"Content-Type": "application/json"} if data else {})
+    if token:
+        req.add_header("Authorization", f"Bearer {token}")
+    try:
+        with urllib.request.urlopen(req, timeout=30) as resp:
+            status, text, kind = resp.status, resp.read().decode(), resp.headers.get("content-type", "")
+    except urllib.error.HTTPError as exc:
+        status, text, kind = exc.code, exc.read().decode(), exc.headers.get("content-type", "")
+    return status, json.loads(text) if "json" in kind else text
+
+
+def finished(url: str, job: dict) -> dict:
+    return follow_job(url, job, TOKEN, poll_s=0.05)
+
+
+def two_vehicles():
+    fleet = load_fleet(DEMO_FLEET)
+    return dataclasses.replace(fleet, vehicles=fleet.vehicles[:2])
+
 
 @pytest.fixture(scope="module")
-def daemon():
-    fleet = load_fleet(DEMO_FLEET)
-    server = sim_for_fleet(dataclasses.replace(fleet, vehicles=fleet.vehicles[:4]), speedup=10.0).start()
-    station = GroundStation(server.fleet)
-    api = DaemonThread(create_app(station, token="s3cret")).start()
-    yield api.url
-    api.stop()
-    station.close()
+def sim():
+    server = sim_for_fleet(two_vehicles(), speedup=10.0).start()
+    yield server
     server.stop()
 
 
-def test_requests_without_the_token_are_refused(daemon):
-    with pytest.raises(GcsError, match="401"):
-        call(daemon, "GET", "/vehicles")
+@pytest.fixture(scope="module")
+def daemon(sim):
+    station = GroundStation(sim.fleet)
+    api = DaemonThread(create_app(station, token=TOKEN)).start()
+    yield api.url
+    api.stop()
+    station.close()
 
 
-def test_vehicles_plan_upload_mission_files(daemon):
-    vehicles = call(daemon, "GET", "/vehicles", "s3cret")
-    assert [v["name"] for v in vehicles] == [f"uav{i}" for i in range(1, 5)] and all(v["connected"] for v in vehicles)
-    with pytest.raises(GcsError, match="409: no plan yet"):
-        call(daemon, "POST", "/upload", "s3cret")
-    plan = call(daemon, "POST", "/plan", "s3cret")
-    assert plan["status"] == "solved" and plan["min_separation_m"] >= 0.5
-    up = call(daemon, "POST", "/upload", "s3cret")
-    assert all(r["ok"] for r in up.values())
-    status = call(daemon, "GET", "/mission", "s3cret")
-    assert all(status[f"uav{i}"]["holds_mission"] for i in range(1, 5))
-    doc = json.loads(call(daemon, "GET", "/files/uav1.plan", "s3cret"))
-    assert doc["fileType"] == "Plan"
-    assert call(daemon, "GET", "/files/uav1.waypoints", "s3cret").startswith("QGC WPL 110")
-    with pytest.raises(GcsError, match="404"):
-        call(daemon, "GET", "/files/nobody.plan", "s3cret")
-    with pytest.raises(GcsError, match="409: no flight is running"):
-        call(daemon, "POST", "/hold", "s3cret")
-    assert call(daemon, "GET", "/flight", "s3cret")["state"] == "idle"
+@pytest.fixture(scope="module")
+def offline():
+    """A daemon whose vehicles never answer (nobody listens on their ports)."""
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(2)]
+    for s in socks:
+        s.bind(("127.0.0.1", 0))
+    fleet = two_vehicles()
+    fleet = dataclasses.replace(fleet, vehicles=[dataclasses.replace(v, url=f"udpout:127.0.0.1:{s.getsockname()[1]}")
+                                                 for v, s in zip(fleet.vehicles, socks)])
+    for s in socks:
+        s.close()
+    station = GroundStation(fleet, heartbeat_timeout_s=0.1)
+    api = DaemonThread(create_app(station, token=TOKEN)).start()
+    yield api.url, station
+    api.stop()
+    station.close()
 
 
-def test_cli_talks_to_the_daemon(daemon, capsys):
-    from gcs.cli import main
+# --- the token ---------------------------------------------------------------------------------
+def test_the_token_is_compared_in_constant_time(daemon, monkeypatch):
+    seen = []
+    real = gcs.daemon.hmac.compare_digest
+    monkeypatch.setattr(gcs.daemon.hmac, "compare_digest", lambda a, b: seen.append((a, b)) or real(a, b))
+    assert request(daemon, "GET", "/vehicles", token="s3creT")[0] == 401
+    assert request(daemon, "GET", "/vehicles", token=None)[0] == 401
+    assert request(daemon, "GET", "/vehicles")[0] == 200
+    assert seen == [(b"s3creT", b"s3cret"), (b"s3cret", b"s3cret")]
 
-    assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--token", "s3cret"]) == 0
-    assert "uav4" in capsys.readouterr().out
+
+def test_the_token_comes_from_the_environment_or_a_file_never_the_command_line(tmp_path, capsys):
+    assert read_token(environ={}) is None
+    assert read_token(environ={"GCS_DAEMON_TOKEN": "abc"}) == "abc"
+    (tmp_path / "token").write_text("from-file\n")
+    assert read_token(tmp_path / "token", environ={"GCS_DAEMON_TOKEN": "abc"}) == "from-file"
+    (tmp_path / "empty").write_text("\n")
+    with pytest.raises(GcsError, match="empty"):
+        read_token(tmp_path / "empty")
+    with pytest.raises(GcsError, match="cannot read"):
+        read_token(tmp_path / "absent")
+    for argv in (["daemon", "--fleet", str(DEMO_FLEET), "--token", "t"],
+                 ["status", "--fleet", str(DEMO_FLEET), "--daemon", "http://127.0.0.1:1", "--token", "t"]):
+        with pytest.raises(SystemExit) as exit_:
+            main(argv)
+        assert exit_.value.code == 2 and "GCS_DAEMON_TOKEN or give --token-file" in capsys.readouterr().err
 
 
 def test_binding_beyond_loopback_needs_a_token():
     check_bind("127.0.0.1", None)
-    with pytest.raises(GcsError, match="give a --token"):
+    check_bind("localhost", None)
+    with pytest.raises(GcsError, match="GCS_DAEMON_TOKEN"):
         check_bind("0.0.0.0", None)
     check_bind("0.0.0.0", "t")
 
 
-def test_abort_through_the_api_cancels_a_start_in_progress():
-    import time
-
-    fleet = load_fleet(DEMO_FLEET)
-    server = sim_for_fleet(dataclasses.replace(fleet, vehicles=fleet.vehicles[:2]), speedup=5.0).start()
-    station = GroundStation(server.fleet)
-    api = DaemonThread(create_app(station)).start()
+def test_the_documentation_is_behind_the_token_and_documents_the_models(daemon, offline):
+    for path in ("/docs", "/redoc", "/openapi.json"):
+        assert request(daemon, "GET", path, token=None)[0] == 401
+        assert request(daemon, "GET", path)[0] == 200
+    schema = request(daemon, "GET", "/openapi.json")[1]
+    assert {"JobOut", "JobProgress", "VehicleOut", "PlanRequest", "ErrorBody"} <= set(schema["components"]["schemas"])
+    assert "202" in schema["paths"]["/plan"]["post"]["responses"]
+    # on loopback without a token the documentation stays open
+    open_api = DaemonThread(create_app(offline[1])).start()
     try:
-        call(api.url, "POST", "/plan")
-        call(api.url, "POST", "/upload")
-        assert call(api.url, "POST", "/start")["state"] in ("idle", "checking")
-        deadline = time.monotonic() + 30
-        while call(api.url, "GET", "/flight")["state"] not in ("taking off", "running", "failed"):
-            assert time.monotonic() < deadline, "the flight never took off"
-            time.sleep(0.05)
-        with pytest.raises(GcsError, match="409: a flight is"):
-            call(api.url, "POST", "/upload")  # no mission re-upload while a flight runs
-        status = call(api.url, "POST", "/abort")
-        assert status["state"] == "aborted" and status["error"] == "aborted by the operator"
+        assert request(open_api.url, "GET", "/docs", token=None)[0] == 200
+    finally:
+        open_api.stop()
+
+
+# --- status codes ----------------------------------------------------------------------------------
+def test_conflicts_409_unknown_404_and_vehicles_that_are_down_502(offline):
+    url, _ = offline
+    assert request(url, "POST", "/upload") == (409, {"detail": "no plan yet: POST /plan first"})
+    assert request(url, "POST", "/start")[0] == 409
+    assert request(url, "GET", "/mission")[0] == 409
+    assert request(url, "POST", "/hold")[1]["detail"].startswith("no flight is running")
+    assert request(url, "GET", "/jobs/plan-999")[0] == 404
+    assert request(url, "GET", "/vehicles/nobody")[0] == 404
+    status, job = request(url, "POST", "/plan", {"seed": 0})
+    assert status == 202 and finished(url, job)["state"] == "done"
+    assert request(url, "GET", "/files/nobody.plan")[0] == 404
+    assert request(url, "POST", "/upload", {"vehicles": ["uav1", "nobody"]})[0] == 404
+    for path in ("/upload", "/start"):
+        status, body = request(url, "POST", path)
+        assert status == 502 and "nothing sent" in body["detail"] and "vehicle 'uav1'" in body["detail"]
+        assert "waiting (no HEARTBEAT yet" in body["detail"]
+
+
+def test_bad_input_is_422_with_one_line(offline):
+    url, _ = offline
+    for body, says in (({"seed": "x"}, "body.seed: Input should be a valid integer"),
+                       ({"sed": 1}, "body.sed: Extra inputs are not permitted"),
+                       ({"time_limit_s": -1}, "body.time_limit_s: Input should be greater than 0")):
+        status, answer = request(url, "POST", "/plan", body)
+        assert status == 422 and isinstance(answer["detail"], str) and says in answer["detail"], answer
+
+
+def test_a_task_the_planner_refuses_fails_the_job_with_422(offline, monkeypatch):
+    url, station = offline
+    fleet = station.fleet
+    bad = dataclasses.replace(fleet, vehicles=[dataclasses.replace(fleet.vehicles[0], start=(0.05, 0.05)),
+                                               *fleet.vehicles[1:]])
+    monkeypatch.setattr(station, "fleet", bad)
+    job = finished(url, request(url, "POST", "/plan")[1])
+    assert job["state"] == "failed" and job["result"] is None
+    assert job["error"]["status_code"] == 422 and job["error"]["vehicles"] == ["uav1"]
+    assert "UAV 'uav1': start (0.050, 0.050) is in an obstacle" in job["error"]["detail"]
+
+
+def test_a_planner_crash_is_a_failed_job_that_says_what_broke(offline, monkeypatch):
+    url, _ = offline
+
+    def crash(*_args, **_kw):
+        raise ZeroDivisionError("division by zero")
+    monkeypatch.setattr(gcs.station, "plan_fleet", crash)
+    job = finished(url, request(url, "POST", "/plan")[1])
+    assert job["error"] == {"status_code": 500, "vehicles": [],
+                            "detail": "internal error in the plan job: ZeroDivisionError: division by zero"}
+
+
+# --- jobs ------------------------------------------------------------------------------------------
+def test_plan_and_upload_are_jobs_with_progress_and_a_result(daemon):
+    status, job = request(daemon, "POST", "/plan")
+    assert status == 202 and job["job"].startswith("plan-") and job["state"] in ("queued", "running")
+    job = finished(daemon, job)
+    assert job["state"] == "done" and job["error"] is None
+    stages = job["progress"]["stages"]
+    assert stages[0] == "starting" and stages[-1] == "done"
+    assert ["environment", "attach", "shortcuts", "hcbs", "cdps", "flyable and missions"] == stages[1:7]
+    assert job["result"]["status"] == "solved" and job["result"]["missions_verified"]
+    assert job["result"]["min_separation_m"] >= 0.5
+
+    status, job = request(daemon, "POST", "/upload")
+    assert status == 202 and job["kind"] == "upload"
+    job = finished(daemon, job)
+    assert job["state"] == "done", job["error"]
+    progress = job["progress"]["vehicles"]
+    assert set(progress) == {"uav1", "uav2"}
+    assert all(p["state"] == "verified" and p["items_sent"] == p["items"] > 2 for p in progress.values())
+    assert all(r["ok"] for r in job["result"]["vehicles"].values())
+    assert job["job"] in [j["job"] for j in request(daemon, "GET", "/jobs")[1]]
+    assert request(daemon, "GET", "/mission")[1] == {n: {"holds_mission": True, "detail": None} for n in ("uav1", "uav2")}
+    assert json.loads(request(daemon, "GET", "/files/uav1.plan")[1])["fileType"] == "Plan"
+    assert request(daemon, "GET", "/files/uav1.waypoints")[1].startswith("QGC WPL 110")
+
+
+def test_the_cli_follows_the_jobs_of_a_daemon(daemon, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("GCS_DAEMON_TOKEN", TOKEN)
+    assert main(["plan-and-upload", "--fleet", str(DEMO_FLEET), "--daemon", daemon]) == 0
+    out = capsys.readouterr().out
+    assert "plan: job plan-" in out and "  planning: hcbs" in out and "upload: job upload-" in out
+    assert "  uav2: ok" in out and "missions_verified: True" in out
+    monkeypatch.delenv("GCS_DAEMON_TOKEN")
+    (tmp_path / "token").write_text(TOKEN + "\n")
+    assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--token-file", str(tmp_path / "token")]) == 0
+    assert "uav2: {'url'" in capsys.readouterr().out
+    assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon]) == 2  # no token
+    assert "401" in capsys.readouterr().err
+
+
+# --- links, live ---------------------------------------------------------------------------------
+def vehicle(url, name):
+    return request(url, "GET", f"/vehicles/{name}")[1]
+
+
+def wait_for(what: str, cond, timeout_s: float = 15.0):
+    deadline = time.monotonic() + timeout_s
+    while not (seen := cond()):
+        assert time.monotonic() < deadline, f"{what}: not within {timeout_s} s"
+        time.sleep(0.1)
+    return seen
+
+
+@pytest.mark.slow
+def test_a_vehicle_that_comes_up_late_is_admitted_and_a_silent_one_is_lost_with_its_age():
+    server = sim_for_fleet(two_vehicles(), speedup=10.0).start()
+    server.silence(2, 1.5)  # uav2 comes up after the daemon has started
+    station = GroundStation(server.fleet, heartbeat_timeout_s=0.3)
+    api = DaemonThread(create_app(station, token=TOKEN)).start()
+    url = api.url
+    try:
+        assert station.startup["uav1"].ok and not station.startup["uav2"].ok
+        wait_for("uav2 connected", lambda: vehicle(url, "uav2")["state"] == "connected")
+        assert vehicle(url, "uav2")["error"] is None and vehicle(url, "uav2")["connected"]
+        assert finished(url, request(url, "POST", "/plan")[1])["state"] == "done"
+        upload = finished(url, request(url, "POST", "/upload")[1])
+        assert upload["state"] == "done" and set(upload["result"]["vehicles"]) == {"uav1", "uav2"}
+        assert all(m["holds_mission"] for m in request(url, "GET", "/mission")[1].values())
+
+        server.silence(1)
+        lost = wait_for("uav1 lost", lambda: (v := vehicle(url, "uav1"))["state"] == "lost" and v)
+        assert not lost["connected"] and lost["heartbeat_age_s"] >= 3.0
+        assert lost["error"].startswith(f"vehicle 'uav1' ({lost['url']}): lost (no HEARTBEAT for ")
+        status, body = request(url, "POST", "/upload")
+        assert status == 502 and "vehicle 'uav1'" in body["detail"] and "lost" in body["detail"]
+        held = request(url, "GET", "/mission")[1]
+        assert held["uav2"]["holds_mission"] and not held["uav1"]["holds_mission"]
+        assert "lost" in held["uav1"]["detail"]
+    finally:
+        api.stop()
+        station.close()
+        server.stop()
+
+
+# --- a flight ------------------------------------------------------------------------------------
+def test_a_flight_is_a_job_and_abort_cancels_its_start():
+    server = sim_for_fleet(two_vehicles(), speedup=5.0).start()
+    station = GroundStation(server.fleet)
+    api = DaemonThread(create_app(station)).start()  # loopback without a token
+    url = api.url
+    try:
+        assert finished(url, call(url, "POST", "/plan"))["state"] == "done"
+        assert finished(url, call(url, "POST", "/upload"))["state"] == "done"
+        status, start = request(url, "POST", "/start", token=None)
+        assert status == 202 and start["kind"] == "start"
+        wait_for("take-off", lambda: call(url, "GET", "/flight")["state"] in ("taking off", "running", "failed"), 30)
+        for path in ("/start", "/upload", "/plan"):  # one operation at a time
+            status, body = request(url, "POST", path, token=None)
+            assert status == 409 and body["detail"].startswith("a flight is"), body
+        abort = call(url, "POST", "/abort")
+        assert abort["flight"]["state"] == "aborted" and abort["flight"]["error"] == "aborted by the operator"
+        job = finished(url, start)
+        assert job["state"] == "failed" and job["error"]["status_code"] == 409
+        assert job["progress"]["stage"] == "aborted" and job["progress"]["messages"]
         # landing in place, or disarmed on the ground (asked of the simulated vehicles themselves:
         # the GCS hears a new mode only with the next once-a-second HEARTBEAT)
-        deadline = time.monotonic() + 5
         vehicles = [server.vehicle(v.sysid) for v in server.fleet.vehicles]
-        while not all(v.mode == 9 or not v.armed for v in vehicles):
-            assert time.monotonic() < deadline, [(v.mode, v.armed) for v in vehicles]
-            time.sleep(0.05)
+        wait_for("landing", lambda: all(v.mode == 9 or not v.armed for v in vehicles), 5)
     finally:
         api.stop()
         station.close()
