@@ -62,7 +62,7 @@ class FleetLinks:
         def one(name):
             spec = self.specs[name]
             tlog = None if self.tlog_dir is None else self.tlog_dir / f"{name}.tlog"
-            link = VehicleLink(name, spec.url, spec.sysid, tlog_path=tlog)
+            link = VehicleLink(name, spec.url, spec.sysid, tlog_path=tlog, signing_key=spec.signing_key)
             self.links[name] = link
             link.wait_heartbeat(heartbeat_timeout_s)
         return parallel(one, list(self.specs))

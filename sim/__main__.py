@@ -1,10 +1,14 @@
 """``python -m sim``: simulated ArduCopters on loopback UDP, from a fleet file or in a row.
 
     python -m sim --fleet FLEET.toml [--speedup K] [--readiness S] [--gps-noise M]
-                  [--slow NAME=FACTOR ...] [--fail-takeoff NAME ...] [--loss P] [--log-dir DIR]
+                  [--slow NAME=FACTOR ...] [--fail-takeoff NAME ...] [--log-dir DIR]
+                  [--loss P] [--duplicate P] [--reorder P] [--latency S]
+                  [--outage [WHO=]START,DURATION ...] [--reboot [WHO=]T ...] [--signing-key FILE]
     python -m sim --vehicles N --base-port P --home LAT,LON,ALT [--spacing M] ...
 
-Runs until Ctrl-C (or SIGTERM); then writes the flight logs if --log-dir was given.
+Runs until Ctrl-C (or SIGTERM); then writes the flight logs if --log-dir was given. WHO is a
+fleet vehicle's name or a system id (without it: every vehicle); times are vehicle seconds
+since the simulator started, as --readiness.
 """
 from __future__ import annotations
 
@@ -14,13 +18,14 @@ import math
 import signal
 import sys
 import threading
-from dataclasses import replace
+import time
+from dataclasses import dataclass, replace
 
 import pymap3d
 
 from .clock import SimClock
 from .errors import SimError
-from .fleetfile import configs_for_fleet
+from .fleetfile import configs_for_fleet, read_signing_key
 from .link import Faults
 from .server import SimServer
 from .vehicle import VehicleConfig
@@ -69,8 +74,26 @@ def _parser() -> argparse.ArgumentParser:
                           "(default: none)")
     how.add_argument("--stream-unasked", action="store_true",
                      help="stream telemetry from boot (default: only what the GCS asks for, as ArduCopter)")
-    how.add_argument("--loss", type=float, default=0.0, metavar="P",
+    bad = p.add_argument_group("link faults and reboots")
+    bad.add_argument("--loss", type=float, default=0.0, metavar="P",
                      help="probability that a packet is lost, each way, on every link (default %(default)s)")
+    bad.add_argument("--duplicate", type=float, default=0.0, metavar="P",
+                     help="probability that a packet arrives twice, each way (default %(default)s)")
+    bad.add_argument("--reorder", type=float, default=0.0, metavar="P",
+                     help="probability that a packet is held back behind the next one, each way "
+                          "(default %(default)s)")
+    bad.add_argument("--latency", type=float, default=0.0, metavar="S",
+                     help="real seconds every packet is delayed, each way (default %(default)s)")
+    bad.add_argument("--outage", action="append", default=[], metavar="[WHO=]START,DURATION",
+                     help="no packets either way from vehicle second START for DURATION vehicle seconds, for "
+                          "vehicle WHO (a name or system id) or every vehicle; repeatable, one outage per vehicle "
+                          "(default: none)")
+    bad.add_argument("--reboot", action="append", default=[], metavar="[WHO=]T",
+                     help="power-cycle vehicle WHO (or every vehicle) at vehicle second T: its mission and "
+                          "state are lost; repeatable (default: none)")
+    how.add_argument("--signing-key", default=None, metavar="FILE",
+                     help="sign with this MAVLink 2 key (32 bytes or 64 hex digits) and refuse unsigned packets, "
+                          "on every vehicle without a signing_key_file of its own (default: no signing)")
     how.add_argument("--seed", type=int, default=0, help="seed of every random choice (default %(default)s)")
     p.add_argument("--log-dir", default=None, metavar="DIR",
                    help="write the flight logs (vehicle<sysid>.jsonl) here on exit (default: none)")
@@ -106,12 +129,89 @@ def _per_name(configs: list[VehicleConfig], slow: list[str], fail: list[str]) ->
             for c in configs]
 
 
+@dataclass(frozen=True)
+class Events:
+    """--outage and --reboot, by system id: (start, duration) and reboot times, vehicle seconds."""
+
+    outages: dict[int, list[tuple[float, float]]]
+    reboots: dict[int, list[float]]
+
+
+def _who(item: str, option: str, configs: list[VehicleConfig]) -> tuple[list[int], str]:
+    """The system ids an option's [WHO=] names (every vehicle without one), and the rest."""
+    who, sep, rest = item.rpartition("=")
+    if not sep:
+        return [c.sysid for c in configs], item
+    for c in configs:
+        if who in (c.name, str(c.sysid)) and who:
+            return [c.sysid], rest
+    known = ", ".join(c.name or str(c.sysid) for c in configs)
+    raise SimError(f"{option} {item!r}: no vehicle {who!r} (known: {known})")
+
+
+def _seconds(text: str, option: str, item: str, positive: bool = False) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not math.isfinite(value) or value < 0 or (positive and value == 0):
+        raise SimError(f"{option} {item!r}: {text!r} must be a number of seconds "
+                       f"{'> 0' if positive else '>= 0'}")
+    return value
+
+
+def events(args, configs: list[VehicleConfig]) -> Events:
+    """The outages and reboots the options ask for (SimError naming the option if wrong)."""
+    outages: dict[int, list] = {}
+    reboots: dict[int, list] = {}
+    for item in args.outage:
+        sysids, rest = _who(item, "--outage", configs)
+        start, sep, duration = rest.partition(",")
+        if not sep:
+            raise SimError(f"--outage {item!r}: must be [WHO=]START,DURATION (vehicle seconds)")
+        span = (_seconds(start, "--outage", item), _seconds(duration, "--outage", item, positive=True))
+        for sysid in sysids:
+            outages.setdefault(sysid, []).append(span)
+    for item in args.reboot:
+        sysids, rest = _who(item, "--reboot", configs)
+        t = _seconds(rest, "--reboot", item)
+        for sysid in sysids:
+            reboots.setdefault(sysid, []).append(t)
+    for sysid, spans in outages.items():
+        if len(spans) > 1:
+            raise SimError(f"--outage: one outage per vehicle (system {sysid} has {len(spans)})")
+    return Events(outages, reboots)
+
+
+def link_faults(args, configs: list[VehicleConfig], ev: Events, clock: SimClock) -> dict[int, Faults] | None:
+    """Each vehicle's link faults; outages from vehicle seconds on ``clock`` to real (monotonic) times."""
+    if not (args.loss or args.duplicate or args.reorder or args.latency or ev.outages):
+        return None
+    out = {}
+    for c in configs:
+        outage = None
+        if c.sysid in ev.outages:
+            (start, duration), = ev.outages[c.sysid]
+            t0 = time.monotonic() - clock.real_seconds(clock.now())
+            outage = (t0 + clock.real_seconds(start), t0 + clock.real_seconds(start + duration))
+        out[c.sysid] = Faults(loss=args.loss, duplicate=args.duplicate, reorder=args.reorder,
+                              latency_s=args.latency, outage=outage)
+    return out
+
+
 def build(args) -> tuple[list[VehicleConfig], tuple[float, float, float, float]]:
     """The vehicles and the log origin the options ask for (SimError if they are wrong)."""
     options = dict(readiness_s=args.readiness, request_int=args.request_int, gps_noise_m=args.gps_noise,
                    stream_unasked=args.stream_unasked)
     if args.speedup <= 0 or args.readiness < 0 or args.gps_noise < 0 or not 0 <= args.loss < 1:
         raise SimError("--speedup must be > 0, --readiness and --gps-noise >= 0, --loss in [0, 1)")
+    if not (0 <= args.duplicate <= 1 and 0 <= args.reorder <= 1) or not 0 <= args.latency <= 60:
+        raise SimError("--duplicate and --reorder must be in [0, 1], --latency in [0, 60] seconds")
+    if args.signing_key is not None:
+        try:
+            options["signing_key"] = read_signing_key(args.signing_key)
+        except SimError as exc:
+            raise SimError(f"--signing-key: {exc}") from None
     if args.fleet:
         if args.vehicles is not None or args.home is not None:
             raise SimError("--vehicles and --home are for a row of vehicles; a fleet file says where they are")
@@ -131,15 +231,20 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         configs, origin = build(args)
-        faults = {c.sysid: Faults(loss=args.loss) for c in configs} if args.loss else None
-        server = SimServer(configs, SimClock(args.speedup), faults, seed=args.seed, log_origin=origin).start()
+        ev = events(args, configs)
+        clock = SimClock(args.speedup)
+        server = SimServer(configs, clock, link_faults(args, configs, ev, clock), seed=args.seed, log_origin=origin)
+        for sysid, times in ev.reboots.items():
+            for t in times:
+                server.reboot_at(sysid, t)
+        server.start()
     except (SimError, OSError) as exc:
         print(f"python -m sim: {exc}", file=sys.stderr)
         return 2
     for v in server.vehicles:
         c = v.cfg
         print(f"vehicle {c.name or c.sysid} (sysid {c.sysid}) on udpout:127.0.0.1:{c.port} "
-              f"at {c.lat_deg:.7f}, {c.lon_deg:.7f}", flush=True)
+              f"at {c.lat_deg:.7f}, {c.lon_deg:.7f}{', signing' if c.signing_key else ''}", flush=True)
     print(f"speed-up {args.speedup}x; Ctrl-C stops", flush=True)
     done = threading.Event()
     signal.signal(signal.SIGINT, lambda *a: done.set())

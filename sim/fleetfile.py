@@ -7,10 +7,14 @@ yaw_deg: east = cos(yaw) x - sin(yaw) y, north = sin(yaw) x + cos(yaw) y. A vehi
 its start (home, at the origin's altitude) and serves the UDP port of its url
 (``udpout:127.0.0.1:PORT``: the GCS sends to the port, so the vehicle binds it). A vehicle whose
 start is ``"telemetry"`` stands in a row near the origin, at map (1 + k, 1) for the k-th such.
-Every other key of the file is the planner's and the GCS's business and is ignored.
+A ``signing_key_file`` (relative to the fleet file; 32 bytes or 64 hex digits) makes the vehicle
+sign and refuse unsigned packets, with the key the GCS reads from the same file.
+The other keys are the planner's and the GCS's business, but a key that is no key of a fleet
+file at all is an error with the closest known key as a hint (a typo would be one in the GCS too).
 """
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from dataclasses import replace
@@ -18,11 +22,59 @@ from pathlib import Path
 
 import pymap3d
 
-from .errors import FleetFileError
+from .errors import FleetFileError, SimError
 from .vehicle import VehicleConfig
 
 TELEMETRY_ROW = ((1.0, 1.0), (1.0, 0.0))  # first spot and step, map metres
 LOCAL_HOSTS = ("127.0.0.1", "localhost")
+#: the keys of a fleet file (the same as mission_io.fleet's: a test holds them equal); the
+#: [planner] and [flight] tables are checked by the GCS
+TOP_KEYS = ("map", "d_min_m", "speed_m_s", "max_speed_m_s", "uav_radius_m", "geo", "planner", "flight", "uav")
+GEO_KEYS = ("lat_deg", "lon_deg", "alt_amsl_m", "yaw_deg")
+UAV_KEYS = ("name", "url", "sysid", "alt_rel_m", "start", "goal", "end", "signing_key_file")
+SIGNING_KEY_BYTES = 32
+
+
+def _known(table: dict, known, where: str, src: str) -> None:
+    for key in table:
+        if key not in known:
+            close = difflib.get_close_matches(str(key), list(known), n=1)
+            hint = f"did you mean {close[0]!r}?" if close else f"known keys: {', '.join(sorted(known))}"
+            raise FleetFileError(src, where + str(key), f"unknown key; {hint}")
+
+
+def read_signing_key(path) -> bytes:
+    """A MAVLink 2 signing key from a file: 32 raw bytes or 64 hexadecimal digits (SimError if not)."""
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise SimError(f"cannot read the signing key file {str(path)!r} ({exc.strerror})") from None
+    key = data
+    if len(data) != SIGNING_KEY_BYTES:
+        text = data.strip()
+        try:
+            key = bytes.fromhex(text.decode("ascii")) if len(text) == 2 * SIGNING_KEY_BYTES else b""
+        except (UnicodeDecodeError, ValueError):
+            key = b""
+    if len(key) != SIGNING_KEY_BYTES:
+        raise SimError(f"the signing key file {str(path)!r} must hold {SIGNING_KEY_BYTES} bytes or "
+                       f"{2 * SIGNING_KEY_BYTES} hexadecimal digits, it holds {len(data)} bytes")
+    if not any(key):
+        raise SimError(f"the signing key in {str(path)!r} is all zeros (MAVLink's way of saying: no signing)")
+    return key
+
+
+def _signing_key(uav: dict, fleet_path: Path, where: str, src: str) -> bytes | None:
+    name = uav.get("signing_key_file")
+    if name is None:
+        return None
+    if not isinstance(name, str) or not name.strip() or "\0" in name:
+        raise FleetFileError(src, where + "signing_key_file", f"must be a file name, got {name!r}")
+    path = Path(name) if Path(name).is_absolute() else fleet_path.parent / name
+    try:
+        return read_signing_key(path)
+    except SimError as exc:
+        raise FleetFileError(src, where + "signing_key_file", str(exc)) from None
 
 
 def _number(table: dict, key: str, where: str, src: str, default: float | None = None) -> float:
@@ -53,11 +105,15 @@ def configs_for_fleet(path, **vehicle_options) -> tuple[list[VehicleConfig], tup
         data = tomllib.loads(Path(path).read_text())
     except OSError as exc:
         raise FleetFileError(src, None, f"cannot read the fleet file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise FleetFileError(src, None, "not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise FleetFileError(src, None, f"not valid TOML: {exc}") from None
+    _known(data, TOP_KEYS, "", src)
     geo = data.get("geo")
     if not isinstance(geo, dict):
         raise FleetFileError(src, "geo", "required table is missing ([geo] with lat_deg, lon_deg, alt_amsl_m, yaw_deg)")
+    _known(geo, GEO_KEYS, "geo.", src)
     lat0, lon0 = _number(geo, "lat_deg", "geo.", src), _number(geo, "lon_deg", "geo.", src)
     alt0, yaw = _number(geo, "alt_amsl_m", "geo.", src, 0.0), _number(geo, "yaw_deg", "geo.", src, 0.0)
     if abs(lat0) > 90 or abs(lon0) > 180:
@@ -70,6 +126,7 @@ def configs_for_fleet(path, **vehicle_options) -> tuple[list[VehicleConfig], tup
     telemetry_k = 0
     for k, uav in enumerate(uavs):
         where = f"uav[{k}]."
+        _known(uav, UAV_KEYS, where, src)
         name = uav.get("name")
         if not isinstance(name, str) or not name:
             raise FleetFileError(src, where + "name", f"must be a non-empty string, got {name!r}")
@@ -93,6 +150,9 @@ def configs_for_fleet(path, **vehicle_options) -> tuple[list[VehicleConfig], tup
         else:
             raise FleetFileError(src, where + "start", f'must be [x, y] in metres or "telemetry", got {start!r}')
         lat, lon, _ = pymap3d.enu2geodetic(c * x - s * y, s * x + c * y, 0.0, lat0, lon0, alt0)
-        configs.append(replace(VehicleConfig(sysid, port, float(lat), float(lon), alt0), name=name,
-                               **vehicle_options))
+        options = dict(vehicle_options)
+        key = _signing_key(uav, Path(path), where, src)
+        if key is not None:
+            options["signing_key"] = key  # the vehicle's own key before one given to all
+        configs.append(replace(VehicleConfig(sysid, port, float(lat), float(lon), alt0), name=name, **options))
     return configs, (lat0, lon0, alt0, yaw)

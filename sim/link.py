@@ -4,15 +4,54 @@ The vehicle binds its port and answers whoever last sent to it (as ArduPilot SIT
 UDP server port), so a GCS connects with ``udpout:127.0.0.1:PORT``. Faults: packet loss,
 duplication and reordering (probabilities), latency (seconds), an outage (no packets either
 way between two real times). All random choices come from one seeded generator.
+
+``setup_signing`` makes a vehicle's codec sign what it sends and refuse what is not signed with
+its key (MAVLink 2 signing, as ArduPilot does once a key is set).
 """
 from __future__ import annotations
 
+import hashlib
 import heapq
 import itertools
 import random
 import socket
 import time
 from dataclasses import dataclass
+
+#: MAVLink signing timestamps count 10 microseconds since 2015-01-01 (UNIX time 1420070400)
+SIGNING_EPOCH_S = 1420070400
+#: why a vehicle refused a packet when signing: no signature, a wrong one, an old timestamp
+SIGNING_REFUSALS = ("unsigned", "signature", "replayed")
+
+
+def setup_signing(parser, key: bytes, refused: dict[str, int], link_id: int = 0) -> None:
+    """Sign everything ``parser`` (a pymavlink MAVLink codec) packs and refuse every packet it
+    parses that is unsigned, forged or replayed, counting them in ``refused`` by reason. The
+    signature is checked before the timestamp: pymavlink stores a packet's timestamp before
+    it checks the signature, so a forged packet with a late timestamp would lock the GCS out."""
+    sig = parser.signing
+    sig.secret_key, sig.sign_outgoing, sig.link_id = key, True, link_id
+    sig.timestamp = int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 100_000)
+    verdict: list[str] = []
+    check_timestamp = parser.check_signature
+
+    def check_signature(msgbuf, src_system, src_component) -> bool:
+        if hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
+            verdict.append("signature")
+            return False
+        if not check_timestamp(msgbuf, src_system, src_component):
+            verdict.append("replayed")
+            return False
+        return True
+
+    def refuse(_parser, _msg_id) -> bool:
+        reason = verdict.pop() if verdict else "unsigned"
+        verdict.clear()
+        refused[reason] = refused.get(reason, 0) + 1
+        return False
+
+    parser.check_signature = check_signature
+    sig.allow_unsigned_callback = refuse
 
 
 @dataclass

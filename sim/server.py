@@ -50,6 +50,7 @@ class SimServer:
             self.vehicles.append(v)
             self.links.append(link)
         self.log_origin = log_origin
+        self._reboots: list[tuple[float, int]] = []  # (vehicle time, sysid), soonest first
         self._t_phys = self.clock.now()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -82,6 +83,12 @@ class SimServer:
         with self._lock:
             self.vehicle(sysid).boot()
 
+    def reboot_at(self, sysid: int, t_s: float) -> None:
+        """Power-cycle a vehicle when the clock reaches t_s (vehicle seconds since the start)."""
+        self.vehicle(sysid)  # StopIteration for an unknown system id, now rather than later
+        with self._lock:
+            self._reboots = sorted([*self._reboots, (float(t_s), sysid)])
+
     # --- the loop -------------------------------------------------------------------------
     def poll(self) -> None:
         """One pass of the loop (the thread calls this; tests with a stepped clock may too)."""
@@ -97,6 +104,10 @@ class SimServer:
                         if m.get_type() != "BAD_DATA":
                             v.handle(m)
             now = self.clock.now()
+            while self._reboots and self._reboots[0][0] <= now:
+                _, sysid = self._reboots.pop(0)
+                log.info("vehicle %d: rebooting (scheduled)", sysid)
+                self.vehicle(sysid).boot()
             while self._t_phys + PHYSICS_DT_S <= now:
                 self._t_phys += PHYSICS_DT_S
                 for v in self.vehicles:

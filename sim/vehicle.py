@@ -21,6 +21,7 @@ from .geodesy import LocalGeodesy
 from .guided import Guided, parse_target
 from .kinematics import CopterModel, CopterState
 from .legs import LegFlyer
+from .link import SIGNING_REFUSALS, setup_signing
 from .mission_store import MissionStore
 from .modes import NEEDS_POSITION, Mode, flight_modes
 from .params import Params
@@ -65,6 +66,8 @@ class VehicleConfig:
     speed_factor: float = 1.0  # flies at this fraction of the commanded horizontal speed
     fail_takeoff: bool = False  # takes off to 0.3 m and no higher (a motor problem)
     params: dict[str, float] = field(default_factory=dict)  # parameter values at first boot
+    #: MAVLink 2 signing key (32 bytes): sign everything, refuse unsigned packets; None: no signing
+    signing_key: bytes | None = field(default=None, repr=False)
 
 
 class Vehicle:
@@ -78,6 +81,10 @@ class Vehicle:
         self.send = send  # send(message) towards the GCS
         self.mav = mav.MAVLink(None, srcSystem=cfg.sysid, srcComponent=1)
         self.mav.robust_parsing = True
+        #: packets refused for signing, by reason (SIGNING_REFUSALS); kept across reboots, as the codec
+        self.refused: dict[str, int] = dict.fromkeys(SIGNING_REFUSALS, 0)
+        if cfg.signing_key is not None:
+            setup_signing(self.mav, cfg.signing_key, self.refused)
         m = cfg.model
         self.params = Params({"WPNAV_RADIUS": cfg.wp_radius_m * 100.0, "WPNAV_SPEED": m.max_speed_m_s * 100.0,
                               "WPNAV_ACCEL": m.accel_m_s2 * 100.0, "WPNAV_SPEED_UP": m.climb_m_s * 100.0,
