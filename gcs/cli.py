@@ -66,8 +66,15 @@ _DAEMON_FAILED = {"plan": 2, "upload": 4, "start": 5, "abort": 5, "vehicles": 3}
 def _print_result(result) -> None:
     if isinstance(result, list):  # vehicles
         for v in result:
-            rest = {k: x for k, x in v.items() if k != "name"}
-            print(f"  {v.get('name')}: {rest}")
+            t = v.get("telemetry") or {}
+            line = f"  {v['name']}: {v['state']}"
+            if v.get("error"):
+                line += f": {v['error']}"
+            elif t:
+                line += (f", {t.get('mode_name')}, {'armed' if t.get('armed') else 'disarmed'}, alt {t.get('alt_rel_m')} m, "
+                         f"GPS fix {t.get('gps_fix')}, battery {t.get('battery_pct')} %, mission item "
+                         f"{t.get('mission_seq')}, heartbeat {v.get('heartbeat_age_s')} s ago")
+            print(line)
         return
     vehicles = result.get("vehicles") if isinstance(result, dict) else None
     for k, v in result.items():
@@ -86,7 +93,7 @@ def _job_lines(job: dict, last: dict) -> list[str]:
         stages = p.get("stages", [])
         new = stages[len(last.get("stages", [])):]
         last["stages"] = stages
-        return [f"  planning: {s}" + (f": {p['detail']}" if p.get("detail") and k == len(new) - 1 else "")
+        return [f"  planning: {s}" + (f" ({p['detail']})" if p.get("detail") and k == len(new) - 1 else "")
                 for k, s in enumerate(new)]
     lines = []
     if kind == "upload":

@@ -171,7 +171,7 @@ def test_a_task_the_planner_refuses_fails_the_job_with_422(offline, monkeypatch)
 
 
 def test_a_planner_crash_is_a_failed_job_that_says_what_broke(offline, monkeypatch):
-    url, _ = offline
+    url, station = offline
 
     def crash(*_args, **_kw):
         raise ZeroDivisionError("division by zero")
@@ -179,6 +179,9 @@ def test_a_planner_crash_is_a_failed_job_that_says_what_broke(offline, monkeypat
     job = finished(url, request(url, "POST", "/plan")[1])
     assert job["error"] == {"status_code": 500, "vehicles": [],
                             "detail": "internal error in the plan job: ZeroDivisionError: division by zero"}
+    monkeypatch.setattr(station, "vehicles", crash)  # and a request that breaks says so too
+    assert request(url, "GET", "/vehicles") == (500, {"detail": "internal error in the request: ZeroDivisionError: "
+                                                                "division by zero"})
 
 
 # --- jobs ------------------------------------------------------------------------------------------
@@ -216,7 +219,7 @@ def test_the_cli_follows_the_jobs_of_a_daemon(daemon, tmp_path, monkeypatch, cap
     monkeypatch.delenv("GCS_DAEMON_TOKEN")
     (tmp_path / "token").write_text(TOKEN + "\n")
     assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--token-file", str(tmp_path / "token")]) == 0
-    assert "uav2: {'url'" in capsys.readouterr().out
+    assert "  uav2: connected, STABILIZE, disarmed" in capsys.readouterr().out
     assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon]) == 2  # no token
     assert "401" in capsys.readouterr().err
 
