@@ -7,6 +7,7 @@ reports planning and upload times, the separation and obstacle clearance actuall
 flight logs judged by ``planner.verify``), each vehicle's arrival error, how long the fleet clock
 ran slow or stood still, and the whole flight time against the plan's. It writes the .plan
 files, the flight logs, a .tlog per vehicle (OUT/tlogs) and a PNG of planned and flown paths.
+With ``--view`` the live map of ``gcs.web`` is served on a free loopback port while it flies.
 """
 from __future__ import annotations
 
@@ -89,11 +90,18 @@ def run(args) -> int:
     out = Path(args.out)
     fleet = load_fleet(getattr(args, "fleet", None) or DEMO_FLEET)
     server = sim_for_fleet(fleet, args.speedup).start()
+    view = None
     try:
         fleet = server.fleet
         with FleetLinks(fleet, out / "tlogs") as fl:
             print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
                   f"{server.ports[-1]}, speed-up {args.speedup:g}x")
+            if getattr(args, "view", False):
+                from .web import LiveView, ViewSource
+
+                view = LiveView(ViewSource(fleet, fl)).start()
+                print(f"live view: {view.url} (the flight waits up to {args.view_wait:g} s for a browser to open it)",
+                      flush=True)
             conn = fl.connect(10.0)
             if not all(r.ok for r in conn.values()):
                 for r in conn.values():
@@ -101,6 +109,8 @@ def run(args) -> int:
                         print(f"  {r.name}: {r.error}")
                 return 3
             fp = plan_fleet(fleet)
+            if view is not None:
+                view.source.plan = fp
             s = fp.solution
             print(f"planning: {s.planning_time_s:.3f} s, sum of arrival times {s.sum_of_arrival_times_s:.2f} s; "
                   f"verified: plan {fp.report.min_separation_m:.3f} m, flyable trajectories "
@@ -116,10 +126,16 @@ def run(args) -> int:
                         print(f"  {r.name}: {r.error}")
                 return 4
             flight = Flight(fl, fp, say=print)
+            if view is not None:
+                view.source.flight = flight
+                if not view.wait_for_browser(args.view_wait):
+                    print(f"live view: no browser within {args.view_wait:g} s, flying anyway")
             flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
         names = [v.name for v in fleet.vehicles]
         logs = [read_log(p) for p in server.write_logs(out / "logs")]
     finally:
+        if view is not None:
+            view.stop()
         server.stop()
     flown = judge_flight(fp, logs, names)
     print_report(flight, fp, flown)

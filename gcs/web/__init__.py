@@ -161,3 +161,29 @@ def demo_app(source: ViewSource) -> tuple[FastAPI, ViewState]:
         return {"state": source.flight.state.value}
 
     return app, install(app, source)
+
+
+class LiveView:
+    """The view of a ``ViewSource`` served on a free loopback port in a background thread."""
+
+    def __init__(self, source: ViewSource):
+        from ..daemon import DaemonThread  # the daemon's app imports this package: not at import time
+
+        self.source = source
+        app, self.state = demo_app(source)
+        self.server = DaemonThread(app)
+        self.url = self.server.url + "/"
+
+    def start(self) -> "LiveView":
+        self.server.start()
+        return self
+
+    def wait_for_browser(self, timeout_s: float) -> bool:
+        """Wait until a page has opened the live stream (True) or ``timeout_s`` has passed."""
+        deadline = time.monotonic() + timeout_s
+        while self.state.streams_ever == 0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        return self.state.streams_ever > 0
+
+    def stop(self) -> None:
+        self.server.stop()
