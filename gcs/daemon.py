@@ -268,6 +268,7 @@ def serve(fleet: Fleet, host: str, port: int, token: str | None, heartbeat_timeo
     for name, r in station.startup.items():
         print(f"  {name}: {'connected' if r.ok else r.error + ' (admitted when it speaks)'}")
     print(f"gcs daemon on http://{host}:{port}" + (" (token required)" if token else ""))
+    print(f"live view: http://{host}:{port}/" + ("?token=TOKEN (once; then a cookie)" if token else ""))
     try:
         uvicorn.run(create_app(station, token), host=host, port=port, log_level="warning")
     finally:
