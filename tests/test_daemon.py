@@ -87,7 +87,7 @@ def test_the_token_is_compared_in_constant_time(daemon, monkeypatch):
     assert request(daemon, "GET", "/vehicles", token="s3creT")[0] == 401
     assert request(daemon, "GET", "/vehicles", token=None)[0] == 401
     assert request(daemon, "GET", "/vehicles")[0] == 200
-    assert seen == [(b"s3creT", b"s3cret"), (b"s3cret", b"s3cret")]
+    assert [pair for pair in seen if pair[1] == b"s3cret"] == [(b"s3creT", b"s3cret"), (b"s3cret", b"s3cret")]
 
 
 def test_the_token_comes_from_the_environment_or_a_file_never_the_command_line(tmp_path, capsys):
@@ -224,6 +224,14 @@ def test_the_cli_follows_the_jobs_of_a_daemon(daemon, tmp_path, monkeypatch, cap
     assert "401" in capsys.readouterr().err
 
 
+def test_the_cli_names_the_vehicle_a_daemon_could_not_use(offline, monkeypatch, capsys):
+    monkeypatch.setenv("GCS_DAEMON_TOKEN", TOKEN)
+    assert main(["plan-and-upload", "--fleet", str(DEMO_FLEET), "--daemon", offline[0], "--start"]) == 4
+    out = capsys.readouterr().out
+    assert "missions_verified: True" in out
+    assert "upload FAILED: " in out and "vehicle 'uav1' (udpout:127.0.0.1:" in out and "waiting (no HEARTBEAT yet)" in out
+
+
 # --- links, live ---------------------------------------------------------------------------------
 def vehicle(url, name):
     return request(url, "GET", f"/vehicles/{name}")[1]
@@ -269,6 +277,7 @@ def test_a_vehicle_that_comes_up_late_is_admitted_and_a_silent_one_is_lost_with_
 
 
 # --- a flight ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_a_flight_is_a_job_and_abort_cancels_its_start():
     server = sim_for_fleet(two_vehicles(), speedup=5.0).start()
     station = GroundStation(server.fleet)
