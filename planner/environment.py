@@ -2,12 +2,17 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
+from .errors import PreparationStopped
 from .field import ClearanceField
 from .grid import OccupancyGrid
 from .gvd import GvdGraph, build_gvd
 from .lrcg import LRCG
+
+#: asked between (and inside) the preparation stages; True stops the build
+ShouldStop = Callable[[], bool]
 
 
 @dataclass
@@ -22,14 +27,27 @@ class Environment:
 
     @classmethod
     def build(cls, grid: OccupancyGrid, uav_radius_m: float, lam: float = 0.6,
-              max_cell_m: float = 0.05) -> "Environment":
-        """Inflate, compute r_M, the GVD and its graph, and the channels (paper section 4.1)."""
+              max_cell_m: float = 0.05, should_stop: ShouldStop | None = None) -> "Environment":
+        """Inflate, compute r_M, the GVD and its graph, and the channels (paper section 4.1).
+
+        ``should_stop()``, if given, is asked before each stage, every few dozen thinning
+        sub-iterations and between LRCG channels (each wait is bounded by one compiled step:
+        well under a second on a 2560 x 2560 fine grid); when it returns True the build raises
+        ``PreparationStopped`` naming the stage. Without it, the build runs to the end.
+        """
+        def check(stage: str) -> None:
+            if should_stop is not None and should_stop():
+                raise PreparationStopped(stage)
+
+        check("the distance field")
         t0 = time.perf_counter()
         f = ClearanceField(grid, uav_radius_m, max_cell_m)
         t1 = time.perf_counter()
-        gvd = build_gvd(f)
+        check("the GVD")
+        gvd = build_gvd(f, should_stop=should_stop)
         t2 = time.perf_counter()
-        lrcg = LRCG.from_gvd(gvd, f, lam)
+        check("the LRCG")
+        lrcg = LRCG.from_gvd(gvd, f, lam, should_stop=should_stop)
         t3 = time.perf_counter()
         timings = {"distance_field_s": t1 - t0, "gvd_graph_s": t2 - t1, "lrcg_s": t3 - t2}
         return cls(grid, f, gvd, lrcg, timings)

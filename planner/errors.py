@@ -17,3 +17,12 @@ class MapError(PlannerError):
 
 class TaskError(PlannerError):
     """A task that cannot be planned: names the UAV, the field and the coordinate."""
+
+
+class PreparationStopped(PlannerError):
+    """Map preparation (distance field, GVD, LRCG) was stopped because its ``should_stop()``
+    said so, e.g. at a deadline: not bad input; ``stage`` names where it stopped."""
+
+    def __init__(self, stage: str):
+        self.stage = stage
+        super().__init__(f"map preparation stopped while building {stage}")

@@ -20,6 +20,7 @@ from __future__ import annotations
 import math
 
 import cv2
+import numba
 import numpy as np
 
 from .grid import OccupancyGrid
@@ -38,16 +39,12 @@ class ClearanceField:
         padded = np.pad(fine.occupied, 1, constant_values=True)
         self.shape = padded.shape
         self._fine = fine
-        free = (~padded).astype(np.uint8)
-        d_centre = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
-        s = self.cell_m
-        # OpenCV's transform is float32: 1 micrometre keeps its rounding on the safe side
-        bound = np.maximum(d_centre * s - s / math.sqrt(2.0), 0.5 * s) - 1e-6
-        #: clearance lower bound at each padded cell centre (metres, minus the UAV radius)
-        self.clearance = np.where(padded, -np.inf, bound - self.uav_radius_m)
-        #: cells whose centre is far enough inside free space that the segment to any 8-neighbour
-        #: in the mask is certified free (each point is within s/sqrt(2) of a centre)
-        self.mask = self.clearance >= s / math.sqrt(2.0)
+        free = (~padded).view(np.uint8)
+        d_centre = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+        #: clearance lower bound at each padded cell centre (metres, minus the UAV radius), and
+        #: the cells whose centre is far enough inside free space that the segment to any
+        #: 8-neighbour in the mask is certified free (each point is within s/sqrt(2) of a centre)
+        self.clearance, self.mask = _clearance_and_mask(d_centre, free, self.cell_m, self.uav_radius_m)
         self._flat_clearance = self.clearance.ravel()
 
     # --- pixel <-> map frame for the padded fine grid ------------------------------------------
@@ -122,3 +119,26 @@ class ClearanceField:
             ok[active[reached & ~stuck]] = True
             active = active[~(reached | stuck)]
         return ok
+
+
+@numba.njit(cache=True, nogil=True)
+def _clearance_and_mask(d_centre, free, s, radius):
+    """``max(d s - s/sqrt(2), s/2) - 1e-6 - radius`` on free cells (-inf on obstacles), and
+    where it is at least ``s/sqrt(2)``: one pass instead of a handful of full-size temporaries.
+
+    OpenCV's transform is float32: the micrometre keeps its rounding on the safe side.
+    """
+    h, w = d_centre.shape
+    clearance = np.empty((h, w))
+    mask = np.zeros((h, w), dtype=np.bool_)
+    half_diagonal = s / math.sqrt(2.0)
+    for r in range(h):
+        for c in range(w):
+            if free[r, c]:
+                bound = max(np.float64(d_centre[r, c]) * s - half_diagonal, 0.5 * s) - 1e-6
+                value = bound - radius
+                clearance[r, c] = value
+                mask[r, c] = value >= half_diagonal
+            else:
+                clearance[r, c] = -np.inf
+    return clearance, mask

@@ -11,8 +11,10 @@ import math
 from dataclasses import dataclass
 from functools import cached_property
 
+import numba
 import numpy as np
 
+from .errors import PreparationStopped
 from .field import ClearanceField
 from .geometry import polyline_length
 from .gvd import GvdGraph
@@ -53,41 +55,72 @@ def construct_channel(chain: np.ndarray, radii: np.ndarray, lam: float) -> tuple
     leaves implicit). Where no point qualifies we take the farthest chain point inside C(x_k),
     or the next chain point, so the construction always ends at the other vertex.
     """
+    chain = np.ascontiguousarray(chain, dtype=float)
+    return _construct(chain, np.ascontiguousarray(radii, dtype=float), float(lam))
+
+
+@numba.njit(cache=True, nogil=True)
+def _construct(chain, radii, lam):
+    # compiled: one step per circle, looked up thousands of times per map. Distances are
+    # hypot(), which is what numpy's hypot gives; the earlier Python loop took the distance to
+    # the chain's end with math.dist, which can differ in the last bit (only an exact tie with
+    # a radius could tell)
     n = len(chain)
-    idx = [0]
-    by_eq14: list[bool] = []
+    idx = np.empty(n + 1, dtype=np.int64)
+    by_eq14 = np.empty(n + 1, dtype=np.bool_)
+    idx[0] = 0
+    m = 1
     k = 0
-    step = max(float(np.min(np.hypot(*np.diff(chain, axis=0).T))) if n > 1 else 1.0, 1e-9)
+    step = 1.0
+    if n > 1:
+        step = math.inf
+        for i in range(n - 1):
+            step = min(step, math.hypot(chain[i + 1, 0] - chain[i, 0], chain[i + 1, 1] - chain[i, 1]))
+    step = max(step, 1e-9)
     while True:
-        xk, rk = chain[k], radii[k]
-        if math.dist(xk, chain[-1]) <= rk or k >= n - 2:
-            idx.append(n - 1)
-            by_eq14.append(False)
-            return np.array(idx), np.array(by_eq14)
+        xk0, xk1, rk = chain[k, 0], chain[k, 1], radii[k]
+        if math.hypot(xk0 - chain[n - 1, 0], xk1 - chain[n - 1, 1]) <= rk or k >= n - 2:
+            idx[m] = n - 1
+            by_eq14[m - 1] = False
+            return idx[:m + 1].copy(), by_eq14[:m].copy()
         hi = min(n - 1, k + 2 + int(3.0 * rk / step))
-        cand = np.arange(k + 1, hi)
-        d = np.hypot(*(chain[cand] - xk).T)
-        rn = radii[cand]
-        ok = (d >= np.maximum(lam * rk, np.sqrt(np.maximum(rk * rk - rn * rn, 0.0)))) & (d <= rk)
-        ok &= d * d >= rn * rn - rk * rk
-        by_eq14.append(bool(ok.any()))
-        if ok.any():
-            k = int(cand[int(np.argmax(ok))])
+        chosen = -1
+        last_inside = -1
+        for j in range(k + 1, hi):
+            d = math.hypot(chain[j, 0] - xk0, chain[j, 1] - xk1)
+            rn = radii[j]
+            if d <= rk:
+                last_inside = j
+                if chosen < 0 and d >= max(lam * rk, math.sqrt(max(rk * rk - rn * rn, 0.0))) \
+                        and d * d >= rn * rn - rk * rk:
+                    chosen = j
+        by_eq14[m - 1] = chosen >= 0
+        if chosen >= 0:
+            k = chosen
+        elif last_inside >= 0:
+            k = last_inside
         else:
-            inside = np.nonzero(d <= rk)[0]
-            k = int(cand[inside[-1]]) if len(inside) else k + 1
-        idx.append(k)
+            k = k + 1
+        idx[m] = k
+        m += 1
 
 
 def union_area(centres: np.ndarray, radii: np.ndarray) -> float:
     """Area covered by a chain of discs (consecutive overlaps removed; exact for chains)."""
     area = float(np.sum(np.pi * radii ** 2))
+    return _minus_lenses(area, np.ascontiguousarray(centres, dtype=float), np.ascontiguousarray(radii, dtype=float))
+
+
+@numba.njit(cache=True, nogil=True)
+def _minus_lenses(area, centres, radii):
     for k in range(len(radii) - 1):
-        area -= _lens_area(math.dist(centres[k], centres[k + 1]), radii[k], radii[k + 1])
+        d = math.hypot(centres[k + 1, 0] - centres[k, 0], centres[k + 1, 1] - centres[k, 1])
+        area -= _lens_area(d, radii[k], radii[k + 1])
     return area
 
 
-def _lens_area(d: float, r1: float, r2: float) -> float:
+@numba.njit(cache=True, nogil=True)
+def _lens_area(d, r1, r2):
     if d >= r1 + r2:
         return 0.0
     if d <= abs(r1 - r2):
@@ -98,13 +131,15 @@ def _lens_area(d: float, r1: float, r2: float) -> float:
     return a1 + a2 - tri
 
 
-def build_channel(chain: np.ndarray, field_: ClearanceField, lam: float):
+def build_channel(chain: np.ndarray, field_: ClearanceField, lam: float, radii: np.ndarray | None = None):
     """The channel of one GVD edge, built from both ends; the one covering more area is kept.
 
     Returns centres, radii and the eq. (14) flag of each step, all read from chain[0], and
-    whether the construction started from chain[0].
+    whether the construction started from chain[0]. ``radii`` (r_M along the chain) may be
+    given when the caller has them already.
     """
-    radii = field_.radius_at(chain)
+    if radii is None:
+        radii = field_.radius_at(chain)
     fwd, fwd_ok = construct_channel(chain, radii, lam)
     bwd, bwd_ok = construct_channel(chain[::-1], radii[::-1], lam)
     bwd, bwd_ok = (len(chain) - 1 - bwd)[::-1], bwd_ok[::-1]
@@ -136,14 +171,21 @@ class LRCG:
         self.refinable: set[int] = set()
 
     @classmethod
-    def from_gvd(cls, gvd: GvdGraph, field_: ClearanceField, lam: float = 0.6) -> "LRCG":
+    def from_gvd(cls, gvd: GvdGraph, field_: ClearanceField, lam: float = 0.6, should_stop=None) -> "LRCG":
+        """The channels of every GVD edge; ``should_stop()`` (if given) is asked between
+        channels, and a True answer raises ``PreparationStopped``."""
         g = cls(field_, lam)
         for p, kind in zip(gvd.points, gvd.kinds):
             g.add_vertex(p, kind)
-        for a, b, chain in gvd.edges.values():
-            if a == b:
-                continue
-            centres, radii, by_eq14, from_a = build_channel(chain, field_, lam)
+        edges = [(a, b, chain) for a, b, chain in gvd.edges.values() if a != b]
+        if edges:  # r_M of every chain point in one look-up
+            chains = [chain for _, _, chain in edges]
+            ends = np.cumsum([len(chain) for chain in chains])
+            all_radii = np.split(field_.radius_at(np.vstack(chains)), ends[:-1])
+        for (a, b, chain), radii in zip(edges, all_radii if edges else []):
+            if should_stop is not None and should_stop():
+                raise PreparationStopped("the LRCG")
+            centres, radii, by_eq14, from_a = build_channel(chain, field_, lam, radii)
             g.add_edge(a, b, centres, radii, by_eq14, from_a)
         g.refinable = set(range(len(g.edges)))
         return g

@@ -1,0 +1,151 @@
+"""Topology-preserving thinning of a free mask to its one-pixel-thin centre lines (the GVD pixels).
+
+The rule is the classic directional parallel thinning (A. Rosenfeld, "A characterization of
+parallel thinning algorithms", Information and Control 29, 1975): four sub-iterations, north,
+south, east and west, each deleting at once every pixel that is a border pixel on that side
+(that neighbour is background), is 8-simple (its 8 neighbours hold exactly one 8-connected run:
+deleting it joins or splits nothing) and is not an end point (it has two or more neighbours).
+Deleting such pixels of one side in parallel keeps every 8-connected component and every hole
+(Rosenfeld's theorem; ``tests/test_gvd.py`` checks it on random masks), and peeling the four
+sides in turn keeps the lines in the middle of corridors and round L-bends.
+
+Why not scikit-image: its ``skeletonize`` (and ``thin``) look at every foreground pixel in every
+sub-iteration, and a free region h pixels wide takes about h sub-iterations: on a 256 x 256
+Moving AI map split into 0.05 m cells (2560 x 2560 pixels) that is several seconds. A pixel's
+fate in a sub-iteration depends only on its 8 neighbours and on the sub-iteration's direction,
+so a pixel whose neighbourhood has not changed since the last sub-iteration of the same
+direction cannot be deleted now (it would have been then). Only the neighbours of the pixels
+deleted in the last four sub-iterations are looked at again: the parallel algorithm's result, in
+time proportional to the area, compiled with numba.
+
+Departure from the earlier planner: the GVD used to be ``skimage.morphology.skeletonize``, a
+Zhang-Suen variant whose deletion table is not published as a rule, so it could not be
+re-implemented as the same thing. Both keep the topology; the centre lines differ by about a
+pixel (0.05 m) and the corridor widths measured along them (``mapgen.corridor_width_range``)
+are the same to within a cell. Guo and Hall's two-sub-iteration rule (``skimage.morphology.thin``)
+was tried first: it cuts the inside of L-bends by two cells.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from .errors import PreparationStopped
+
+
+def _directional_tables() -> np.ndarray:
+    """Deletion table of each sub-iteration (north, south, east, west), indexed by the
+    8-neighbour code of a pixel: bit k is neighbour x_(k+1), counter-clockwise from the east
+    (x1 = E, x2 = NE, x3 = N, x4 = NW, x5 = W, x6 = SW, x7 = S, x8 = SE)."""
+    tables = np.zeros((4, 256), dtype=np.uint8)
+    for code in range(256):
+        x = [code >> k & 1 for k in range(8)] + [code & 1]  # x[8] is x1 again
+        # runs of 8-connected neighbours, counted at their 4-neighbour gaps (Hilditch)
+        runs = sum(1 for i in (0, 2, 4, 6) if not x[i] and (x[i + 1] or x[i + 2]))
+        if runs != 1 or sum(x[:8]) < 2:
+            continue
+        east, north, west, south = x[0], x[2], x[4], x[6]
+        for table, side in zip(tables, (north, south, east, west)):
+            table[code] = side == 0
+    return tables
+
+
+TABLES = _directional_tables()
+PERIOD = len(TABLES)
+
+
+def thin(mask: np.ndarray, should_stop=None, check_every: int = 32) -> np.ndarray:
+    """The skeleton of a boolean mask (same shape, boolean): the directional thinning above.
+
+    ``should_stop()``, if given, is asked every ``check_every`` sub-iterations; a True answer
+    raises ``PreparationStopped``.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    h, w = mask.shape
+    padded = np.zeros((h + 2, w + 2), dtype=np.uint8)  # a background ring: no border cases
+    padded[1:-1, 1:-1] = mask
+    img = padded.ravel()
+    border = _border(img, w + 2)
+    stamp = np.zeros(img.size, dtype=np.int32)  # the sub-iteration a pixel was last queued for
+    recent = np.zeros((PERIOD, 0), dtype=np.int64)
+    cand, k = border, 0
+    recent_sizes = np.zeros(PERIOD, dtype=np.int64)
+    while True:
+        cand, recent, recent_sizes, k, done = _thin_steps(img, w + 2, TABLES, border, stamp, cand, recent,
+                                                          recent_sizes, k, check_every)
+        if done:
+            return padded[1:-1, 1:-1].astype(bool)
+        if should_stop is not None and should_stop():
+            raise PreparationStopped("the GVD (thinning)")
+
+
+@numba.njit(cache=True, nogil=True)
+def _code(img, p, width):
+    return (img[p + 1] | img[p - width + 1] << 1 | img[p - width] << 2 | img[p - width - 1] << 3
+            | img[p - 1] << 4 | img[p + width - 1] << 5 | img[p + width] << 6 | img[p + width + 1] << 7)
+
+
+@numba.njit(cache=True, nogil=True)
+def _border(img, width):
+    """Foreground pixels with a background neighbour (one with none has code 255, which no
+    table deletes): what the first two sub-iterations look at."""
+    n = img.size
+    out = np.empty(n, dtype=np.int64)
+    m = 0
+    for p in range(width, n - width):
+        if img[p] and _code(img, p, width) != 255:
+            out[m] = p
+            m += 1
+    return out[:m].copy()
+
+
+@numba.njit(cache=True, nogil=True)
+def _thin_steps(img, width, tables, border, stamp, cand, recent, recent_sizes, k, budget):
+    """Up to ``budget`` sub-iterations from sub-iteration ``k``; returns the state to go on
+    from and whether the thinning is done. ``recent[k % period]`` holds the pixels deleted in
+    sub-iteration k (the last ``period`` of them are kept)."""
+    period = len(tables)
+    offsets = np.array([-width - 1, -width, -width + 1, -1, 1, width - 1, width, width + 1])
+    for _ in range(budget):
+        table = tables[k % period]
+        deleted = np.empty(len(cand), dtype=np.int64)
+        nd = 0
+        for p in cand:  # decide on the state at the start of the sub-iteration ...
+            if img[p] and table[_code(img, p, width)]:
+                deleted[nd] = p
+                nd += 1
+        for i in range(nd):  # ... then delete, as the parallel algorithm does
+            img[deleted[i]] = 0
+        slot = k % period
+        if nd > recent.shape[1]:
+            grown = np.empty((period, max(nd, 2 * recent.shape[1])), dtype=np.int64)
+            for j in range(period):
+                grown[j, :recent_sizes[j]] = recent[j, :recent_sizes[j]]
+            recent = grown
+        recent[slot, :nd] = deleted[:nd]
+        recent_sizes[slot] = nd
+        k += 1
+        if recent_sizes.sum() == 0 and k >= period:
+            return cand[:0], recent, recent_sizes, k, True
+        # next: every pixel whose neighbourhood changed since the last sub-iteration of the
+        # same direction, and during the first round the whole border
+        size = 8 * recent_sizes.sum() + (len(border) if k < period else 0)
+        nxt = np.empty(size, dtype=np.int64)
+        m = 0
+        if k < period:
+            for p in border:
+                if img[p] and stamp[p] != k:
+                    stamp[p] = k
+                    nxt[m] = p
+                    m += 1
+        for j in range(period):
+            for i in range(recent_sizes[j]):
+                p = recent[j, i]
+                for o in offsets:
+                    q = p + o
+                    if img[q] and stamp[q] != k:
+                        stamp[q] = k
+                        nxt[m] = q
+                        m += 1
+        cand = nxt[:m]
+    return cand, recent, recent_sizes, k, False
