@@ -75,7 +75,7 @@ class GroundStation:
         self.flight: Flight | None = None
         self.jobs = JobBoard(self.failure_of)
         self._open_errors = {n: r.error for n, r in self.startup.items() if n not in self.links.links}
-        self._open_tried = time.monotonic()
+        self._open_tried = dict.fromkeys(self._open_errors, time.monotonic())
         self._open_lock = threading.Lock()
 
     # --- links, live ----------------------------------------------------------------------
@@ -86,8 +86,8 @@ class GroundStation:
         if link is not None or name not in self._open_errors:
             return link
         with self._open_lock:
-            if name in self._open_errors and time.monotonic() - self._open_tried > REOPEN_EVERY_S:
-                self._open_tried = time.monotonic()
+            if name in self._open_errors and time.monotonic() - self._open_tried[name] > REOPEN_EVERY_S:
+                self._open_tried[name] = time.monotonic()
                 # opened as FleetLinks opens every link (its tlog, its signing key); no wait for a heartbeat
                 one = FleetLinks(dataclasses.replace(self.fleet, vehicles=[self.links.specs[name]]), self.links.tlog_dir)
                 result = one.connect(0.0)[name]

@@ -276,6 +276,25 @@ def test_a_vehicle_that_comes_up_late_is_admitted_and_a_silent_one_is_lost_with_
         server.stop()
 
 
+def test_a_link_that_could_not_be_opened_is_opened_when_it_can(monkeypatch):
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))  # as a serial radio not plugged in yet: the link cannot be opened
+    fleet = two_vehicles()
+    fleet = dataclasses.replace(fleet, vehicles=[dataclasses.replace(fleet.vehicles[0],
+                                                                     url=f"udpin:127.0.0.1:{taken.getsockname()[1]}")])
+    station = GroundStation(fleet, heartbeat_timeout_s=0.1)
+    try:
+        monkeypatch.setattr(gcs.station, "REOPEN_EVERY_S", 0.0)
+        v = station.vehicle("uav1")
+        assert v.state == "unavailable" and "cannot open the link" in v.error, v.error
+        taken.close()
+        v = station.vehicle("uav1")
+        assert v.state == "waiting" and v.error == f"vehicle 'uav1' ({v.url}): waiting (no HEARTBEAT yet)"
+    finally:
+        taken.close()
+        station.close()
+
+
 # --- a flight ------------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_a_flight_is_a_job_and_abort_cancels_its_start():
