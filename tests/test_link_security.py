@@ -231,6 +231,7 @@ def test_a_vehicle_lost_mid_upload_is_named_lost(sim_link):
                         progress=lambda k, n: server.silence(1) if k == 23 else None)
 
 
+@pytest.mark.slow
 def test_a_vehicle_rebooted_mid_upload_is_named_rebooted(sim_link):
     from gcs.errors import GcsError
 
@@ -261,3 +262,104 @@ def test_a_refusal_is_named_by_its_result(sim_link):
     _, link = sim_link
     with pytest.raises(MissionRejected, match="MAV_MISSION_NO_SPACE"):
         protocol.upload(link, mission(800))
+
+
+# --- live link state ----------------------------------------------------------------------
+@pytest.mark.slow
+def test_link_state_is_live_a_late_vehicle_is_admitted_and_a_silent_one_is_lost():
+    """WAITING until the vehicle first speaks (it may come up after the GCS), CONNECTED while its
+    heartbeats arrive, LOST with the age of the last one when they stop, CONNECTED again when it
+    comes back, REBOOTED when its boot time goes back."""
+    import math
+
+    from gcs.link import LinkState
+    from sim.clock import SimClock
+    from sim.link import Faults
+    from sim.server import SimServer
+    from sim.vehicle import VehicleConfig
+    from tests.simtools import HOME
+    from tests.test_sim_fleetfile import free_udp_ports
+
+    def wait_for(state, timeout_s=5.0):
+        deadline = time.monotonic() + timeout_s
+        while link.state is not state and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert link.state is state, f"link {link.describe_state()} after {timeout_s} s, expected {state.name}"
+
+    port = free_udp_ports(1)[0]
+    link = VehicleLink("uav1", f"udpout:127.0.0.1:{port}", 1, lost_after_s=1.0)
+    server = None
+    try:
+        time.sleep(0.3)  # nobody there yet
+        assert link.state is LinkState.WAITING and link.age_s("HEARTBEAT") == math.inf
+        server = SimServer([VehicleConfig(1, port, *HOME, readiness_s=1e6)], SimClock(10.0)).start()
+        wait_for(LinkState.CONNECTED)  # the vehicle that came up later is admitted
+        server.silence(1)
+        wait_for(LinkState.LOST)
+        assert link.age_s("HEARTBEAT") > 1.0 and link.describe_state().startswith("lost (no HEARTBEAT for ")
+        server.set_faults(1, Faults())
+        wait_for(LinkState.CONNECTED)  # back
+        deadline = time.monotonic() + 5.0
+        while (link.telemetry.time_boot_s or 0.0) < 5.0 and time.monotonic() < deadline:
+            time.sleep(0.05)  # the link knows the vehicle's boot time (so that it can see it go back)
+        server.reboot(1)
+        wait_for(LinkState.REBOOTED)
+    finally:
+        link.close()
+        if server is not None:
+            server.stop()
+
+
+# --- every URL is checked when the fleet file is read ---------------------------------------
+@pytest.mark.parametrize("url,what", [
+    ("compute:evil", "unknown scheme 'compute:'"),
+    ("udpin:127.0.0.1:99999", "port 1-65535"),
+    ("udpout:127.0.0.1:0", "port 1-65535"),
+    ("udpout:300.1.1.1:14550", "not an IPv4 address or a hostname"),
+    ("udpout:bad_host:14550", "not an IPv4 address or a hostname"),
+    ("udpout:[::1]:14550", "IPv4 address or a hostname"),
+    ("tcp:localhost", "needs tcp:HOST:PORT"),
+    ("serial:dev/ttyUSB0:57600", "absolute device path"),
+    ("serial:/dev/ttyUSB0:12345", "baud rate 12345 is not a standard rate"),
+    ("dev/ttyUSB0", "unknown scheme"),
+    (5, "must be a connection string"),
+])
+def test_a_bad_url_in_a_fleet_file_is_named_with_the_vehicle_key_and_file(tmp_path, url, what):
+    from mission_io.errors import MissionFormatError
+    from mission_io.fleet import load_fleet
+    from tests.test_sim_fleetfile import fleet_text
+
+    path = tmp_path / "fleet.toml"
+    path.write_text(fleet_text([14561, 14562]).replace('"udpout:127.0.0.1:14562"', repr(url).replace("'", '"')))
+    with pytest.raises(MissionFormatError) as err:
+        load_fleet(path)
+    assert f"{path}: uav[1] 'uav2': url: " in str(err.value) and what in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("url", ["serial:/dev/ttyUSB0:57600", "serial:/dev/ttyACM0", "/dev/ttyACM0",
+                                 "serial:/dev/serial/by-path/pci-0000:00:14.0-usb-0:1:1.0-port0:921600",
+                                 "tcp:localhost:5760", "udpin:0.0.0.0:14550", "udpbcast:192.168.1.255:14550"])
+def test_good_urls_pass(tmp_path, url):
+    from mission_io.fleet import load_fleet
+    from tests.test_sim_fleetfile import fleet_text
+
+    path = tmp_path / "fleet.toml"
+    path.write_text(fleet_text([14561, 14562]).replace("udpout:127.0.0.1:14562", url))
+    assert load_fleet(path).vehicles[1].url == url
+
+
+def test_a_port_out_of_range_is_one_line_from_the_cli_and_no_thread_traceback(tmp_path, capsys):
+    from gcs.cli import main
+    from tests.test_sim_fleetfile import fleet_text
+
+    hooked = []
+    old_hook, threading.excepthook = threading.excepthook, hooked.append
+    try:
+        path = tmp_path / "fleet.toml"
+        path.write_text(fleet_text([14561, 99999]))
+        assert main(["status", "--fleet", str(path)]) == 2
+    finally:
+        threading.excepthook = old_hook
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "uav2" in err and "url" in err and str(path) in err, err
+    assert hooked == []
