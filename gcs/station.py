@@ -77,6 +77,9 @@ class GroundStation:
         self._open_errors = {n: r.error for n, r in self.startup.items() if n not in self.links.links}
         self._open_tried = dict.fromkeys(self._open_errors, time.monotonic())
         self._open_lock = threading.Lock()
+        #: the mission protocol is one transaction at a time per vehicle: an upload and a read-back
+        #: (GET /mission) never interleave
+        self._mission_lock = threading.Lock()
 
     # --- links, live ----------------------------------------------------------------------
     def link_of(self, name: str) -> VehicleLink | None:
@@ -181,7 +184,10 @@ class GroundStation:
         if req.time_limit_s is not None:
             planner["time_limit_s"] = req.time_limit_s
         fleet = dataclasses.replace(self.fleet, planner=planner)
-        starts = self._telemetry_starts()
+        starts = {}
+
+        def check():
+            starts["of"] = self._telemetry_starts()
 
         def work(job: Job):
             t0, rounds, stages = time.monotonic(), [0], ["starting"]
@@ -193,7 +199,7 @@ class GroundStation:
                 job.progress = {"stage": name, "stages": list(stages), "detail": detail or None, "round": rounds[0],
                                 "elapsed_s": round(time.monotonic() - t0, 3)}
             job.progress = {"stage": "starting", "stages": list(stages), "elapsed_s": 0.0}
-            plan = plan_fleet(fleet, starts=starts, progress=stage)
+            plan = plan_fleet(fleet, starts=starts["of"], progress=stage)
             self.plan = plan
             s = plan.solution
             stages.append("done")
@@ -205,7 +211,7 @@ class GroundStation:
                                  flyable_min_separation_m=M.finite(plan.flyable_report.min_separation_m),
                                  encoded_min_separation_m=M.finite(plan.encoded_min_separation_m),
                                  missions_verified=plan.mission_report.ok, vehicles=list(plan.missions))
-        return self._submit(JobKind.PLAN, work)
+        return self._submit(JobKind.PLAN, work, check)
 
     def _telemetry_starts(self) -> dict | None:
         """Where vehicles whose start is ``"telemetry"`` stand now (502 for one without a position)."""
@@ -243,7 +249,8 @@ class GroundStation:
 
             def progress(name, k, n):
                 vehicles[name] = M.VehicleProgress(state="verifying" if k >= n else "uploading", items_sent=k, items=n)
-            results = self.links.upload_plan(plan, names, progress)
+            with self._mission_lock:
+                results = self.links.upload_plan(plan, names, progress)
             for n, r in results.items():
                 p = vehicles[n]
                 vehicles[n] = p.model_copy(update={"state": "verified" if r.ok else "failed", "error": r.error})
@@ -341,8 +348,13 @@ class GroundStation:
             if state not in M.USABLE:
                 return why
             return self.links.holds_mission(name, plan.missions[name])
-        with cf.ThreadPoolExecutor(max_workers=max(1, min(16, len(plan.missions)))) as pool:
-            whys = dict(zip(plan.missions, pool.map(one, plan.missions)))
+        if not self._mission_lock.acquire(blocking=False):
+            raise Conflict("the missions are being uploaded or read back: ask again in a moment")
+        try:
+            with cf.ThreadPoolExecutor(max_workers=max(1, min(16, len(plan.missions)))) as pool:
+                whys = dict(zip(plan.missions, pool.map(one, plan.missions)))
+        finally:
+            self._mission_lock.release()
         return {n: M.MissionHeld(holds_mission=why is None, detail=why) for n, why in whys.items()}
 
     def file(self, name: str, fmt: str) -> str:
