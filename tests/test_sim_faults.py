@@ -108,3 +108,114 @@ def test_a_failed_takeoff_is_accepted_but_never_climbs_above_30_cm():
         assert 0.2 <= s.vehicle(1).state.pos[2] <= 0.3
     finally:
         s.stop()
+
+
+# --- the link faults and reboots of python -m sim ------------------------------------------
+def sim_args(*argv):
+    from sim.__main__ import _parser
+
+    return _parser().parse_args(["--vehicles", "2", *argv])
+
+
+def test_the_cli_fault_options_reach_each_link():
+    from sim.__main__ import build, events, link_faults
+    from sim.clock import SimClock
+
+    args = sim_args("--loss", "0.1", "--duplicate", "0.2", "--reorder", "0.3", "--latency", "0.05",
+                    "--outage", "2=10,5", "--reboot", "1=30", "--reboot", "40", "--speedup", "10")
+    configs, _ = build(args)
+    ev = events(args, configs)
+    assert ev.reboots == {1: [30.0, 40.0], 2: [40.0]} and ev.outages == {2: [(10.0, 5.0)]}
+    clock = SimClock(10.0)
+    faults = link_faults(args, configs, ev, clock)
+    t0 = time.monotonic() - clock.now() / 10.0
+    for sysid in (1, 2):
+        f = faults[sysid]
+        assert (f.loss, f.duplicate, f.reorder, f.latency_s) == (0.1, 0.2, 0.3, 0.05)
+    assert faults[1].outage is None
+    start, end = faults[2].outage  # vehicle seconds 10-15 at 10x: real seconds 1-1.5 after the start
+    assert start - t0 == pytest.approx(1.0, abs=0.01) and end - start == pytest.approx(0.5, abs=1e-6)
+    assert link_faults(sim_args(), configs, events(sim_args(), configs), clock) is None  # a clean link
+
+
+@pytest.mark.parametrize("fault,sends,expect", [
+    ("duplicate", [b"a"], [b"a", b"a"]),
+    ("reorder", [b"a", b"b"], [b"b", b"a"]),
+    ("latency", [b"a"], [b"a"]),
+    ("outage", [b"a"], []),
+])
+def test_each_fault_happens_on_the_wire(fault, sends, expect):
+    """What the vehicle sends, as the GCS's socket receives it, with one fault at certainty."""
+    import socket
+
+    from sim.link import Faults, UdpLink
+
+    now = time.monotonic()
+    faults = {"duplicate": Faults(duplicate=1.0), "reorder": Faults(reorder=1.0),
+              "latency": Faults(latency_s=0.2), "outage": Faults(outage=(now, now + 60.0))}[fault]
+    link = UdpLink(0, faults)
+    gcs = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    gcs.bind(("127.0.0.1", 0))
+    gcs.settimeout(0.05)
+    try:
+        link.peer = gcs.getsockname()
+        for data in sends:
+            link.send(data)
+        link.flush()
+        got = []
+
+        def receive(seconds):
+            deadline = time.monotonic() + seconds
+            while time.monotonic() < deadline:
+                link.flush()
+                try:
+                    got.append(gcs.recv(100))
+                except socket.timeout:
+                    pass
+
+        if fault == "latency":
+            receive(0.1)
+            assert got == []  # not yet
+        receive(0.3)
+        assert got == expect
+    finally:
+        gcs.close()
+        link.close()
+
+
+def test_a_scheduled_reboot_happens_on_the_vehicle_clock():
+    from sim.clock import SimClock
+    from sim.server import SimServer
+    from sim.vehicle import VehicleConfig
+
+    from .simtools import HOME
+
+    clock = SimClock(stepped=True)
+    server = SimServer([VehicleConfig(1, 0, *HOME), VehicleConfig(2, 0, *HOME)], clock)
+    try:
+        server.reboot_at(2, 5.0)
+        clock.advance(4.9)
+        server.poll()
+        assert [v.boot_time for v in server.vehicles] == [0.0, 0.0]
+        clock.advance(0.2)
+        server.poll()
+        assert server.vehicle(1).boot_time == 0.0 and server.vehicle(2).boot_time == pytest.approx(5.1)
+    finally:
+        server.stop()
+
+
+@pytest.mark.parametrize("argv,what", [
+    (["--outage", "nobody=1,2"], "--outage 'nobody=1,2': no vehicle 'nobody'"),
+    (["--outage", "5"], "--outage '5': must be [WHO=]START,DURATION"),
+    (["--outage", "1=5,0"], "must be a number of seconds > 0"),
+    (["--outage", "1=1,2", "--outage", "1=5,1"], "one outage per vehicle"),
+    (["--reboot", "2=-1"], "--reboot '2=-1': '-1' must be a number of seconds >= 0"),
+    (["--duplicate", "2"], "--duplicate and --reorder must be in [0, 1]"),
+    (["--latency", "-1"], "--latency in [0, 60]"),
+])
+def test_a_bad_fault_option_is_one_line_naming_it(argv, what, capsys):
+    from sim.__main__ import main
+
+    assert main(["--vehicles", "2", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and what in err, err

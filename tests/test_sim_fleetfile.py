@@ -124,3 +124,27 @@ def test_python_m_sim_serves_a_fleet_and_writes_its_logs(tmp_path):
     rows = read_log_rows(logs / "vehicle12.jsonl")
     assert rows[0]["sysid"] == 12 and math.isclose(rows[0]["x_m"], 4.0, abs_tol=1e-3)
     assert (logs / "vehicle11.jsonl").exists()
+
+
+@pytest.mark.parametrize("old,new,key,hint", [
+    ("d_min_m", "d_mni_m", "d_mni_m", "did you mean 'd_min_m'?"),
+    ("yaw_deg", "yaw_dge", "geo.yaw_dge", "did you mean 'yaw_deg'?"),
+    ("sysid = 11", "sysdi = 11", "uav[0].sysdi", "did you mean 'sysid'?"),
+    ("goal", "signing_key_flie = 'k'\ngoal", "uav[0].signing_key_flie", "did you mean 'signing_key_file'?"),
+    ("[planner]", "[plan]", "plan", "did you mean 'planner'?"),
+])
+def test_an_unknown_key_is_an_error_with_the_closest_known_key(tmp_path, old, new, key, hint):
+    path = tmp_path / "fleet.toml"
+    path.write_text(fleet_text([14561, 14562]).replace(old, new, 1))
+    with pytest.raises(FleetFileError) as err:
+        configs_for_fleet(path)
+    assert str(err.value) == f"{path}: {key}: unknown key; {hint}"
+
+
+def test_the_simulator_knows_the_keys_the_gcs_knows():
+    """The two readers of one fleet file agree on its keys (sim imports no mission_io)."""
+    from mission_io import fleet as gcs_side
+    from sim import fleetfile as sim_side
+
+    for name in ("TOP_KEYS", "GEO_KEYS", "UAV_KEYS"):
+        assert set(getattr(sim_side, name)) == set(getattr(gcs_side, name)), name
