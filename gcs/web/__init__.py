@@ -167,14 +167,15 @@ class LiveView:
     """The view of a ``ViewSource`` served on a free loopback port in a background thread."""
 
     def __init__(self, source: ViewSource):
-        from ..daemon import DaemonThread  # the daemon's app imports this package: not at import time
+        # the daemon's app imports this package: not at import time
+        from ..daemon import DaemonThread
 
         self.source = source
         app, self.state = demo_app(source)
         self.server = DaemonThread(app)
         self.url = self.server.url + "/"
 
-    def start(self) -> "LiveView":
+    def start(self) -> LiveView:
         self.server.start()
         return self
 

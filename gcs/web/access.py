@@ -14,7 +14,7 @@ loopback daemon an abort.
 """
 from __future__ import annotations
 
-from http.cookies import SimpleCookie
+from http.cookies import CookieError, SimpleCookie
 from urllib.parse import parse_qs, quote, unquote, urlsplit
 
 COOKIE = "gcs_token"
@@ -35,7 +35,7 @@ def _cookie_token(scope) -> str | None:
     jar = SimpleCookie()
     try:
         jar.load(raw.decode("latin-1"))
-    except Exception:  # a malformed cookie header is no token
+    except CookieError:  # a malformed cookie header is no token
         return None
     morsel = jar.get(COOKIE)
     return unquote(morsel.value) if morsel else None

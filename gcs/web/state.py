@@ -10,6 +10,7 @@ supervisor.
 """
 from __future__ import annotations
 
+import inspect
 import math
 import threading
 import time
@@ -23,6 +24,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from planner.draw import palette
 from planner.grid import OccupancyGrid
 from planner.mapio import load_map
+
+from ..planning import plan_fleet
 
 PATH_SAMPLE_S = 0.2  # the planned trajectories are drawn from samples this far apart in fleet time
 STOPPED_M_S = 0.15  # as gcs.flight: a vehicle slower than this counts as stopped
@@ -62,7 +65,9 @@ def station_grid(station, cache: ViewCache) -> OccupancyGrid:
         return plan.grid
     with cache.lock:
         if cache.grid is None:
-            cache.grid = load_map(station.fleet.map_path)
+            # a Moving AI map has no scale: the resolution plan_fleet reads it with by default
+            default = inspect.signature(plan_fleet).parameters["map_resolution_m"].default
+            cache.grid = load_map(station.fleet.map_path, default)
         return cache.grid
 
 
@@ -103,7 +108,10 @@ def lrcg_json(station, cache: ViewCache) -> dict:
 def plan_version(station) -> int:
     """Changes whenever the station holds another plan (the page then asks for it again)."""
     plan = getattr(station, "plan", None)
-    return 0 if plan is None else id(plan) % 1_000_000_007
+    if plan is None:
+        return 0
+    s = plan.solution  # with the object's id: a new plan may be given the id of one collected
+    return hash((id(plan), s.planning_time_s, s.sum_of_arrival_times_s)) % 1_000_000_007
 
 
 def scene(station, cache: ViewCache) -> dict:
@@ -121,10 +129,11 @@ def scene(station, cache: ViewCache) -> dict:
     for v, rgb in zip(fleet.vehicles, colours):
         planned = paths.get(v.name)
         start = planned["xy_m"][0] if planned else (list(v.start) if v.start is not None else None)
-        vehicles.append({"name": v.name, "sysid": v.sysid, "colour": "#%02x%02x%02x" % rgb, "start_m": start,
+        vehicles.append({"name": v.name, "sysid": v.sysid, "colour": "#{:02x}{:02x}{:02x}".format(*rgb), "start_m": start,
                          "goal_m": list(v.goal), "alt_rel_m": v.alt_rel_m, "end": v.end})
     return {"map": {"bounds_m": list(grid.bounds_m), "resolution_m": grid.resolution_m,
                     "cells": [grid.width, grid.height], "source": str(grid.source)},
+            "geo": {"lat_deg": fleet.geo.lat_deg, "lon_deg": fleet.geo.lon_deg, "yaw_deg": fleet.geo.yaw_deg},
             "d_min_m": fleet.d_min_m, "uav_radius_m": fleet.uav_radius_m,
             "vehicles": vehicles, "paths": paths, "plan_version": plan_version(station),
             "plan": None if plan is None else {
@@ -211,6 +220,7 @@ def frame(station) -> dict:
     now = time.monotonic()
     flight = _flight_part(station)
     plan = getattr(station, "plan", None)
+    flown = getattr(getattr(station, "flight", None), "plan", None) or plan  # the plan the flight flies
     connected = getattr(station, "startup", None) or getattr(station, "connected", None) or {}
     links = station.links.links
     tau = flight["tau_s"]
@@ -240,8 +250,8 @@ def frame(station) -> dict:
             xy = fleet.geo.to_map(tel.lat_deg, tel.lon_deg)
             xy_of[v.name] = xy
         target = None
-        if tau is not None and plan is not None and v.name in plan.flyable.paths and flight["state"] in FLYING_STATES:
-            target = np.round(plan.flyable.paths[v.name].state(tau)[0][0], 3).tolist()
+        if tau is not None and flown is not None and v.name in flown.flyable.paths and flight["state"] in FLYING_STATES:
+            target = np.round(flown.flyable.paths[v.name].state(tau)[0][0], 3).tolist()
         entry.update(
             link="lost" if lost else "ok", link_age_s=_finite(hb_age),
             position_age_s=None if tel.position_at is None else _finite(now - tel.position_at),

@@ -73,6 +73,7 @@ function drawStatic() {
   if (!img.getAttribute("href")) img.setAttribute("href", "view/map.png");
   drawAxes(r);
   drawScale(r);
+  drawNorth(r);
   drawPaths();
   drawLrcg();
 }
@@ -118,12 +119,24 @@ function drawScale(r) {
   t.textContent = len >= 1 ? `${len} m` : `${Math.round(len * 100)} cm`;
 }
 
+// north in the map frame: the map is the ENU frame turned by yaw (counter-clockwise)
+function drawNorth(r) {
+  const g = $("#layer-scale"), yaw = state.scene.geo ? state.scene.geo.yaw_deg : 0;
+  const cx = r.x + 28, cy = r.y + 58;
+  const n = el("g", { transform: `translate(${cx},${cy}) rotate(${yaw})`, class: "north" }, g);
+  el("circle", { r: 17, class: "north-back" }, n);
+  el("path", { d: "M0,-13 L6,5 L0,1 L-6,5 Z", class: "north-arrow" }, n);
+  const t = el("text", { y: 15, "text-anchor": "middle", class: "north-label" }, n);
+  t.textContent = "N";
+}
+
 function drawPaths() {
   const paths = $("#layer-paths"), ends = $("#layer-ends");
   paths.replaceChildren(); ends.replaceChildren();
   for (const v of state.scene.vehicles) {
     const p = state.scene.paths[v.name];
-    if (p) el("polyline", { points: points(p.xy_m), class: "path", stroke: v.colour, "data-name": v.name }, paths);
+    if (p) el("polyline", { points: points(p.xy_m), class: state.selected === v.name ? "path selected" : "path",
+                            stroke: v.colour, "data-name": v.name }, paths);
     if (v.start_m) {
       const [sx, sy] = px(...v.start_m);
       el("circle", { cx: sx, cy: sy, r: 5.5, class: "start", stroke: v.colour }, ends);
@@ -264,7 +277,8 @@ function updatePanels(f) {
                           v.link === "lost" ? `LINK LOST · ${fmt(v.link_age_s, 1, " s")}` : (v.link || "no link"));
     link.dataset.link = v.link || "";
     if (v.link === "never connected") continue;
-    setField(c, "mode", `${v.mode || "?"} · ${v.armed ? "armed" : "disarmed"}`);
+    const mode = setField(c, "mode", `${v.mode || "?"} · ${v.armed ? "armed" : "disarmed"}`);
+    mode.dataset.armed = v.armed ? "yes" : "no";
     const gpsBad = !v.gps_fix || !/3D|DGPS|RTK|static|PPP/.test(v.gps_fix);
     setField(c, "gps", v.gps_fix ? `${v.gps_fix} · ${v.satellites ?? "?"} sat` : "–", gpsBad ? "warn" : "");
     const bat = v.battery_pct === null || v.battery_pct === undefined || v.battery_pct < 0 ? "–" : `${v.battery_pct} %`;
@@ -317,6 +331,7 @@ function select(name) {
   state.selected = state.selected === name ? null : name;
   const c = document.querySelector(`.vehicle-card[data-vehicle="${name}"]`);
   if (c && state.selected) c.scrollIntoView({ block: "nearest" });
+  if (state.scene) drawPaths();
   drawDynamic();
 }
 
@@ -430,6 +445,8 @@ async function loadScene() {
   if (first) fitView();
   const p = body.plan;
   $("#plan-summary").textContent = p ? `plan ${p.status}, ends at ${fmt(p.end_s, 1, " s")}` : "no plan yet";
+  const geo = body.geo;
+  $("#origin").textContent = geo ? `origin ${geo.lat_deg.toFixed(6)}°, ${geo.lon_deg.toFixed(6)}° · yaw ${geo.yaw_deg}°` : "";
   buildLegend();
   for (const v of body.vehicles) card(v.name);
   drawStatic();
@@ -450,6 +467,11 @@ function connect() {
       loadScene().finally(() => { state.loadingScene = false; });
     }
     if (state.scene) { updatePanels(f); drawDynamic(); }
+  };
+  // EventSource reconnects by itself after a stream ends; after a refusal (a daemon restarted with
+  // another token, a proxy's error) it gives up: then try again every few seconds
+  es.onerror = () => {
+    if (es.readyState === EventSource.CLOSED) setTimeout(connect, 3000);
   };
 }
 
