@@ -53,12 +53,15 @@ TOKEN_ENV = "GCS_DAEMON_TOKEN"
 
 # --- the token ------------------------------------------------------------------------------
 def read_token(token_file: Path | None = None, environ=None) -> str | None:
-    """The daemon's token: the first line of ``token_file`` if given, else ``$GCS_DAEMON_TOKEN``
-    (None when neither is set). A token is printable ASCII without spaces (a header carries it)."""
+    """The daemon's token: what ``token_file`` holds (surrounding white space dropped) if given,
+    else ``$GCS_DAEMON_TOKEN`` (None when neither is set). A token is printable ASCII without
+    spaces (a header carries it). A file others may read is used, with a warning."""
     environ = os.environ if environ is None else environ
     if token_file is not None:
         try:
             token = Path(token_file).read_text().strip()
+            if os.name == "posix" and Path(token_file).stat().st_mode & 0o077:
+                log.warning("--token-file %s: other users may read it (chmod 600 %s)", token_file, token_file)
         except (OSError, UnicodeDecodeError) as exc:
             raise GcsError(f"--token-file {token_file}: cannot read it ({getattr(exc, 'strerror', None) or exc})") \
                 from None
