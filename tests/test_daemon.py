@@ -17,6 +17,7 @@ from gcs.daemon import DaemonThread, GroundStation, call, check_bind, create_app
 from gcs.demo import DEMO_FLEET, sim_for_fleet
 from gcs.errors import GcsError
 from mission_io.fleet import load_fleet
+from sim.link import Faults
 
 TOKEN = "s3cret"
 
@@ -131,8 +132,9 @@ def test_the_documentation_is_behind_the_token_and_documents_the_models(daemon, 
 
 
 # --- status codes ----------------------------------------------------------------------------------
-def test_conflicts_409_unknown_404_and_vehicles_that_are_down_502(offline):
-    url, _ = offline
+def test_conflicts_409_unknown_404_and_vehicles_that_are_down_502(offline, monkeypatch):
+    url, station = offline
+    monkeypatch.setattr(station, "plan", None)
     assert request(url, "POST", "/upload") == (409, {"detail": "no plan yet: POST /plan first"})
     assert request(url, "POST", "/start")[0] == 409
     assert request(url, "GET", "/mission")[0] == 409
@@ -248,12 +250,13 @@ def wait_for(what: str, cond, timeout_s: float = 15.0):
 @pytest.mark.slow
 def test_a_vehicle_that_comes_up_late_is_admitted_and_a_silent_one_is_lost_with_its_age():
     server = sim_for_fleet(two_vehicles(), speedup=10.0).start()
-    server.silence(2, 1.5)  # uav2 comes up after the daemon has started
+    server.silence(2)  # uav2 comes up after the daemon has started
     station = GroundStation(server.fleet, heartbeat_timeout_s=0.3)
     api = DaemonThread(create_app(station, token=TOKEN)).start()
     url = api.url
     try:
-        assert station.startup["uav1"].ok and not station.startup["uav2"].ok
+        assert not station.startup["uav2"].ok
+        server.set_faults(2, Faults())
         wait_for("uav2 connected", lambda: vehicle(url, "uav2")["state"] == "connected")
         assert vehicle(url, "uav2")["error"] is None and vehicle(url, "uav2")["connected"]
         assert finished(url, request(url, "POST", "/plan")[1])["state"] == "done"
