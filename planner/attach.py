@@ -34,6 +34,31 @@ class CentreIndex:
         self.owner = owner
         self.tree = cKDTree(self.points) if len(self.points) else None
         self.r_max = float(self.radii.max()) if len(self.radii) else 0.0
+        # the graph's vertices as arrays: joining a point looks at all of them, and a Python
+        # loop over them per start and goal took seconds for hundreds of UAVs
+        self.n_vertices = g.n_vertices
+        self.vertex_points = np.array(g.points, dtype=float).reshape(-1, 2)
+        self.vertex_radii = np.array(g.radii, dtype=float)
+        self.vertex_joinable = np.array([k not in ("start", "goal") for k in g.kinds], dtype=bool)
+
+    def near_vertices(self, g: LRCG, xy: np.ndarray, r: float, below: int) -> list[tuple[float, int]]:
+        """(distance, id) of the vertices u < ``below`` of ``g`` (not starts or goals) that xy sees:
+        ``|xy - u| <= r + r_M(u)``. Vertices this index was built with are screened with numpy
+        (a nanometre of slack), and every distance is then taken with ``math.dist``, as before."""
+        n = min(self.n_vertices, below)
+        out = []
+        if n:
+            d = np.hypot(*(self.vertex_points[:n] - xy).T)
+            hit = np.nonzero(self.vertex_joinable[:n] & (d <= r + self.vertex_radii[:n] + 1e-9))[0]
+            out = [(math.dist(xy, g.points[u]), int(u)) for u in hit.tolist()]
+            out = [(d_u, u) for d_u, u in out if d_u <= r + g.radii[u]]
+        for u in range(n, below):  # vertices added to g after this index was made
+            if g.kinds[u] in ("start", "goal"):
+                continue
+            d_u = math.dist(xy, g.points[u])
+            if d_u <= r + g.radii[u]:
+                out.append((d_u, u))
+        return out
 
     def visible_from(self, xy, r: float) -> int | None:
         """Index of the nearest centre whose disc and C(xy, r) cover the segment between them."""
@@ -60,13 +85,7 @@ def attach_point(g: LRCG, xy, kind: str, index: CentreIndex | None = None) -> in
     index = index or CentreIndex(g)
     v = g.add_vertex(xy, kind)
     # straight to nearby vertices it sees
-    near = []
-    for u in range(v):
-        if g.kinds[u] in ("start", "goal"):
-            continue
-        d = math.dist(xy, g.points[u])
-        if d <= r + g.radii[u]:
-            near.append((d, u))
+    near = index.near_vertices(g, xy, r, v)
     for _, u in sorted(near)[:MAX_DIRECT_VERTICES]:
         g.add_edge(v, u, np.stack([xy, g.points[u]]))
     c = index.visible_from(xy, r)

@@ -49,7 +49,8 @@ class Environment:
         check("the LRCG")
         lrcg = LRCG.from_gvd(gvd, f, lam, should_stop=should_stop)
         t3 = time.perf_counter()
-        timings = {"distance_field_s": t1 - t0, "gvd_graph_s": t2 - t1, "lrcg_s": t3 - t2}
+        timings = {"distance_field_s": t1 - t0, "gvd_graph_s": t2 - t1, "gvd_thinning_s": gvd.thinning_s,
+                   "lrcg_s": t3 - t2}
         return cls(grid, f, gvd, lrcg, timings)
 
     def sizes(self) -> dict[str, int]:

@@ -15,6 +15,7 @@ point of it sees the joint in a straight line and nothing reachable is lost.
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -36,6 +37,7 @@ class GvdGraph:
     kinds: list[str] = field(default_factory=list)
     edges: dict[int, tuple[int, int, np.ndarray]] = field(default_factory=dict)
     skeleton: np.ndarray | None = None  # the GVD pixels (padded fine grid)
+    thinning_s: float = 0.0  # of the build time, how long the thinning took
 
     def add_vertex(self, xy, kind: str) -> int:
         self.points.append(np.asarray(xy, dtype=float))
@@ -69,12 +71,15 @@ def build_gvd(field_: ClearanceField, spur_cells: int = 4, should_stop=None) -> 
     ``should_stop()``, if given, is asked while thinning and between the steps after it; a True
     answer raises ``PreparationStopped``.
     """
+    t0 = time.perf_counter()
     skel = thin(field_.mask, should_stop)
+    thinning_s = time.perf_counter() - t0
     if should_stop is not None and should_stop():
         raise PreparationStopped("the GVD graph")
     graph = _trace(skel, field_)
     _prune_spurs(graph, field_, spur_cells * field_.cell_m)
     graph.skeleton = skel
+    graph.thinning_s = thinning_s
     return graph
 
 
