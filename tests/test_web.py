@@ -161,6 +161,26 @@ def test_the_lrcg_of_the_map(guarded_view):
     assert all(len(c["centres"]) == len(c["radii"]) for c in g["channels"])
 
 
+def test_the_demo_view_offers_what_a_running_flight_takes():
+    from gcs.cli import build_parser
+    from gcs.web import LiveView
+
+    args = build_parser().parse_args(["demo", "--view"])
+    assert args.view and args.view_wait > 0
+    view = LiveView(fake_station({"uav1": (2.0, 2.0), "uav2": (6.0, 2.0)})).start()
+    try:
+        assert view.url.startswith("http://127.0.0.1:") and not view.wait_for_browser(0.0)
+        assert _get(view.url)[0] == 200
+        assert json.loads(_get(view.url + "view/plan")[2])["actions"] == ["hold", "resume", "abort"]
+        status, _, body = _get(view.url + "hold", method="POST")
+        assert status == 409 and b"no flight" in body
+        with urllib.request.urlopen(view.url + "view/stream", timeout=10) as resp:
+            resp.readline()
+            assert view.wait_for_browser(5.0)
+    finally:
+        view.stop()
+
+
 # --- the page in a real browser while the fleet flies --------------------------------------------
 def _browser():
     """Playwright's chromium on Debian's browser, or a skip that says what is missing."""
