@@ -115,7 +115,8 @@ def guarded_view():
 
 def test_the_page_takes_the_token_once_from_the_address_then_from_its_cookie(guarded_view):
     url = guarded_view
-    assert _get(url + "/")[0] == 401
+    status, headers, body = _get(url + "/")
+    assert status == 401 and headers["content-type"].startswith("text/html") and b"/?token=TOKEN" in body
     assert _get(url + "/?token=wrong")[0] == 401
     assert _get(url + "/view/plan", {"Cookie": "gcs_token=wrong"})[0] == 401
     status, headers, body = _get(url + "/?token=s3cret")

@@ -6,7 +6,8 @@ turns the ``token`` query parameter, or else the ``gcs_token`` cookie, into that
 the daemon's own check sees the request (the check itself is unchanged: a wrong token is still a
 401), and when a query token was accepted it sets the cookie (HttpOnly, SameSite=Strict, so no
 other site's page can send it) for the page's later requests. The page then removes the token
-from the address bar.
+from the address bar. A browser refused the page (``GET /`` without a good token) is told this
+in a few lines of HTML rather than the API's JSON.
 
 A request that changes something (POST, ...) whose ``Origin`` is another site than the one it
 was sent to is refused (403): without that, any web page the operator visits could send the
@@ -59,26 +60,44 @@ class BrowserToken:
         if scope["type"] != "http":
             return await self.app(scope, receive, send)
         if scope["method"] not in SAFE_METHODS and not _same_origin(scope):
-            return await _refuse(send, b'{"detail":"refused: a request from another site\'s page"}')
-        if _header(scope, b"authorization") is not None:
+            return await _answer(send, 403, b'{"detail":"refused: a request from another site\'s page"}')
+        query, token = None, None
+        if _header(scope, b"authorization") is None:
+            query = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", [None])[0]
+            token = query or _cookie_token(scope)
+        if token:
+            scope = dict(scope, headers=list(scope["headers"]) + [(b"authorization", f"Bearer {token}".encode())])
+        page = scope["path"] == "/" and scope["method"] == "GET"
+        if not query and not page:
             return await self.app(scope, receive, send)
-        query = parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", [None])[0]
-        token = query or _cookie_token(scope)
-        if not token:
-            return await self.app(scope, receive, send)
-        scope = dict(scope, headers=list(scope["headers"]) + [(b"authorization", f"Bearer {token}".encode())])
-        if not query:
-            return await self.app(scope, receive, send)
+        refused = False
 
-        async def send_with_cookie(message):
-            if message["type"] == "http.response.start" and message["status"] < 400:
-                cookie = f"{COOKIE}={quote(token, safe='')}; Path=/; HttpOnly; SameSite=Strict".encode("latin-1")
-                message = dict(message, headers=list(message.get("headers", [])) + [(b"set-cookie", cookie)])
+        async def send_for_browser(message):
+            """The cookie with a query token that was accepted; a page that says how to get in, not
+            the API's JSON, to a browser that was refused the page."""
+            nonlocal refused
+            if message["type"] == "http.response.start":
+                if page and message["status"] == 401:
+                    refused = True
+                    return await _answer(send, 401, REFUSED_PAGE, b"text/html; charset=utf-8")
+                if query and message["status"] < 400:
+                    cookie = f"{COOKIE}={quote(query, safe='')}; Path=/; HttpOnly; SameSite=Strict".encode("latin-1")
+                    message = dict(message, headers=list(message.get("headers", [])) + [(b"set-cookie", cookie)])
+            elif refused:
+                return None  # the API's own body of the refusal
             await send(message)
-        return await self.app(scope, receive, send_with_cookie)
+        return await self.app(scope, receive, send_for_browser)
 
 
-async def _refuse(send, body: bytes) -> None:
-    await send({"type": "http.response.start", "status": 403,
-                "headers": [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode())]})
+REFUSED_PAGE = b"""<!doctype html><html lang="en"><head><meta charset="utf-8"><title>LRCG ground station</title>
+<style>body{font:15px system-ui,sans-serif;background:#15191f;color:#e6e9ee;margin:4em auto;max-width:36em}
+code{background:#262d37;padding:1px 5px;border-radius:3px}</style></head><body>
+<h1>The token is missing or wrong</h1>
+<p>This daemon needs its token. Open <code>/?token=TOKEN</code> once (the token of <code>--token-file</code>
+or <code>$GCS_DAEMON_TOKEN</code>); the page then keeps it in a cookie for this browser.</p></body></html>"""
+
+
+async def _answer(send, status: int, body: bytes, kind: bytes = b"application/json") -> None:
+    await send({"type": "http.response.start", "status": status,
+                "headers": [(b"content-type", kind), (b"content-length", str(len(body)).encode())]})
     await send({"type": "http.response.body", "body": body})
