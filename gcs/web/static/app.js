@@ -373,6 +373,9 @@ async function followJob(id) {
 }
 
 function summary(action, result) {
+  // hold and resume answer at once, before the clock has stopped or run: the panels show the rest
+  if (action === "hold") return "hold: the fleet clock is stopping, every vehicle brakes on its path";
+  if (action === "resume") return "resume: the fleet clock runs again";
   if (!result || typeof result !== "object") return `${action}: done`;
   if (result.status && "sum_of_arrival_times_s" in result)
     return `plan: ${result.status}, sum of arrival times ${fmt(result.sum_of_arrival_times_s, 1, " s")}` +
