@@ -71,9 +71,9 @@ def _print_result(result) -> None:
             if v.get("error"):
                 line += f": {v['error']}"
             elif t:
-                line += (f", {t.get('mode_name')}, {'armed' if t.get('armed') else 'disarmed'}, alt {t.get('alt_rel_m')} m, "
-                         f"GPS fix {t.get('gps_fix')}, battery {t.get('battery_pct')} %, mission item "
-                         f"{t.get('mission_seq')}, heartbeat {v.get('heartbeat_age_s')} s ago")
+                line += (f", {t.get('mode_name')}, {'armed' if t.get('armed') else 'disarmed'}, "
+                         f"alt {t.get('alt_rel_m')} m, GPS fix {t.get('gps_fix')}, battery {t.get('battery_pct')} %, "
+                         f"mission item {t.get('mission_seq')}, heartbeat {v.get('heartbeat_age_s')} s ago")
             print(line)
         return
     vehicles = result.get("vehicles") if isinstance(result, dict) else None
@@ -95,21 +95,22 @@ def _job_lines(job: dict, last: dict) -> list[str]:
         last["stages"] = stages
         return [f"  planning: {s}" + (f" ({p['detail']})" if p.get("detail") and k == len(new) - 1 else "")
                 for k, s in enumerate(new)]
-    lines = []
     if kind == "upload":
         line = "  upload: " + ", ".join(f"{n} {v['items_sent']}/{v['items']} {v['state']}"
                                         for n, v in p.get("vehicles", {}).items())
-    else:
-        messages = p.get("messages", [])
-        lines += [f"  {text}" for text in messages[len(last.get("messages", [])):]]
-        last["messages"] = messages
-        f = p.get("flight") or {}
-        line = f"  flight: {p['stage']}"
-        if f.get("tau_s") is not None and time.monotonic() - last.get("at", 0.0) > 2.0:
-            line += f", fleet clock {f['tau_s']:.1f} s at rate {f['rate']:.2f}"
-    if line != last.get("line"):
-        last.update(line=line, at=time.monotonic())
-        lines.append(line)
+        if line == last.get("line"):
+            return []
+        last["line"] = line
+        return [line]
+    messages = p.get("messages", [])  # a flight: what it said, its state, and its clock every 2 s
+    lines = [f"  {text}" for text in messages[len(last.get("messages", [])):]]
+    last["messages"] = messages
+    f, now = p.get("flight") or {}, time.monotonic()
+    line = f"  flight: {p['stage']}"
+    clock = "" if f.get("tau_s") is None else f", fleet clock {f['tau_s']:.1f} s at rate {f['rate']:.2f}"
+    if line != last.get("line") or (clock and now - last.get("at", 0.0) > 2.0):
+        last.update(line=line, at=now)
+        lines.append(line + clock)
     return lines
 
 

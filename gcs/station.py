@@ -92,7 +92,8 @@ class GroundStation:
             if name in self._open_errors and time.monotonic() - self._open_tried[name] > REOPEN_EVERY_S:
                 self._open_tried[name] = time.monotonic()
                 # opened as FleetLinks opens every link (its tlog, its signing key); no wait for a heartbeat
-                one = FleetLinks(dataclasses.replace(self.fleet, vehicles=[self.links.specs[name]]), self.links.tlog_dir)
+                alone = dataclasses.replace(self.fleet, vehicles=[self.links.specs[name]])
+                one = FleetLinks(alone, self.links.tlog_dir)
                 result = one.connect(0.0)[name]
                 if name in one.links:
                     self.links.links[name] = one.links[name]
@@ -339,8 +340,8 @@ class GroundStation:
         """Read every vehicle's mission back (all at once) and compare it with the plan's."""
         plan = self._need_plan()
         active = self.jobs.active()
-        if active is not None and (active.kind is JobKind.UPLOAD or (
-                active.kind is JobKind.START and self.flight is not None and self.flight.state is FlightState.CHECKING)):
+        checking = self.flight is not None and self.flight.state is FlightState.CHECKING  # preflight reads them back
+        if active is not None and (active.kind is JobKind.UPLOAD or (active.kind is JobKind.START and checking)):
             raise Conflict(f"job {active.id} is using the mission protocol: ask again when it is done")
 
         def one(name):

@@ -207,7 +207,8 @@ def test_plan_and_upload_are_jobs_with_progress_and_a_result(daemon):
     assert all(p["state"] == "verified" and p["items_sent"] == p["items"] > 2 for p in progress.values())
     assert all(r["ok"] for r in job["result"]["vehicles"].values())
     assert job["job"] in [j["job"] for j in request(daemon, "GET", "/jobs")[1]]
-    assert request(daemon, "GET", "/mission")[1] == {n: {"holds_mission": True, "detail": None} for n in ("uav1", "uav2")}
+    held = {n: {"holds_mission": True, "detail": None} for n in ("uav1", "uav2")}
+    assert request(daemon, "GET", "/mission")[1] == held
     assert json.loads(request(daemon, "GET", "/files/uav1.plan")[1])["fileType"] == "Plan"
     assert request(daemon, "GET", "/files/uav1.waypoints")[1].startswith("QGC WPL 110")
 
@@ -220,7 +221,8 @@ def test_the_cli_follows_the_jobs_of_a_daemon(daemon, tmp_path, monkeypatch, cap
     assert "  uav2: ok" in out and "missions_verified: True" in out
     monkeypatch.delenv("GCS_DAEMON_TOKEN")
     (tmp_path / "token").write_text(TOKEN + "\n")
-    assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--token-file", str(tmp_path / "token")]) == 0
+    token_file = str(tmp_path / "token")
+    assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--token-file", token_file]) == 0
     assert "  uav2: connected, STABILIZE, disarmed" in capsys.readouterr().out
     assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon]) == 2  # no token
     assert "401" in capsys.readouterr().err
@@ -231,7 +233,8 @@ def test_the_cli_names_the_vehicle_a_daemon_could_not_use(offline, monkeypatch, 
     assert main(["plan-and-upload", "--fleet", str(DEMO_FLEET), "--daemon", offline[0], "--start"]) == 4
     out = capsys.readouterr().out
     assert "missions_verified: True" in out
-    assert "upload FAILED: " in out and "vehicle 'uav1' (udpout:127.0.0.1:" in out and "waiting (no HEARTBEAT yet)" in out
+    assert "upload FAILED: " in out and "vehicle 'uav1' (udpout:127.0.0.1:" in out
+    assert "waiting (no HEARTBEAT yet)" in out
 
 
 # --- links, live ---------------------------------------------------------------------------------
