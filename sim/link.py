@@ -1,7 +1,10 @@
 """A vehicle's UDP port on 127.0.0.1, with fault injection both ways.
 
 The vehicle binds its port and answers whoever last sent to it (as ArduPilot SITL does with a
-UDP server port), so a GCS connects with ``udpout:127.0.0.1:PORT``. Faults: packet loss,
+UDP server port), so a GCS connects with ``udpout:127.0.0.1:PORT``. A vehicle that signs does so
+until a correctly signed packet arrives; from then on it answers only whoever last sent one
+(the server clears ``follow_sender`` and moves ``peer``), so a forger cannot divert its replies,
+while a GCS with a wrong key still hears signed packets and can say that signing is the problem. Faults: packet loss,
 duplication and reordering (probabilities), latency (seconds), an outage (no packets either
 way between two real times). All random choices come from one seeded generator.
 
@@ -76,6 +79,7 @@ class UdpLink:
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self.peer = None
+        self.follow_sender = True  # every datagram's sender becomes the peer (else the server decides)
         self.faults = faults or Faults()
         self.rng = random.Random(seed)
         self._out: list = []  # (due, n, data): delayed packets
@@ -118,6 +122,11 @@ class UdpLink:
                     pass
 
     def recv(self) -> list[bytes]:
+        """Datagrams from the GCS that are due (after the faults)."""
+        return [data for data, _ in self.recv_from()]
+
+    def recv_from(self) -> list[tuple[bytes, tuple]]:
+        """Datagrams that are due, each with the address it came from."""
         now = time.monotonic()
         while True:
             try:
@@ -129,8 +138,9 @@ class UdpLink:
             if self.faults.in_outage(now):
                 self.dropped += 1
                 continue
-            self.peer = addr
-            self._faulty(self._in, data, now, "_held_in")
+            if self.follow_sender:
+                self.peer = addr
+            self._faulty(self._in, (data, addr), now, "_held_in")
         out = []
         while self._in and self._in[0][0] <= now:
             out.append(heapq.heappop(self._in)[2])

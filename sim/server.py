@@ -94,7 +94,7 @@ class SimServer:
         """One pass of the loop (the thread calls this; tests with a stepped clock may too)."""
         with self._lock:
             for v, link in zip(self.vehicles, self.links):
-                for data in link.recv():
+                for data, addr in link.recv_from():
                     try:
                         msgs = v.mav.parse_buffer(data) or []
                     except Exception as exc:  # a corrupt datagram: a real vehicle drops it too
@@ -102,6 +102,8 @@ class SimServer:
                         continue
                     for m in msgs:
                         if m.get_type() != "BAD_DATA":
+                            if v.cfg.signing_key is not None:  # it signed with our key: from now on
+                                link.peer, link.follow_sender = addr, False  # only who signs is answered
                             v.handle(m)
             now = self.clock.now()
             while self._reboots and self._reboots[0][0] <= now:

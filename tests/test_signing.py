@@ -217,3 +217,27 @@ def test_python_m_sim_signs_with_a_key_file(tmp_path, capsys):
     assert main(["--signing-key", str(tmp_path / "bad")]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "--signing-key" in err and str(tmp_path / "bad") in err
+
+
+def test_a_signing_vehicle_answers_only_whoever_signs():
+    """The simulated vehicle answers whoever last sent to it (as SITL does), but with a key only
+    whoever last sent a correctly signed packet: a forger cannot divert its replies."""
+    server = start_sim(1, speedup=10.0, readiness_s=1e6, signing_key=KEY)
+    link = VehicleLink("uav1", f"udpout:127.0.0.1:{server.ports[0]}", 1, signing_key=KEY)
+    try:
+        link.wait_heartbeat(5.0)
+        with Forger(("127.0.0.1", server.ports[0]), None) as unsigned, \
+                Forger(("127.0.0.1", server.ports[0]), OTHER_KEY) as forged:
+            for f in (unsigned, forged):
+                f.sock.settimeout(0.5)
+            time.sleep(0.3)
+            assert link.state is LinkState.CONNECTED and link.age_s("HEARTBEAT") < 1.1
+            for f in (unsigned, forged):
+                with pytest.raises(socket.timeout):
+                    f.sock.recv(1024)  # not one reply
+        refused = server.vehicles[0].refused
+        assert refused["unsigned"] > 10 and refused["signature"] > 10
+        assert server.links[0].peer[1] == link.conn.port.getsockname()[1]  # still the GCS
+    finally:
+        link.close()
+        server.stop()
