@@ -15,7 +15,8 @@ Moving AI map split into 0.05 m cells (2560 x 2560 pixels) that is several secon
 fate in a sub-iteration depends only on its 8 neighbours and on the sub-iteration's direction,
 so a pixel whose neighbourhood has not changed since the last sub-iteration of the same
 direction cannot be deleted now (it would have been then). Only the neighbours of the pixels
-deleted in the last four sub-iterations are looked at again: the parallel algorithm's result, in
+deleted in the last four sub-iterations are looked at again (a pixel keeps one pending bit
+per direction): the parallel algorithm's result, in
 time proportional to the area, compiled with numba.
 
 Departure from the earlier planner: the GVD used to be ``skimage.morphology.skeletonize``, a
@@ -65,18 +66,15 @@ def thin(mask: np.ndarray, should_stop=None, check_every: int = 32) -> np.ndarra
     padded = np.zeros((h + 2, w + 2), dtype=np.uint8)  # a background ring: no border cases
     padded[1:-1, 1:-1] = mask
     img = padded.ravel()
-    border = _border(img, w + 2)
-    stamp = np.zeros(img.size, dtype=np.int32)  # the sub-iteration a pixel was last queued for
-    recent = np.zeros((PERIOD, 0), dtype=np.int64)
-    cand, k = border, 0
-    recent_sizes = np.zeros(PERIOD, dtype=np.int64)
-    while True:
-        cand, recent, recent_sizes, k, done = _thin_steps(img, w + 2, TABLES, border, stamp, cand, recent,
-                                                          recent_sizes, k, check_every)
-        if done:
-            return padded[1:-1, 1:-1].astype(bool)
-        if should_stop is not None and should_stop():
+    # pending[p] bit d: p must be looked at in the next sub-iteration of direction d
+    pending = np.zeros(img.size, dtype=np.uint8)
+    work = _border(img, w + 2, pending, np.uint8((1 << PERIOD) - 1))
+    k = 0
+    while len(work):
+        work, k = _thin_steps(img, w + 2, TABLES, pending, work, k, check_every)
+        if len(work) and should_stop is not None and should_stop():
             raise PreparationStopped("the GVD (thinning)")
+    return padded[1:-1, 1:-1].astype(bool)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -86,66 +84,60 @@ def _code(img, p, width):
 
 
 @numba.njit(cache=True, nogil=True)
-def _border(img, width):
+def _border(img, width, pending, every_direction):
     """Foreground pixels with a background neighbour (one with none has code 255, which no
-    table deletes): what the first two sub-iterations look at."""
+    table deletes), marked for every direction: what the first round looks at."""
     n = img.size
     out = np.empty(n, dtype=np.int64)
     m = 0
     for p in range(width, n - width):
         if img[p] and _code(img, p, width) != 255:
             out[m] = p
+            pending[p] = every_direction
             m += 1
     return out[:m].copy()
 
 
 @numba.njit(cache=True, nogil=True)
-def _thin_steps(img, width, tables, border, stamp, cand, recent, recent_sizes, k, budget):
-    """Up to ``budget`` sub-iterations from sub-iteration ``k``; returns the state to go on
-    from and whether the thinning is done. ``recent[k % period]`` holds the pixels deleted in
-    sub-iteration k (the last ``period`` of them are kept)."""
+def _thin_steps(img, width, tables, pending, work, k, budget):
+    """Up to ``budget`` sub-iterations from sub-iteration ``k``, over the pixels of ``work``
+    (those with a pending direction); returns the work list to go on from (empty: done)."""
     period = len(tables)
+    every_direction = np.uint8((1 << period) - 1)
     offsets = np.array([-width - 1, -width, -width + 1, -1, 1, width - 1, width, width + 1])
     for _ in range(budget):
+        if len(work) == 0:
+            break
         table = tables[k % period]
-        deleted = np.empty(len(cand), dtype=np.int64)
+        bit = np.uint8(1 << (k % period))
+        deleted = np.empty(len(work), dtype=np.int64)
         nd = 0
-        for p in cand:  # decide on the state at the start of the sub-iteration ...
-            if img[p] and table[_code(img, p, width)]:
-                deleted[nd] = p
-                nd += 1
+        for p in work:  # decide on the state at the start of the sub-iteration ...
+            if pending[p] & bit:
+                pending[p] &= ~bit
+                if img[p] and table[_code(img, p, width)]:
+                    deleted[nd] = p
+                    nd += 1
         for i in range(nd):  # ... then delete, as the parallel algorithm does
             img[deleted[i]] = 0
-        slot = k % period
-        if nd > recent.shape[1]:
-            grown = np.empty((period, max(nd, 2 * recent.shape[1])), dtype=np.int64)
-            for j in range(period):
-                grown[j, :recent_sizes[j]] = recent[j, :recent_sizes[j]]
-            recent = grown
-        recent[slot, :nd] = deleted[:nd]
-        recent_sizes[slot] = nd
-        k += 1
-        if recent_sizes.sum() == 0 and k >= period:
-            return cand[:0], recent, recent_sizes, k, True
-        # next: every pixel whose neighbourhood changed since the last sub-iteration of the
-        # same direction, and during the first round the whole border
-        size = 8 * recent_sizes.sum() + (len(border) if k < period else 0)
-        nxt = np.empty(size, dtype=np.int64)
+            pending[deleted[i]] = 0
+        # keep what is still pending, then add the neighbours of the deleted pixels: their
+        # neighbourhood changed, so each of the next ``period`` sub-iterations looks at them
+        nxt = np.empty(len(work) + 8 * nd, dtype=np.int64)
         m = 0
-        if k < period:
-            for p in border:
-                if img[p] and stamp[p] != k:
-                    stamp[p] = k
-                    nxt[m] = p
-                    m += 1
-        for j in range(period):
-            for i in range(recent_sizes[j]):
-                p = recent[j, i]
-                for o in offsets:
-                    q = p + o
-                    if img[q] and stamp[q] != k:
-                        stamp[q] = k
+        for p in work:
+            if pending[p]:
+                nxt[m] = p
+                m += 1
+        for i in range(nd):
+            p = deleted[i]
+            for o in offsets:
+                q = p + o
+                if img[q]:
+                    if pending[q] == 0:
                         nxt[m] = q
                         m += 1
-        cand = nxt[:m]
-    return cand, recent, recent_sizes, k, False
+                    pending[q] = every_direction
+        work = nxt[:m]
+        k += 1
+    return work, k
