@@ -36,6 +36,11 @@ class Trace:
 def trace(skel: np.ndarray, clearance: np.ndarray) -> Trace:
     """Vertex clusters, loop vertices and edge chains of a boolean skeleton."""
     h, w = skel.shape
+    if not (skel[0].any() or skel[-1].any() or skel[:, 0].any() or skel[:, -1].any()):
+        # the skeleton of a distance field's mask keeps off the image border (the map border
+        # is an obstacle ring): every neighbour look-up stays inside, no padded copies needed
+        img = skel.astype(np.uint8).ravel()
+        return Trace(_trace(img, np.ascontiguousarray(clearance, dtype=float).ravel(), w), w)
     padded = np.zeros((h + 2, w + 2), dtype=np.uint8)
     padded[1:-1, 1:-1] = skel
     clear = np.full((h + 2, w + 2), -np.inf)
