@@ -215,17 +215,22 @@ def load_movingai_map(path, resolution_m: float) -> OccupancyGrid:
     rows = lines[n + 1:n + 1 + height]
     if len(rows) != height:
         raise MapError(path, f"expected {height} rows, found {len(rows)}", "height")
-    occupied = np.zeros((height, width), dtype=bool)
-    for r, row in enumerate(rows):
-        row = row.rstrip("\r\n")
+    rows = [row.rstrip("\r\n") for row in rows]
+    text = "".join(rows)
+    if len(text) == height * width and set(text) <= MOVINGAI_FREE | MOVINGAI_BLOCKED:
+        # the usual case, in one pass (a Python loop per cell took a second on 2000 x 2000 maps)
+        cells = np.frombuffer(text.encode("ascii"), dtype=np.uint8)
+        blocked = np.zeros(256, dtype=bool)
+        blocked[[ord(ch) for ch in MOVINGAI_BLOCKED]] = True
+        occupied = blocked[cells].reshape(height, width)
+        return OccupancyGrid(occupied, float(resolution_m), (0.0, 0.0), str(path))
+    for r, row in enumerate(rows):  # something is wrong: find the first bad row or cell
         if len(row) != width:
             raise MapError(path, f"expected {width} cells, found {len(row)}", f"line {n + 2 + r}")
         for c, ch in enumerate(row):
-            if ch in MOVINGAI_BLOCKED:
-                occupied[r, c] = True
-            elif ch not in MOVINGAI_FREE:
+            if ch not in MOVINGAI_BLOCKED and ch not in MOVINGAI_FREE:
                 raise MapError(path, f"unknown cell {ch!r} at column {c + 1}", f"line {n + 2 + r}")
-    return OccupancyGrid(occupied, float(resolution_m), (0.0, 0.0), str(path))
+    raise AssertionError("unreachable: every row has the width and known cells")
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
