@@ -163,6 +163,7 @@ class VehicleLink:
         self._waiters: list[tuple[set, queue.Queue]] = []
         self._waiters_lock = threading.Lock()
         self._stop = threading.Event()
+        self._wake = threading.Event()  # the heartbeat thread's: a vehicle (re)appeared, ask for streams now
         self.clock_rate = 1.0
         self._utc_samples: list[tuple[float, float]] = []
         self._seen: dict[str, float] = {}  # message type -> time.monotonic() of the last one
@@ -269,7 +270,8 @@ class VehicleLink:
                     self.request_missing_streams()
             except (OSError, ValueError) as exc:  # a closed socket or port
                 log.debug("%s: heartbeat not sent: %s", self.name, exc)
-            self._stop.wait(1.0)
+            self._wake.wait(1.0)
+            self._wake.clear()
 
     def request_missing_streams(self) -> None:
         """Ask for every wanted message that has not arrived for three of its intervals."""
@@ -398,9 +400,12 @@ class VehicleLink:
                     self._seen.pop(stream, None)
             t.time_boot_s = boot_s
         if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            appeared = self.lost
             t.last_heartbeat = time.monotonic()
             t.mode = msg.custom_mode
             t.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            if appeared:
+                self._wake.set()  # it (re)appeared: ask for its telemetry now, not at the next beat
         elif kind == "GLOBAL_POSITION_INT":
             t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
             t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
@@ -505,6 +510,7 @@ class VehicleLink:
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         for t in self._threads:
             t.join(1.0)
         try:
