@@ -64,18 +64,6 @@ _DAEMON_FAILED = {"plan": 2, "upload": 4, "start": 5, "abort": 5, "vehicles": 3}
 
 
 def _print_result(result) -> None:
-    if isinstance(result, list):  # vehicles
-        for v in result:
-            t = v.get("telemetry") or {}
-            line = f"  {v['name']}: {v['state']}"
-            if v.get("error"):
-                line += f": {v['error']}"
-            elif t:
-                line += (f", {t.get('mode_name')}, {'armed' if t.get('armed') else 'disarmed'}, "
-                         f"alt {t.get('alt_rel_m')} m, GPS fix {t.get('gps_fix')}, battery {t.get('battery_pct')} %, "
-                         f"mission item {t.get('mission_seq')}, heartbeat {v.get('heartbeat_age_s')} s ago")
-            print(line)
-        return
     vehicles = result.get("vehicles") if isinstance(result, dict) else None
     for k, v in result.items():
         if k == "kind" or (k == "vehicles" and isinstance(vehicles, dict)):
@@ -154,7 +142,6 @@ def _via_daemon(args, steps) -> int:
     from .daemon import DaemonRefused, call, read_token
 
     token = read_token(args.token_file)
-    code = 0
     for method, path, label in steps:
         try:
             result = call(args.daemon, method, path, token)
@@ -173,9 +160,7 @@ def _via_daemon(args, steps) -> int:
             result = job["result"]
         print(f"{label}:")
         _print_result(result)
-        if label == "vehicles" and not all(v.get("connected") for v in result):
-            code = 3
-    return code
+    return 0
 
 
 def cmd_plan_and_upload(args) -> int:
@@ -373,15 +358,10 @@ def cmd_upload(args) -> int:
         return 0 if ok else 4
 
 
-def cmd_status(args) -> int:
-    if args.daemon:
-        return _via_daemon(args, [("GET", "/vehicles", "vehicles")])
-    import json
-
+def _status_rows_from_links(fleet, args) -> list[dict]:
     from .link import COPTER_MODES
 
     names = {v: k for k, v in COPTER_MODES.items()}
-    fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         results = fl.connect(args.heartbeat_timeout)
         time.sleep(1.5)  # the streams the links asked for
@@ -390,8 +370,10 @@ def cmd_status(args) -> int:
             r = results[v.name]
             link = fl.links.get(v.name)
             t = link.telemetry if link else None
-            xy = fleet.geo.to_map(t.lat_deg, t.lon_deg) if t and t.lat_deg is not None else None
-            rows.append({"name": v.name, "connected": r.ok, "error": r.error,
+            at = t.position_deg() if t else None
+            xy = None if at is None else fleet.geo.to_map(*at)
+            rows.append({"name": v.name, "state": link.state.value if link else "unavailable",
+                         "connected": r.ok, "error": r.error,
                          "heartbeat_age_s": None if not link else round(link.age_s("HEARTBEAT"), 2),
                          "mode": None if not t else names.get(t.mode, t.mode), "armed": bool(t and t.armed),
                          "x_m": None if xy is None else round(float(xy[0]), 3),
@@ -399,21 +381,50 @@ def cmd_status(args) -> int:
                          "alt_rel_m": None if not t else t.alt_rel_m, "gps_fix": None if not t else t.gps_fix,
                          "satellites": None if not t else t.satellites,
                          "battery_pct": None if not t else t.battery_pct, "mission_item": None if not t else t.mission_seq,
+                         "schedule_error_m": None,  # only a flight has a schedule: ask the daemon that flies it
                          "dropped_packets": None if not link else dict(link.dropped),
                          "peer": None if not link or link.peer is None else f"{link.peer[0]}:{link.peer[1]}"})
-        if args.json:
-            print(json.dumps(rows, indent=1))
-        else:
-            for row in rows:
-                if not row["connected"]:
-                    print(f"  {row['name']}: LOST: {row['error']}")
-                    continue
-                pos = "no position" if row["x_m"] is None else f"at ({row['x_m']:.2f}, {row['y_m']:.2f}) m"
-                print(f"  {row['name']}: {row['mode']}, {'armed' if row['armed'] else 'disarmed'}, {pos}, "
-                      f"alt {row['alt_rel_m'] if row['alt_rel_m'] is not None else float('nan'):.2f} m, "
-                      f"GPS fix {row['gps_fix']} ({row['satellites']} sats), battery {row['battery_pct']} %, "
-                      f"mission item {row['mission_item']}, heartbeat {row['heartbeat_age_s']} s ago")
-        return 0 if all(r.ok for r in results.values()) else 3
+    return rows
+
+
+def _status_rows_from_daemon(args) -> list[dict]:
+    """The daemon's GET /vehicles as status rows; during its flight they carry the schedule error."""
+    from .daemon import call, read_token
+
+    rows = []
+    for v in call(args.daemon, "GET", "/vehicles", read_token(args.token_file)):
+        t = v.get("telemetry") or {}
+        rows.append({"name": v["name"], "state": v["state"], "connected": v["connected"], "error": v["error"],
+                     "heartbeat_age_s": v["heartbeat_age_s"], "mode": t.get("mode_name") or t.get("mode"),
+                     "armed": bool(t.get("armed")), "x_m": v.get("x_m"), "y_m": v.get("y_m"),
+                     "alt_rel_m": t.get("alt_rel_m"), "gps_fix": t.get("gps_fix"), "satellites": t.get("satellites"),
+                     "battery_pct": t.get("battery_pct"), "mission_item": t.get("mission_seq"),
+                     "schedule_error_m": v.get("schedule_error_m"), "dropped_packets": v["dropped_packets"],
+                     "peer": v["peer"]})
+    return rows
+
+
+def _status_line(row: dict) -> str:
+    if not row["connected"]:
+        return f"  {row['name']}: {row['state'].upper()}: {row['error']}"
+    pos = "no position" if row["x_m"] is None else f"at ({row['x_m']:.2f}, {row['y_m']:.2f}) m"
+    alt = row["alt_rel_m"] if row["alt_rel_m"] is not None else float("nan")
+    sched = "" if row["schedule_error_m"] is None else f", {row['schedule_error_m']:.2f} m off its schedule"
+    return (f"  {row['name']}: {row['state']}, {row['mode']}, {'armed' if row['armed'] else 'disarmed'}, {pos}, alt {alt:.2f} m, "
+            f"GPS fix {row['gps_fix']} ({row['satellites']} sats), battery {row['battery_pct']} %, "
+            f"mission item {row['mission_item']}, heartbeat {row['heartbeat_age_s']} s ago{sched}")
+
+
+def cmd_status(args) -> int:
+    import json
+
+    rows = _status_rows_from_daemon(args) if args.daemon else _status_rows_from_links(load_fleet(args.fleet), args)
+    if args.json:
+        print(json.dumps(rows, indent=1))
+    else:
+        for row in rows:
+            print(_status_line(row))
+    return 0 if all(r["connected"] for r in rows) else 3
 
 
 def cmd_abort(args) -> int:

@@ -85,6 +85,10 @@ class VehicleOut(BaseModel):
     dropped_packets: dict[str, int] = Field(description="packets not believed, by reason")
     peer: str | None = Field(description="on UDP, the address the vehicle speaks from")
     telemetry: TelemetryOut | None
+    x_m: float | None = Field(None, description="position east in the map frame (m), from its GLOBAL_POSITION_INT")
+    y_m: float | None = Field(None, description="position north in the map frame (m)")
+    schedule_error_m: float | None = Field(
+        None, description="during a flight: distance from its place on the plan at the fleet clock (m); else null")
 
 
 # --- results of the operations ----------------------------------------------------------------

@@ -130,6 +130,12 @@ class Telemetry:
     position_utc_s: float | None = None  # vehicle UTC at which lat/lon/alt were measured
     status_texts: list[str] = field(default_factory=list)
 
+    def position_deg(self) -> tuple[float, float] | None:
+        """(lat, lon) where the vehicle says it is; None before it knows (ArduCopter sends
+        GLOBAL_POSITION_INT with 0, 0 until its EKF has an origin)."""
+        lat, lon = self.lat_deg, self.lon_deg
+        return None if lat is None or lon is None or (lat, lon) == (0.0, 0.0) else (lat, lon)
+
     def vehicle_utc_now(self, rate: float = 1.0) -> float | None:
         """The vehicle's UTC now, extrapolated from its last SYSTEM_TIME at ``rate`` (its clock
         runs ``rate`` times wall time in a sped-up simulation)."""

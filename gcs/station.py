@@ -128,7 +128,11 @@ class GroundStation:
         state, age, why = self.link_state(name)
         link = self.link_of(name)
         t = None if link is None else link.telemetry
+        at = None if t is None else t.position_deg()
+        xy = None if at is None else self.fleet.geo.to_map(*at)
         return M.VehicleOut(
+            x_m=None if xy is None else round(float(xy[0]), 3), y_m=None if xy is None else round(float(xy[1]), 3),
+            schedule_error_m=self.schedule_error_m(name),
             name=name, url=spec.url, sysid=spec.sysid, state=state, connected=state in M.USABLE,
             heartbeat_age_s=None if age is None else round(age, 2), error=why, reboots=0 if t is None else t.reboots,
             dropped_packets={} if link is None else dict(link.dropped),
@@ -137,6 +141,13 @@ class GroundStation:
                 lat_deg=t.lat_deg, lon_deg=t.lon_deg, alt_rel_m=M.finite(t.alt_rel_m), mode=t.mode,
                 mode_name=MODE_NAMES.get(t.mode), armed=t.armed, mission_seq=t.mission_seq, gps_fix=t.gps_fix,
                 satellites=t.satellites, battery_pct=t.battery_pct, vehicle_utc_s=M.finite(link.vehicle_utc_now())))
+
+    def schedule_error_m(self, name: str) -> float | None:
+        """How far the vehicle is from its place on the plan at the fleet clock, as the
+        supervisor saw it at its last step; None without a flight."""
+        supervisor = None if self.flight is None else self.flight.supervisor
+        view = None if supervisor is None else supervisor.views.get(name)
+        return None if view is None else M.finite(view.error_m)
 
     def vehicles(self) -> list[M.VehicleOut]:
         return [self.vehicle(n) for n in self.names]

@@ -7,6 +7,7 @@ import socket
 import time
 import urllib.error
 import urllib.request
+from types import SimpleNamespace
 
 import pytest
 
@@ -226,6 +227,26 @@ def test_the_cli_follows_the_jobs_of_a_daemon(daemon, tmp_path, monkeypatch, cap
     assert "  uav2: connected, STABILIZE, disarmed" in capsys.readouterr().out
     assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon]) == 2  # no token
     assert "401" in capsys.readouterr().err
+
+
+def test_status_through_the_daemon_shows_where_each_vehicle_is(daemon, sim, monkeypatch, capsys):
+    monkeypatch.setenv("GCS_DAEMON_TOKEN", TOKEN)
+    wait_for("positions", lambda: all(v["x_m"] is not None for v in call(daemon, "GET", "/vehicles", TOKEN)), 10)
+    assert main(["status", "--fleet", str(DEMO_FLEET), "--daemon", daemon, "--json"]) == 0
+    rows = {r["name"]: r for r in json.loads(capsys.readouterr().out)}
+    for v in sim.fleet.vehicles:
+        row = rows[v.name]
+        assert abs(row["x_m"] - v.start[0]) < 0.5 and abs(row["y_m"] - v.start[1]) < 0.5, row
+        assert row["gps_fix"] >= 3 and row["battery_pct"] > 0 and row["heartbeat_age_s"] < 2.0
+        assert row["schedule_error_m"] is None  # no flight, no schedule
+
+
+def test_during_a_flight_a_vehicle_shows_how_far_it_is_off_its_schedule(offline, monkeypatch):
+    _, station = offline
+    views = {"uav1": SimpleNamespace(error_m=0.07), "uav2": SimpleNamespace(error_m=float("nan"))}
+    monkeypatch.setattr(station, "flight", SimpleNamespace(supervisor=SimpleNamespace(views=views)))
+    assert station.vehicle("uav1").schedule_error_m == 0.07
+    assert station.vehicle("uav2").schedule_error_m is None  # not yet seen by the supervisor
 
 
 def test_the_cli_names_the_vehicle_a_daemon_could_not_use(offline, monkeypatch, capsys):

@@ -246,8 +246,8 @@ def frame(station) -> dict:
         mode = mavutil.mode_mapping_acm.get(tel.mode) if tel.mode is not None else None
         speed = None if tel.vel_ne_m_s is None else math.hypot(*tel.vel_ne_m_s)
         xy = None
-        if tel.lat_deg is not None and (tel.lat_deg, tel.lon_deg) != (0.0, 0.0):
-            xy = fleet.geo.to_map(tel.lat_deg, tel.lon_deg)
+        if tel.position_deg() is not None:
+            xy = fleet.geo.to_map(*tel.position_deg())
             xy_of[v.name] = xy
         target = None
         if tau is not None and flown is not None and v.name in flown.flyable.paths and flight["state"] in FLYING_STATES:
