@@ -22,7 +22,18 @@ Where the paper is vague, we chose (and say so here):
 * A constraint forbids the other UAV's trajectory over the whole edges it was on during the
   conflict (not just the instants of violation), so a child does not meet the same UAV a
   moment later; when the other UAV was standing at its goal, forever.
-* Conflicts are found exactly over continuous time (``separation``), not on timestamps.
+* Conflicts are found exactly over continuous time (``separation``), not on timestamps; a
+  compiled pre-filter (``stkernels.trajectories_clear``) skips the pairs that keep d_min.
+* Prioritised fallback (a departure from the paper, issue 12): when the repair after the root's
+  refinement leaves conflicts (or the root has more than ``fallback_conflicts``, when the
+  repair is skipped), every UAV is planned in priority order in the refined view
+  against the UAVs planned before it (``prioritised.plan_in_order``); a UAV that finds no
+  path is promoted to the front and the round restarts. With dozens of UAVs the constraint
+  tree would otherwise branch on a node with tens of conflicts, which no deadline survives.
+  If the fallback fails too, the constraint-tree search goes on from the repaired node.
+* Running out of time, nodes or low-level expansions gives ``timeout`` with ``ran_out`` in the
+  statistics; ``no_solution`` only when the constraint tree is exhausted and no child was lost
+  to a budget (every failed low-level search exhausted its view).
 """
 from __future__ import annotations
 
@@ -34,11 +45,22 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .lowlevel import GraphPath, LowLevel, to_timed_path
+from .lowlevel import GraphPath, LowLevel, SearchEnd, to_timed_path
 from .refine import GraphView, Vertex
 from .separation import violation_intervals
 from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet
+from .stkernels import trajectories_clear
+
+
+# a UAV not planned yet is taken to stand at its start this much longer than its current path
+# does: it may well leave later once replanned, and one that cannot leave before an earlier UAV
+# sweeps past its start would fail (measured on the bench scale family: fewer promotions)
+START_SLACK_S = 2.0
+
+
+class OutOfTime(Exception):
+    """The deadline passed inside a step that cannot return a partial answer."""
 
 log = logging.getLogger(__name__)
 
@@ -84,6 +106,8 @@ class HcbsResult:
     status: str  # solved, no_solution, timeout
     timed: list[TimedPath] = field(default_factory=list)
     stats: dict = field(default_factory=dict)
+    paths: list[GraphPath] = field(default_factory=list)
+    view: GraphView | None = None
 
 
 class Hcbs:
@@ -92,7 +116,8 @@ class Hcbs:
     def __init__(self, root_view: GraphView, starts: list[Vertex], goals: list[Vertex], names: list[str],
                  speed: float, d_min: float, lowlevel: LowLevel, max_nodes: int, deadline: float,
                  land_at_goal: bool = False, repair_expansions: int = 3000, refine: bool = True,
-                 repair_orders: int = 2, seed: int = 0):
+                 repair_orders: int = 2, seed: int = 0, fallback_rounds: int = 200,
+                 fallback_expansions: int = 20000, fallback_lanes: int = 3, fallback_conflicts: int = 12):
         self.root_view = root_view
         self.starts, self.goals, self.names = starts, goals, names
         self.speed, self.d_min = speed, d_min
@@ -104,25 +129,63 @@ class Hcbs:
         self.refine = refine  # False: stages 1 and 3 only, i.e. plain CBS (the baselines)
         self.repair_orders = max(1, repair_orders)
         self.rng = np.random.default_rng(seed)
+        self.fallback_rounds = fallback_rounds
+        self.fallback_expansions = fallback_expansions
+        self.fallback_lanes = fallback_lanes
+        self.fallback_conflicts = fallback_conflicts  # more root conflicts: no repair, the fallback at once
         self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
                       "repairs": 0}
+        self.lost_to_budget: set[str] = set()  # why child nodes or repairs were lost (not proofs)
+        self._segments: dict[tuple, tuple[TimedPath, SegmentSet]] = {}
+
+    def check_time(self) -> None:
+        if time.perf_counter() > self.deadline:
+            raise OutOfTime
+
+    def segments_of(self, j: int, p: TimedPath, until: float) -> SegmentSet:
+        """The segments of UAV j's path up to ``until`` (cached per path object)."""
+        key = (id(p), until)
+        hit = self._segments.get(key)
+        if hit is not None and hit[0] is p:
+            return hit[1]
+        seg = SegmentSet.from_trajectories([(1 + j, p.t_s, p.xy_m, 0.0, until)])
+        self._segments[key] = (p, seg)
+        return seg
 
     # --- helpers ---------------------------------------------------------------------------
+    def standing_at_start(self, j: int, p: TimedPath) -> SegmentSet:
+        """UAV j standing at its start until its path ``p`` leaves it (a UAV not replanned yet
+        cannot be anywhere else at t = 0; its motion is not known yet, only where it waits)."""
+        key = (id(p), "start")
+        hit = self._segments.get(key)
+        if hit is not None and hit[0] is p:
+            return hit[1]
+        t_leave = _leaves_start(p, self.d_min) + START_SLACK_S
+        seg = SegmentSet.from_trajectories([(1 + j, [0.0, t_leave], [p.xy_m[0], p.xy_m[0]], 0.0, t_leave)])
+        self._segments[key] = (p, seg)
+        return seg
+
     def _plan_one(self, view: GraphView, i: int, constraints, others: list[TimedPath] | None = None,
                   starting: list[TimedPath] | None = None):
         """Plan UAV i under its constraints; ``others`` are moving obstacles for their whole
         flight, ``starting`` only until they have left their start (they are replanned later,
         but cannot be anywhere else at t = 0)."""
+        return self.plan_against(view, i, constraints, others, starting,
+                                 self.repair_expansions if others else None)
+
+    def plan_against(self, view: GraphView, i: int, constraints, others, starting, budget, parked: bool = True):
+        """``_plan_one`` with an explicit expansion budget (None: the low level's own);
+        ``parked=False`` ignores the others once they have arrived (to see who is in the way)."""
         items = [(0, c.t_s, c.xy_m, c.t_from, c.t_to) for c in constraints if c.agent == i]
+        sets = [SegmentSet.from_trajectories(items)] if items else []
         if others:
-            items += [(1 + j, p.t_s, p.xy_m, 0.0, p.arrival_s if self.land_at_goal else FOREVER_S)
-                      for j, p in enumerate(others) if j != i and p is not None]
+            sets += [self.segments_of(j, p, p.arrival_s if self.land_at_goal or not parked else FOREVER_S)
+                     for j, p in enumerate(others) if j != i and p is not None]
         for j, p in enumerate(starting or ()):
             if j != i and p is not None:
-                items.append((1 + j, p.t_s, p.xy_m, 0.0, _leaves_start(p, self.d_min)))
-        obstacles = SegmentSet.from_trajectories(items)
+                sets.append(self.standing_at_start(j, p))
+        obstacles = SegmentSet.concat(sets)
         self.stats["low_level_calls"] += 1
-        budget = self.repair_expansions if others else None
         gp = self.low.search(view, self.starts[i], self.goals[i], obstacles, max_expansions=budget)
         if gp is None:
             return None
@@ -131,6 +194,8 @@ class Hcbs:
     def _conflict(self, i: int, j: int, paths: list[GraphPath], timed: list[TimedPath]) -> Conflict | None:
         a, b = timed[i], timed[j]
         t_to = min(a.arrival_s, b.arrival_s) if self.land_at_goal else None
+        if trajectories_clear(a.t_s, a.xy_m, b.t_s, b.xy_m, self.d_min, -1.0 if t_to is None else t_to):
+            return None
         iv = violation_intervals(a.t_s, a.xy_m, b.t_s, b.xy_m, self.d_min, 0.0, t_to)
         if not iv:
             return None
@@ -141,6 +206,7 @@ class Hcbs:
     def _all_conflicts(self, paths, timed) -> dict:
         out = {}
         for i in range(len(timed)):
+            self.check_time()
             for j in range(i + 1, len(timed)):
                 c = self._conflict(i, j, paths, timed)
                 if c is not None:
@@ -148,6 +214,7 @@ class Hcbs:
         return out
 
     def _update_conflicts(self, conflicts: dict, i: int, paths, timed) -> dict:
+        self.check_time()
         out = {k: v for k, v in conflicts.items() if i not in k}
         for j in range(len(timed)):
             if j != i:
@@ -171,13 +238,26 @@ class Hcbs:
 
     # --- the search ------------------------------------------------------------------------
     def run(self) -> HcbsResult:
+        try:
+            return self._run()
+        except OutOfTime:
+            return self._timeout("time")
+
+    def _timeout(self, what: str) -> HcbsResult:
+        self.stats["ran_out"] = what
+        return HcbsResult("timeout", stats=self.stats)
+
+    def _run(self) -> HcbsResult:
         n = len(self.starts)
         paths, timed = [], []
         for i in range(n):
             r = self._plan_one(self.root_view, i, ())
             if r is None:
-                status = "timeout" if time.perf_counter() > self.deadline else "no_solution"
-                return HcbsResult(status, stats={**self.stats, "failed_uav": self.names[i]})
+                reason = self.low.last_reason
+                self.stats["failed_uav"] = self.names[i]
+                if reason is SearchEnd.EXHAUSTED:
+                    return HcbsResult("no_solution", stats=self.stats)
+                return self._timeout(reason.value)
             paths.append(r[0])
             timed.append(r[1])
         root = CTNode(self.root_view, (), paths, timed, self._all_conflicts(paths, timed))
@@ -186,22 +266,33 @@ class Hcbs:
         open_ = [(root.cost, len(root.conflicts), next(tie), root)]
         self.stats["ct_nodes"] = 1
         while open_:
-            if time.perf_counter() > self.deadline or self.stats["ct_nodes"] >= self.max_nodes:
-                return HcbsResult("timeout", stats=self.stats)
+            self.check_time()
+            if self.stats["ct_nodes"] >= self.max_nodes:
+                return self._timeout("ct_nodes")
             _, _, _, node = heapq.heappop(open_)
             if not node.conflicts:
                 return self._done(node)
             self.stats["expanded"] += 1
             if self.refine and not node.refined_at_expansion:
-                node = self._refine_and_replan(node)
+                crowded = self.stats["expanded"] == 1 and len(node.conflicts) > self.fallback_conflicts
+                node = self._refine_and_replan(node, repair=not crowded)
                 if not node.conflicts:
                     return self._done(node)
+                if self.stats["expanded"] == 1 and self.fallback_rounds > 0:
+                    from .prioritised import plan_in_order
+
+                    found = plan_in_order(self, node)
+                    if found is not None:
+                        self.stats["fallback"] = "prioritised"
+                        return self._done(found)
             conflict = min(node.conflicts.values(), key=lambda c: c.t_from)
             for agent, other in ((conflict.a, conflict.b), (conflict.b, conflict.a)):
                 c = self._constraint_for(agent, other, conflict, node.paths, node.timed)
                 cons = node.constraints + (c,)
                 r = self._plan_one(node.view, agent, cons)
                 if r is None:
+                    if self.low.last_reason is not SearchEnd.EXHAUSTED:
+                        self.lost_to_budget.add(self.low.last_reason.value)
                     continue
                 paths = list(node.paths)
                 timed = list(node.timed)
@@ -209,10 +300,13 @@ class Hcbs:
                 child = CTNode(node.view, cons, paths, timed, self._update_conflicts(node.conflicts, agent, paths, timed))
                 self.stats["ct_nodes"] += 1
                 heapq.heappush(open_, (child.cost, len(child.conflicts), next(tie), child))
+        if self.lost_to_budget:
+            return self._timeout(",".join(sorted(self.lost_to_budget)))
         return HcbsResult("no_solution", stats=self.stats)
 
-    def _refine_and_replan(self, node: CTNode) -> CTNode:
-        """Algorithm 2 on the node's conflicts, then replanning of the UAVs in them."""
+    def _refine_and_replan(self, node: CTNode, repair: bool = True) -> CTNode:
+        """Algorithm 2 on the node's conflicts, then replanning of the UAVs in them (unless
+        ``repair`` is False: the prioritised fallback replans them all next)."""
         ccm: dict[int, int] = {}
         for c in node.conflicts.values():
             for e in set(c.edges):
@@ -225,6 +319,8 @@ class Hcbs:
         # a second order shortened the total path time of random 8- and 16-UAV tasks for a
         # smaller share of planning time; an order already tried is not repaired again (two UAVs
         # have only two orders)
+        if not repair:
+            return CTNode(view, node.constraints, node.paths, node.timed, node.conflicts, refined_at_expansion=True)
         first = self._repair_order(node.conflicts, node.timed)
         orders = [first]
         for _ in range(self.repair_orders - 1):
@@ -248,6 +344,7 @@ class Hcbs:
         paths, timed = list(node.paths), list(node.timed)
         pending = set(order)
         for i in order:
+            self.check_time()
             pending.discard(i)
             others = [None if j in pending else p for j, p in enumerate(timed)]
             starting = [p if j in pending else None for j, p in enumerate(timed)]
@@ -279,7 +376,7 @@ class Hcbs:
 
     def _done(self, node: CTNode) -> HcbsResult:
         self.stats["refined_edges"] = len(getattr(node.view, "refined", ()))
-        return HcbsResult("solved", node.timed, self.stats)
+        return HcbsResult("solved", node.timed, self.stats, node.paths, node.view)
 
 
 def _leaves_start(p: TimedPath, d_min: float) -> float:

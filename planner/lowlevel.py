@@ -8,6 +8,10 @@ also asks that standing at the goal from then on violates no later constraint.
 
 Obstacles (the constraints of a constraint-tree node, or the other UAVs' paths) come as one
 ``SegmentSet``.
+
+A failed search says why in ``LowLevel.last_reason`` (a ``SearchEnd``): only ``EXHAUSTED``
+means that no path exists in the view; ``EXPANSIONS`` and ``TIME`` are budgets, ``HORIZON``
+says that the time horizon or the cap on retried departures cut states off.
 """
 from __future__ import annotations
 
@@ -17,6 +21,7 @@ import itertools
 import math
 import time
 from dataclasses import dataclass
+from enum import Enum
 
 import numpy as np
 
@@ -25,8 +30,18 @@ from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet, safe_intervals
 
 # how often a blocked departure along one edge is retried, ``wait_s`` apart
-MAX_DEPARTURE_TRIES = 60
+MAX_DEPARTURE_TRIES = 400
+HORIZON_EXTRA = 0.0
 
+
+
+class SearchEnd(str, Enum):
+    """Why a low-level search returned no path."""
+
+    EXHAUSTED = "exhausted"  # every reachable state was expanded: there is no path in this view
+    EXPANSIONS = "expansions"  # the expansion budget ran out
+    TIME = "time"  # the deadline passed
+    HORIZON = "horizon"  # the time horizon or the retry cap pruned states (not a proof)
 
 
 @dataclass
@@ -101,6 +116,8 @@ class LowLevel:
         self.d_min = d_min
         self.limits = limits
         self._h_cache: dict[tuple, dict] = {}
+        self.last_reason: SearchEnd | None = None
+        self.expansions = 0  # over all searches, for the statistics
 
     def heuristic(self, view: GraphView, goal: Vertex) -> dict:
         key = (view.key, goal)
@@ -127,16 +144,19 @@ class LowLevel:
         ``accept(vertex, t)`` the goal test (CDPS's arrival criterion); both must come together.
         """
         budget = self.limits.max_expansions if max_expansions is None else max_expansions
+        self.last_reason = SearchEnd.TIME
+        if time.perf_counter() > self.limits.deadline:
+            return None
         if h is None:
             h = self.heuristic(view, goal)
+        self.last_reason = SearchEnd.EXHAUSTED
         if start not in h:
             return None
         v_inv = 1.0 / self.speed
         wait = self.limits.wait_s
         d_min = self.d_min
-        finite = obstacles.t1[obstacles.t1 < FOREVER_S]
-        last_obstacle = float(finite.max()) if len(finite) else 0.0
-        t_max = t_start + 3.0 * h[start] * v_inv + 1.5 * last_obstacle + 30.0
+        last_obstacle = obstacles.last_finite_s
+        t_max = t_start + 3.0 * h[start] * v_inv + 1.5 * last_obstacle + 30.0 + HORIZON_EXTRA
         safe_cache: dict[Vertex, list[tuple[float, float]]] = {}
 
         def safe(v):
@@ -164,9 +184,14 @@ class LowLevel:
         closed = set()
         expansions = 0
         speed = self.speed
+        pruned = False
 
-        def depart(state, m, td, tries, end_v):
-            """Try leaving ``state`` along m at td; on a blocked motion, queue a later try."""
+        def depart(state, m, td, tries, end_v, real_end):
+            """Try leaving ``state`` along m at td; on a blocked motion, queue a later try.
+            ``real_end``: the end of the safe interval before the time horizon cut it (giving
+            up between the two is pruning, not exhaustion)."""
+            nonlocal pruned
+            cut = end_v < real_end
             w = m.to
             hw = h[w]
             dur = m.length_m * v_inv
@@ -183,36 +208,60 @@ class LowLevel:
                 if (w, j) in closed or best.get((w, j), math.inf) <= ta:
                     td = max(td, iv_w[j][1] - dur) + 1e-6  # aim for w's next safe interval instead
                     continue
-                if obstacles.clears_pieces(m.pieces(speed).shifted(td), d_min):
+                P = m.pieces(speed)
+                if obstacles.clears_pieces(P, d_min, td):
                     best[(w, j)] = ta
                     parents[(w, j)] = (state, m, td, ta)
                     heapq.heappush(heap, (ta + hw * v_inv, next(tie), ta, w, j, None, 0))
                     td = max(td, iv_w[j][1] - dur) + 1e-6
                     continue
-                if tries < MAX_DEPARTURE_TRIES and td + wait <= end_v:
-                    heapq.heappush(heap, (td + wait + dur + hw * v_inv, next(tie), td + wait, state[0], state[1],
-                                          m, tries + 1))
+                # blocked: the next departure that clears, ``wait`` apart, found in one compiled
+                # call (the tries between would fail the same check), queued in f order
+                # (only while the arrival stays in w's interval j: past it the loop above decides)
+                window = min(end_v, iv_w[j][1] - dur)
+                left = max(0, min(MAX_DEPARTURE_TRIES - tries, int((window - td) / wait)))
+                k = obstacles.first_clear(P, d_min, td + wait, wait, left) if left > 0 else -1
+                if k < 0 and tries + left < MAX_DEPARTURE_TRIES and td + (left + 1) * wait <= end_v:
+                    k = left  # try again once the arrival falls into w's next interval
+                if k >= 0:
+                    t_next = td + (k + 1) * wait
+                    heapq.heappush(heap, (t_next + dur + hw * v_inv, next(tie), t_next, state[0], state[1],
+                                          m, tries + k + 1))
+                elif tries + left >= MAX_DEPARTURE_TRIES or (cut and td + (left + 1) * wait <= real_end):
+                    pruned = True
                 return
+            if cut and td <= real_end and td + dur < 0.5 * FOREVER_S:  # (not a jump past w's last interval)
+                pruned = True
 
         while heap:
             _, _, t, v, i, move, tries = heapq.heappop(heap)
             state = (v, i)
             expansions += 1
-            if expansions > budget or (expansions & 63 == 0 and time.perf_counter() > self.limits.deadline):
+            if expansions > budget:
+                self.expansions += expansions
+                self.last_reason = SearchEnd.EXPANSIONS
+                return None
+            if expansions & 63 == 0 and time.perf_counter() > self.limits.deadline:
+                self.expansions += expansions
+                self.last_reason = SearchEnd.TIME
                 return None
             iv_v = safe(v)
             end_v = min(iv_v[i][1], t_max)
             if move is not None:
-                depart(state, move, t, tries, end_v)
+                depart(state, move, t, tries, end_v, iv_v[i][1])
                 continue
             if state in closed:
                 continue
             closed.add(state)
             if (v == goal and iv_v[i][1] >= FOREVER_S) if accept is None else accept(v, t):
+                self.expansions += expansions
+                self.last_reason = None
                 return _unwind(parents, state, view)
             for m in view.moves(v):
                 if m.to in h:
-                    depart(state, m, t, 0, end_v)
+                    depart(state, m, t, 0, end_v, iv_v[i][1])
+        self.expansions += expansions
+        self.last_reason = SearchEnd.HORIZON if pruned else SearchEnd.EXHAUSTED
         return None
 
 

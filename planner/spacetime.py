@@ -4,26 +4,33 @@ A search asks thousands of times whether a short motion keeps d_min from a set o
 (constraints, or the other UAVs' paths). ``SegmentSet`` stores every linear piece of those
 trajectories as (t0, t1, position at t0, velocity) arrays; a query filters them by time overlap
 and bounding box, then computes the exact closest approach of every remaining (motion piece,
-segment) pair in closed form, all in numpy. ``separation`` is the verifier's independent
+segment) pair in closed form, in compiled loops (``stkernels``). ``separation`` is the verifier's independent
 implementation of the same formula; the tests hold the two against each other.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from . import stkernels as _k
+
 FOREVER_S = 1e7
 
 
 class Pieces:
-    """A motion as linear pieces: start/end times, start positions and velocities (x and y apart)."""
+    """A motion as linear pieces: start/end times, start positions and velocities (x and y apart).
 
-    __slots__ = ("t0", "t1", "x", "y", "vx", "vy", "lo", "hi")
+    ``table`` packs them as rows (t0, t1, x, y, vx, vy) and ``box`` is (lox, loy, hix, hiy) of
+    the points swept, as the compiled kernels take them; ``shift`` delays the whole motion."""
+
+    __slots__ = ("t0", "t1", "x", "y", "vx", "vy", "lo", "hi", "table", "shift")
 
     def __init__(self, t0, t1, x, y, vx, vy):
         self.t0, self.t1, self.x, self.y, self.vx, self.vy = t0, t1, x, y, vx, vy
         ex, ey = x + vx * (t1 - t0), y + vy * (t1 - t0)
-        self.lo = (min(x.min(), ex.min()), min(y.min(), ey.min()))
-        self.hi = (max(x.max(), ex.max()), max(y.max(), ey.max()))
+        self.lo = (float(min(x.min(), ex.min())), float(min(y.min(), ey.min())))
+        self.hi = (float(max(x.max(), ex.max())), float(max(y.max(), ey.max())))
+        self.table = np.ascontiguousarray(np.column_stack([t0, t1, x, y, vx, vy]), dtype=float)
+        self.shift = 0.0
 
     @classmethod
     def of(cls, mt: np.ndarray, mxy: np.ndarray) -> "Pieces":
@@ -45,11 +52,15 @@ class Pieces:
         out = Pieces.__new__(Pieces)
         out.t0, out.t1 = self.t0 + dt, self.t1 + dt
         out.x, out.y, out.vx, out.vy, out.lo, out.hi = self.x, self.y, self.vx, self.vy, self.lo, self.hi
+        out.table, out.shift = self.table, self.shift + dt
         return out
 
 
 class SegmentSet:
-    """Linear pieces of trajectories, each valid over a time window."""
+    """Linear pieces of trajectories, each valid over a time window.
+
+    The pieces are also kept as one table sorted by start time (``stkernels`` layout), which the
+    compiled checks scan; the numpy arrays stay for code that reads them."""
 
     def __init__(self, t0, t1, p0, vel, owner):
         self.t0 = np.asarray(t0, dtype=float)
@@ -64,6 +75,10 @@ class SegmentSet:
         self.lox, self.loy, self.hix, self.hiy = lo[:, 0].copy(), lo[:, 1].copy(), hi[:, 0].copy(), hi[:, 1].copy()
         self.x, self.y = self.p0[:, 0].copy(), self.p0[:, 1].copy()
         self.vx, self.vy = self.vel[:, 0].copy(), self.vel[:, 1].copy()
+        order = np.argsort(self.t0, kind="stable")
+        self.table = np.ascontiguousarray(np.column_stack(
+            [self.t0, self.t1, self.x, self.y, self.vx, self.vy, self.lox, self.loy, self.hix, self.hiy])[order])
+        self.last_finite_s = float(self.t1[self.t1 < FOREVER_S].max()) if (self.t1 < FOREVER_S).any() else 0.0
 
     def __len__(self) -> int:
         return len(self.t0)
@@ -104,51 +119,55 @@ class SegmentSet:
         return cls(np.concatenate(t0s), np.concatenate(t1s), np.vstack(p0s), np.vstack(vels),
                    np.concatenate(owners))
 
+    @classmethod
+    def concat(cls, sets: list["SegmentSet"]) -> "SegmentSet":
+        """One set holding the segments of several (cheaper than rebuilding from trajectories)."""
+        sets = [x for x in sets if len(x)]
+        if not sets:
+            return cls.empty()
+        if len(sets) == 1:
+            return sets[0]
+        return cls(np.concatenate([x.t0 for x in sets]), np.concatenate([x.t1 for x in sets]),
+                   np.vstack([x.p0 for x in sets]), np.vstack([x.vel for x in sets]),
+                   np.concatenate([x.owner for x in sets]))
+
     def min_distance(self, mt: np.ndarray, mxy: np.ndarray, d_limit: float = np.inf,
                      skip_owner: int | None = None) -> float:
         """Closest approach of a motion (times mt, points mxy) to any segment; values at or
         above ``d_limit`` may be reported as ``d_limit`` (the bounding-box filter drops them)."""
         return self.min_distance_pieces(Pieces.of(mt, mxy), d_limit, skip_owner)
 
-    def min_distance_pieces(self, P: Pieces, d_limit: float = np.inf, skip_owner: int | None = None) -> float:
-        """``min_distance`` for a motion given as ``Pieces``."""
+    def min_distance_pieces(self, P: Pieces, d_limit: float = np.inf, skip_owner: int | None = None,
+                            stop_below: float = -1.0) -> float:
+        """``min_distance`` for a motion given as ``Pieces``; with ``stop_below`` it returns as
+        soon as some distance under it is found (a yes/no question needs no exact minimum)."""
         if len(self.t0) == 0:
             return d_limit
-        ta, tb = P.t0[0], P.t1[-1]
-        cand = (self.t0 <= tb) & (self.t1 >= ta)
-        cand &= (self.lox <= P.hi[0] + d_limit) & (self.hix >= P.lo[0] - d_limit)
-        cand &= (self.loy <= P.hi[1] + d_limit) & (self.hiy >= P.lo[1] - d_limit)
+        table = self.table
         if skip_owner is not None:
-            cand &= self.owner != skip_owner
-        idx = np.flatnonzero(cand)
-        if len(idx) == 0:
-            return d_limit
-        st0, st1 = self.t0[idx], self.t1[idx]
-        lo_t = np.maximum(P.t0[:, None], st0)
-        hi_t = np.minimum(P.t1[:, None], st1)
-        span = hi_t - lo_t
-        valid = span >= 0
-        # positions of both at the start of the common interval, and the relative velocity
-        dx = (P.x[:, None] + P.vx[:, None] * (lo_t - P.t0[:, None])) - (self.x[idx] + self.vx[idx] * (lo_t - st0))
-        dy = (P.y[:, None] + P.vy[:, None] * (lo_t - P.t0[:, None])) - (self.y[idx] + self.vy[idx] * (lo_t - st0))
-        wx = P.vx[:, None] - self.vx[idx]
-        wy = P.vy[:, None] - self.vy[idx]
-        ww = wx * wx + wy * wy
-        with np.errstate(invalid="ignore", divide="ignore"):
-            tau = np.where(ww > 0, -(dx * wx + dy * wy) / ww, 0.0)
-        tau = np.minimum(np.maximum(tau, 0.0), np.maximum(span, 0.0))
-        cx = dx + wx * tau
-        cy = dy + wy * tau
-        d2 = np.where(valid, cx * cx + cy * cy, np.inf)
-        return float(np.sqrt(d2.min()))
+            table = np.ascontiguousarray(table[self.owner[np.argsort(self.t0, kind="stable")] != skip_owner])
+            if len(table) == 0:
+                return d_limit
+        return float(_k.min_distance(table, P.table, P.shift, P.lo[0], P.lo[1], P.hi[0], P.hi[1],
+                                     float(d_limit), float(stop_below)))
 
     def clears(self, mt: np.ndarray, mxy: np.ndarray, d_min: float, skip_owner: int | None = None) -> bool:
         """Whether the motion keeps at least d_min (less a nanometre) from every segment."""
-        return self.min_distance(mt, mxy, d_min, skip_owner) >= d_min - 1e-9
+        return self.min_distance_pieces(Pieces.of(mt, mxy), d_min, skip_owner, d_min - 1e-9) >= d_min - 1e-9
 
-    def clears_pieces(self, P: Pieces, d_min: float) -> bool:
-        """``clears`` for a motion given as ``Pieces``."""
-        return self.min_distance_pieces(P, d_min) >= d_min - 1e-9
+    def clears_pieces(self, P: Pieces, d_min: float, shift: float = 0.0) -> bool:
+        """``clears`` for a motion given as ``Pieces`` (started ``shift`` seconds later)."""
+        if len(self.t0) == 0:
+            return True
+        return _k.min_distance(self.table, P.table, P.shift + shift, P.lo[0], P.lo[1], P.hi[0], P.hi[1],
+                               d_min, d_min - 1e-9) >= d_min - 1e-9
+
+    def first_clear(self, P: Pieces, d_min: float, shift: float, step: float, tries: int) -> int:
+        """The first k < tries for which the motion started at shift + k step clears, or -1."""
+        if len(self.t0) == 0:
+            return 0
+        return int(_k.first_clear_shift(self.table, P.table, P.shift + shift, step, tries,
+                                        P.lo[0], P.lo[1], P.hi[0], P.hi[1], d_min))
 
     def clears_standing(self, p: np.ndarray, t_from: float, d_min: float) -> bool:
         """Whether standing at p from t_from on keeps d_min from every segment."""
@@ -159,51 +178,13 @@ def unsafe_intervals(segments: SegmentSet, p: np.ndarray, d_min: float, tol: flo
     """Merged time intervals during which standing at p is closer than d_min to a segment."""
     if len(segments) == 0:
         return []
-    rel = segments.p0 - p
-    v = segments.vel
-    a = np.einsum("ij,ij->i", v, v)
-    b = 2.0 * np.einsum("ij,ij->i", rel, v)
-    lim = d_min - tol
-    c = np.einsum("ij,ij->i", rel, rel) - lim * lim
-    dur = segments.t1 - segments.t0
-    s0 = np.full(len(a), np.inf)
-    s1 = np.full(len(a), -np.inf)
-    still = a <= 1e-18
-    s0[still & (c < 0)] = 0.0
-    s1[still & (c < 0)] = dur[still & (c < 0)]
-    moving = ~still
-    disc = b * b - 4 * a * c
-    ok = moving & (disc > 0)
-    root = np.sqrt(np.where(ok, disc, 0.0))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        lo = np.where(ok, (-b - root) / (2 * a), np.inf)
-        hi = np.where(ok, (-b + root) / (2 * a), -np.inf)
-    s0 = np.where(ok, np.maximum(lo, 0.0), s0)
-    s1 = np.where(ok, np.minimum(hi, dur), s1)
-    keep = s1 > s0
-    if not keep.any():
-        return []
-    starts = segments.t0[keep] + s0[keep]
-    ends = segments.t0[keep] + s1[keep]
-    order = np.argsort(starts)
-    out: list[tuple[float, float]] = []
-    for s, e in zip(starts[order], ends[order]):
-        if out and s <= out[-1][1]:
-            if e > out[-1][1]:
-                out[-1] = (out[-1][0], float(e))
-        else:
-            out.append((float(s), float(e)))
-    return out
+    iv = _k.unsafe_intervals(segments.table, float(p[0]), float(p[1]), float(d_min), tol)
+    return [(float(a), float(b)) for a, b in iv]
 
 
 def safe_intervals(segments: SegmentSet, p: np.ndarray, d_min: float) -> list[tuple[float, float]]:
     """The complement of ``unsafe_intervals`` in [0, FOREVER_S]: when standing at p is safe."""
-    out = []
-    t = 0.0
-    for s, e in unsafe_intervals(segments, p, d_min):
-        if s > t:
-            out.append((t, s))
-        t = max(t, e)
-    if t < FOREVER_S:
-        out.append((t, FOREVER_S))
-    return out
+    if len(segments) == 0:
+        return [(0.0, FOREVER_S)]
+    return [tuple(r) for r in _k.safe_intervals(segments.table, float(p[0]), float(p[1]), float(d_min), 1e-9,
+                                                  FOREVER_S).tolist()]

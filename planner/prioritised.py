@@ -1,0 +1,118 @@
+"""The prioritised fallback of LRCG-HCBS (a departure from the paper, issue 12).
+
+When the repair after the root's conflict-oriented refinement still leaves conflicts, every UAV
+is planned one after another in the refined LRCG view, each against the UAVs planned before it
+(as moving obstacles, standing at their goals afterwards) and against those not planned yet
+standing at their starts (until their current paths leave them). The low level is the same SIPP on
+the same view, so the paper's refinement stays the space the UAVs fly in; only the way the
+constraint tree would resolve dozens of conflicts one pair at a time is replaced.
+
+Order: the UAVs in no conflict first (they keep their paths), then the conflicted ones with
+those whose goal the others pass later planned last (``Hcbs._repair_order``). A UAV that finds
+no path within the budget is moved in front of the first UAV planned before it that parks in
+its way (``promoted``); when there is none it goes to the front. The round then goes on from there (the UAVs before that place keep their
+paths: nothing they were planned against changed), up to ``fallback_rounds`` rounds.
+"""
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from .hcbs import CTNode, Hcbs
+
+
+def initial_order(h: "Hcbs", node: "CTNode") -> list[int]:
+    """A priority order in which no UAV parks in the way of one planned after it, as far as
+    the current paths tell: i goes before j when j's goal lies within d_min of i's path
+    (Kahn's topological order of that relation; on a cycle, the UAV with the fewest UAVs
+    still to go before it is taken next). Ties: the current repair order."""
+    n = len(node.timed)
+    rank = {a: k for k, a in enumerate(h._repair_order(node.conflicts, node.timed))}
+    r = h.d_min + 1e-6
+    before: list[set[int]] = [set() for _ in range(n)]  # before[j]: UAVs that must precede j
+    for i in range(n):
+        for j in range(n):
+            if i != j and _near_path(node.timed[i], node.timed[j].xy_m[-1], r):
+                before[j].add(i)
+    order: list[int] = []
+    left = set(range(n))
+    while left:
+        ready = [j for j in left if not (before[j] & left)]
+        pool = ready or left
+        j = min(pool, key=lambda a: (len(before[a] & left), rank.get(a, -1), a))
+        order.append(j)
+        left.discard(j)
+    return order
+
+
+def plan_in_order(h: "Hcbs", node: "CTNode") -> "CTNode | None":
+    """A conflict-free node from prioritised planning with promotion, or None."""
+    from .hcbs import CTNode
+
+    n = len(node.timed)
+    order = initial_order(h, node)
+    if h.fallback_lanes > 1:  # every refinable edge refined: lanes to pass and wait beside each other
+        base = node.view.base
+        view = node.view.refine({e: h.fallback_lanes for e in base.refinable if e not in node.view.refined})
+        node = CTNode(view, node.constraints, node.paths, node.timed, node.conflicts, True)
+    paths: list = [None] * n
+    timed: list = [None] * n
+    keep = 0  # the first ``keep`` UAVs of the order are planned as before: their paths stand
+    for round_ in range(h.fallback_rounds):
+        h.stats["fallback_rounds"] = round_ + 1
+        planned = set(order[:keep])
+        for j in range(n):
+            if j not in planned:
+                paths[j] = timed[j] = None
+        failed = None
+        for i in order[keep:]:
+            h.check_time()
+            starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
+            r = h.plan_against(node.view, i, node.constraints, timed, starting, h.fallback_expansions)
+            if r is None:
+                failed = i
+                break
+            paths[i], timed[i] = r
+        if failed is None:
+            conflicts = h._all_conflicts(paths, timed)
+            if not conflicts:
+                return CTNode(node.view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
+            failed = h._repair_order(conflicts, timed)[0]
+        if order[0] == failed:
+            return None  # it finds no path even when planned first: priorities cannot help
+        order, keep = promoted(h, node, order, failed, timed)
+    return None
+
+
+def _near_path(p, xy, r: float) -> bool:
+    """Whether point xy is within r of the polyline of timed path p."""
+    a, b = p.xy_m[:-1], p.xy_m[1:]
+    if len(a) == 0:
+        return bool(np.hypot(*(p.xy_m[0] - xy)) < r)
+    ab = b - a
+    ll = np.einsum("ij,ij->i", ab, ab)
+    u = np.clip(np.einsum("ij,ij->i", xy - a, ab) / np.maximum(ll, 1e-18), 0.0, 1.0)
+    d = np.hypot(*(a + u[:, None] * ab - xy).T)
+    return bool(d.min() < r)
+
+
+def promoted(h: "Hcbs", node: "CTNode", order: list[int], failed: int, timed: list) -> tuple[list[int], int]:
+    """``order`` with ``failed`` moved before the first UAV that parks in its way, and the
+    position it moved to (the UAVs before it keep their paths). Who parks in its way: the UAVs
+    whose goals lie within d_min of the path it finds when the others vanish on arrival (or,
+    when even that fails, of its current path)."""
+    pos = order.index(failed)
+    n = len(timed)
+    starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
+    r = h.plan_against(node.view, failed, node.constraints, timed, starting, h.fallback_expansions, parked=False)
+    path = r[1] if r is not None else node.timed[failed]
+    reach = h.d_min + 1e-6
+    target = 0
+    for k in range(pos):
+        if _near_path(path, node.timed[order[k]].xy_m[-1], reach):
+            target = k
+            break
+    rest = [j for j in order if j != failed]
+    return rest[:target] + [failed] + rest[target:], target

@@ -1,0 +1,222 @@
+"""Compiled kernels (numba) of the search's space-time checks.
+
+The low level asks tens of thousands of times whether a short motion keeps d_min from the
+other UAVs' trajectories; in numpy each question cost about 0.1 ms of per-call overhead for a
+few microseconds of arithmetic. These loops do the same closed-form closest approach as
+``spacetime`` documents (and ``separation`` implements independently for the verifier), one
+(motion piece, segment) pair at a time, stopping at the first pair that violates the bound.
+
+Arrays: a segment table ``seg`` of shape (N, 10) with columns t0, t1, x, y, vx, vy, lox, loy,
+hix, hiy (box of the segment's swept points), rows sorted by t0; a motion ``mot`` of shape
+(K, 6) with columns t0, t1, x, y, vx, vy (times relative to a shift added by the caller).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+T0, T1, X, Y, VX, VY, LOX, LOY, HIX, HIY = range(10)
+
+
+@njit(cache=True, nogil=True)
+def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
+    """Closest approach of the motion (shifted by ``shift`` s) to any segment, capped at
+    ``d_limit``; returns as soon as a pair closer than ``stop_below`` is found."""
+    best = d_limit
+    k = mot.shape[0]
+    ta = mot[0, 0] + shift
+    tb = mot[k - 1, 1] + shift
+    n = seg.shape[0]
+    # rows are sorted by t0: none after the first that starts after tb can overlap
+    lo_i, hi_i = 0, n
+    while lo_i < hi_i:
+        mid = (lo_i + hi_i) // 2
+        if seg[mid, T0] <= tb:
+            lo_i = mid + 1
+        else:
+            hi_i = mid
+    for s in range(lo_i):
+        if seg[s, T1] < ta:
+            continue
+        if seg[s, LOX] > hix + best or seg[s, HIX] < lox - best or seg[s, LOY] > hiy + best or seg[s, HIY] < loy - best:
+            continue
+        st0 = seg[s, T0]
+        st1 = seg[s, T1]
+        for p in range(k):
+            pt0 = mot[p, 0] + shift
+            pt1 = mot[p, 1] + shift
+            lo_t = max(pt0, st0)
+            hi_t = min(pt1, st1)
+            span = hi_t - lo_t
+            if span < 0.0:
+                continue
+            dx = (mot[p, 2] + mot[p, 4] * (lo_t - pt0)) - (seg[s, X] + seg[s, VX] * (lo_t - st0))
+            dy = (mot[p, 3] + mot[p, 5] * (lo_t - pt0)) - (seg[s, Y] + seg[s, VY] * (lo_t - st0))
+            wx = mot[p, 4] - seg[s, VX]
+            wy = mot[p, 5] - seg[s, VY]
+            ww = wx * wx + wy * wy
+            tau = 0.0
+            if ww > 0.0:
+                tau = -(dx * wx + dy * wy) / ww
+                if tau < 0.0:
+                    tau = 0.0
+                elif tau > span:
+                    tau = span
+            cx = dx + wx * tau
+            cy = dy + wy * tau
+            d = math.sqrt(cx * cx + cy * cy)
+            if d < best:
+                best = d
+                if best < stop_below:
+                    return best
+    return best
+
+
+@njit(cache=True, nogil=True)
+def first_clear_shift(seg, mot, shift, step, tries, lox, loy, hix, hiy, d_min):
+    """The first of shift, shift + step, ... (``tries`` of them) at which the motion keeps d_min
+    from every segment, as an index k (shift + k step), or -1."""
+    lim = d_min - 1e-9
+    for k in range(tries):
+        if min_distance(seg, mot, shift + k * step, lox, loy, hix, hiy, d_min, lim) >= lim:
+            return k
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def safe_intervals(seg, px, py, d_min, tol, forever):
+    """The complement of ``unsafe_intervals`` in [0, forever], as rows (start, end)."""
+    bad = unsafe_intervals(seg, px, py, d_min, tol)
+    out = np.empty((bad.shape[0] + 1, 2))
+    q = 0
+    t = 0.0
+    for k in range(bad.shape[0]):
+        if bad[k, 0] > t:
+            out[q, 0] = t
+            out[q, 1] = bad[k, 0]
+            q += 1
+        if bad[k, 1] > t:
+            t = bad[k, 1]
+    if t < forever:
+        out[q, 0] = t
+        out[q, 1] = forever
+        q += 1
+    return out[:q]
+
+
+@njit(cache=True, nogil=True)
+def unsafe_intervals(seg, px, py, d_min, tol):
+    """Merged time intervals (M, 2) during which standing at (px, py) is closer than d_min."""
+    n = seg.shape[0]
+    lim = d_min - tol
+    starts = np.empty(n)
+    ends = np.empty(n)
+    m = 0
+    for s in range(n):
+        if seg[s, LOX] > px + lim or seg[s, HIX] < px - lim or seg[s, LOY] > py + lim or seg[s, HIY] < py - lim:
+            continue
+        rx = seg[s, X] - px
+        ry = seg[s, Y] - py
+        vx = seg[s, VX]
+        vy = seg[s, VY]
+        a = vx * vx + vy * vy
+        b = 2.0 * (rx * vx + ry * vy)
+        c = rx * rx + ry * ry - lim * lim
+        dur = seg[s, T1] - seg[s, T0]
+        if a <= 1e-18:
+            if c < 0.0:
+                s0, s1 = 0.0, dur
+            else:
+                continue
+        else:
+            disc = b * b - 4.0 * a * c
+            if disc <= 0.0:
+                continue
+            root = math.sqrt(disc)
+            s0 = max((-b - root) / (2.0 * a), 0.0)
+            s1 = min((-b + root) / (2.0 * a), dur)
+        if s1 > s0:
+            starts[m] = seg[s, T0] + s0
+            ends[m] = seg[s, T0] + s1
+            m += 1
+    out = np.empty((m, 2))
+    if m == 0:
+        return out
+    order = np.argsort(starts[:m])
+    q = 0
+    for idx in order:
+        s = starts[idx]
+        e = ends[idx]
+        if q > 0 and s <= out[q - 1, 1]:
+            if e > out[q - 1, 1]:
+                out[q - 1, 1] = e
+        else:
+            out[q, 0] = s
+            out[q, 1] = e
+            q += 1
+    return out[:q]
+
+
+@njit(cache=True, nogil=True)
+def trajectories_clear(ta, xa, tb, xb, d_min, t_to):
+    """Whether two timed polylines (each holding its last point afterwards, up to ``t_to``)
+    keep at least d_min (less a nanometre) over continuous time: the pre-filter of conflict
+    detection (the conflict itself is computed by ``separation``, the verifier's code)."""
+    lim = d_min - 1e-9
+    i, j = 0, 0
+    na, nb = ta.shape[0], tb.shape[0]
+    t = 0.0
+    t_end = max(ta[na - 1], tb[nb - 1]) if t_to < 0 else t_to
+    # walk the union of breakpoints
+    prev_t = t
+    pax, pay = _at(ta, xa, prev_t)
+    pbx, pby = _at(tb, xb, prev_t)
+    while True:
+        while i < na and ta[i] <= prev_t:
+            i += 1
+        while j < nb and tb[j] <= prev_t:
+            j += 1
+        nt = t_end
+        if i < na and ta[i] < nt:
+            nt = ta[i]
+        if j < nb and tb[j] < nt:
+            nt = tb[j]
+        if nt <= prev_t:
+            d0x, d0y = pax - pbx, pay - pby
+            return d0x * d0x + d0y * d0y >= lim * lim
+        qax, qay = _at(ta, xa, nt)
+        qbx, qby = _at(tb, xb, nt)
+        d0x, d0y = pax - pbx, pay - pby
+        wx, wy = (qax - qbx) - d0x, (qay - qby) - d0y
+        ww = wx * wx + wy * wy
+        s = 0.0
+        if ww > 0.0:
+            s = -(d0x * wx + d0y * wy) / ww
+            s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
+        cx, cy = d0x + wx * s, d0y + wy * s
+        if cx * cx + cy * cy < lim * lim:
+            return False
+        if nt >= t_end:
+            return True
+        prev_t = nt
+        pax, pay, pbx, pby = qax, qay, qbx, qby
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _at(t, xy, s):
+    n = t.shape[0]
+    if s <= t[0]:
+        return xy[0, 0], xy[0, 1]
+    if s >= t[n - 1]:
+        return xy[n - 1, 0], xy[n - 1, 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if t[mid] <= s:
+            lo = mid
+        else:
+            hi = mid
+    f = (s - t[lo]) / (t[hi] - t[lo])
+    return xy[lo, 0] + f * (xy[hi, 0] - xy[lo, 0]), xy[lo, 1] + f * (xy[hi, 1] - xy[lo, 1])
