@@ -5,6 +5,11 @@ Stages (timed in ``Solution.stats``): environment (distance field, GVD, LRCG; re
 (section 5.3), LRCG-HCBS (5.1), CDPS post-processing (5.2). Bad input raises ``TaskError``
 naming the UAV and the coordinate; running out of time or nodes gives status ``timeout``,
 an exhausted search ``no_solution``: never a hang.
+
+Deadlines (issue 12): every stage looks at the deadline (between UAVs in the per-UAV stages,
+every 64 expansions in the searches), so a call returns within about half a second of it
+whatever the number of UAVs; a timeout names what ran out in ``stats['ran_out']`` (``time``,
+``ct_nodes``, ``expansions``, ``horizon``) and the stage in ``stats['timeout_stage']``.
 """
 from __future__ import annotations
 
@@ -35,6 +40,8 @@ class PlannerConfig:
     and ``post_processing`` (NPP when off)."""
 
     lam: float = 0.6  # simplification coefficient lambda of eq. (14)
+    fallback_lanes: int = 3  # sub-paths per refinable edge in the prioritised fallback (1: no refinement)
+    fallback_conflicts: int = 12  # root conflicts above which HCBS skips the repair for the fallback
     wait_s: float = 0.5  # duration of a wait action in the low level
     chord_margin: float = 0.1  # sub-paths keep this share of a chord free at each end
     max_ct_nodes: int = 2000
@@ -74,13 +81,28 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
                                 f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)")
 
 
+RAN_OUT_TEXT = {"time": "the time limit ran out", "ct_nodes": "the constraint-tree node limit ran out",
+                "expansions": "a low-level search ran out of expansions",
+                "horizon": "a low-level search reached its time horizon or retry cap"}
+
+
+def _timeout(stats: dict, stage: str, what: str, t_begin: float, detail: str = "") -> Solution:
+    stats["ran_out"], stats["timeout_stage"] = what, stage
+    text = ", ".join(RAN_OUT_TEXT.get(w, w) for w in what.split(","))
+    msg = f"{text} during {stage}" + (f" ({detail})" if detail else "")
+    return Solution(TIMEOUT, [], time.perf_counter() - t_begin, stats, message=msg)
+
+
 def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, deadline_s: float = 30.0,
-         env: Environment | None = None, progress=None) -> Solution:
+         env: Environment | None = None, progress=None, anytime: bool = False) -> Solution:
     """Plan deconflicted timed paths for every UAV of ``task`` within ``deadline_s`` seconds.
 
     ``progress(stage, elapsed_s, detail)``, if given, is called as each stage begins
     (``environment``, ``attach``, ``shortcuts``, ``hcbs``, ``cdps``) and once more with ``done``;
-    ``detail`` is a short text on what the stage before gave. It does not change the plan."""
+    ``detail`` is a short text on what the stage before gave. It does not change the plan.
+
+    ``anytime``: once a plan is found, keep improving its sum of arrival times until the
+    deadline (``anytime.improve``) and return the best verified-by-construction plan."""
     config = config or PlannerConfig()
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s
@@ -96,6 +118,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         stage("environment")
         env = Environment.build(grid, task.uav_radius_m, config.lam, config.max_cell_m)
         stats.update(env.timings_s)
+        if time.perf_counter() > deadline:
+            return _timeout(stats, "environment", "time", t_begin)
     elif abs(env.field.uav_radius_m - task.uav_radius_m) > 1e-12:
         raise TaskError(f"the environment was built for a UAV radius of {env.field.uav_radius_m} m, "
                         f"the task has {task.uav_radius_m} m")
@@ -109,6 +133,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     index = CentreIndex(env.lrcg)
     starts, goals = [], []
     for u in task.uavs:
+        if time.perf_counter() > deadline:
+            return _timeout(stats, "attach", "time", t_begin)
         try:
             starts.append(attach_point(base, u.start, "start", index))
             goals.append(attach_point(base, u.goal, "goal", index))
@@ -129,8 +155,10 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("shortcuts")
         t0 = time.perf_counter()
-        stats["shortcut_vertices"], shortcuts = embed_shortcuts(base, starts, goals, config)
+        stats["shortcut_vertices"], shortcuts = embed_shortcuts(base, starts, goals, config, deadline)
         stats["shortcut_s"] = time.perf_counter() - t0
+        if time.perf_counter() > deadline:
+            return _timeout(stats, "shortcuts", "time", t_begin)
 
     stage("hcbs", f"{len(task.uavs)} UAVs attached")
     t0 = time.perf_counter()
@@ -138,16 +166,23 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     names = [u.name for u in task.uavs]
     search = Hcbs(GraphView(base, cache), starts, goals, names, task.speed_m_s, task.d_min_m, low,
                   config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions,
-                  repair_orders=config.repair_orders, seed=config.seed)
+                  repair_orders=config.repair_orders, seed=config.seed, fallback_lanes=config.fallback_lanes,
+                  fallback_conflicts=config.fallback_conflicts)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
     stats.update(result.stats)
+    stats["expansions"] = low.expansions
     if result.status != SOLVED:
-        msg = "out of time or constraint-tree nodes" if result.status == TIMEOUT else "the search space is exhausted"
-        if "failed_uav" in result.stats:
-            msg = f"no path for UAV {result.stats['failed_uav']!r}: {msg}"
-        stage("done", f"{result.status}: {msg}")
-        return Solution(result.status, [], time.perf_counter() - t_begin, stats, message=msg)
+        who = f"no path for UAV {result.stats['failed_uav']!r}" if "failed_uav" in result.stats else ""
+        if result.status == TIMEOUT:
+            sol = _timeout(stats, "hcbs", result.stats.get("ran_out", "time"), t_begin,
+                           ", ".join(x for x in (who, f"{stats.get('ct_nodes', 0)} constraint-tree nodes, "
+                                                      f"{low.expansions} expansions") if x))
+        else:
+            msg = (f"{who}: " if who else "") + "the search space is exhausted"
+            sol = Solution(result.status, [], time.perf_counter() - t_begin, stats, message=msg)
+        stage("done", f"{sol.status}: {sol.message}")
+        return sol
     paths = result.timed
     stats["cost_before_post_s"] = float(sum(p.arrival_s for p in paths))
     hcbs_detail = (f"{stats.get('ct_nodes', 0)} constraint-tree node(s), {stats.get('root_conflicts', 0)} conflicts at the root, "
@@ -159,6 +194,14 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         t0 = time.perf_counter()
         paths = post_process(paths, env.field, task, config, shortcuts, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
+        hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
+    if anytime:
+        from .anytime import improve
+
+        stage("anytime", hcbs_detail)
+        t0 = time.perf_counter()
+        paths = improve(paths, search, result, env.field, task, config, shortcuts, deadline, stats)
+        stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     stage("done", f"solved: {hcbs_detail}")
     return Solution(SOLVED, paths, time.perf_counter() - t_begin, stats)

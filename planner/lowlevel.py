@@ -29,9 +29,9 @@ from .refine import GraphView, Move, Vertex
 from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet, safe_intervals
 
-# how often a blocked departure along one edge is retried, ``wait_s`` apart
+# how often a blocked departure along one edge is retried, ``wait_s`` apart (one compiled call
+# scans them, so a long wait for a crowd to pass costs little)
 MAX_DEPARTURE_TRIES = 400
-HORIZON_EXTRA = 0.0
 
 
 
@@ -156,7 +156,7 @@ class LowLevel:
         wait = self.limits.wait_s
         d_min = self.d_min
         last_obstacle = obstacles.last_finite_s
-        t_max = t_start + 3.0 * h[start] * v_inv + 1.5 * last_obstacle + 30.0 + HORIZON_EXTRA
+        t_max = t_start + 3.0 * h[start] * v_inv + 1.5 * last_obstacle + 30.0
         safe_cache: dict[Vertex, list[tuple[float, float]]] = {}
 
         def safe(v):

@@ -18,6 +18,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
+import time
 
 import numpy as np
 
@@ -191,16 +192,19 @@ def as_channel(field_, pts: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config) -> tuple[int, list]:
+def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, deadline: float = math.inf) -> tuple[int, list]:
     """Shortcut-path embedding for every UAV; returns the number of vertices added and the
-    shortcut path (points, or None) of every UAV."""
+    shortcut path (points, or None) of every UAV. Past the deadline the remaining UAVs get
+    none (the caller reports the timeout)."""
     orig = [v for v, k in enumerate(g.kinds) if k in ("joint", "terminal", "loop")]
     originals = np.array([g.points[v] for v in orig]) if orig else np.zeros((0, 2))
     radii = np.array([g.radii[v] for v in orig]) if orig else np.zeros(0)
     added = 0
     # (UAVs that swap places could share one shortcut flown both ways, but then they meet head
     # on along one line and the repair sends one round a detour: each computes its own)
-    paths = [shortcut_path(g, s, t, config) for s, t in zip(starts, goals)]
+    paths = []
+    for s, t in zip(starts, goals):
+        paths.append(shortcut_path(g, s, t, config) if time.perf_counter() <= deadline else None)
     for s, t, pts in zip(starts, goals, paths):
         if pts is None or len(pts) < 2:
             continue
