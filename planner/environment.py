@@ -1,9 +1,12 @@
 """Everything the planner derives from one map and one UAV radius, with the time each stage took."""
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from .errors import PreparationStopped
 from .field import ClearanceField
@@ -60,3 +63,17 @@ class Environment:
             "edges": len(self.lrcg.edges),
             "circles": self.lrcg.n_circles(),
         }
+
+
+@functools.cache
+def warm_up() -> float:
+    """Load (or, in a fresh checkout, compile) the numba kernels of map preparation; returns
+    the seconds it took. Call it before a deadline starts: the first build in a process
+    otherwise pays for it (about 0.2 s from numba's cache, 10 s or more when nothing is
+    cached yet). Later calls return at once.
+    """
+    t0 = time.perf_counter()
+    occ = np.zeros((12, 12), dtype=bool)
+    occ[4:8, 4:8] = True  # a block in a room: a loop around it, so every kernel runs
+    Environment.build(OccupancyGrid(occ, 0.05), 0.0)
+    return time.perf_counter() - t0

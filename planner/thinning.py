@@ -13,11 +13,10 @@ Why not scikit-image: its ``skeletonize`` (and ``thin``) look at every foregroun
 sub-iteration, and a free region h pixels wide takes about h sub-iterations: on a 256 x 256
 Moving AI map split into 0.05 m cells (2560 x 2560 pixels) that is several seconds. A pixel's
 fate in a sub-iteration depends only on its 8 neighbours and on the sub-iteration's direction,
-so a pixel whose neighbourhood has not changed since the last sub-iteration of the same
-direction cannot be deleted now (it would have been then). Only the neighbours of the pixels
-deleted in the last four sub-iterations are looked at again (a pixel keeps one pending bit
-per direction): the parallel algorithm's result, in
-time proportional to the area, compiled with numba.
+so each pixel keeps one bit per direction saying whether that direction's sub-iteration
+would delete it, and the bits change only when a neighbour is deleted: each sub-iteration
+deletes the pixels whose bit is set and looks up the neighbours of those again. That is the
+parallel algorithm's result, in time proportional to the area, compiled with numba.
 
 Departure from the earlier planner: the GVD used to be ``skimage.morphology.skeletonize``, a
 Zhang-Suen variant whose deletion table is not published as a rule, so it could not be
@@ -53,6 +52,8 @@ def _directional_tables() -> np.ndarray:
 
 TABLES = _directional_tables()
 PERIOD = len(TABLES)
+#: bit d of DELETABLE[code]: the sub-iteration of direction d deletes a pixel of that code
+DELETABLE = (TABLES.astype(np.uint8) << np.arange(PERIOD, dtype=np.uint8)[:, None]).sum(axis=0).astype(np.uint8)
 
 
 def thin(mask: np.ndarray, should_stop=None, check_every: int = 32) -> np.ndarray:
@@ -66,12 +67,11 @@ def thin(mask: np.ndarray, should_stop=None, check_every: int = 32) -> np.ndarra
     padded = np.zeros((h + 2, w + 2), dtype=np.uint8)  # a background ring: no border cases
     padded[1:-1, 1:-1] = mask
     img = padded.ravel()
-    # pending[p] bit d: p must be looked at in the next sub-iteration of direction d
-    pending = np.zeros(img.size, dtype=np.uint8)
-    work = _border(img, w + 2, pending, np.uint8((1 << PERIOD) - 1))
+    deletable = np.zeros(img.size, dtype=np.uint8)
+    work = _border(img, w + 2, DELETABLE, deletable)
     k = 0
     while len(work):
-        work, k = _thin_steps(img, w + 2, TABLES, pending, work, k, check_every)
+        work, k = _thin_steps(img, w + 2, DELETABLE, deletable, work, k, check_every)
         if len(work) and should_stop is not None and should_stop():
             raise PreparationStopped("the GVD (thinning)")
     return padded[1:-1, 1:-1].astype(bool)
@@ -84,60 +84,60 @@ def _code(img, p, width):
 
 
 @numba.njit(cache=True, nogil=True)
-def _border(img, width, pending, every_direction):
-    """Foreground pixels with a background neighbour (one with none has code 255, which no
-    table deletes), marked for every direction: what the first round looks at."""
+def _border(img, width, table, deletable):
+    """The pixels some direction would delete now, with those directions marked."""
     n = img.size
     out = np.empty(n, dtype=np.int64)
     m = 0
     for p in range(width, n - width):
-        if img[p] and _code(img, p, width) != 255:
-            out[m] = p
-            pending[p] = every_direction
-            m += 1
+        if img[p]:
+            bits = table[_code(img, p, width)]
+            if bits:
+                out[m] = p
+                deletable[p] = bits
+                m += 1
     return out[:m].copy()
 
 
 @numba.njit(cache=True, nogil=True)
-def _thin_steps(img, width, tables, pending, work, k, budget):
-    """Up to ``budget`` sub-iterations from sub-iteration ``k``, over the pixels of ``work``
-    (those with a pending direction); returns the work list to go on from (empty: done)."""
-    period = len(tables)
-    every_direction = np.uint8((1 << period) - 1)
+def _thin_steps(img, width, table, deletable, work, k, budget):
+    """Up to ``budget`` sub-iterations from sub-iteration ``k``. ``work`` holds exactly the
+    pixels with a ``deletable`` bit (bit d: the sub-iteration of direction d deletes it, given
+    its neighbourhood now); returns the work list to go on from (empty: done)."""
     offsets = np.array([-width - 1, -width, -width + 1, -1, 1, width - 1, width, width + 1])
     for _ in range(budget):
         if len(work) == 0:
             break
-        table = tables[k % period]
-        bit = np.uint8(1 << (k % period))
+        bit = np.uint8(1 << (k % PERIOD))
         deleted = np.empty(len(work), dtype=np.int64)
         nd = 0
-        for p in work:  # decide on the state at the start of the sub-iteration ...
-            if pending[p] & bit:
-                pending[p] &= ~bit
-                if img[p] and table[_code(img, p, width)]:
-                    deleted[nd] = p
-                    nd += 1
-        for i in range(nd):  # ... then delete, as the parallel algorithm does
+        for p in work:  # every pixel this direction deletes, on the state at the start ...
+            if deletable[p] & bit:
+                deleted[nd] = p
+                nd += 1
+        for i in range(nd):  # ... deleted at once, as the parallel algorithm does
             img[deleted[i]] = 0
-            pending[deleted[i]] = 0
-        # keep what is still pending, then add the neighbours of the deleted pixels: their
-        # neighbourhood changed, so each of the next ``period`` sub-iterations looks at them
-        nxt = np.empty(len(work) + 8 * nd, dtype=np.int64)
-        m = 0
-        for p in work:
-            if pending[p]:
-                nxt[m] = p
-                m += 1
+            deletable[deleted[i]] = 0
+        # only the neighbours of deleted pixels have a new neighbourhood: look them up again
+        added = np.empty(8 * nd, dtype=np.int64)
+        na = 0
         for i in range(nd):
             p = deleted[i]
             for o in offsets:
                 q = p + o
                 if img[q]:
-                    if pending[q] == 0:
-                        nxt[m] = q
-                        m += 1
-                    pending[q] = every_direction
-        work = nxt[:m]
+                    bits = table[_code(img, q, width)]
+                    if bits and deletable[q] == 0:
+                        added[na] = q
+                        na += 1
+                    deletable[q] = bits
+        nxt = np.empty(len(work) + na, dtype=np.int64)
+        m = 0
+        for p in work:
+            if deletable[p]:
+                nxt[m] = p
+                m += 1
+        nxt[m:m + na] = added[:na]
+        work = nxt[:m + na]
         k += 1
     return work, k
