@@ -153,3 +153,36 @@ def test_two_points_of_one_component_are_joined(scenario1_env):
     t = attach_point(g, [14.4, 14.4], "goal", index)
     comp = g.components()
     assert comp[s] == comp[t]
+
+
+def _construct_channel_in_python(chain, radii, lam):
+    """Eq. (14)-(16) as the planner wrote them before they were compiled (the oracle)."""
+    n = len(chain)
+    idx, by_eq14, k = [0], [], 0
+    step = max(float(np.min(np.hypot(*np.diff(chain, axis=0).T))) if n > 1 else 1.0, 1e-9)
+    while True:
+        xk, rk = chain[k], radii[k]
+        if np.hypot(*(xk - chain[-1])) <= rk or k >= n - 2:
+            return np.array(idx + [n - 1]), np.array(by_eq14 + [False])
+        cand = np.arange(k + 1, min(n - 1, k + 2 + int(3.0 * rk / step)))
+        d = np.hypot(*(chain[cand] - xk).T)
+        rn = radii[cand]
+        ok = (d >= np.maximum(lam * rk, np.sqrt(np.maximum(rk * rk - rn * rn, 0.0)))) & (d <= rk)
+        ok &= d * d >= rn * rn - rk * rk
+        by_eq14.append(bool(ok.any()))
+        inside = np.nonzero(d <= rk)[0]
+        k = int(cand[int(np.argmax(ok))]) if ok.any() else int(cand[inside[-1]]) if len(inside) else k + 1
+        idx.append(k)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(2, 60), st.floats(0.1, 1.0))
+@settings(max_examples=200, deadline=None)
+def test_compiled_channel_construction_is_eq14_as_written(seed, n, lam):
+    from planner.lrcg import construct_channel
+
+    rng = np.random.default_rng(seed)
+    chain = np.cumsum(rng.normal(0.0, 0.05, (n, 2)), axis=0)
+    radii = rng.uniform(0.0, 0.5, n)
+    idx, flags = construct_channel(chain, radii, lam)
+    idx_py, flags_py = _construct_channel_in_python(chain, radii, lam)
+    assert np.array_equal(idx, idx_py) and np.array_equal(flags, flags_py)
