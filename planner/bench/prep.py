@@ -4,7 +4,10 @@ The maps of issue 12's target (preparation under 2 s): the 256 x 256 Moving AI m
 0.5 m per cell (split into 0.05 m cells, 2560 x 2560) and the generated 2000 x 2000 city map of
 ``planner.bench.build``. Stages: distance field, GVD (of which the thinning), LRCG, and attaching
 a set of random free start and goal points (what ``plan`` does per task). The first build in a
-process also loads the compiled kernels (``cold s``); the table gives the best of ``--repeat``.
+process also touches its memory for the first time (``cold s``; the compiled kernels are loaded
+before, by ``warm_up``); the table gives the best of ``--repeat``. ``stop overrun s`` is the
+longest a build took to return after its ``should_stop`` turned True (a quarter, half and three
+quarters of the way through).
 """
 from __future__ import annotations
 
@@ -15,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ..attach import CentreIndex, attach_point
-from ..environment import Environment
+from ..environment import Environment, warm_up
+from ..errors import PreparationStopped
 from ..mapgen import generate
 from ..mapio import load_map
 from .build import BIG
@@ -53,6 +57,16 @@ def measure(name: str, grid, radius_m: float, points: int) -> dict:
             "attach_s": t3 - t2, "points": points, **env.sizes()}
 
 
+def stop_overrun(grid, radius_m: float, after_s: float) -> float:
+    """Seconds a build asked to stop ``after_s`` into it takes past that moment."""
+    t0 = time.perf_counter()
+    try:
+        Environment.build(grid, radius_m, should_stop=lambda: time.perf_counter() > t0 + after_s)
+    except PreparationStopped:
+        pass
+    return max(0.0, time.perf_counter() - t0 - after_s)
+
+
 def maps(movingai_dir: Path, resolution_m: float):
     for name in MOVINGAI_256:
         path = movingai_dir / name / f"{name}.map"
@@ -62,6 +76,7 @@ def maps(movingai_dir: Path, resolution_m: float):
 
 
 def run(args) -> int:
+    warm_s = warm_up()
     rows = []
     for name, load in maps(args.movingai, args.resolution):
         grid = load()
@@ -73,12 +88,16 @@ def run(args) -> int:
             if best is None or row["prep_s"] < best["prep_s"]:
                 best = row
         best["cold_s"] = cold
+        # stopped at a quarter, half and three quarters of the way: the worst wait past the stop
+        best["overrun_s"] = max(stop_overrun(grid, args.radius, f * best["prep_s"]) for f in (0.25, 0.5, 0.75))
         rows.append(best)
     print(f"Map preparation, best of {args.repeat} (UAV radius {args.radius} m, Moving AI maps at "
-          f"{args.resolution} m per cell, {args.points} start/goal points attached)\n")
+          f"{args.resolution} m per cell, {args.points} start/goal points attached; loading the compiled "
+          f"kernels took {warm_s:.2f} s before)\n")
     print_table(rows, [("map", "map", "s"), ("cells", "cells", "s"), ("fine", "fine grid", "s"),
                        ("field_s", "r_M s", ".3f"), ("thinning_s", "thinning s", ".3f"), ("gvd_s", "GVD s", ".3f"),
                        ("lrcg_s", "LRCG s", ".3f"), ("prep_s", "prep s", ".3f"), ("cold_s", "cold s", ".3f"),
+                       ("overrun_s", "stop overrun s", ".3f"),
                        ("attach_s", "attach s", ".3f"), ("vertices", "vertices", "d"), ("edges", "edges", "d"),
                        ("circles", "circles", "d")])
     write_json(args.json, "prep", rows)
