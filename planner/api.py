@@ -21,7 +21,7 @@ import numpy as np
 
 from .attach import CentreIndex, attach_point
 from .environment import Environment
-from .errors import PlannerError, TaskError
+from .errors import PlannerError, PreparationStopped, TaskError
 from .field import ClearanceField
 from .freespace import FreeSpaceChecker
 from .grid import OccupancyGrid
@@ -116,7 +116,11 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
     if env is None:
         stage("environment")
-        env = Environment.build(grid, task.uav_radius_m, config.lam, config.max_cell_m)
+        try:
+            env = Environment.build(grid, task.uav_radius_m, config.lam, config.max_cell_m,
+                                    should_stop=lambda: time.perf_counter() > deadline)
+        except PreparationStopped as exc:
+            return _timeout(stats, "environment", "time", t_begin, str(exc))
         stats.update(env.timings_s)
         if time.perf_counter() > deadline:
             return _timeout(stats, "environment", "time", t_begin)

@@ -96,13 +96,23 @@ def add_plan_parser(sub) -> None:
 
 
 def timeout_reason(sol, time_limit_s: float, max_ct_nodes: int) -> str:
-    """Which limit ran out, as far as the solution's statistics tell."""
-    nodes = sol.stats.get("ct_nodes")
-    if nodes is not None and nodes >= max_ct_nodes:
-        return f"the constraint-tree node limit ran out ({nodes} of {max_ct_nodes} nodes, --max-ct-nodes)"
-    if sol.planning_time_s >= time_limit_s:
-        return f"the time limit ran out ({sol.planning_time_s:.1f} s of {time_limit_s:g} s, --time-limit)"
-    return "the solution does not say which limit ran out"
+    """Which limit ran out (``stats['ran_out']``), with the option that sets it."""
+    what = sol.stats.get("ran_out", "")
+    stage = sol.stats.get("timeout_stage", "the search")
+    parts = []
+    for w in what.split(","):
+        if w == "time":
+            parts.append(f"the time limit ran out ({sol.planning_time_s:.1f} s of {time_limit_s:g} s, --time-limit)")
+        elif w == "ct_nodes":
+            parts.append(f"the constraint-tree node limit ran out ({sol.stats.get('ct_nodes')} of {max_ct_nodes} "
+                         f"nodes, --max-ct-nodes)")
+        elif w == "expansions":
+            parts.append(f"a low-level search ran out of expansions ({sol.stats.get('expansions', 0)} in all)")
+        elif w == "horizon":
+            parts.append("a low-level search reached its time horizon or retry cap")
+    if not parts:
+        return "the solution does not say which limit ran out"
+    return "; ".join(parts) + f" during {stage}"
 
 
 def run_plan(args) -> int:

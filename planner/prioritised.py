@@ -60,6 +60,7 @@ def plan_in_order(h: "Hcbs", node: "CTNode") -> "CTNode | None":
     paths: list = [None] * n
     timed: list = [None] * n
     keep = 0  # the first ``keep`` UAVs of the order are planned as before: their paths stand
+    tried = {tuple(order)}
     for round_ in range(h.fallback_rounds):
         h.stats["fallback_rounds"] = round_ + 1
         planned = set(order[:keep])
@@ -83,6 +84,9 @@ def plan_in_order(h: "Hcbs", node: "CTNode") -> "CTNode | None":
         if order[0] == failed:
             return None  # it finds no path even when planned first: priorities cannot help
         order, keep = promoted(h, node, order, failed, timed)
+        if tuple(order) in tried:
+            return None  # the promotions go round in a circle
+        tried.add(tuple(order))
     return None
 
 

@@ -16,10 +16,15 @@ Choices where the paper is vague (said here so users know):
   paper's shape [extended vertex, channel(parent -> J_N) from its second centre on]; where that
   second centre is not inside the parent's disc (channel built from J_N's end) the parent itself
   is kept as the second point, so the edge stays certified.
-* An edge cannot be refined when two consecutive discs of its channel do not cross (no common
-  chord) or when two of its sub-paths would cross (sharp turns can make consecutive chords
-  intersect inside their disc); ``RefinementCache.get`` then returns None and the edge stays
-  as it is.
+* An edge whose chords fail (two consecutive discs do not cross, or two sub-paths would cross:
+  sharp turns, or discs that grow fast along the channel as they do in open space, where the
+  next disc swallows the chord) is refined into offset lanes instead (a departure from the
+  paper, issue 12): lane h runs through the interior centres moved sideways by
+  ``(2 u_h - 1) 0.8 r_k`` along the channel's normal, every segment of it and every link to the
+  parent vertices and their neighbours certified by the distance field; lanes or links that
+  fail are left out. Without them two UAVs swapping along one wide-open straight line had no
+  way to pass. When fewer than two lanes survive, ``RefinementCache.get`` returns None and the
+  edge stays as it is.
 """
 from __future__ import annotations
 
@@ -144,7 +149,7 @@ class RefinementCache:
         if len(ch.radii) > 2:
             subs = sub_paths(ch.centres, ch.radii, L, self.margin)
             if subs is None:
-                return None
+                return self._build_offsets(eid, L)
             for h in range(L):
                 v1, v2 = ("x", eid, L, h, 0), ("x", eid, L, h, 1)
                 ref.positions[v1], ref.positions[v2] = subs[h, 0], subs[h, -1]
@@ -161,6 +166,47 @@ class RefinementCache:
                 ref.positions[v] = zl[0] + u * (zr[0] - zl[0])
                 self._join_parent(ref, v, ch.a, eid)
                 self._join_parent(ref, v, ch.b, eid)
+        return ref
+
+    def _build_offsets(self, eid: int, L: int) -> Refinement | None:
+        """Offset lanes of a channel whose chords fail (see the module docstring)."""
+        g = self.base
+        ch = g.edges[eid]
+        c, r = ch.centres, ch.radii
+        if len(r) < 3 or L < 2:
+            return None
+        tangent = np.zeros_like(c)
+        tangent[1:-1] = c[2:] - c[:-2]
+        norm = np.hypot(*tangent[1:-1].T)
+        if (norm <= 0).any():
+            return None
+        normal = np.stack([-tangent[1:-1, 1], tangent[1:-1, 0]], axis=1) / norm[:, None]
+        f = g.field
+        ref = Refinement(eid, L)
+        lanes = 0
+        for h, u in enumerate(chord_fractions(L, self.margin)):
+            pts = c[1:-1] + ((2 * u - 1) * 0.8 * r[1:-1])[:, None] * normal
+            full = np.vstack([c[:1], pts, c[-1:]])
+            if not f.certify_segments(full[:-1], full[1:]).all():
+                continue
+            lanes += 1
+            v1, v2 = ("x", eid, L, h, 0), ("x", eid, L, h, 1)
+            ref.positions[v1], ref.positions[v2] = pts[0], pts[-1]
+            if len(pts) > 1:
+                self._link(ref, v1, v2, pts, None)
+            self._link(ref, v1, ch.a, np.stack([pts[0], c[0]]), None)
+            self._link(ref, v2, ch.b, np.stack([pts[-1], c[-1]]), None)
+            for v, parent in ((v1, ch.a), (v2, ch.b)):
+                xy = ref.positions[v]
+                for nb, other in g.adj[parent]:
+                    if other == eid:
+                        continue
+                    centres, _ = g.edges[other].oriented_from(parent)
+                    line = np.vstack([xy, centres[1:]]) if len(centres) > 2 else np.vstack([xy, centres[-1:]])
+                    if f.certify_segments(line[:1], line[1:2]).all():
+                        self._link(ref, v, nb, line, None)
+        if lanes < 2:
+            return None
         return ref
 
     def _link(self, ref: Refinement, u: Vertex, w: Vertex, points: np.ndarray, base_edge) -> None:

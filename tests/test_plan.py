@@ -94,7 +94,8 @@ def test_node_limit_gives_timeout(scenario1_grid, scenario1_env):
     sol = plan(scenario1_grid, edge_task(scenario1_env, 8), cfg, env=scenario1_env)
     assert sol.stats["root_conflicts"] > 0
     assert sol.status == "timeout" and sol.paths == []
-    assert "out of time or constraint-tree nodes" in sol.message
+    assert sol.stats["ran_out"] == "ct_nodes" and sol.stats["timeout_stage"] == "hcbs"
+    assert "constraint-tree node limit ran out" in sol.message
 
 
 def one(start, goal, **kw):

@@ -1,0 +1,85 @@
+"""Issue 12: honest deadlines and statuses, the midline swap, the anytime mode, the scale bench."""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from planner.api import PlannerConfig, plan
+from planner.bench.scale import Family, run_one, scale_task
+from planner.grid import OccupancyGrid
+from planner.task import Task
+from planner.verify import verify
+
+
+def empty_square(size_m: float, cell_m: float = 0.05) -> OccupancyGrid:
+    n = round(size_m / cell_m)
+    return OccupancyGrid(np.zeros((n, n), dtype=bool), cell_m)
+
+
+@pytest.mark.slow
+def test_500_uavs_return_within_the_deadline():
+    # the stages before the search and the first loop of the search used to ignore the deadline
+    occ = np.zeros((300, 300), dtype=bool)  # 30 m at 0.1 m, pillars of 0.4 m every 3 m
+    for r in range(14, 300, 30):
+        for c in range(14, 300, 30):
+            occ[r:r + 4, c:c + 4] = True
+    grid = OccupancyGrid(occ, 0.1)
+    pts = [(0.5 + x, 0.5 + y) for y in range(30) for x in range(30)
+           if max(abs((0.5 + x) % 3.0 - 1.6), abs((0.5 + y) % 3.0 - 1.6)) > 0.6][:500]
+    rng = np.random.default_rng(0)
+    goals = [pts[k] for k in rng.permutation(len(pts))]
+    task = Task.from_points(pts, goals, d_min_m=0.5, uav_radius_m=0.15)
+    t0 = time.perf_counter()
+    sol = plan(grid, task, deadline_s=2.0)
+    wall = time.perf_counter() - t0
+    assert wall <= 2.0 + 0.5, f"plan() took {wall:.2f} s for a 2 s limit"
+    if sol.status != "solved":
+        assert sol.status == "timeout" and sol.stats["ran_out"] == "time"
+        assert "time limit ran out" in sol.message
+
+
+def test_a_spent_expansion_budget_is_a_timeout_not_no_solution():
+    grid = empty_square(6.0)
+    task = Task.from_points([(1.0, 1.0)], [(5.0, 5.0)], uav_radius_m=0.15)
+    sol = plan(grid, task, PlannerConfig(max_expansions=1, shortcut_embedding=False))
+    assert sol.status == "timeout"
+    assert sol.stats["ran_out"] == "expansions"
+    assert "ran out of expansions" in sol.message
+
+
+@pytest.mark.slow
+def test_two_uavs_swap_along_the_exact_midline_of_an_empty_square():
+    # every vertex of the square's LRCG lies on the midline: the chords of its fast-growing discs
+    # cannot be split, and the offset lanes are what lets the two pass each other
+    grid = empty_square(10.0)
+    task = Task.from_points([(1.0, 5.0), (9.0, 5.0)], [(9.0, 5.0), (1.0, 5.0)], d_min_m=0.5, uav_radius_m=0.15)
+    sol = plan(grid, task, deadline_s=20.0)
+    assert sol.status == "solved", sol.message
+    assert verify(grid, task, sol).ok
+
+
+@pytest.fixture(scope="module")
+def family():
+    return Family()
+
+
+def test_scale_tasks_keep_the_family_spacing(family):
+    _, env, _ = family.get(0)
+    task = scale_task(env, 24, seed=3)
+    s, g = task.starts, task.goals
+    for pts in (s, g):
+        d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+        assert d[np.triu_indices(len(pts), 1)].min() >= 1.0
+    assert np.hypot(*(s - g).T).min() >= 5.0
+
+
+@pytest.mark.slow
+def test_anytime_returns_a_verified_plan_no_worse_than_the_first(family):
+    first = run_one(family, 8, 1, deadline_s=20.0)
+    better = run_one(family, 8, 1, deadline_s=3.0, anytime=True)
+    assert first["verified"] and better["verified"]
+    assert better["anytime_first_cost_s"] == pytest.approx(first["cost_s"])
+    assert better["cost_s"] <= first["cost_s"] + 1e-6
+    assert better["time_s"] <= 3.0 + 0.5
