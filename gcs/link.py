@@ -412,6 +412,8 @@ class VehicleLink:
             t.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
             if appeared:
                 self._wake.set()  # it (re)appeared: ask for its telemetry now, not at the next beat
+        elif kind == "GLOBAL_POSITION_INT" and (msg.lat, msg.lon) == (0, 0):
+            pass  # ArduPilot's "no position yet" (before its EKF has one): not a position at 0 N 0 E
         elif kind == "GLOBAL_POSITION_INT":
             t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
             t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
