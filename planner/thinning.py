@@ -87,16 +87,20 @@ def _code(img, p, width):
 def _border(img, width, table, deletable):
     """The pixels some direction would delete now, with those directions marked."""
     n = img.size
-    out = np.empty(n, dtype=np.int64)
     m = 0
     for p in range(width, n - width):
         if img[p]:
             bits = table[_code(img, p, width)]
             if bits:
-                out[m] = p
                 deletable[p] = bits
                 m += 1
-    return out[:m].copy()
+    out = np.empty(m, dtype=np.int64)  # (counted first: a list the size of the image is large)
+    m = 0
+    for p in range(width, n - width):
+        if deletable[p]:
+            out[m] = p
+            m += 1
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
