@@ -230,7 +230,11 @@ class VehicleLink:
     def _setup_signing(self, key: bytes) -> None:
         """Sign what we send; refuse what is unsigned, forged or replayed (counted by reason)."""
         parser = self.conn.mav
-        self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._refuse, link_id=0)
+        # the vehicle keeps one timestamp per (link id, system, component): two GCS processes on one
+        # vehicle (the daemon and a `gcs status`) would refuse each other's packets as replays on
+        # one link id, so each process signs on its own
+        self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._refuse,
+                                link_id=os.getpid() % 255 + 1)
         check_timestamp_and_signature = parser.check_signature
 
         def check_signature(msgbuf, src_system, src_component) -> bool:
