@@ -63,7 +63,22 @@ class ClearanceField:
         return np.floor(row + 0.5).astype(np.int64), np.floor(col + 0.5).astype(np.int64)
 
     def radius_at(self, xy) -> np.ndarray:
-        """r_M at map-frame points: a lower bound of the free margin (0 where none is certified)."""
+        """r_M at map-frame points: a lower bound of the free margin (0 where none is certified).
+
+        Compiled (the planner asks for one point or a handful thousands of times, where numpy's
+        per-call overhead was most of the cost); the arithmetic is the vectorised formula's,
+        operation for operation (``tests/test_freespace.py`` compares). A NaN coordinate has
+        no clearance.
+        """
+        xy = np.asarray(xy, dtype=float)
+        pts = np.ascontiguousarray(xy.reshape(-1, 2))
+        fine = self._fine
+        out = _radius_at(pts, self._flat_clearance, self.shape[0], self.shape[1], self.cell_m, fine.origin_m[0],
+                         fine.origin_m[1], fine.resolution_m, float(fine.height))
+        return out.reshape(xy.shape[:-1])[()]  # a numpy scalar for one point, as numpy gives
+
+    def radius_at_vectorised(self, xy) -> np.ndarray:
+        """``radius_at`` in numpy: the formula as first written, kept as its reference."""
         xy = np.asarray(xy, dtype=float)
         row, col = self.xy_to_pixel_float(xy)
         h, w = self.shape
@@ -142,3 +157,30 @@ def _clearance_and_mask(d_centre, free, s, radius):
             else:
                 clearance[r, c] = -np.inf
     return clearance, mask
+
+
+@numba.njit(cache=True, nogil=True)
+def _radius_at(pts, flat, h, w, s, ox, oy, res, fine_height):
+    """``ClearanceField.radius_at_vectorised`` point by point (same operations, same order)."""
+    out = np.empty(len(pts))
+    for i in range(len(pts)):
+        x, y = pts[i, 0], pts[i, 1]
+        if not (x == x and y == y):  # NaN: nothing is certified there
+            out[i] = 0.0
+            continue
+        # the fine grid's xy_to_cell_float, then +0.5 (pad and centres)
+        row = (fine_height - (y - oy) / res) + 0.5
+        col = (x - ox) / res + 0.5
+        # points outside the padded grid are outside the map: no clearance there
+        row = min(max(row, 0.0), h - 1.000001)
+        col = min(max(col, 0.0), w - 1.000001)
+        r0 = np.int64(row)
+        c0 = np.int64(col)
+        fr, fc = row - r0, col - c0
+        base = r0 * w + c0
+        best = flat[base] - math.sqrt(fr * fr + fc * fc) * s
+        best = max(best, flat[base + 1] - math.sqrt(fr * fr + (1 - fc) * (1 - fc)) * s)
+        best = max(best, flat[base + w] - math.sqrt((1 - fr) * (1 - fr) + fc * fc) * s)
+        best = max(best, flat[base + w + 1] - math.sqrt((1 - fr) * (1 - fr) + (1 - fc) * (1 - fc)) * s)
+        out[i] = max(best, 0.0)
+    return out

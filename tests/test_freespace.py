@@ -100,3 +100,13 @@ def test_segment_lower_bounds_never_exceed_the_exact_clearance(seed, a, b, radiu
     exact = FreeSpaceChecker(GRIDS[seed], radius)
     bound = exact.segment_clearance_lower_bounds(np.array([a]), np.array([b]))[0]
     assert bound <= exact.segment_clearance(np.array(a), np.array(b)) + 1e-12
+
+
+@given(st.sampled_from(sorted(GRIDS)), st.lists(st.tuples(st.floats(-1.0, 7.0), st.floats(-1.0, 7.0)), min_size=1,
+                                                max_size=50), st.sampled_from([0.0, 0.15, 0.3]))
+@settings(max_examples=60, deadline=None)
+def test_compiled_radius_is_the_vectorised_formula(seed, points, radius):
+    field = ClearanceField(GRIDS[seed], radius)
+    pts = np.array(points)
+    assert np.array_equal(field.radius_at(pts), field.radius_at_vectorised(pts))
+    assert field.radius_at(pts[0]) == field.radius_at_vectorised(pts[0])
