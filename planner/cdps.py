@@ -176,6 +176,9 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
         t_end = (lambda p: p.arrival_s) if task.land_at_goal else (lambda p: FOREVER_S)
         items = [(j, p.t_s, p.xy_m, 0.0, t_end(p)) for j, p in enumerate(paths) if j != i]
         obstacles = SegmentSet.from_trajectories(items)
+        if shortcuts[i] is not None and len(shortcuts[i]) > 1 and paths[i].arrival_s <= (
+                float(np.hypot(*np.diff(shortcuts[i], axis=0).T).sum()) / task.speed_m_s + 1e-6):
+            continue  # already flies its shortcut path without waiting: nothing to gain
         seeds = [paths[i]]
         if shortcuts[i] is not None:
             seeds.append(TimedPath(paths[i].name, np.arange(len(shortcuts[i]), dtype=float), shortcuts[i]))

@@ -24,12 +24,16 @@ class Pieces:
 
     __slots__ = ("t0", "t1", "x", "y", "vx", "vy", "lo", "hi", "table", "shift")
 
-    def __init__(self, t0, t1, x, y, vx, vy):
+    def __init__(self, t0, t1, x, y, vx, vy, box=None):
         self.t0, self.t1, self.x, self.y, self.vx, self.vy = t0, t1, x, y, vx, vy
-        ex, ey = x + vx * (t1 - t0), y + vy * (t1 - t0)
-        self.lo = (float(min(x.min(), ex.min())), float(min(y.min(), ey.min())))
-        self.hi = (float(max(x.max(), ex.max())), float(max(y.max(), ey.max())))
-        self.table = np.ascontiguousarray(np.column_stack([t0, t1, x, y, vx, vy]), dtype=float)
+        if box is None:
+            ex, ey = x + vx * (t1 - t0), y + vy * (t1 - t0)
+            box = (min(x.min(), ex.min()), min(y.min(), ey.min()), max(x.max(), ex.max()), max(y.max(), ey.max()))
+        self.lo = (float(box[0]), float(box[1]))
+        self.hi = (float(box[2]), float(box[3]))
+        table = np.empty((len(t0), 6))
+        table[:, 0], table[:, 1], table[:, 2], table[:, 3], table[:, 4], table[:, 5] = t0, t1, x, y, vx, vy
+        self.table = table
         self.shift = 0.0
 
     @classmethod
@@ -37,6 +41,13 @@ class Pieces:
         """The pieces of a timed polyline (a single time: a point at that instant)."""
         mt = np.asarray(mt, dtype=float)
         mxy = np.asarray(mxy, dtype=float).reshape(-1, 2)
+        if len(mt) == 2 and mt[1] > mt[0]:  # one straight move (most of them): plain floats
+            t0, t1 = float(mt[0]), float(mt[1])
+            (ax, ay), (bx, by) = mxy.tolist()
+            dt = t1 - t0
+            one = np.array
+            return cls(one([t0]), one([t1]), one([ax]), one([ay]), one([(bx - ax) / dt]), one([(by - ay) / dt]),
+                       (min(ax, bx), min(ay, by), max(ax, bx), max(ay, by)))
         if len(mt) > 1:
             dt = np.diff(mt)
             ok = dt > 0

@@ -112,7 +112,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("scale", help="the fleet-scale family of issue 12: 15 m cluttered maps, 1-64 UAVs")
     p.add_argument("--counts", default="1,2,8,16,32,48,64", help="UAV counts")
     p.add_argument("--instances", type=int, default=16, help="instances per UAV count")
-    p.add_argument("--deadline", type=float, default=30.0, help="planning deadline per instance (s)")
+    p.add_argument("--deadline", type=float, default=20.0, help="planning deadline per instance (s)")
     p.add_argument("--quick", action="store_true", help="4 instances per count, counts 1,2,8,16")
     p.add_argument("--anytime", action="store_true", help="plan in anytime mode up to the deadline")
     p.add_argument("--json", type=Path, default=None)
