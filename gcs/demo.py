@@ -48,7 +48,8 @@ def sim_for_fleet(fleet: Fleet, speedup: float, readiness_s: float = 3.0, faults
         lat, lon, _ = fleet.geo.to_wgs84(at)
         configs.append(VehicleConfig(v.sysid, 0, float(lat), float(lon), fleet.geo.alt_amsl_m,
                                      readiness_s=readiness_s, upload_grace_s=min(1.0, readiness_s),
-                                     request_int=request_int, **(options or {}).get(v.name, {})))
+                                     request_int=request_int, signing_key=v.signing_key,
+                                     **(options or {}).get(v.name, {})))
     geo = fleet.geo
     server = SimServer(configs, SimClock(speedup), faults, log_origin=(geo.lat_deg, geo.lon_deg, geo.alt_amsl_m,
                                                                         geo.yaw_deg))

@@ -1,7 +1,13 @@
 """Shared fixtures: bundled maps and their environments, the public maps in ../shared/maps."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
+
+# one thread per test process: pytest-xdist runs a worker per core, and the flight tests close
+# their loops in real time, so a BLAS or numba pool on the other worker must not take their core
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 import numpy as np
 import pytest

@@ -21,7 +21,9 @@ from sim.link import Faults
 
 from .test_mavsdk_crosscheck import free_udp_port as free_port
 
-pytestmark = pytest.mark.slow  # flights / reports of seconds each
+# flights of seconds each, one after another on one worker (two 8-vehicle flights at 5x on 2 cores
+# starve each other's control loops)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("flights")]
 
 SPEEDUP = 5.0  # the supervisor closes its loop over real sockets and threads on 2 cores
 

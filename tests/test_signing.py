@@ -3,6 +3,7 @@ both the GCS and the simulated vehicle sign, and each refuses (and counts) packe
 unsigned, signed with another key, or replayed."""
 from __future__ import annotations
 
+import dataclasses
 import socket
 import threading
 import time
@@ -240,4 +241,20 @@ def test_a_signing_vehicle_answers_only_whoever_signs():
         assert server.links[0].peer[1] == link.conn.port.getsockname()[1]  # still the GCS
     finally:
         link.close()
+        server.stop()
+
+
+def test_the_demo_simulator_signs_for_a_signed_fleet(tmp_path):
+    from gcs.demo import sim_for_fleet
+
+    fleet = load_fleet(signed_fleet(tmp_path, KEY))  # starts from telemetry: the simulator needs places
+    fleet = dataclasses.replace(fleet, vehicles=[dataclasses.replace(v, start=(2.0 + 2 * k, 2.0))
+                                                 for k, v in enumerate(fleet.vehicles)])
+    server = sim_for_fleet(fleet, speedup=10.0).start()
+    try:
+        with FleetLinks(server.fleet) as fl:
+            results = fl.connect(5.0)
+            assert all(r.ok for r in results.values()), results  # the GCS refuses an unsigned uav1
+            assert fl.links["uav1"].dropped.get("unsigned", 0) == 0
+    finally:
         server.stop()
