@@ -25,7 +25,6 @@ from .field import ClearanceField
 from .gvdtrace import trace
 from .thinning import thin
 
-EIGHT = np.ones((3, 3), dtype=bool)
 JOINT, TERMINAL, LOOP = "joint", "terminal", "loop"
 
 

@@ -20,10 +20,12 @@ parallel algorithm's result, in time proportional to the area, compiled with num
 
 Departure from the earlier planner: the GVD used to be ``skimage.morphology.skeletonize``, a
 Zhang-Suen variant whose deletion table is not published as a rule, so it could not be
-re-implemented as the same thing. Both keep the topology; the centre lines differ by about a
-pixel (0.05 m) and the corridor widths measured along them (``mapgen.corridor_width_range``)
-are the same to within a cell. Guo and Hall's two-sub-iteration rule (``skimage.morphology.thin``)
-was tried first: it cuts the inside of L-bends by two cells.
+re-implemented as the same thing. Both keep the topology, and the lines are the same to within
+a pixel: on the bundled maps and on den520d at 0.5 m, every pixel of this skeleton is at most
+one pixel (0.05 m) from Zhang-Suen's, the mean clearance along it is the same to 1 cm, and the
+graphs have the same vertices and edges but for a handful (``python -m planner.bench.prep``).
+Guo and Hall's two-sub-iteration rule (``skimage.morphology.thin``) was tried first: it cuts
+the inside of L-bends by two cells (scenario 2's 1.4 m corridors measured 1.23 m).
 """
 from __future__ import annotations
 
