@@ -58,13 +58,18 @@ class FleetLinks:
         self.links: dict[str, VehicleLink] = {}
         self.specs: dict[str, VehicleSpec] = {v.name: v for v in fleet.vehicles}
 
+    def open(self, name: str) -> VehicleLink:
+        """Open one vehicle's link (its tlog, its signing key) without waiting for it to speak;
+        LinkError when the link cannot be opened."""
+        spec = self.specs[name]
+        tlog = None if self.tlog_dir is None else self.tlog_dir / f"{name}.tlog"
+        link = VehicleLink(name, spec.url, spec.sysid, tlog_path=tlog, signing_key=spec.signing_key)
+        self.links[name] = link
+        return link
+
     def connect(self, heartbeat_timeout_s: float = 10.0) -> dict[str, VehicleResult]:
         def one(name):
-            spec = self.specs[name]
-            tlog = None if self.tlog_dir is None else self.tlog_dir / f"{name}.tlog"
-            link = VehicleLink(name, spec.url, spec.sysid, tlog_path=tlog, signing_key=spec.signing_key)
-            self.links[name] = link
-            link.wait_heartbeat(heartbeat_timeout_s)
+            self.open(name).wait_heartbeat(heartbeat_timeout_s)
         return parallel(one, list(self.specs))
 
     def close(self) -> None:

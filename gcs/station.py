@@ -91,15 +91,11 @@ class GroundStation:
         with self._open_lock:
             if name in self._open_errors and time.monotonic() - self._open_tried[name] > REOPEN_EVERY_S:
                 self._open_tried[name] = time.monotonic()
-                # opened as FleetLinks opens every link (its tlog, its signing key); no wait for a heartbeat
-                alone = dataclasses.replace(self.fleet, vehicles=[self.links.specs[name]])
-                one = FleetLinks(alone, self.links.tlog_dir)
-                result = one.connect(0.0)[name]
-                if name in one.links:
-                    self.links.links[name] = one.links[name]
+                try:
+                    self.links.open(name)
                     del self._open_errors[name]
-                else:
-                    self._open_errors[name] = result.error
+                except GcsError as exc:
+                    self._open_errors[name] = str(exc)
         return self.links.links.get(name)
 
     def link_state(self, name: str) -> tuple[M.VehicleState, float | None, str | None]:
