@@ -221,7 +221,7 @@ def frame(station) -> dict:
     flight = _flight_part(station)
     plan = getattr(station, "plan", None)
     flown = getattr(getattr(station, "flight", None), "plan", None) or plan  # the plan the flight flies
-    connected = getattr(station, "startup", None) or getattr(station, "connected", None) or {}
+    connected = getattr(station, "connected", None) or {}  # the daemon's live link states
     links = station.links.links
     tau = flight["tau_s"]
     vehicles, alerts = [], []
