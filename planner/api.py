@@ -172,6 +172,10 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
                   config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions,
                   repair_orders=config.repair_orders, seed=config.seed, fallback_lanes=config.fallback_lanes,
                   fallback_conflicts=config.fallback_conflicts)
+    if config.post_processing:
+        from .cdps import polisher
+
+        search.polish = polisher(env.field, task, config, shortcuts, deadline)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
     stats.update(result.stats)
@@ -191,7 +195,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     stats["cost_before_post_s"] = float(sum(p.arrival_s for p in paths))
     hcbs_detail = (f"{stats.get('ct_nodes', 0)} constraint-tree node(s), {stats.get('root_conflicts', 0)} conflicts at the root, "
                    f"sum of arrival times {stats['cost_before_post_s']:.2f} s")
-    if config.post_processing:
+    if config.post_processing and result.stats.get("fallback") != "prioritised":
+        # (the prioritised fallback polished every path by CDPS as it planned it)
         from .cdps import post_process
 
         stage("cdps", hcbs_detail)

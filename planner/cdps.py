@@ -188,3 +188,25 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
             if better is not None and better.arrival_s < paths[i].arrival_s - 1e-9:
                 paths[i] = better
     return paths
+
+
+def polisher(field_: ClearanceField, task, config, shortcuts, deadline: float):
+    """``polish(i, path, obstacles)`` for the prioritised fallback of HCBS: the best of CDPS on
+    the path and on UAV i's shortcut path against the given obstacles, or None."""
+    limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
+
+    def polish(i: int, path: TimedPath, obstacles: SegmentSet) -> TimedPath | None:
+        best = None
+        seeds = [path]
+        if shortcuts[i] is not None:
+            seeds.append(TimedPath(path.name, np.arange(len(shortcuts[i]), dtype=float), shortcuts[i]))
+        for seed in seeds:
+            if time.perf_counter() > deadline:
+                break
+            better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m, config.cdps_layer_points,
+                                   config.chord_margin, limits)
+            if better is not None and better.arrival_s < (best or path).arrival_s - 1e-9:
+                best = better
+        return best
+
+    return polish

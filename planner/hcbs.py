@@ -133,6 +133,9 @@ class Hcbs:
         self.fallback_expansions = fallback_expansions
         self.fallback_lanes = fallback_lanes
         self.fallback_conflicts = fallback_conflicts  # more root conflicts: no repair, the fallback at once
+        #: ``polish(i, path, obstacles) -> TimedPath | None``: CDPS of a path the fallback planned,
+        #: against what it was planned against (so later UAVs see the shorter path)
+        self.polish = None
         self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
                       "repairs": 0}
         self.lost_to_budget: set[str] = set()  # why child nodes or repairs were lost (not proofs)
@@ -173,9 +176,12 @@ class Hcbs:
         return self.plan_against(view, i, constraints, others, starting,
                                  self.repair_expansions if others else None)
 
-    def plan_against(self, view: GraphView, i: int, constraints, others, starting, budget, parked: bool = True):
+    def plan_against(self, view: GraphView, i: int, constraints, others, starting, budget, parked: bool = True,
+                     polish: bool = False):
         """``_plan_one`` with an explicit expansion budget (None: the low level's own);
-        ``parked=False`` ignores the others once they have arrived (to see who is in the way)."""
+        ``parked=False`` ignores the others once they have arrived (to see who is in the way);
+        ``polish``: the timed path is then shortened by ``self.polish`` (CDPS) against the same
+        obstacles, when one is set."""
         items = [(0, c.t_s, c.xy_m, c.t_from, c.t_to) for c in constraints if c.agent == i]
         sets = [SegmentSet.from_trajectories(items)] if items else []
         if others:
@@ -189,7 +195,12 @@ class Hcbs:
         gp = self.low.search(view, self.starts[i], self.goals[i], obstacles, max_expansions=budget)
         if gp is None:
             return None
-        return gp, to_timed_path(self.names[i], gp, view, self.speed)
+        tp = to_timed_path(self.names[i], gp, view, self.speed)
+        if polish and self.polish is not None:
+            better = self.polish(i, tp, obstacles)
+            if better is not None and better.arrival_s < tp.arrival_s - 1e-9:
+                tp = better
+        return gp, tp
 
     def _conflict(self, i: int, j: int, paths: list[GraphPath], timed: list[TimedPath]) -> Conflict | None:
         a, b = timed[i], timed[j]

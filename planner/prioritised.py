@@ -5,7 +5,9 @@ is planned one after another in the refined LRCG view, each against the UAVs pla
 (as moving obstacles, standing at their goals afterwards) and against those not planned yet
 standing at their starts (until their current paths leave them). The low level is the same SIPP on
 the same view, so the paper's refinement stays the space the UAVs fly in; only the way the
-constraint tree would resolve dozens of conflicts one pair at a time is replaced.
+constraint tree would resolve dozens of conflicts one pair at a time is replaced. Each path is
+polished by CDPS (``Hcbs.polish``) as soon as it is planned, against the same obstacles, so the
+UAVs planned later fly round the shorter paths, not the graph ones.
 
 Order: the UAVs in no conflict first (they keep their paths), then the conflicted ones with
 those whose goal the others pass later planned last (``Hcbs._repair_order``). A UAV that finds
@@ -71,7 +73,7 @@ def plan_in_order(h: "Hcbs", node: "CTNode") -> "CTNode | None":
         for i in order[keep:]:
             h.check_time()
             starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
-            r = h.plan_against(node.view, i, node.constraints, timed, starting, h.fallback_expansions)
+            r = h.plan_against(node.view, i, node.constraints, timed, starting, h.fallback_expansions, polish=True)
             if r is None:
                 failed = i
                 break
