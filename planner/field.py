@@ -7,7 +7,7 @@ than that margin, so a disc C(x, r_M(x)) always lies in free space:
 
 * the grid is first split into cells of at most ``max_cell_m`` (coarse maps, such as Moving AI
   ones read at 0.5 m per cell, would otherwise lose their one-cell corridors);
-* at a cell centre p, with d the distance to the nearest occupied cell *centre* (OpenCV's exact
+* at a cell centre p, with d the distance to the nearest occupied cell *centre* (an exact
   Euclidean transform), every occupied square is at least ``max(d - s/sqrt(2), s/2)`` away
   (s = cell size), which is the clearance bound before subtracting the radius;
 * the clearance is 1-Lipschitz, so at any point x, ``max_p (c(p) - |x - p|)`` over the four
@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 
-import cv2
 import numba
 import numpy as np
 
@@ -36,15 +35,13 @@ class ClearanceField:
         fine = grid.upsampled(self.factor)
         self.cell_m = fine.resolution_m
         # one ring of obstacle cells around the map: the border counts as obstacle
-        padded = np.pad(fine.occupied, 1, constant_values=True)
-        self.shape = padded.shape
+        self.shape = (fine.height + 2, fine.width + 2)
         self._fine = fine
-        free = (~padded).view(np.uint8)
-        d_centre = cv2.distanceTransform(free, cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
         #: clearance lower bound at each padded cell centre (metres, minus the UAV radius), and
         #: the cells whose centre is far enough inside free space that the segment to any
         #: 8-neighbour in the mask is certified free (each point is within s/sqrt(2) of a centre)
-        self.clearance, self.mask = _clearance_and_mask(d_centre, free, self.cell_m, self.uav_radius_m)
+        self.clearance, self.mask = _clearance_of_blocks(grid.occupied.view(np.uint8), self.factor, self.cell_m,
+                                                         self.uav_radius_m)
         self._flat_clearance = self.clearance.ravel()
 
     # --- pixel <-> map frame for the padded fine grid ------------------------------------------
@@ -137,25 +134,74 @@ class ClearanceField:
 
 
 @numba.njit(cache=True, nogil=True)
-def _clearance_and_mask(d_centre, free, s, radius):
-    """``max(d s - s/sqrt(2), s/2) - 1e-6 - radius`` on free cells (-inf on obstacles), and
-    where it is at least ``s/sqrt(2)``: one pass instead of a handful of full-size temporaries.
+def _clearance_of_blocks(occupied, factor, s, radius):
+    """Clearance and mask of the padded fine grid, straight from the coarse grid.
 
-    OpenCV's transform is float32: the micrometre keeps its rounding on the safe side.
+    d is the exact Euclidean distance from a fine cell centre to the nearest occupied fine
+    centre (the ring around the map included), by the two 1-D passes of Felzenszwalb and
+    Huttenlocher's transform, in float64. A fine column's obstacles are those of its coarse
+    column, so the first pass runs once per coarse column. The clearance bound is
+    ``max(d s - s/sqrt(2), s/2) - 1e-6 - radius`` on free cells, -inf on obstacles.
+
+    Departure from the earlier field, which took d from ``cv2.distanceTransform`` (exact mode)
+    on the upsampled grid: 2.5 times faster on a 4800 x 5100 fine grid (brc202d's size), no
+    100 MB image, and d is no longer rounded to float32. That rounding is what the micrometre
+    was for, and it covered it only up to about 16 m of clearance; now it is pure margin. The
+    field differs from OpenCV's by that rounding, about 1e-7 of the distance
+    (``tests/test_freespace.py`` compares).
     """
-    h, w = d_centre.shape
-    clearance = np.empty((h, w))
-    mask = np.zeros((h, w), dtype=np.bool_)
+    h, w = occupied.shape
+    H, W = h * factor + 2, w * factor + 2
+    # pass 1: per coarse column, the squared distance from each padded fine row to the nearest
+    # obstacle row of that column (the ring rows 0 and H - 1 are obstacles everywhere)
+    vertical = np.empty((H, w), dtype=np.int64)
+    for b in range(w):
+        last = 0
+        for r in range(H):
+            if r == 0 or r == H - 1 or occupied[(r - 1) // factor, b]:
+                last = r
+            vertical[r, b] = r - last
+        last = H - 1
+        for r in range(H - 1, -1, -1):
+            if r == 0 or r == H - 1 or occupied[(r - 1) // factor, b]:
+                last = r
+            vertical[r, b] = min(vertical[r, b], last - r) ** 2
+    clearance = np.empty((H, W))
+    mask = np.zeros((H, W), dtype=np.bool_)
     half_diagonal = s / math.sqrt(2.0)
-    for r in range(h):
-        for c in range(w):
-            if free[r, c]:
-                bound = max(np.float64(d_centre[r, c]) * s - half_diagonal, 0.5 * s) - 1e-6
-                value = bound - radius
-                clearance[r, c] = value
-                mask[r, c] = value >= half_diagonal
-            else:
+    g = np.zeros(W, dtype=np.int64)  # the ring columns 0 and W - 1 are obstacles: 0
+    v = np.zeros(W, dtype=np.int64)
+    z = np.zeros(W + 1)
+    for r in range(H):
+        for c in range(1, W - 1):
+            g[c] = vertical[r, (c - 1) // factor]
+        # pass 2: lower envelope of the parabolas g[q] + (c - q)^2 (the divisions compare
+        # rationals of small integers: float64 orders them exactly)
+        k = 0
+        v[0] = 0
+        z[0] = -np.inf
+        z[1] = np.inf
+        for q in range(1, W):
+            x = ((g[q] + q * q) - (g[v[k]] + v[k] * v[k])) / (2.0 * (q - v[k]))
+            while x <= z[k]:
+                k -= 1
+                x = ((g[q] + q * q) - (g[v[k]] + v[k] * v[k])) / (2.0 * (q - v[k]))
+            k += 1
+            v[k] = q
+            z[k] = x
+            z[k + 1] = np.inf
+        k = 0
+        for c in range(W):
+            while z[k + 1] < c:
+                k += 1
+            d2 = (c - v[k]) * (c - v[k]) + g[v[k]]
+            if d2 == 0:  # an obstacle cell
                 clearance[r, c] = -np.inf
+                continue
+            d = math.sqrt(d2)
+            value = max(d * s - half_diagonal, 0.5 * s) - 1e-6 - radius
+            clearance[r, c] = value
+            mask[r, c] = value >= half_diagonal
     return clearance, mask
 
 

@@ -110,3 +110,30 @@ def test_compiled_radius_is_the_vectorised_formula(seed, points, radius):
     pts = np.array(points)
     assert np.array_equal(field.radius_at(pts), field.radius_at_vectorised(pts))
     assert field.radius_at(pts[0]) == field.radius_at_vectorised(pts[0])
+
+
+def _field_by_opencv(grid: OccupancyGrid, radius: float, factor: int):
+    """The clearance as the planner first computed it: OpenCV's exact transform, then the bound."""
+    import math
+
+    import cv2
+
+    fine = grid.upsampled(factor)
+    s = fine.resolution_m
+    padded = np.pad(fine.occupied, 1, constant_values=True)
+    d = cv2.distanceTransform((~padded).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE).astype(np.float64)
+    return np.where(padded, -np.inf, np.maximum(d * s - s / math.sqrt(2.0), 0.5 * s) - 1e-6 - radius)
+
+
+@given(st.integers(0, 2**32 - 1), st.integers(2, 25), st.integers(2, 25), st.sampled_from([0.05, 0.1, 0.17, 0.5]),
+       st.sampled_from([0.0, 0.15]))
+@settings(max_examples=60, deadline=None)
+def test_distance_field_is_the_exact_transform(seed, h, w, res, radius):
+    grid = OccupancyGrid(np.random.default_rng(seed).random((h, w)) < 0.3, res)
+    field = ClearanceField(grid, radius)
+    reference = _field_by_opencv(grid, radius, field.factor)
+    assert np.array_equal(np.isinf(field.clearance), np.isinf(reference))
+    free = ~np.isinf(reference)
+    # the same distance but for OpenCV's rounding to float32 (a relative 2**-23 at most)
+    exact_part = reference[free] + 1e-6 + radius
+    assert np.all(np.abs(field.clearance[free] - reference[free]) <= 2.0**-22 * exact_part)
