@@ -39,13 +39,13 @@ def trace(skel: np.ndarray, clearance: np.ndarray) -> Trace:
     if not (skel[0].any() or skel[-1].any() or skel[:, 0].any() or skel[:, -1].any()):
         # the skeleton of a distance field's mask keeps off the image border (the map border
         # is an obstacle ring): every neighbour look-up stays inside, no padded copies needed
-        img = skel.astype(np.uint8).ravel()
-        return Trace(_trace(img, np.ascontiguousarray(clearance, dtype=float).ravel(), w), w)
+        img = np.ascontiguousarray(skel, dtype=bool).view(np.uint8).ravel()  # no copy
+        return Trace(_trace(img, np.flatnonzero(img), np.ascontiguousarray(clearance, dtype=float).ravel(), w), w)
     padded = np.zeros((h + 2, w + 2), dtype=np.uint8)
     padded[1:-1, 1:-1] = skel
     clear = np.full((h + 2, w + 2), -np.inf)
     clear[1:-1, 1:-1] = clearance
-    out = list(_trace(padded.ravel(), clear.ravel(), w + 2))
+    out = list(_trace(padded.ravel(), np.flatnonzero(padded), clear.ravel(), w + 2))
     # back from padded to unpadded flat indices
     for k in (0, 2, 7):
         r, c = np.divmod(out[k], w + 2)
@@ -63,18 +63,19 @@ def _grow(a, n):
 
 
 @numba.njit(cache=True, nogil=True)
-def _bfs(start, label, chain_label, mark, stamp, offsets, queue, parent):
-    """Breadth-first over the pixels of one chain; returns how many it reached."""
+def _bfs(start, label, chain_label, offsets, queue, parent):
+    """Breadth-first over the pixels of one chain (``chain_label == label``; a reached pixel
+    gets ``-label``); returns how many it reached."""
     queue[0] = start
     parent[0] = -1
-    mark[start] = stamp
+    chain_label[start] = -label
     head, tail = 0, 1
     while head < tail:
         p = queue[head]
         for o in offsets:
             q = p + o
-            if chain_label[q] == label and mark[q] != stamp:
-                mark[q] = stamp
+            if chain_label[q] == label:
+                chain_label[q] = -label
                 queue[tail] = q
                 parent[tail] = head
                 tail += 1
@@ -106,27 +107,25 @@ def _path(queue, parent, reached, end):
 
 
 @numba.njit(cache=True, nogil=True)
-def _trace(img, clear, width):
+def _trace(img, skel, clear, width):
     n = img.size
     offsets = np.array([-width - 1, -width, -width + 1, -1, 1, width - 1, width, width + 1])
-    # skeleton pixels in raster order, and their neighbour counts
-    skel = np.flatnonzero(img)
+    # skel: the skeleton pixels in raster order; their neighbour counts
     count = np.zeros(len(skel), dtype=np.int64)
     for i in range(len(skel)):
         p = skel[i]
         for o in offsets:
             count[i] += img[p + o]
-    is_vertex = np.zeros(n, dtype=np.uint8)
+    # vertex clusters (8-connected), numbered in raster order of their first pixel
+    vlabel = np.zeros(n, dtype=np.int32)  # cluster + 1 (-1 until labelled), 0 elsewhere
     for i in range(len(skel)):
         if count[i] != 2:
-            is_vertex[skel[i]] = 1
-    # vertex clusters (8-connected), numbered in raster order of their first pixel
-    vlabel = np.zeros(n, dtype=np.int32)  # cluster + 1, 0 elsewhere
+            vlabel[skel[i]] = -1
     stack = np.empty(len(skel) + 1, dtype=np.int64)
     nv = 0
     for i in range(len(skel)):
         p = skel[i]
-        if is_vertex[p] and vlabel[p] == 0:
+        if vlabel[p] == -1:
             nv += 1
             vlabel[p] = nv
             top = 1
@@ -136,7 +135,7 @@ def _trace(img, clear, width):
                 a = stack[top]
                 for o in offsets:
                     q = a + o
-                    if is_vertex[q] and vlabel[q] == 0:
+                    if vlabel[q] == -1:
                         vlabel[q] = nv
                         stack[top] = q
                         top += 1
@@ -186,7 +185,7 @@ def _trace(img, clear, width):
     ncl = 0
     for i in range(len(skel)):
         p = skel[i]
-        if not is_vertex[p] and clabel[p] == 0:
+        if vlabel[p] == 0 and clabel[p] == 0:
             ncl += 1
             clabel[p] = ncl
             top = 1
@@ -196,7 +195,7 @@ def _trace(img, clear, width):
                 a = stack[top]
                 for o in offsets:
                     q = a + o
-                    if img[q] and not is_vertex[q] and clabel[q] == 0:
+                    if img[q] and vlabel[q] == 0 and clabel[q] == 0:
                         clabel[q] = ncl
                         stack[top] = q
                         top += 1
@@ -217,7 +216,6 @@ def _trace(img, clear, width):
         if lab:
             members[first[lab] + sizes[lab]] = skel[i]
             sizes[lab] += 1
-    mark = np.zeros(n, dtype=np.int32)
     queue = np.empty(total + 1, dtype=np.int64)
     parent = np.empty(total + 1, dtype=np.int64)
     loops = np.empty(16, dtype=np.int64)
@@ -244,7 +242,7 @@ def _trace(img, clear, width):
                         touch_p[nt] = p
                         nt += 1
         if nt >= 2:
-            reached = _bfs(touch_p[0], lab, clabel, mark, lab, offsets, queue, parent)
+            reached = _bfs(touch_p[0], lab, clabel, offsets, queue, parent)
             for t in range(1, nt):
                 path = _path(queue, parent, reached, touch_p[t])
                 chain = _grow(chain, nc_used + len(path))
@@ -263,10 +261,10 @@ def _trace(img, clear, width):
             loops = _grow(loops, nloops)
             loops[nloops] = p0
             nloops += 1
-            mark[p0] = lab  # no longer part of the chain
+            clabel[p0] = -lab  # no longer part of the chain
             start = p0
             for o in offsets:
-                if clabel[p0 + o] == lab and p0 + o != p0:
+                if clabel[p0 + o] == lab:
                     start = p0 + o
                     break
             if start == p0:
@@ -275,7 +273,7 @@ def _trace(img, clear, width):
             v = touch_v[0]
             start = touch_p[0]
         # a chain that leaves vertex v and comes back: split at its middle by a new vertex
-        reached = _bfs(start, lab, clabel, mark, lab, offsets, queue, parent)
+        reached = _bfs(start, lab, clabel, offsets, queue, parent)
         if reached < 3:
             continue  # a stub of a pixel or two: noise
         path = _path(queue, parent, reached, queue[reached - 1])
