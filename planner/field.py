@@ -154,18 +154,22 @@ def _clearance_of_blocks(occupied, factor, s, radius):
     H, W = h * factor + 2, w * factor + 2
     # pass 1: per coarse column, the squared distance from each padded fine row to the nearest
     # obstacle row of that column (the ring rows 0 and H - 1 are obstacles everywhere)
+    # obstacle ring (sweeping row by row, all columns at once: the grid is row-major)
     vertical = np.empty((H, w), dtype=np.int64)
-    for b in range(w):
-        last = 0
-        for r in range(H):
-            if r == 0 or r == H - 1 or occupied[(r - 1) // factor, b]:
-                last = r
-            vertical[r, b] = r - last
-        last = H - 1
-        for r in range(H - 1, -1, -1):
-            if r == 0 or r == H - 1 or occupied[(r - 1) // factor, b]:
-                last = r
-            vertical[r, b] = min(vertical[r, b], last - r) ** 2
+    last = np.zeros(w, dtype=np.int64)
+    for r in range(H):
+        ring = r == 0 or r == H - 1
+        for b in range(w):
+            if ring or occupied[(r - 1) // factor, b]:
+                last[b] = r
+            vertical[r, b] = r - last[b]
+    last[:] = H - 1
+    for r in range(H - 1, -1, -1):
+        ring = r == 0 or r == H - 1
+        for b in range(w):
+            if ring or occupied[(r - 1) // factor, b]:
+                last[b] = r
+            vertical[r, b] = min(vertical[r, b], last[b] - r) ** 2
     clearance = np.empty((H, W))
     mask = np.zeros((H, W), dtype=np.bool_)
     half_diagonal = s / math.sqrt(2.0)
