@@ -12,7 +12,8 @@ UAVs planned later fly round the shorter paths, not the graph ones.
 Order: the UAVs in no conflict first (they keep their paths), then the conflicted ones with
 those whose goal the others pass later planned last (``Hcbs._repair_order``). A UAV that finds
 no path within the budget is moved in front of the first UAV planned before it that parks in
-its way (``promoted``); when there is none it goes to the front. The round then goes on from there (the UAVs before that place keep their
+its way (``promoted``); when there is none it goes to the front; when the promotions go round
+in a circle, the UAVs after the kept prefix are shuffled (a seeded random restart). The round then goes on from there (the UAVs before that place keep their
 paths: nothing they were planned against changed), up to ``fallback_rounds`` rounds.
 """
 from __future__ import annotations
@@ -86,8 +87,10 @@ def plan_in_order(h: "Hcbs", node: "CTNode") -> "CTNode | None":
         if order[0] == failed:
             return None  # it finds no path even when planned first: priorities cannot help
         order, keep = promoted(h, node, order, failed, timed)
-        if tuple(order) in tried:
-            return None  # the promotions go round in a circle
+        if tuple(order) in tried:  # the promotions go round in a circle: a random restart
+            tail = [order[k] for k in h.rng.permutation(range(keep, n))]
+            order = order[:keep] + tail
+            h.stats["fallback_restarts"] = h.stats.get("fallback_restarts", 0) + 1
         tried.add(tuple(order))
     return None
 
