@@ -425,7 +425,13 @@ class Report:
         self.fig13()
         self.public()
         self.counts()
-        atomic_write_bytes(self.path, ("\n".join(self.lines) + "\n").encode())
+        text = "\n".join(self.lines) + "\n"
+        # sections other benchmarks keep in the same file (python -m planner.bench scale) survive
+        if self.path.exists():
+            old = self.path.read_text()
+            if KEPT_MARK in old:
+                text += "\n" + old[old.index(KEPT_MARK):]
+        atomic_write_bytes(self.path, text.encode())
 
 
 def _paired(rows: list[dict], groups: list[int]) -> list[str]:
@@ -485,6 +491,9 @@ def _cpu_model() -> str:
     except OSError:
         pass
     return ""
+
+
+KEPT_MARK = "<!-- kept by the paper report: fleet scale -->"
 
 
 def write_report(path: Path, out: Path, rows, meta, maps, settings) -> None:
