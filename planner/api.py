@@ -195,8 +195,10 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     stats["cost_before_post_s"] = float(sum(p.arrival_s for p in paths))
     hcbs_detail = (f"{stats.get('ct_nodes', 0)} constraint-tree node(s), {stats.get('root_conflicts', 0)} conflicts at the root, "
                    f"sum of arrival times {stats['cost_before_post_s']:.2f} s")
-    if config.post_processing and result.stats.get("fallback") != "prioritised":
-        # (the prioritised fallback polished every path by CDPS as it planned it)
+    if config.post_processing and result.stats.get("fallback") == "prioritised":
+        # the prioritised fallback polished every path by CDPS as it planned it (in hcbs_s)
+        stats["cdps_s"] = 0.0
+    elif config.post_processing:
         from .cdps import post_process
 
         stage("cdps", hcbs_detail)

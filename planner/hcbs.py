@@ -26,11 +26,13 @@ Where the paper is vague, we chose (and say so here):
   compiled pre-filter (``stkernels.trajectories_clear``) skips the pairs that keep d_min.
 * Prioritised fallback (a departure from the paper, issue 12): when the repair after the root's
   refinement leaves conflicts (or the root has more than ``fallback_conflicts``, when the
-  repair is skipped), every UAV is planned in priority order in the refined view
-  against the UAVs planned before it (``prioritised.plan_in_order``); a UAV that finds no
-  path is promoted to the front and the round restarts. With dozens of UAVs the constraint
-  tree would otherwise branch on a node with tens of conflicts, which no deadline survives.
-  If the fallback fails too, the constraint-tree search goes on from the repaired node.
+  repair is skipped), every UAV is planned in priority order in the refined view, with every
+  refinable edge refined into ``fallback_lanes`` sub-paths, against the UAVs planned before
+  it, and polished by CDPS at once (``prioritised.plan_in_order``); a UAV that finds no path
+  is promoted before the UAV that parks in its way and the round goes on from there. With
+  dozens of UAVs the constraint tree would otherwise branch on a node with tens of conflicts,
+  which no deadline survives. If the fallback fails too, the constraint-tree search goes on
+  from the repaired node.
 * Running out of time, nodes or low-level expansions gives ``timeout`` with ``ran_out`` in the
   statistics; ``no_solution`` only when the constraint tree is exhausted and no child was lost
   to a budget (every failed low-level search exhausted its view).

@@ -13,7 +13,8 @@ from .task import load_task
 from .verify import verify
 
 STAGE_NAMES = {"environment": "distance field, GVD and LRCG", "attach": "joining starts and goals",
-               "shortcuts": "shortcut-path embedding", "hcbs": "LRCG-HCBS search", "cdps": "CDPS post-processing"}
+               "shortcuts": "shortcut-path embedding", "hcbs": "LRCG-HCBS search", "cdps": "CDPS post-processing",
+               "anytime": "improving the plan until the time limit"}
 
 
 class TerminalProgress:
@@ -90,6 +91,8 @@ def add_plan_parser(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of every random choice (same seed, same plan)")
     p.add_argument("--no-shortcuts", action="store_true", help="ablation NSE: no shortcut-path embedding")
     p.add_argument("--no-post", action="store_true", help="ablation NPP: no CDPS post-processing")
+    p.add_argument("--anytime", action="store_true",
+                   help="once a plan is found, keep shortening its sum of arrival times until --time-limit")
     p.add_argument("--progress", choices=("auto", "always", "never"), default="auto",
                    help="status line of the planning stages on stderr (auto: only on a terminal and without -v)")
     p.set_defaults(func=run_plan)
@@ -127,7 +130,8 @@ def run_plan(args) -> int:
         enabled = mode == "always"
     progress = TerminalProgress(enabled=enabled)
     try:
-        sol = plan(grid, task, config, deadline_s=args.time_limit, progress=progress)
+        sol = plan(grid, task, config, deadline_s=args.time_limit, progress=progress,
+                   anytime=getattr(args, "anytime", False))
     finally:
         progress.close()
     print(f"status: {sol.status}" + (f" ({sol.message})" if sol.message else ""))
@@ -138,6 +142,9 @@ def run_plan(args) -> int:
     if sol.paths:
         report = verify(grid, task, sol)
         print(f"sum of arrival times: {sol.sum_of_arrival_times_s:.2f} s")
+        if "anytime_first_cost_s" in sol.stats:
+            print(f"anytime: first plan {sol.stats['anytime_first_cost_s']:.2f} s, "
+                  f"{sol.stats.get('anytime_improved_rounds', 0)} of {sol.stats.get('anytime_rounds', 0)} rounds improved it")
         print(f"minimum separation: {report.min_separation_m:.3f} m (d_min {task.d_min_m} m)")
         if not report.ok:
             print(f"verifier: {report.summary()}")

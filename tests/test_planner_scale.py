@@ -83,3 +83,15 @@ def test_anytime_returns_a_verified_plan_no_worse_than_the_first(family):
     assert better["anytime_first_cost_s"] == pytest.approx(first["cost_s"])
     assert better["cost_s"] <= first["cost_s"] + 1e-6
     assert better["time_s"] <= 3.0 + 0.5
+
+
+@pytest.mark.slow
+def test_the_plan_cli_reports_the_anytime_improvement(capsys):
+    from planner.cli import main as planner_main
+    from planner.mapgen import DATA_DIR, bundled_map_path
+
+    args = ["plan", "--map", str(bundled_map_path("scenario1")), "--task", str(DATA_DIR / "scenario1_8uav.toml"),
+            "--time-limit", "2", "--anytime"]
+    assert planner_main(args) == 0
+    out = capsys.readouterr().out
+    assert "anytime: first plan" in out and "rounds improved it" in out

@@ -148,15 +148,23 @@ def summarise(rows: list[dict]) -> list[dict]:
         ok = [r for r in rs if r.get("verified") and r["status"] == "solved"]
         times = [r["time_s"] for r in rs]
         ratios = [r["ratio"] for r in ok]
+        gains = [1.0 - r["cost_s"] / r["anytime_first_cost_s"] for r in ok if r.get("anytime_first_cost_s")]
+        firsts = [r["anytime_first_cost_s"] / r["bound_s"] for r in ok if r.get("anytime_first_cost_s")]
         out.append({"uavs": n, "solved": f"{len(ok)}/{len(rs)}", "median_s": statistics.median(times),
                     "worst_s": max(times), "ratio": statistics.median(ratios) if ratios else None,
                     "ratio_worst": max(ratios) if ratios else None,
-                    "waypoints": statistics.median([r["waypoints"] for r in ok]) if ok else None})
+                    "waypoints": statistics.median([r["waypoints"] for r in ok]) if ok else None,
+                    "first_ratio": statistics.median(firsts) if firsts else None,
+                    "gain": 100 * statistics.median(gains) if gains else None})
     return out
 
 
 def print_summary(rows: list[dict]) -> None:
-    print_table(summarise(rows), [("uavs", "UAVs", "d"), ("solved", "solved+verified", "s"),
-                                  ("median_s", "median time s", ".3f"), ("worst_s", "worst time s", ".3f"),
-                                  ("ratio", "median cost/bound", ".3f"), ("ratio_worst", "worst cost/bound", ".3f"),
-                                  ("waypoints", "waypoints/UAV", ".1f")])
+    summary = summarise(rows)
+    columns = [("uavs", "UAVs", "d"), ("solved", "solved+verified", "s"),
+               ("median_s", "median time s", ".3f"), ("worst_s", "worst time s", ".3f"),
+               ("ratio", "median cost/bound", ".3f"), ("ratio_worst", "worst cost/bound", ".3f"),
+               ("waypoints", "waypoints/UAV", ".1f")]
+    if any(r["gain"] is not None for r in summary):
+        columns += [("first_ratio", "first plan cost/bound", ".3f"), ("gain", "anytime gain %", ".1f")]
+    print_table(summary, columns)
