@@ -9,6 +9,9 @@ few microseconds of arithmetic. These loops do the same closed-form closest appr
 Arrays: a segment table ``seg`` of shape (N, 10) with columns t0, t1, x, y, vx, vy, lox, loy,
 hix, hiy (box of the segment's swept points), rows sorted by t0; a motion ``mot`` of shape
 (K, 6) with columns t0, t1, x, y, vx, vy (times relative to a shift added by the caller).
+
+Every kernel has its signature, so it is compiled (or loaded from numba's cache) when this
+module is imported, never inside a planning call and its deadline.
 """
 from __future__ import annotations
 
@@ -20,7 +23,7 @@ from numba import njit
 T0, T1, X, Y, VX, VY, LOX, LOY, HIX, HIY = range(10)
 
 
-@njit(cache=True, nogil=True)
+@njit("float64(float64[:, :], float64[:, :], float64, float64, float64, float64, float64, float64, float64)", cache=True, nogil=True)
 def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
     """Closest approach of the motion (shifted by ``shift`` s) to any segment, capped at
     ``d_limit``; returns as soon as a pair closer than ``stop_below`` is found."""
@@ -74,7 +77,7 @@ def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
     return best
 
 
-@njit(cache=True, nogil=True)
+@njit("int64(float64[:, :], float64[:, :], float64, float64, int64, float64, float64, float64, float64, float64)", cache=True, nogil=True)
 def first_clear_shift(seg, mot, shift, step, tries, lox, loy, hix, hiy, d_min):
     """The first of shift, shift + step, ... (``tries`` of them) at which the motion keeps d_min
     from every segment, as an index k (shift + k step), or -1."""
@@ -85,28 +88,7 @@ def first_clear_shift(seg, mot, shift, step, tries, lox, loy, hix, hiy, d_min):
     return -1
 
 
-@njit(cache=True, nogil=True)
-def safe_intervals(seg, px, py, d_min, tol, forever):
-    """The complement of ``unsafe_intervals`` in [0, forever], as rows (start, end)."""
-    bad = unsafe_intervals(seg, px, py, d_min, tol)
-    out = np.empty((bad.shape[0] + 1, 2))
-    q = 0
-    t = 0.0
-    for k in range(bad.shape[0]):
-        if bad[k, 0] > t:
-            out[q, 0] = t
-            out[q, 1] = bad[k, 0]
-            q += 1
-        if bad[k, 1] > t:
-            t = bad[k, 1]
-    if t < forever:
-        out[q, 0] = t
-        out[q, 1] = forever
-        q += 1
-    return out[:q]
-
-
-@njit(cache=True, nogil=True)
+@njit("float64[:, :](float64[:, :], float64, float64, float64, float64)", cache=True, nogil=True)
 def unsafe_intervals(seg, px, py, d_min, tol):
     """Merged time intervals (M, 2) during which standing at (px, py) is closer than d_min."""
     n = seg.shape[0]
@@ -159,7 +141,45 @@ def unsafe_intervals(seg, px, py, d_min, tol):
     return out[:q]
 
 
-@njit(cache=True, nogil=True)
+@njit("float64[:, :](float64[:, :], float64, float64, float64, float64, float64)", cache=True, nogil=True)
+def safe_intervals(seg, px, py, d_min, tol, forever):
+    """The complement of ``unsafe_intervals`` in [0, forever], as rows (start, end)."""
+    bad = unsafe_intervals(seg, px, py, d_min, tol)
+    out = np.empty((bad.shape[0] + 1, 2))
+    q = 0
+    t = 0.0
+    for k in range(bad.shape[0]):
+        if bad[k, 0] > t:
+            out[q, 0] = t
+            out[q, 1] = bad[k, 0]
+            q += 1
+        if bad[k, 1] > t:
+            t = bad[k, 1]
+    if t < forever:
+        out[q, 0] = t
+        out[q, 1] = forever
+        q += 1
+    return out[:q]
+
+
+@njit("UniTuple(float64, 2)(float64[:], float64[:, :], float64)", cache=True, nogil=True, inline="always")
+def _at(t, xy, s):
+    n = t.shape[0]
+    if s <= t[0]:
+        return xy[0, 0], xy[0, 1]
+    if s >= t[n - 1]:
+        return xy[n - 1, 0], xy[n - 1, 1]
+    lo, hi = 0, n - 1
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if t[mid] <= s:
+            lo = mid
+        else:
+            hi = mid
+    f = (s - t[lo]) / (t[hi] - t[lo])
+    return xy[lo, 0] + f * (xy[hi, 0] - xy[lo, 0]), xy[lo, 1] + f * (xy[hi, 1] - xy[lo, 1])
+
+@njit("boolean(float64[:], float64[:, :], float64[:], float64[:, :], float64, float64)", cache=True, nogil=True)
 def trajectories_clear(ta, xa, tb, xb, d_min, t_to):
     """Whether two timed polylines (each holding its last point afterwards, up to ``t_to``)
     keep at least d_min (less a nanometre) over continuous time: the pre-filter of conflict
@@ -203,20 +223,3 @@ def trajectories_clear(ta, xa, tb, xb, d_min, t_to):
         prev_t = nt
         pax, pay, pbx, pby = qax, qay, qbx, qby
 
-
-@njit(cache=True, nogil=True, inline="always")
-def _at(t, xy, s):
-    n = t.shape[0]
-    if s <= t[0]:
-        return xy[0, 0], xy[0, 1]
-    if s >= t[n - 1]:
-        return xy[n - 1, 0], xy[n - 1, 1]
-    lo, hi = 0, n - 1
-    while hi - lo > 1:
-        mid = (lo + hi) // 2
-        if t[mid] <= s:
-            lo = mid
-        else:
-            hi = mid
-    f = (s - t[lo]) / (t[hi] - t[lo])
-    return xy[lo, 0] + f * (xy[hi, 0] - xy[lo, 0]), xy[lo, 1] + f * (xy[hi, 1] - xy[lo, 1])
