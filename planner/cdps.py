@@ -138,11 +138,80 @@ def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet
             t = float(tt[-1])
         return obstacles.clears_standing(goal, t, d_min)
 
+    if COMPILED:
+        return _optimise_compiled(path.name, layers, eta, nxt, obstacles, speed, d_min, limits)
     low = LowLevel(speed, d_min, limits)
     gp = low.search(graph, (0, 0), (len(layers) - 1, 0), obstacles, h=h, accept=accept)
     if gp is None:
         return None
     return _with_tail(path.name, gp, graph, layers, nxt, speed)
+
+
+COMPILED = True  # the layer search by the compiled SIPP (``sipp.search``); False: ``LowLevel.search``
+
+
+def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed: float, d_min: float,
+                       limits: SearchLimits) -> TimedPath | None:
+    """The same search over the layers as ``optimise_path``'s Python one, by the compiled SIPP:
+    moves from every point of a layer to every point of the next, the DP tail as the arrival
+    criterion."""
+    from . import sipp
+    from .lowlevel import MAX_DEPARTURE_TRIES
+
+    if time.perf_counter() > limits.deadline:
+        return None
+    sizes = [len(a) for a in layers]
+    off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    pos = np.ascontiguousarray(np.vstack(layers), dtype=float)
+    nv = int(off[-1])
+    ptr = np.zeros(nv + 1, dtype=np.int64)
+    to, lens, tables, boxes = [], [], [], []
+    tail_next = np.full(nv, -1, dtype=np.int64)
+    for k in range(len(layers) - 1):
+        a, b = layers[k], layers[k + 1]
+        na, nb = len(a), len(b)
+        d = b[None, :, :] - a[:, None, :]
+        length = np.hypot(d[..., 0], d[..., 1]).reshape(-1)
+        dur = length / speed
+        with np.errstate(invalid="ignore", divide="ignore"):
+            vel = np.where(dur[:, None] > 0, d.reshape(-1, 2) / dur[:, None], 0.0)
+        start = np.repeat(a, nb, axis=0)
+        end = np.tile(b, (na, 1))
+        tables.append(np.column_stack([np.zeros(na * nb), dur, start, vel]))
+        boxes.append(np.column_stack([np.minimum(start, end), np.maximum(start, end)]))
+        to.append(off[k + 1] + np.tile(np.arange(nb), na))
+        lens.append(length)
+        ptr[off[k] + 1: off[k] + na + 1] = nb
+        tail_next[off[k]: off[k] + na] = off[k + 1] + np.asarray(nxt[k], dtype=np.int64)
+    ptr = np.cumsum(ptr)
+    if not tables:
+        return None
+    pieces = np.ascontiguousarray(np.vstack(tables))
+    mv_len = np.concatenate(lens)
+    h = np.concatenate(eta) / speed
+    goal = nv - 1
+    t_max = 3.0 * h[0] + 1.5 * obstacles.last_finite_s + 30.0
+    status, _, steps = sipp.search(0, goal, 0.0, h, ptr, np.concatenate(to).astype(np.int64), mv_len / speed,
+                                   np.arange(len(pieces) + 1, dtype=np.int64), pieces,
+                                   np.ascontiguousarray(np.vstack(boxes)), pos, obstacles.table, float(d_min),
+                                   float(limits.wait_s), float(t_max), int(limits.max_expansions),
+                                   int(MAX_DEPARTURE_TRIES), float(FOREVER_S), tail_next, float(speed))
+    if status != sipp.FOUND:
+        return None
+    ts, xy = [float(steps[0, 3])], [pos[int(steps[0, 0])]]
+    for v, _m, t_depart, t_arrive in steps[1:]:
+        if t_depart > ts[-1] + 1e-9:
+            ts.append(float(t_depart))
+            xy.append(xy[-1])
+        ts.append(float(t_arrive))
+        xy.append(pos[int(v)])
+    u = int(steps[-1, 0])
+    while tail_next[u] >= 0:
+        w = int(tail_next[u])
+        ts.append(ts[-1] + float(np.hypot(*(pos[w] - pos[u]))) / speed)
+        xy.append(pos[w])
+        u = w
+    return TimedPath(name, np.array(ts), np.array(xy)).simplified()
 
 
 def _with_tail(name: str, gp: GraphPath, graph: LayerGraph, layers, nxt, speed: float) -> TimedPath:

@@ -29,6 +29,8 @@ from .refine import GraphView, Move, Vertex
 from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet, safe_intervals
 
+NO_TAIL = np.zeros(0, dtype=np.int64)  # the compiled search's plain goal test
+
 # how often a blocked departure along one edge is retried, ``wait_s`` apart (one compiled call
 # scans them, so a long wait for a crowd to pass costs little)
 MAX_DEPARTURE_TRIES = 400
@@ -118,6 +120,41 @@ class LowLevel:
         self._h_cache: dict[tuple, dict] = {}
         self.last_reason: SearchEnd | None = None
         self.expansions = 0  # over all searches, for the statistics
+        self.compiled = True  # LRCG views go to the compiled search (``sipp``); False: this Python one
+        self._views: dict = {}
+
+    def _compiled_view(self, view, extra):
+        from .sipp import CompiledView
+
+        key = (id(view.cache), view.key)
+        hit = self._views.get(key)
+        if hit is None or any(v not in hit.index for v in extra):
+            hit = CompiledView(view, self.speed, extra)
+            self._views[key] = hit
+        return hit
+
+    def _search_compiled(self, view, start, goal, obstacles, t_start: float, budget: int):
+        """``search`` by the compiled kernel (same rules, see ``sipp``)."""
+        from . import sipp
+
+        cv = self._compiled_view(view, (start, goal))
+        s, g = cv.index[start], cv.index[goal]
+        h = cv.h_seconds(g)
+        if not math.isfinite(h[s]):
+            self.last_reason = SearchEnd.EXHAUSTED
+            return None
+        t_max = t_start + 3.0 * h[s] + 1.5 * obstacles.last_finite_s + 30.0
+        status, n, steps = sipp.search(s, g, float(t_start), h, cv.ptr, cv.mv_to, cv.mv_dur, cv.pptr, cv.pieces,
+                                       cv.box, cv.pos, obstacles.table, float(self.d_min), float(self.limits.wait_s),
+                                       float(t_max), int(budget), int(MAX_DEPARTURE_TRIES), float(FOREVER_S),
+                                       NO_TAIL, float(self.speed))
+        self.expansions += int(n)
+        if status == sipp.FOUND:
+            self.last_reason = None
+            return _steps_to_path(cv, steps)
+        self.last_reason = {sipp.EXHAUSTED: SearchEnd.EXHAUSTED, sipp.EXPANSIONS: SearchEnd.EXPANSIONS,
+                            sipp.HORIZON: SearchEnd.HORIZON}[status]
+        return None
 
     def heuristic(self, view: GraphView, goal: Vertex) -> dict:
         key = (view.key, goal)
@@ -147,6 +184,8 @@ class LowLevel:
         self.last_reason = SearchEnd.TIME
         if time.perf_counter() > self.limits.deadline:
             return None
+        if self.compiled and h is None and accept is None and hasattr(view, "cache"):
+            return self._search_compiled(view, start, goal, obstacles, t_start, budget)
         if h is None:
             h = self.heuristic(view, goal)
         self.last_reason = SearchEnd.EXHAUSTED
@@ -263,6 +302,23 @@ class LowLevel:
         self.expansions += expansions
         self.last_reason = SearchEnd.HORIZON if pruned else SearchEnd.EXHAUSTED
         return None
+
+
+def _steps_to_path(cv, steps) -> GraphPath:
+    """A GraphPath from the compiled search's steps (vertex, move, t_depart, t_arrive)."""
+    vertices = [cv.vertices[int(steps[0, 0])]]
+    times = [float(steps[0, 3])]
+    moves: list = []
+    for row in steps[1:]:
+        v, m, t_depart, t_arrive = int(row[0]), int(row[1]), float(row[2]), float(row[3])
+        if t_depart > times[-1] + 1e-9:
+            vertices.append(vertices[-1])
+            times.append(t_depart)
+            moves.append(None)
+        vertices.append(cv.vertices[v])
+        times.append(t_arrive)
+        moves.append(cv.moves[m])
+    return GraphPath(vertices, times, moves)
 
 
 def _unwind(parents: dict, state, view: GraphView) -> GraphPath:

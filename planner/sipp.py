@@ -1,0 +1,293 @@
+"""The low level's SIPP, compiled (numba): the same search as ``LowLevel.search`` on an LRCG view.
+
+``LowLevel.search`` in Python spent about 20 microseconds of interpreter time per departure it
+tried, so the searches of dozens of UAVs took seconds. Here a view becomes arrays once
+(``CompiledView``: vertices, moves as CSR rows with their linear pieces) and one kernel runs
+the whole search: safe intervals of a vertex are computed when it is first reached, states are
+(vertex, safe interval), a blocked departure is retried ``wait`` apart (the first clear one
+found by one scan) while the arrival stays in the target's interval, and the goal must be safe
+for ever after. The rules are those of ``lowlevel`` (its docstring), kept in one place there;
+this is their compiled form, and the tests hold the two to the same arrival times.
+"""
+from __future__ import annotations
+
+import heapq  # noqa: F401  (numba compiles heapq calls inside the kernel)
+import math
+
+import numpy as np
+from numba import njit
+
+from . import stkernels as K
+
+FOUND, EXHAUSTED, EXPANSIONS, HORIZON = 0, 1, 2, 3
+LO, HI, BEST, CLOSED, PAR_STATE, PAR_MOVE, PAR_TD, PAR_TA, VERT = range(9)
+COLS = 9
+
+
+@njit(cache=True, nogil=True)
+def _ensure(v, st, used, beg, cnt, pos, seg, d_min, forever):
+    """Safe intervals of vertex v into the state table (grown when full)."""
+    if beg[v] >= 0:
+        return st, used
+    if seg.shape[0] == 0:
+        iv = np.empty((1, 2))
+        iv[0, 0], iv[0, 1] = 0.0, forever
+    else:
+        iv = K.safe_intervals(seg, pos[v, 0], pos[v, 1], d_min, 1e-9, forever)
+    m = iv.shape[0]
+    if used + m > st.shape[0]:
+        new = np.empty((max(2 * st.shape[0], used + m + 64), COLS))
+        new[:used] = st[:used]
+        st = new
+    for k in range(m):
+        r = used + k
+        st[r, LO], st[r, HI] = iv[k, 0], iv[k, 1]
+        st[r, BEST], st[r, CLOSED] = math.inf, 0.0
+        st[r, PAR_STATE], st[r, PAR_MOVE], st[r, PAR_TD], st[r, PAR_TA] = -1.0, -1.0, 0.0, 0.0
+        st[r, VERT] = v
+    beg[v], cnt[v] = used, m
+    return st, used + m
+
+
+@njit(cache=True, nogil=True)
+def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever):
+    """CDPS's arrival criterion at vertex v, time t (see ``search``)."""
+    lim = d_min - 1e-9
+    mot = np.zeros((1, 6))
+    u = v
+    tt = t
+    while tail_next[u] >= 0:
+        w = tail_next[u]
+        dx, dy = pos[w, 0] - pos[u, 0], pos[w, 1] - pos[u, 1]
+        length = math.sqrt(dx * dx + dy * dy)
+        if length > 0.0 and seg.shape[0] > 0:
+            dur = length / speed
+            mot[0, 0], mot[0, 1], mot[0, 2], mot[0, 3] = 0.0, dur, pos[u, 0], pos[u, 1]
+            mot[0, 4], mot[0, 5] = dx / dur, dy / dur
+            lox, hix = min(pos[u, 0], pos[w, 0]), max(pos[u, 0], pos[w, 0])
+            loy, hiy = min(pos[u, 1], pos[w, 1]), max(pos[u, 1], pos[w, 1])
+            if K.min_distance(seg, mot, tt, lox, loy, hix, hiy, d_min, lim) < lim:
+                return False, st, used
+        tt += length / speed
+        u = w
+    st, used = _ensure(goal, st, used, beg, cnt, pos, seg, d_min, forever)
+    j = _interval_at(st, beg[goal], cnt[goal], tt)
+    return (j >= 0 and st[beg[goal] + j, HI] >= forever), st, used
+
+
+@njit(cache=True, nogil=True)
+def _interval_at(st, b, c, t):
+    """Index (within the vertex's intervals) of the interval holding t, or -1."""
+    lo, hi = 0, c
+    while lo < hi:  # last start <= t
+        mid = (lo + hi) // 2
+        if st[b + mid, LO] <= t:
+            lo = mid + 1
+        else:
+            hi = mid
+    k = lo - 1
+    if k >= 0 and st[b + k, LO] <= t <= st[b + k, HI]:
+        return k
+    return -1
+
+
+@njit(cache=True, nogil=True)
+def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box, pos, seg, d_min, wait,
+           t_max, budget, max_tries, forever, tail_next, speed):
+    """The SIPP search; returns (status, expansions, steps) with steps rows (vertex, move,
+    t_depart, t_arrive) from the start (move -1 on the first row).
+
+    With a non-empty ``tail_next`` (CDPS: each vertex's next point on its DP tail, -1 at the
+    goal) the goal test is CDPS's arrival criterion instead: the tail flown at ``speed`` from
+    the state, then standing at ``goal`` for ever, keeps d_min from every segment."""
+    nv = pos.shape[0]
+    beg = np.full(nv, -1, dtype=np.int64)
+    cnt = np.zeros(nv, dtype=np.int64)
+    st = np.empty((256, COLS))
+    used = 0
+    empty = np.empty((0, 4))
+    st, used = _ensure(start, st, used, beg, cnt, pos, seg, d_min, forever)
+    i0 = _interval_at(st, beg[start], cnt[start], t_start)
+    if i0 < 0 or not np.isfinite(h[start]):
+        return EXHAUSTED, 0, empty
+    s0 = beg[start] + i0
+    st[s0, BEST] = t_start
+    st[s0, PAR_TD], st[s0, PAR_TA] = t_start, t_start
+    v_inv = 1.0  # durations come in seconds already
+    heap = [(t_start + h[start], 0, t_start, start, i0, -1, 0)]
+    tie = 1
+    expansions = 0
+    pruned = False
+    lim = d_min - 1e-9
+    found = -1
+    while len(heap) > 0:
+        f, _, t, v, i, move, tries = heapq.heappop(heap)
+        expansions += 1
+        if expansions > budget:
+            return EXPANSIONS, expansions, empty
+        b = beg[v]
+        sv = b + i
+        real_end = st[sv, HI]
+        end_v = min(real_end, t_max)
+        cut = end_v < real_end
+        if move < 0:
+            if st[sv, CLOSED] > 0:
+                continue
+            st[sv, CLOSED] = 1.0
+            if tail_next.shape[0] == 0:
+                if v == goal and real_end >= forever:
+                    found = sv
+                    break
+            else:
+                ok, st, used = _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever)
+                if ok:
+                    found = sv
+                    break
+            first, last = ptr[v], ptr[v + 1]
+        else:
+            first, last = move, move + 1
+        for m in range(first, last):
+            w = mv_to[m]
+            hw = h[w]
+            if not np.isfinite(hw):
+                continue
+            td = t
+            my_tries = 0 if move < 0 else tries
+            dur = mv_dur[m]
+            st, used = _ensure(w, st, used, beg, cnt, pos, seg, d_min, forever)
+            bw, cw = beg[w], cnt[w]
+            mot = pieces[mv_pptr[m]:mv_pptr[m + 1]]
+            lox, loy, hix, hiy = mv_box[m, 0], mv_box[m, 1], mv_box[m, 2], mv_box[m, 3]
+            gave_up = False
+            while td <= end_v:
+                ta = td + dur
+                j = _interval_at(st, bw, cw, ta)
+                if j < 0:  # would arrive while w is unsafe: leave when it is safe again
+                    kk = 0
+                    while kk < cw and st[bw + kk, LO] <= ta:
+                        kk += 1
+                    if kk >= cw:
+                        gave_up = True
+                        break
+                    td = max(td, st[bw + kk, LO] - dur) + 1e-9
+                    continue
+                sw = bw + j
+                if st[sw, CLOSED] > 0 or st[sw, BEST] <= ta:
+                    td = max(td, st[sw, HI] - dur) + 1e-6  # aim for w's next safe interval instead
+                    continue
+                clear = seg.shape[0] == 0 or K.min_distance(seg, mot, td, lox, loy, hix, hiy, d_min, lim) >= lim
+                if clear:
+                    st[sw, BEST] = ta
+                    st[sw, PAR_STATE], st[sw, PAR_MOVE], st[sw, PAR_TD], st[sw, PAR_TA] = sv, m, td, ta
+                    heapq.heappush(heap, (ta + hw * v_inv, tie, ta, w, j, -1, 0))
+                    tie += 1
+                    td = max(td, st[sw, HI] - dur) + 1e-6
+                    continue
+                window = min(end_v, st[sw, HI] - dur)
+                left = max(0, min(max_tries - my_tries, int((window - td) / wait)))
+                k = K.first_clear_shift(seg, mot, td + wait, wait, left, lox, loy, hix, hiy, d_min) if left > 0 else -1
+                if k < 0 and my_tries + left < max_tries and td + (left + 1) * wait <= end_v:
+                    k = left
+                if k >= 0:
+                    t_next = td + (k + 1) * wait
+                    heapq.heappush(heap, (t_next + dur + hw * v_inv, tie, t_next, v, i, m, my_tries + k + 1))
+                    tie += 1
+                elif my_tries + left >= max_tries or (cut and td + (left + 1) * wait <= real_end):
+                    pruned = True
+                gave_up = True
+                break
+            if not gave_up and cut and td <= real_end and td + dur < 0.5 * forever:
+                pruned = True
+    if found < 0:
+        return (HORIZON if pruned else EXHAUSTED), expansions, empty
+    # unwind
+    n = 0
+    s = found
+    while s >= 0:
+        n += 1
+        s = int(st[s, PAR_STATE])
+    steps = np.empty((n, 4))
+    s = found
+    r = n - 1
+    while s >= 0:
+        steps[r, 1] = st[s, PAR_MOVE]
+        steps[r, 2] = st[s, PAR_TD]
+        steps[r, 3] = st[s, PAR_TA]
+        steps[r, 0] = st[s, VERT]
+        s = int(st[s, PAR_STATE])
+        r -= 1
+    return FOUND, expansions, steps
+
+
+@njit(cache=True, nogil=True)
+def distances(goal, ptr, mv_to, mv_len, nv):
+    """Graph distance (metres) from every vertex to ``goal`` over symmetric moves (Dijkstra)."""
+    dist = np.full(nv, np.inf)
+    dist[goal] = 0.0
+    heap = [(0.0, goal)]
+    while len(heap) > 0:
+        d, v = heapq.heappop(heap)
+        if d > dist[v]:
+            continue
+        for m in range(ptr[v], ptr[v + 1]):
+            w = mv_to[m]
+            nd = d + mv_len[m]
+            if nd < dist[w] - 1e-12:
+                dist[w] = nd
+                heapq.heappush(heap, (nd, w))
+    return dist
+
+
+class CompiledView:
+    """A GraphView (every vertex reachable from the base graph) as arrays, for one speed."""
+
+    def __init__(self, view, speed: float, extra=()):
+        index: dict = {}
+        order: list = []
+        stack = list(range(view.base.n_vertices)) + list(extra)
+        for v in stack:
+            if v not in index:
+                index[v] = len(order)
+                order.append(v)
+        k = 0
+        moves_of: list[list] = []
+        while k < len(order):
+            v = order[k]
+            ms = view.moves(v)
+            moves_of.append(ms)
+            for m in ms:
+                if m.to not in index:
+                    index[m.to] = len(order)
+                    order.append(m.to)
+            k += 1
+        self.index, self.vertices = index, order
+        ptr = np.zeros(len(order) + 1, dtype=np.int64)
+        mv_to, mv_len, pptr, tables, boxes, self.moves = [], [], [0], [], [], []
+        for a, ms in enumerate(moves_of):
+            ptr[a + 1] = ptr[a] + len(ms)
+            for m in ms:
+                P = m.pieces(speed)
+                mv_to.append(index[m.to])
+                mv_len.append(m.length_m)
+                tables.append(P.table)
+                pptr.append(pptr[-1] + len(P.table))
+                boxes.append((P.lo[0], P.lo[1], P.hi[0], P.hi[1]))
+                self.moves.append(m)
+        self.ptr = ptr
+        self.mv_to = np.array(mv_to, dtype=np.int64)
+        self.mv_len = np.array(mv_len, dtype=float)
+        self.mv_dur = self.mv_len / speed
+        self.pptr = np.array(pptr, dtype=np.int64)
+        self.pieces = np.ascontiguousarray(np.vstack(tables)) if tables else np.zeros((0, 6))
+        self.box = np.array(boxes, dtype=float).reshape(-1, 4)
+        self.pos = np.array([view.position(v) for v in order], dtype=float).reshape(-1, 2)
+        self.speed = speed
+        self._h: dict = {}
+
+    def h_seconds(self, goal: int) -> np.ndarray:
+        """Seconds to the goal at full speed, per vertex (inf: unreachable)."""
+        h = self._h.get(goal)
+        if h is None:
+            h = distances(goal, self.ptr, self.mv_to, self.mv_len, len(self.vertices)) / self.speed
+            self._h[goal] = h
+        return h
