@@ -14,6 +14,7 @@ import numpy as np
 from . import stkernels as _k
 
 FOREVER_S = 1e7
+LONG_PIECE_S = 30.0  # pieces lasting longer go to the table's block of long pieces (see SegmentSet)
 
 
 class Pieces:
@@ -86,10 +87,25 @@ class SegmentSet:
         self.lox, self.loy, self.hix, self.hiy = lo[:, 0].copy(), lo[:, 1].copy(), hi[:, 0].copy(), hi[:, 1].copy()
         self.x, self.y = self.p0[:, 0].copy(), self.p0[:, 1].copy()
         self.vx, self.vy = self.vel[:, 0].copy(), self.vel[:, 1].copy()
-        order = np.argsort(self.t0, kind="stable")
+        # short pieces sorted by start time, with the running maximum of their end times (a query
+        # skips every row before the first that can still overlap it), then the long ones
+        # (standing at a goal for ever) in a block of their own
+        long = (self.t1 - self.t0) > LONG_PIECE_S
+        order = np.concatenate([np.flatnonzero(~long)[np.argsort(self.t0[~long], kind="stable")],
+                                np.flatnonzero(long)[np.argsort(self.t0[long], kind="stable")]])
+        running = np.concatenate([np.maximum.accumulate(self.t1[order[: int((~long).sum())]]),
+                                  np.full(int(long.sum()), np.inf)]) if len(order) else np.zeros(0)
         self.table = np.ascontiguousarray(np.column_stack(
             [self.t0, self.t1, self.x, self.y, self.vx, self.vy, self.lox, self.loy, self.hix, self.hiy])[order])
+        self.table = np.ascontiguousarray(np.column_stack([self.table, running]))
         self.last_finite_s = float(self.t1[self.t1 < FOREVER_S].max()) if (self.t1 < FOREVER_S).any() else 0.0
+
+    def _owner_sorted(self) -> np.ndarray:
+        """The owners in the table's row order (the running maxima stay valid bounds)."""
+        long = (self.t1 - self.t0) > LONG_PIECE_S
+        order = np.concatenate([np.flatnonzero(~long)[np.argsort(self.t0[~long], kind="stable")],
+                                np.flatnonzero(long)[np.argsort(self.t0[long], kind="stable")]])
+        return self.owner[order]
 
     def __len__(self) -> int:
         return len(self.t0)
@@ -156,7 +172,7 @@ class SegmentSet:
             return d_limit
         table = self.table
         if skip_owner is not None:
-            table = np.ascontiguousarray(table[self.owner[np.argsort(self.t0, kind="stable")] != skip_owner])
+            table = np.ascontiguousarray(table[self._owner_sorted() != skip_owner])
             if len(table) == 0:
                 return d_limit
         return float(_k.min_distance(table, P.table, P.shift, P.lo[0], P.lo[1], P.hi[0], P.hi[1],

@@ -6,8 +6,10 @@ few microseconds of arithmetic. These loops do the same closed-form closest appr
 ``spacetime`` documents (and ``separation`` implements independently for the verifier), one
 (motion piece, segment) pair at a time, stopping at the first pair that violates the bound.
 
-Arrays: a segment table ``seg`` of shape (N, 10) with columns t0, t1, x, y, vx, vy, lox, loy,
-hix, hiy (box of the segment's swept points), rows sorted by t0; a motion ``mot`` of shape
+Arrays: a segment table ``seg`` of shape (N, 11) with columns t0, t1, x, y, vx, vy, lox, loy,
+hix, hiy (box of the segment's swept points) and run: the short segments first, sorted by t0,
+``run`` the running maximum of their t1 (so rows before the first whose run reaches a query's
+start cannot overlap it), then the long ones (run = inf), sorted by t0; a motion ``mot`` of shape
 (K, 6) with columns t0, t1, x, y, vx, vy (times relative to a shift added by the caller).
 
 Every kernel has its signature, so it is compiled (or loaded from numba's cache) when this
@@ -20,7 +22,19 @@ import math
 import numpy as np
 from numba import njit
 
-T0, T1, X, Y, VX, VY, LOX, LOY, HIX, HIY = range(10)
+T0, T1, X, Y, VX, VY, LOX, LOY, HIX, HIY, RUN = range(11)
+
+
+@njit("int64(float64[:, :], int64, float64, int64, int64)", cache=True, nogil=True)
+def _first_at_least(seg, col, value, lo, hi):
+    """The first row in [lo, hi) whose (non-decreasing) column col is >= value, or hi."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if seg[mid, col] < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
 
 
 @njit("float64(float64[:, :], float64[:, :], float64, float64, float64, float64, float64, float64, float64)", cache=True, nogil=True)
@@ -32,18 +46,18 @@ def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
     ta = mot[0, 0] + shift
     tb = mot[k - 1, 1] + shift
     n = seg.shape[0]
-    # rows are sorted by t0: none after the first that starts after tb can overlap
-    lo_i, hi_i = 0, n
-    while lo_i < hi_i:
-        mid = (lo_i + hi_i) // 2
-        if seg[mid, T0] <= tb:
-            lo_i = mid + 1
-        else:
-            hi_i = mid
-    for s in range(lo_i):
-        if seg[s, T1] < ta:
+    first = _first_at_least(seg, RUN, ta, 0, n)  # rows before it end before ta
+    long0 = _first_at_least(seg, RUN, math.inf, first, n)  # the block of long rows
+    s = first
+    while s < n:
+        if s < long0 and seg[s, T0] > tb:  # sorted short rows: none further can overlap
+            s = long0
+            continue
+        if seg[s, T1] < ta or seg[s, T0] > tb:
+            s += 1
             continue
         if seg[s, LOX] > hix + best or seg[s, HIX] < lox - best or seg[s, LOY] > hiy + best or seg[s, HIY] < loy - best:
+            s += 1
             continue
         st0 = seg[s, T0]
         st1 = seg[s, T1]
@@ -74,6 +88,7 @@ def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
                 best = d
                 if best < stop_below:
                     return best
+        s += 1
     return best
 
 
