@@ -9,6 +9,7 @@ import argparse
 import calendar
 import dataclasses
 import logging
+import math
 import sys
 import time
 from pathlib import Path
@@ -358,6 +359,11 @@ def cmd_upload(args) -> int:
         return 0 if ok else 4
 
 
+def _finite_or_none(x: float) -> float | None:
+    """Seconds for JSON: inf (never heard) is null, JSON has no Infinity."""
+    return round(x, 2) if math.isfinite(x) else None
+
+
 def _status_rows_from_links(fleet, args) -> list[dict]:
     from .link import COPTER_MODES
 
@@ -374,7 +380,8 @@ def _status_rows_from_links(fleet, args) -> list[dict]:
             xy = None if at is None else fleet.geo.to_map(*at)
             rows.append({"name": v.name, "state": link.state.value if link else "unavailable",
                          "connected": r.ok, "error": r.error,
-                         "heartbeat_age_s": None if not link else round(link.age_s("HEARTBEAT"), 2),
+                         "heartbeat_age_s": _finite_or_none(link.age_s("HEARTBEAT")) if link else None,
+                         "signing": link.signing_problem() if link else None,
                          "mode": None if not t else names.get(t.mode, t.mode), "armed": bool(t and t.armed),
                          "x_m": None if xy is None else round(float(xy[0]), 3),
                          "y_m": None if xy is None else round(float(xy[1]), 3),
@@ -399,7 +406,8 @@ def _status_rows_from_daemon(args) -> list[dict]:
                      "armed": bool(t.get("armed")), "x_m": v.get("x_m"), "y_m": v.get("y_m"),
                      "alt_rel_m": t.get("alt_rel_m"), "gps_fix": t.get("gps_fix"), "satellites": t.get("satellites"),
                      "battery_pct": t.get("battery_pct"), "mission_item": t.get("mission_seq"),
-                     "schedule_error_m": v.get("schedule_error_m"), "dropped_packets": v["dropped_packets"],
+                     "schedule_error_m": v.get("schedule_error_m"), "signing": v.get("signing"),
+                     "dropped_packets": v["dropped_packets"],
                      "peer": v["peer"]})
     return rows
 
@@ -410,6 +418,7 @@ def _status_line(row: dict) -> str:
     pos = "no position" if row["x_m"] is None else f"at ({row['x_m']:.2f}, {row['y_m']:.2f}) m"
     alt = row["alt_rel_m"] if row["alt_rel_m"] is not None else float("nan")
     sched = "" if row["schedule_error_m"] is None else f", {row['schedule_error_m']:.2f} m off its schedule"
+    sched += "" if row["signing"] is None else f"; {row['signing']}"
     return (f"  {row['name']}: {row['state']}, {row['mode']}, {'armed' if row['armed'] else 'disarmed'}, {pos}, alt {alt:.2f} m, "
             f"GPS fix {row['gps_fix']} ({row['satellites']} sats), battery {row['battery_pct']} %, "
             f"mission item {row['mission_item']}, heartbeat {row['heartbeat_age_s']} s ago{sched}")

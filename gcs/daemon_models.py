@@ -87,6 +87,7 @@ class VehicleOut(BaseModel):
     telemetry: TelemetryOut | None
     x_m: float | None = Field(None, description="position east in the map frame (m), from its GLOBAL_POSITION_INT")
     y_m: float | None = Field(None, description="position north in the map frame (m)")
+    signing: str | None = Field(None, description="a signing problem that explains missing traffic, else null")
     schedule_error_m: float | None = Field(
         None, description="during a flight: distance from its place on the plan at the fleet clock (m); else null")
 

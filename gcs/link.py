@@ -82,6 +82,15 @@ class LinkState(enum.Enum):
     CONNECTED = "connected"  # heartbeats arrive
     LOST = "lost"  # heard before, no HEARTBEAT for lost_after_s
     REBOOTED = "rebooted"  # heartbeats arrive, and the boot time went back within REBOOTED_SHOWN_S
+#: the one MAVLink 2 signing link id of every GCS process (see ``VehicleLink._setup_signing``)
+SIGNING_LINK_ID = 1
+SIGNING_EPOCH_S = 1420070400  # MAVLink signing timestamps count 10 us units from 2015-01-01 UTC
+
+
+def signing_timestamp_now() -> int:
+    return int((time.time() - SIGNING_EPOCH_S) * 100_000)
+
+
 #: messages other components of the vehicle's system may send (everything else must come from the autopilot)
 OTHER_COMPONENTS_MAY_SEND = {"STATUSTEXT"}
 
@@ -230,11 +239,11 @@ class VehicleLink:
     def _setup_signing(self, key: bytes) -> None:
         """Sign what we send; refuse what is unsigned, forged or replayed (counted by reason)."""
         parser = self.conn.mav
-        # the vehicle keeps one timestamp per (link id, system, component): two GCS processes on one
-        # vehicle (the daemon and a `gcs status`) would refuse each other's packets as replays on
-        # one link id, so each process signs on its own
+        # ArduPilot keeps 16 signing streams (link id, system, component) until it reboots and
+        # ignores a 17th (seen on SITL: a link id per process locked out the 17th `gcs` command),
+        # so every GCS process signs on one link id, its timestamps on the wall clock (``send``)
         self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._refuse,
-                                link_id=os.getpid() % 255 + 1)
+                                link_id=SIGNING_LINK_ID)
         check_timestamp_and_signature = parser.check_signature
 
         def check_signature(msgbuf, src_system, src_component) -> bool:
@@ -261,7 +270,8 @@ class VehicleLink:
         refused = {r: self.dropped[r] for r in SIGNING_REASONS if self.dropped[r]}
         if refused:
             what = ", ".join(f"{n} {r}" for r, n in refused.items())
-            return f"signing: packets refused ({what}): is the signing key the vehicle's?"
+            hint = "is the signing key the vehicle's?" if self.signing else "does the vehicle sign without a key here?"
+            return f"signing: packets refused ({what}): {hint}"
         if not self.signing and self.signed_seen:
             return "signing: the vehicle signs its packets but no signing key is set for it (signing_key_file)"
         return None
@@ -270,6 +280,12 @@ class VehicleLink:
     def send(self, builder, *args) -> None:
         """Send ``conn.mav.<builder>_send(*args)`` under the link's lock."""
         with self._send_lock:
+            signing = self.conn.mav.signing
+            if signing.sign_outgoing:
+                # pymavlink counts on from the time the link opened; on the wall clock instead, two
+                # GCS processes on one vehicle (the daemon and a `gcs status`) stay in order on the
+                # stream they share, and neither is refused as a replay
+                signing.timestamp = max(signing.timestamp, signing_timestamp_now())
             getattr(self.conn.mav, builder + "_send")(*args)
 
     def _beat(self) -> None:

@@ -128,7 +128,7 @@ class GroundStation:
         xy = None if at is None else self.fleet.geo.to_map(*at)
         return M.VehicleOut(
             x_m=None if xy is None else round(float(xy[0]), 3), y_m=None if xy is None else round(float(xy[1]), 3),
-            schedule_error_m=self.schedule_error_m(name),
+            schedule_error_m=self.schedule_error_m(name), signing=None if link is None else link.signing_problem(),
             name=name, url=spec.url, sysid=spec.sysid, state=state, connected=state in M.USABLE,
             heartbeat_age_s=None if age is None else round(age, 2), error=why, reboots=0 if t is None else t.reboots,
             dropped_packets={} if link is None else dict(link.dropped),

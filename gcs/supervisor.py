@@ -178,7 +178,8 @@ class Supervisor:
         held = bool(reasons) or (self._holds and self._clear_steps < RESUME_AFTER_STEPS)
         for r in reasons - self._holds:
             self.report.holds.append((fc.tau_s, r.value))
-            log.warning("fleet hold at tau %.2f s: %s", fc.tau_s, r.value)
+            who = [n for n, v in self.views.items() if v.trouble is r]
+            log.warning("fleet hold at tau %.2f s: %s%s", fc.tau_s, r.value, f" ({', '.join(who)})" if who else "")
         self._holds = reasons if reasons else (self._holds if held else set())
         # a vehicle off by the margin already has the clock stopping; only the other reasons
         # (lost links, risks, an operator) brake harder

@@ -24,14 +24,20 @@ from dataclasses import dataclass
 #: MAVLink signing timestamps count 10 microseconds since 2015-01-01 (UNIX time 1420070400)
 SIGNING_EPOCH_S = 1420070400
 #: why a vehicle refused a packet when signing: no signature, a wrong one, an old timestamp
-SIGNING_REFUSALS = ("unsigned", "signature", "replayed")
+#: or a new stream when the table of streams is full
+SIGNING_REFUSALS = ("unsigned", "signature", "replayed", "streams full")
+#: ArduPilot keeps this many signing streams (link id, system, component) until it reboots and
+#: ignores the packets of any further stream (MAVLINK_MAX_SIGNING_STREAMS; seen on SITL)
+MAX_SIGNING_STREAMS = 16
 
 
-def setup_signing(parser, key: bytes, refused: dict[str, int], link_id: int = 0) -> None:
+def setup_signing(parser, key: bytes, refused: dict[str, int], link_id: int = 0,
+                  max_streams: int = MAX_SIGNING_STREAMS) -> None:
     """Sign everything ``parser`` (a pymavlink MAVLink codec) packs and refuse every packet it
-    parses that is unsigned, forged or replayed, counting them in ``refused`` by reason. The
-    signature is checked before the timestamp: pymavlink stores a packet's timestamp before
-    it checks the signature, so a forged packet with a late timestamp would lock the GCS out."""
+    parses that is unsigned, forged, replayed or of a stream beyond the first ``max_streams``,
+    counting them in ``refused`` by reason. The signature is checked before the timestamp:
+    pymavlink stores a packet's timestamp before it checks the signature, so a forged packet
+    with a late timestamp would lock the GCS out."""
     sig = parser.signing
     sig.secret_key, sig.sign_outgoing, sig.link_id = key, True, link_id
     sig.timestamp = int((max(time.time(), SIGNING_EPOCH_S) - SIGNING_EPOCH_S) * 100_000)
@@ -41,6 +47,10 @@ def setup_signing(parser, key: bytes, refused: dict[str, int], link_id: int = 0)
     def check_signature(msgbuf, src_system, src_component) -> bool:
         if hashlib.sha256(key + bytes(msgbuf[:-6])).digest()[:6] != bytes(msgbuf[-6:]):
             verdict.append("signature")
+            return False
+        stream = (msgbuf[-13], src_system, src_component)  # the signature's link id byte
+        if stream not in sig.stream_timestamps and len(sig.stream_timestamps) >= max_streams:
+            verdict.append("streams full")
             return False
         if not check_timestamp(msgbuf, src_system, src_component):
             verdict.append("replayed")

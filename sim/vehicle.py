@@ -21,7 +21,7 @@ from .geodesy import LocalGeodesy
 from .guided import Guided, parse_target
 from .kinematics import CopterModel, CopterState
 from .legs import LegFlyer
-from .link import SIGNING_REFUSALS, setup_signing
+from .link import MAX_SIGNING_STREAMS, SIGNING_REFUSALS, setup_signing
 from .mission_store import MissionStore
 from .modes import NEEDS_POSITION, Mode, flight_modes
 from .params import Params
@@ -68,6 +68,7 @@ class VehicleConfig:
     params: dict[str, float] = field(default_factory=dict)  # parameter values at first boot
     #: MAVLink 2 signing key (32 bytes): sign everything, refuse unsigned packets; None: no signing
     signing_key: bytes | None = field(default=None, repr=False)
+    signing_streams: int = MAX_SIGNING_STREAMS  # signing streams it keeps; packets of any other are refused
 
 
 class Vehicle:
@@ -84,7 +85,7 @@ class Vehicle:
         #: packets refused for signing, by reason (SIGNING_REFUSALS); kept across reboots, as the codec
         self.refused: dict[str, int] = dict.fromkeys(SIGNING_REFUSALS, 0)
         if cfg.signing_key is not None:
-            setup_signing(self.mav, cfg.signing_key, self.refused)
+            setup_signing(self.mav, cfg.signing_key, self.refused, max_streams=cfg.signing_streams)
         m = cfg.model
         self.params = Params({"WPNAV_RADIUS": cfg.wp_radius_m * 100.0, "WPNAV_SPEED": m.max_speed_m_s * 100.0,
                               "WPNAV_ACCEL": m.accel_m_s2 * 100.0, "WPNAV_SPEED_UP": m.climb_m_s * 100.0,

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import socket
+import subprocess
+import sys
 import threading
 import time
 
@@ -257,4 +259,44 @@ def test_the_demo_simulator_signs_for_a_signed_fleet(tmp_path):
             assert all(r.ok for r in results.values()), results  # the GCS refuses an unsigned uav1
             assert fl.links["uav1"].dropped.get("unsigned", 0) == 0
     finally:
+        server.stop()
+
+
+def _download_in_another_process(port: int, key: bytes) -> subprocess.CompletedProcess:
+    """What a second `gcs` command does: a process of its own opens a signed link and reads the mission."""
+    code = ("import sys; from gcs.link import VehicleLink; from gcs import protocol\n"
+            f"link = VehicleLink('uav1', 'udpout:127.0.0.1:{port}', 1, signing_key=bytes.fromhex('{key.hex()}'))\n"
+            "link.wait_heartbeat(5.0); print(len(protocol.download(link, timeout_s=0.5, retries=3))); link.close()\n")
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+
+
+def test_gcs_commands_one_after_another_share_one_signing_stream():
+    # ArduPilot keeps 16 signing streams until it reboots and ignores any further one: a stream per
+    # process would lock out the 17th command. Here the vehicle keeps one stream only.
+    server = start_sim(1, speedup=10.0, signing_key=KEY, signing_streams=1)
+    try:
+        for _ in range(2):
+            done = _download_in_another_process(server.ports[0], KEY)
+            assert done.returncode == 0, done.stderr[-600:]
+        assert server.vehicle(1).refused["streams full"] == 0
+    finally:
+        server.stop()
+
+
+def test_a_vehicle_with_its_signing_streams_full_refuses_a_new_one():
+    server = start_sim(1, speedup=10.0, signing_key=KEY, signing_streams=1)
+    url = f"udpout:127.0.0.1:{server.ports[0]}"
+    first, second = VehicleLink("uav1", url, 1, signing_key=KEY), VehicleLink("uav1", url, 1, signing_key=KEY)
+    try:
+        first.wait_heartbeat(5.0)
+        second.conn.mav.signing.link_id = 8  # another stream of the same key, as another link id makes
+        second.send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+        deadline = time.monotonic() + 2.0
+        while server.vehicle(1).refused["streams full"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert server.vehicle(1).refused["streams full"] > 0
+        assert server.vehicle(1).refused["replayed"] == 0
+    finally:
+        first.close()
+        second.close()
         server.stop()

@@ -127,12 +127,14 @@ def test_a_lost_link_stops_the_fleet_and_it_goes_on_once_the_vehicle_is_back():
     assert [why for _, why in sup.report.holds] == [HoldReason.LINK_LOST.value]
 
 
-def test_a_vehicle_that_leaves_guided_holds_the_fleet():
+def test_a_vehicle_that_leaves_guided_holds_the_fleet_and_the_log_names_it(caplog):
     clock, fly, links, sup = setup()
     fly_steps(clock, fly, links, sup, 30)
     links["uav2"].telemetry.mode = COPTER_MODES["LOITER"]
-    snap = fly_steps(clock, fly, links, sup, 30)
+    with caplog.at_level("WARNING", logger="gcs.supervisor"):
+        snap = fly_steps(clock, fly, links, sup, 30)
     assert snap.rate == 0.0 and HoldReason.NOT_GUIDED.value in snap.holds
+    assert f"{HoldReason.NOT_GUIDED.value} (uav2)" in caplog.text
 
 
 def test_the_separation_monitor_holds_before_two_vehicles_meet():

@@ -104,3 +104,21 @@ def test_cli_records_tlogs_and_status_shows_dropped_packets(tmp_path, capsys):
     for row, port in zip(rows, server.ports):
         assert row["dropped_packets"] == dict.fromkeys(DROP_REASONS, 0)
         assert row["peer"] == f"127.0.0.1:{port}"
+
+
+def test_status_json_of_a_vehicle_never_heard_is_strict_json(tmp_path, capsys):
+    import json
+
+    from gcs.cli import main
+    from gcs.demo import DEMO_FLEET, sim_for_fleet
+    from mission_io.fleet import load_fleet
+    from tests.test_gcs_e2e import _fleet_file
+
+    server = sim_for_fleet(load_fleet(DEMO_FLEET), speedup=20.0)  # never started: nobody answers
+    fleet_file = _fleet_file(tmp_path, server, keep=1)
+    assert main(["status", "--fleet", fleet_file, "--json", "--heartbeat-timeout", "0.2"]) == 3
+
+    def no_infinity(name):
+        raise AssertionError(f"{name} is not JSON")
+    (row,) = json.loads(capsys.readouterr().out, parse_constant=no_infinity)
+    assert not row["connected"] and row["heartbeat_age_s"] is None and row["state"] == "waiting"
