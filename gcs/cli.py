@@ -548,7 +548,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    logging.getLogger("pymavlink").setLevel(logging.WARNING)  # its INFO is per packet ("new stream")
     return quiet_on_closed_pipe(lambda: _run(args))
 
 
