@@ -42,6 +42,7 @@ class PlannerConfig:
     lam: float = 0.6  # simplification coefficient lambda of eq. (14)
     fallback_lanes: int = 3  # sub-paths per refinable edge in the prioritised fallback (1: no refinement)
     fallback_conflicts: int = 12  # root conflicts above which HCBS skips the repair for the fallback
+    split_m: float = 5.0  # waypoints about this far apart along longer moves (0: none; RefinementCache.split)
     wait_s: float = 0.5  # duration of a wait action in the low level
     chord_margin: float = 0.1  # sub-paths keep this share of a chord free at each end
     max_ct_nodes: int = 2000
@@ -166,7 +167,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
     stage("hcbs", f"{len(task.uavs)} UAVs attached")
     t0 = time.perf_counter()
-    cache = RefinementCache(base, config.chord_margin)
+    cache = RefinementCache(base, config.chord_margin, config.split_m)
     names = [u.name for u in task.uavs]
     search = Hcbs(GraphView(base, cache), starts, goals, names, task.speed_m_s, task.d_min_m, low,
                   config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions,

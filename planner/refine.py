@@ -118,11 +118,54 @@ def _any_crossing(subs: np.ndarray) -> bool:
 class RefinementCache:
     """Builds each (edge, L) refinement of one base graph once."""
 
-    def __init__(self, base: LRCG, margin: float = 0.1):
+    def __init__(self, base: LRCG, margin: float = 0.1, split_m: float = 0.0):
         self.base = base
         self.margin = margin
         self._built: dict[tuple[int, int], Refinement | None] = {}
         self._base_moves: dict[int, list[Move]] = {}
+        self.split_m = split_m
+        self._chains: dict[tuple, tuple] = {}
+        self.waypoint_moves: dict[tuple, list[Move]] = {}
+        self.waypoint_pos: dict[tuple, np.ndarray] = {}
+
+    def split(self, v: Vertex, m: Move) -> Move:
+        """A move longer than 1.5 ``split_m`` as a chain of pieces through waypoints about
+        ``split_m`` apart (a departure from the paper, issue 12): a UAV can stop part-way along
+        a long channel instead of needing the whole of it clear at once, which crowded searches
+        failed for want of. Both directions of an edge share the waypoints (a waypoint joins its
+        two neighbours both ways), so the graph stays symmetric. Returns the first piece from v."""
+        if m.length_m <= 1.5 * self.split_m:
+            return m
+        half = 0.5 * m.length_m  # the polyline's midpoint tells parallel moves of one length apart
+        mid = (round(float(np.interp(half, m.cum_m, m.points[:, 0])), 6),
+               round(float(np.interp(half, m.cum_m, m.points[:, 1])), 6))
+        key = (frozenset((v, m.to)), round(m.length_m, 9), mid)
+        chain = self._chains.get(key)
+        if chain is None:
+            chain = self._build_chain(v, m, len(self._chains))
+            self._chains[key] = chain
+        first_end, fwd, bwd = chain
+        return fwd[0] if v == first_end else bwd[-1]
+
+    def _build_chain(self, v: Vertex, m: Move, cid: int) -> tuple:
+        n = int(math.ceil(m.length_m / self.split_m))
+        cum, pts = m.cum_m, m.points
+        cuts = [m.length_m * k / n for k in range(n + 1)]
+        at = [np.array([np.interp(c, cum, pts[:, 0]), np.interp(c, cum, pts[:, 1])]) for c in cuts]
+        ways = [("w", cid, k) for k in range(1, n)]
+        for k, w in enumerate(ways, start=1):
+            self.waypoint_pos[w] = at[k]
+        ends = [v, *ways, m.to]
+        fwd, bwd = [], []
+        for k in range(n):
+            inner = (cum > cuts[k] + 1e-9) & (cum < cuts[k + 1] - 1e-9)
+            piece = np.vstack([at[k], pts[inner], at[k + 1]])
+            length = polyline_length(piece)
+            fwd.append(Move(ends[k + 1], piece, length, m.base_edge))
+            bwd.append(Move(ends[k], piece[::-1].copy(), length, m.base_edge))
+        for k, w in enumerate(ways, start=1):
+            self.waypoint_moves[w] = [fwd[k], bwd[k - 1]]
+        return v, fwd, bwd
 
     def base_moves(self, v: int) -> list[Move]:
         """The moves of the unrefined graph at base vertex v (``base_edge`` set where refinable)."""
@@ -267,10 +310,13 @@ class GraphView:
     def position(self, v: Vertex) -> np.ndarray:
         if isinstance(v, int):
             return self.base.points[v]
+        if v[0] == "w":
+            return self.cache.waypoint_pos[v]
         return self.cache.get(v[1], v[2]).positions[v]
 
     def moves(self, v: Vertex) -> list[Move]:
-        """Every edge leaving v in this view."""
+        """Every edge leaving v in this view (a long one: the first piece of its chain, see
+        ``RefinementCache.split``)."""
         out = self._moves.get(v)
         if out is not None:
             return out
@@ -278,7 +324,11 @@ class GraphView:
             out = list(self.cache.base_moves(v))
             for ref in self._touching.get(v, ()):
                 out.extend(ref.moves[v])
+        elif v[0] == "w":
+            out = list(self.cache.waypoint_moves[v])
         else:
             out = list(self.cache.get(v[1], v[2]).moves[v])
+        if self.cache.split_m > 0 and not (isinstance(v, tuple) and v[0] == "w"):
+            out = [self.cache.split(v, m) for m in out]
         self._moves[v] = out
         return out
