@@ -198,6 +198,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
                    f"sum of arrival times {stats['cost_before_post_s']:.2f} s")
     if config.post_processing and result.stats.get("fallback") == "prioritised":
         # the prioritised fallback polished every path by CDPS as it planned it (in hcbs_s)
+        stage("cdps", hcbs_detail + "; paths already polished by the prioritised fallback")
         stats["cdps_s"] = 0.0
     elif config.post_processing:
         from .cdps import post_process
