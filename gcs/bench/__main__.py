@@ -1,6 +1,7 @@
 """``python -m gcs.bench upload``: upload + verify a 100-item mission to 1, 8 and 32 simulated
 vehicles at 0 % and 20 % packet loss, beside MAVSDK's ``MissionRaw.upload_mission`` on the same
-simulator in the same run."""
+simulator in the same run; ``--signed`` signs both ends (MAVLink 2 signing; MAVSDK then sits out:
+it does not sign here)."""
 from __future__ import annotations
 
 import argparse
@@ -37,17 +38,23 @@ def hundred_items() -> list:
     return m.items[:100]
 
 
-def start_sim(n: int, loss: float, seed: int) -> SimServer:
+#: the key of a --signed run (a benchmark's, not a secret)
+BENCH_KEY = bytes(range(1, 33))
+
+
+def start_sim(n: int, loss: float, seed: int, signing_key: bytes | None = None) -> SimServer:
     configs = []
     for i in range(n):
         lat, lon, _ = pymap3d.enu2geodetic(3.0 * i, 0.0, 0.0, *HOME)
-        configs.append(VehicleConfig(i + 1, 0, float(lat), float(lon), HOME[2], readiness_s=0.5, upload_grace_s=0.2))
+        configs.append(VehicleConfig(i + 1, 0, float(lat), float(lon), HOME[2], readiness_s=0.5, upload_grace_s=0.2,
+                                     signing_key=signing_key))
     faults = {c.sysid: Faults(loss=loss) for c in configs} if loss else None
     return SimServer(configs, SimClock(1.0), faults, seed=seed).start()
 
 
-def ours(server: SimServer, items) -> dict:
-    links = {f"v{v.cfg.sysid}": VehicleLink(f"v{v.cfg.sysid}", f"udpout:127.0.0.1:{v.cfg.port}", v.cfg.sysid)
+def ours(server: SimServer, items, signing_key: bytes | None = None) -> dict:
+    links = {f"v{v.cfg.sysid}": VehicleLink(f"v{v.cfg.sysid}", f"udpout:127.0.0.1:{v.cfg.port}", v.cfg.sysid,
+                                            signing_key=signing_key)
              for v in server.vehicles}
     try:
         parallel(lambda n: links[n].wait_heartbeat(20.0), list(links))
@@ -101,28 +108,34 @@ def mavsdk_upload(server: SimServer, items) -> dict:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m gcs.bench", description=__doc__)
     sub = p.add_subparsers(dest="which", required=True)
-    u = sub.add_parser("upload")
-    u.add_argument("--vehicles", default="1,8,32")
-    u.add_argument("--loss", default="0,0.2")
-    u.add_argument("--json", type=Path, default=None)
+    u = sub.add_parser("upload", help="upload + verify a 100-item mission, ours beside MAVSDK",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    u.add_argument("--vehicles", default="1,8,32", help="fleet sizes to run, comma-separated")
+    u.add_argument("--loss", default="0,0.2", help="packet loss probabilities (each way), comma-separated")
+    u.add_argument("--signed", action="store_true", help="MAVLink 2 signing on both ends (no MAVSDK column)")
+    u.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     args = p.parse_args(argv)
     items = hundred_items()
+    key = BENCH_KEY if args.signed else None
     rows = []
-    print(f"upload of a {len(items)}-item mission (vehicle side: the built-in simulator, ArduCopter-like)\n")
+    print(f"upload of a {len(items)}-item mission (vehicle side: the built-in simulator, ArduCopter-like"
+          f"{'; signed' if key else ''})\n")
     print("| vehicles | loss | ours: upload s | ours: upload + verify s | ok | MAVSDK upload s | MAVSDK ok | ours / MAVSDK (upload) |")
     print("|---|---|---|---|---|---|---|---|")
     for n in [int(x) for x in args.vehicles.split(",")]:
         for loss in [float(x) for x in args.loss.split(",")]:
-            server = start_sim(n, loss, seed=n)
+            server = start_sim(n, loss, seed=n, signing_key=key)
             try:
-                a = ours(server, items)
+                a = ours(server, items, key)
             finally:
                 server.stop()
-            server = start_sim(n, loss, seed=n + 100)
-            try:
-                b = mavsdk_upload(server, items)
-            finally:
-                server.stop()
+            b = {"upload_s": None, "ok": 0}
+            if key is None:
+                server = start_sim(n, loss, seed=n + 100)
+                try:
+                    b = mavsdk_upload(server, items)
+                finally:
+                    server.stop()
             ratio = a["upload_s"] / b["upload_s"] if b["upload_s"] else math.nan
             row = {"vehicles": n, "loss": loss, **{f"ours_{k}": v for k, v in a.items()},
                    **{f"mavsdk_{k}": v for k, v in b.items()}, "ratio": ratio}
