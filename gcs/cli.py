@@ -6,7 +6,6 @@ fleet file and key, why planning failed) and a non-zero exit code; no tracebacks
 from __future__ import annotations
 
 import argparse
-import calendar
 import dataclasses
 import logging
 import math
@@ -17,6 +16,7 @@ from pathlib import Path
 from mission_io.convert import map_fence, write_files
 from mission_io.errors import MissionFormatError
 from mission_io.fleet import load_fleet
+from mission_io.start import describe_start, parse_start_at
 from planner.cli import HelpFormatter, quiet_on_closed_pipe
 from planner.errors import PlannerError
 
@@ -268,34 +268,6 @@ def _print_plan(fp) -> None:
           f"{fp.flyable_report.min_separation_m:.3f} m (must keep d_min + 2 x {fp.margin_m} m); missions as encoded "
           f"{fp.encoded_min_separation_m:.3f} m, {'verified' if fp.mission_report.ok else fp.mission_report.summary()} "
           f"(d_min {fp.task.d_min_m} m)")
-
-
-def parse_start_at(text: str, now_s: float | None = None) -> float:
-    """The UNIX time of the next ``HH:MM:SS`` UTC at or after now (today, else tomorrow)."""
-    try:
-        h, m, sec = (int(x) for x in text.split(":"))
-        if not (0 <= h < 24 and 0 <= m < 60 and 0 <= sec < 60):
-            raise ValueError
-    except ValueError:
-        raise GcsError(f"--start-at {text!r}: expected a UTC time of day HH:MM:SS") from None
-    now_s = time.time() if now_s is None else now_s
-    day = time.gmtime(now_s)
-    t = float(calendar.timegm((day.tm_year, day.tm_mon, day.tm_mday, h, m, sec)))
-    return t if t >= now_s else t + 86400.0
-
-
-def describe_start(start_utc_s: float | None, start_delay_s: float | None, now_s: float | None = None) -> str:
-    """One line on the start the missions were written with."""
-    if start_utc_s is not None:
-        now_s = time.time() if now_s is None else now_s
-        when = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime(start_utc_s))
-        return (f"start: every mission waits after take-off until {when} UTC (NAV_DELAY to that time of day; "
-                f"UNIX time {start_utc_s:.0f}, {start_utc_s - now_s:.0f} s from now)")
-    if start_delay_s is not None:
-        return (f"start: every mission waits {start_delay_s:g} s after its own take-off (relative NAV_DELAY): "
-                "a common start only if the vehicles take off together")
-    return ("start: none: the missions have no common start (no start NAV_DELAY; each vehicle begins its path "
-            "as soon as it has taken off); give --start-at HH:MM:SS or --start-delay S for one")
 
 
 def cmd_export(args) -> int:

@@ -13,7 +13,8 @@ import time
 
 import pytest
 
-from gcs.cli import build_parser as gcs_parser, describe_start, main as gcs_main, parse_start_at
+from gcs.cli import build_parser as gcs_parser, main as gcs_main
+from mission_io.start import describe_start, parse_start_at
 from planner.api import plan
 from planner.cli import build_parser as planner_parser, main as planner_main
 from planner.mapgen import DATA_DIR, bundled_map_path
@@ -36,17 +37,30 @@ def _options(parser: argparse.ArgumentParser):
             yield parser.prog, action
 
 
-@pytest.mark.parametrize("parser", [gcs_parser, planner_parser], ids=["gcs", "planner"])
+def _sim_parser():
+    from sim.__main__ import _parser
+    return _parser()
+
+
+def _mission_io_parser():
+    from mission_io.__main__ import build_parser
+    return build_parser()
+
+
+@pytest.mark.parametrize("parser", [gcs_parser, planner_parser, _sim_parser, _mission_io_parser],
+                         ids=["gcs", "planner", "sim", "mission_io"])
 def test_every_option_has_help_and_shows_its_default(parser):
     p = parser()
     for command, action in _options(p):
         assert action.help, f"{command} {action.option_strings} has no help"
-    for name, sub in p._subparsers._group_actions[0].choices.items():
+    commands = p._subparsers._group_actions[0].choices.items() if p._subparsers else [(p.prog, p)]
+    for name, sub in commands:
         text = sub.format_help()
         for action in sub._actions:
-            shown = action.default not in (None, False, argparse.SUPPRESS) and not action.required
+            shown = action.default not in (None, False, argparse.SUPPRESS, [], ()) and not action.required
             if shown and action.option_strings and action.dest != "help":
-                assert f"default: {action.default}" in " ".join(text.split()), (name, action.dest)
+                assert re.search(rf"default:? {re.escape(str(action.default))}\b", " ".join(text.split())), \
+                    (name, action.dest)
 
 
 def test_help_says_the_units():

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import struct
 import zlib
 from pathlib import Path
@@ -204,12 +205,14 @@ def test_convert_prints_the_start_it_wrote(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "no common start" in out and f"wrote {tmp_path / 'o' / 'a.plan'}" in out
     assert mission_main(args + ["--start-at", "12:34:56"]) == 0
-    assert "until 12:34:56 UTC" in capsys.readouterr().out
+    assert re.search(r"until \d{4}-\d\d-\d\d 12:34:56 UTC", capsys.readouterr().out)
     doc = json.loads((tmp_path / "o" / "a.plan").read_text())
     delay = [it for it in doc["mission"]["items"] if it["command"] == 93][0]  # MAV_CMD_NAV_DELAY
     assert delay["params"][:4] == [-1.0, 12.0, 34.0, 56.0]
     assert mission_main(args + ["--start-delay", "5"]) == 0
-    assert "waits 5 s after its takeoff" in capsys.readouterr().out
+    assert "waits 5 s after its own take-off" in capsys.readouterr().out
+    assert mission_main(args + ["--start-at", "25:00:00"]) == 2  # one line, no file written
+    assert "--start-at: expected a UTC time of day HH:MM:SS, got '25:00:00'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         mission_main(args + ["--start-delay", "5", "--start-at", "12:00:00"])
 
