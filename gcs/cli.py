@@ -178,6 +178,8 @@ def cmd_plan_and_upload(args) -> int:
 
         fp = _plan_with_progress(plan_fleet, fleet, args.map, starts)
         _print_plan(fp)
+        # the fleet clock flies GUIDED (--start, gcs start); the start NAV_DELAY is for AUTO by hand
+        print(describe_start(fp.start_utc_s, fp.start_delay_s))
         if args.export:
             for p in write_files(fp.missions, args.export, "plan", map_fence(fleet)):
                 print(f"wrote {p}")
@@ -280,7 +282,7 @@ def cmd_export(args) -> int:
     _print_plan(fp)
     for p in write_files(fp.missions, args.out, args.format, map_fence(fleet) if args.format == "plan" else None):
         print(f"wrote {p}")
-    print(describe_start(start_utc_s, args.start_delay))
+    print(describe_start(fp.start_utc_s, fp.start_delay_s))
     return 0
 
 

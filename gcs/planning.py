@@ -66,6 +66,8 @@ class FleetPlan:
     missions: dict[str, Mission]
     mission_report: VerifyReport  # the missions as encoded, against r and d_min
     rounds: int = 1
+    start_utc_s: float | None = None  # the missions' start NAV_DELAY: until this UTC time of day,
+    start_delay_s: float | None = None  # or this long after take-off; neither: no common start
 
     @property
     def encoded_min_separation_m(self) -> float:
@@ -91,7 +93,8 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
                common_start: bool = True, progress=None) -> FleetPlan:
     """Plan, make flyable, encode and judge one mission per vehicle (NAV_DELAY until ``start_utc_s``,
     or of ``start_delay_s`` after take-off; with neither, an hour from now unless ``common_start``
-    is False: then the missions have no start NAV_DELAY). ``progress`` goes to every ``plan()``."""
+    is False: then the missions have no start NAV_DELAY; ``FleetPlan.start_utc_s`` says which it
+    wrote). ``progress`` goes to every ``plan()``."""
     grid = load_map(map_path or fleet.map_path, map_resolution_m)
     required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
     m, m_o = margin_of(fleet), obstacle_margin_of(fleet)
@@ -137,7 +140,8 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     required_whole = dataclasses.replace(whole, d_min_m=required.d_min_m, uav_radius_m=required.uav_radius_m,
                                          speed_m_s=fleet.max_speed_m_s)
     mission_report = judge_missions(grid, required_whole, missions, fleet)
-    return FleetPlan(grid, required_whole, m, sol, report, flyable, flyable_report, missions, mission_report, rounds)
+    return FleetPlan(grid, required_whole, m, sol, report, flyable, flyable_report, missions, mission_report, rounds,
+                     start_utc_s, start_delay_s)
 
 
 def _endpoint_room(grid, task: Task) -> float:
