@@ -19,9 +19,10 @@ import time
 
 import numpy as np
 
+from . import sipp
 from .field import ClearanceField
 from .geometry import chord, circles_cross
-from .lowlevel import GraphPath, LowLevel, SearchLimits
+from .lowlevel import MAX_DEPARTURE_TRIES, GraphPath, LowLevel, SearchLimits
 from .refine import Move, chord_fractions
 from .solution import TimedPath
 from .spacetime import FOREVER_S, Pieces, SegmentSet
@@ -155,9 +156,6 @@ def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed
     """The same search over the layers as ``optimise_path``'s Python one, by the compiled SIPP:
     moves from every point of a layer to every point of the next, the DP tail as the arrival
     criterion."""
-    from . import sipp
-    from .lowlevel import MAX_DEPARTURE_TRIES
-
     if time.perf_counter() > limits.deadline:
         return None
     sizes = [len(a) for a in layers]

@@ -25,6 +25,7 @@ from enum import Enum
 
 import numpy as np
 
+from . import sipp
 from .refine import GraphView, Move, Vertex
 from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet, safe_intervals
@@ -124,19 +125,15 @@ class LowLevel:
         self._views: dict = {}
 
     def _compiled_view(self, view, extra):
-        from .sipp import CompiledView
-
         key = (id(view.cache), view.key)
         hit = self._views.get(key)
         if hit is None or any(v not in hit.index for v in extra):
-            hit = CompiledView(view, self.speed, extra)
+            hit = sipp.CompiledView(view, self.speed, extra)
             self._views[key] = hit
         return hit
 
     def _search_compiled(self, view, start, goal, obstacles, t_start: float, budget: int):
         """``search`` by the compiled kernel (same rules, see ``sipp``)."""
-        from . import sipp
-
         cv = self._compiled_view(view, (start, goal))
         s, g = cv.index[start], cv.index[goal]
         h = cv.h_seconds(g)

@@ -7,7 +7,8 @@ the whole search: safe intervals of a vertex are computed when it is first reach
 (vertex, safe interval), a blocked departure is retried ``wait`` apart (the first clear one
 found by one scan) while the arrival stays in the target's interval, and the goal must be safe
 for ever after. The rules are those of ``lowlevel`` (its docstring), kept in one place there;
-this is their compiled form, and the tests hold the two to the same arrival times.
+this is their compiled form, and the tests hold the two to the same arrival times. The kernels
+carry their signatures: compiled (or loaded from numba's cache) at import, not inside a plan.
 """
 from __future__ import annotations
 
@@ -24,7 +25,8 @@ LO, HI, BEST, CLOSED, PAR_STATE, PAR_MOVE, PAR_TD, PAR_TA, VERT = range(9)
 COLS = 9
 
 
-@njit(cache=True, nogil=True)
+@njit("Tuple((float64[:, :], int64))(int64, float64[:, :], int64, int64[:], int64[:], float64[:, :], float64[:, :], float64, float64)",
+      cache=True, nogil=True)
 def _ensure(v, st, used, beg, cnt, pos, seg, d_min, forever):
     """Safe intervals of vertex v into the state table (grown when full)."""
     if beg[v] >= 0:
@@ -49,7 +51,25 @@ def _ensure(v, st, used, beg, cnt, pos, seg, d_min, forever):
     return st, used + m
 
 
-@njit(cache=True, nogil=True)
+@njit("int64(float64[:, :], int64, int64, float64)",
+      cache=True, nogil=True)
+def _interval_at(st, b, c, t):
+    """Index (within the vertex's intervals) of the interval holding t, or -1."""
+    lo, hi = 0, c
+    while lo < hi:  # last start <= t
+        mid = (lo + hi) // 2
+        if st[b + mid, LO] <= t:
+            lo = mid + 1
+        else:
+            hi = mid
+    k = lo - 1
+    if k >= 0 and st[b + k, LO] <= t <= st[b + k, HI]:
+        return k
+    return -1
+
+
+@njit("Tuple((boolean, float64[:, :], int64))(int64, float64, int64[:], float64[:, :], float64[:, :], float64, float64, int64, float64[:, :], int64, int64[:], int64[:], float64)",
+      cache=True, nogil=True)
 def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever):
     """CDPS's arrival criterion at vertex v, time t (see ``search``)."""
     lim = d_min - 1e-9
@@ -75,23 +95,8 @@ def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cn
     return (j >= 0 and st[beg[goal] + j, HI] >= forever), st, used
 
 
-@njit(cache=True, nogil=True)
-def _interval_at(st, b, c, t):
-    """Index (within the vertex's intervals) of the interval holding t, or -1."""
-    lo, hi = 0, c
-    while lo < hi:  # last start <= t
-        mid = (lo + hi) // 2
-        if st[b + mid, LO] <= t:
-            lo = mid + 1
-        else:
-            hi = mid
-    k = lo - 1
-    if k >= 0 and st[b + k, LO] <= t <= st[b + k, HI]:
-        return k
-    return -1
-
-
-@njit(cache=True, nogil=True)
+@njit("Tuple((int64, int64, float64[:, :]))(int64, int64, float64, float64[:], int64[:], int64[:], float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :], float64[:, :], float64, float64, float64, int64, int64, float64, int64[:], float64)",
+      cache=True, nogil=True)
 def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box, pos, seg, d_min, wait,
            t_max, budget, max_tries, forever, tail_next, speed):
     """The SIPP search; returns (status, expansions, steps) with steps rows (vertex, move,
@@ -219,7 +224,8 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
     return FOUND, expansions, steps
 
 
-@njit(cache=True, nogil=True)
+@njit("float64[:](int64, int64[:], int64[:], float64[:], int64)",
+      cache=True, nogil=True)
 def distances(goal, ptr, mv_to, mv_len, nv):
     """Graph distance (metres) from every vertex to ``goal`` over symmetric moves (Dijkstra)."""
     dist = np.full(nv, np.inf)
@@ -236,7 +242,6 @@ def distances(goal, ptr, mv_to, mv_len, nv):
                 dist[w] = nd
                 heapq.heappush(heap, (nd, w))
     return dist
-
 
 class CompiledView:
     """A GraphView (every vertex reachable from the base graph) as arrays, for one speed."""

@@ -95,3 +95,39 @@ def test_the_plan_cli_reports_the_anytime_improvement(capsys):
     assert planner_main(args) == 0
     out = capsys.readouterr().out
     assert "anytime: first plan" in out and "rounds improved it" in out
+
+
+@pytest.mark.slow
+def test_the_compiled_searches_find_the_python_searches_arrival_times(family, monkeypatch):
+    import planner.cdps as cdps
+    import planner.lowlevel as lowlevel
+
+    search, optimise = lowlevel.LowLevel.search, cdps.optimise_path
+    pairs = []
+
+    def both_searches(self, view, start, goal, obstacles, t_start=0.0, max_expansions=None, h=None, accept=None):
+        if h is None and accept is None and hasattr(view, "cache"):
+            self.compiled = False
+            python = search(self, view, start, goal, obstacles, t_start, max_expansions)
+            why = self.last_reason
+            self.compiled = True
+            compiled = search(self, view, start, goal, obstacles, t_start, max_expansions)
+            pairs.append(((python and python.arrival_s, why), (compiled and compiled.arrival_s, self.last_reason)))
+            return compiled
+        return search(self, view, start, goal, obstacles, t_start, max_expansions, h, accept)
+
+    def both_cdps(*args):
+        monkeypatch.setattr(cdps, "COMPILED", False)
+        python = optimise(*args)
+        monkeypatch.setattr(cdps, "COMPILED", True)
+        compiled = optimise(*args)
+        pairs.append(((python and python.arrival_s, None), (compiled and compiled.arrival_s, None)))
+        return compiled
+
+    monkeypatch.setattr(lowlevel.LowLevel, "search", both_searches)
+    monkeypatch.setattr(cdps, "optimise_path", both_cdps)
+    assert run_one(family, 16, 1, deadline_s=60.0)["verified"]
+    assert len(pairs) > 20
+    for (a, why_a), (b, why_b) in pairs:
+        assert (a is None) == (b is None) and why_a == why_b
+        assert a is None or a == pytest.approx(b, abs=1e-6)
