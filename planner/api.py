@@ -52,6 +52,7 @@ class PlannerConfig:
     shortcut_embedding: bool = True
     shortcut_paths: int = 3  # bounded-suboptimal channel paths tried per UAV
     shortcut_suboptimality: float = 1.3
+    grid_shortcut_uavs: int = 8  # up to this many UAVs, shortcut paths may also come from the grid (shortcut.py)
     post_processing: bool = True
     cdps_layer_points: int = 5  # points per common chord in CDPS
     seed: int = 0

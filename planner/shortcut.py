@@ -5,7 +5,9 @@ best channel path. For each UAV we take several bounded-suboptimal channel paths
 ``shortcut_suboptimality`` of the best; found by re-running Dijkstra with the edges of the paths
 found so far made more expensive, a simple stand-in for the focal search the paper cites), run
 the unconstrained CDPS (the DP optimum through their optional point sets) on each, and keep the
-shortest result as the shortcut path. Its points that lie in the free disc of an original
+shortest result as the shortcut path (for fleets of up to ``grid_shortcut_uavs``, a certified
+any-angle path on the field's grid replaces it when shorter: a departure from the paper, issue
+12, for the ways round blocks that no channel path takes, see ``grid_shortcut``). Its points that lie in the free disc of an original
 vertex become new vertices joined to that vertex, and the pieces of the shortcut path between
 them become new edges. The CDPS result is then pulled tight: straight segments that the
 distance field certifies free (sphere tracing) replace runs of points, and an elastic-band pass
@@ -135,7 +137,68 @@ def tighten(field_, pts: np.ndarray, rounds: int = 12) -> np.ndarray:
     return string_pull(field_, pts)
 
 
-def shortcut_path(g: LRCG, s: int, t: int, config) -> np.ndarray | None:
+_GRIDS: dict[int, tuple] = {}  # id(field) -> (field, graph, ids, cells): one grid graph per field
+
+
+def _grid_graph(field_):
+    """The 8-connected graph of the field's certified cells (``ClearanceField.mask``: every
+    segment between two neighbouring mask cells is certified free), edge weights in metres."""
+    hit = _GRIDS.get(id(field_))
+    if hit is not None and hit[0] is field_:
+        return hit[1:]
+    from scipy.sparse import coo_matrix
+
+    mask = field_.mask
+    h, w = mask.shape
+    ids = -np.ones(mask.shape, dtype=np.int64)
+    rows, cols = np.nonzero(mask)
+    ids[rows, cols] = np.arange(len(rows))
+    src, dst, cost = [], [], []
+    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
+        r2, c2 = rows + dr, cols + dc
+        ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
+        ok[ok] = mask[r2[ok], c2[ok]]
+        a, b = ids[rows[ok], cols[ok]], ids[r2[ok], c2[ok]]
+        length = math.hypot(dr, dc) * field_.cell_m
+        src += [a, b]
+        dst += [b, a]
+        cost += [np.full(len(a), length)] * 2
+    n = len(rows)
+    graph = coo_matrix((np.concatenate(cost), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
+    _GRIDS.clear()  # one map at a time is what a planning run needs
+    _GRIDS[id(field_)] = (field_, graph, ids, np.stack([rows, cols], axis=1))
+    return graph, ids, np.stack([rows, cols], axis=1)
+
+
+def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float) -> np.ndarray | None:
+    """A certified any-angle path from a to b no longer than ``limit_m``, or None: Dijkstra on
+    the field's certified cells (from the cell a sees to the one b sees), then certified string
+    pulling and the elastic band. It finds the way round the blocks that the LRCG's channels
+    may miss (a gap the GVD pruning left out), which the channel paths cannot offer."""
+    from scipy.sparse.csgraph import dijkstra
+
+    graph, ids, cells = _grid_graph(field_)
+    ends = []
+    for p in (a, b):
+        r, c = field_.xy_to_pixel(np.asarray(p, dtype=float)[None, :])
+        node = ids[int(r[0]), int(c[0])] if 0 <= r[0] < ids.shape[0] and 0 <= c[0] < ids.shape[1] else -1
+        if node < 0 or not field_.certify_segments(p[None, :], field_.pixel_to_xy(*cells[node])[None, :])[0]:
+            return None
+        ends.append(int(node))
+    # an 8-connected path is at most 1 / cos(22.5 deg) = 1.0824 times the any-angle one
+    dist, pred = dijkstra(graph, indices=ends[0], return_predecessors=True, limit=1.09 * limit_m + 2 * field_.cell_m)
+    if not np.isfinite(dist[ends[1]]):
+        return None
+    nodes = [ends[1]]
+    while nodes[-1] != ends[0]:
+        nodes.append(int(pred[nodes[-1]]))
+    rc = cells[nodes[::-1]]
+    pts = np.vstack([a, field_.pixel_to_xy(rc[:, 0], rc[:, 1]), b])
+    pts = tighten(field_, string_pull(field_, pts, reach=len(pts)))
+    return pts if polyline_length(pts) <= limit_m else None
+
+
+def shortcut_path(g: LRCG, s: int, t: int, config, on_grid: bool = False) -> np.ndarray | None:
     """The shortest unconstrained CDPS path over the bounded-suboptimal channel paths, pulled
     tight with certified straight segments (the elastic band only on the winner: it is the
     costly part and does not change which candidate is shortest by much)."""
@@ -145,7 +208,13 @@ def shortcut_path(g: LRCG, s: int, t: int, config) -> np.ndarray | None:
         length = polyline_length(pts)
         if length < best_len:
             best, best_len = pts, length
-    return tighten(g.field, best) if best is not None else None
+    best = tighten(g.field, best) if best is not None else None
+    if on_grid:
+        limit = polyline_length(best) if best is not None else math.inf
+        other = grid_shortcut(g.field, g.points[s], g.points[t], limit - 1e-6)
+        if other is not None:
+            best = other
+    return best
 
 
 def embed(g: LRCG, s: int, t: int, pts: np.ndarray, orig_ids: list[int], originals: np.ndarray,
@@ -203,8 +272,9 @@ def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, deadli
     # (UAVs that swap places could share one shortcut flown both ways, but then they meet head
     # on along one line and the repair sends one round a detour: each computes its own)
     paths = []
+    on_grid = len(starts) <= config.grid_shortcut_uavs
     for s, t in zip(starts, goals):
-        paths.append(shortcut_path(g, s, t, config) if time.perf_counter() <= deadline else None)
+        paths.append(shortcut_path(g, s, t, config, on_grid) if time.perf_counter() <= deadline else None)
     for s, t, pts in zip(starts, goals, paths):
         if pts is None or len(pts) < 2:
             continue
