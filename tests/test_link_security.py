@@ -221,6 +221,7 @@ def test_udpin_sends_only_to_the_vehicle_that_spoke_first():
 
 
 # --- a failure names its cause ------------------------------------------------------------
+@pytest.mark.slow
 def test_a_vehicle_lost_mid_upload_is_named_lost(sim_link):
     from gcs.errors import LinkError
 
@@ -231,6 +232,7 @@ def test_a_vehicle_lost_mid_upload_is_named_lost(sim_link):
                         progress=lambda k, n: server.silence(1) if k == 23 else None)
 
 
+@pytest.mark.slow
 def test_a_vehicle_rebooted_mid_upload_is_named_rebooted(sim_link):
     from gcs.errors import GcsError
 

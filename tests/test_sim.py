@@ -211,6 +211,7 @@ def fly(c, sim):
     c.mav.command_long_send(1, 1, 300, 0, 0, 0, 0, 0, 0, 0, 0)
 
 
+@pytest.mark.slow
 def test_flies_a_mission_like_arducopter(sim):
     c = client(sim.ports[0])
     time.sleep(0.1)
@@ -246,6 +247,7 @@ def test_flies_a_mission_like_arducopter(sim):
     assert log[-1][8] is False  # disarmed after landing
 
 
+@pytest.mark.slow
 def test_uploads_survive_20_percent_loss():
     s = start_sim(1, faults={1: Faults(loss=0.2, duplicate=0.05, reorder=0.05)}, seed=3)
     try:
@@ -375,6 +377,7 @@ def test_stepped_clock_moves_only_when_advanced():
         s.stop()
 
 
+@pytest.mark.slow
 def test_an_outage_silences_the_link_both_ways_and_it_comes_back():
     s = start_sim(1, speedup=5.0, readiness_s=0.2)
     try:

@@ -11,6 +11,7 @@ import math
 import time
 
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from .simtools import client, latlon_e7, read_log_rows, start_mission, start_sim, upload_with_retries, \
@@ -67,6 +68,7 @@ def xy(rows):
     return np.array([complex(r["x_m"], r["y_m"]) for r in rows])
 
 
+@pytest.mark.slow
 def test_a_stop_costs_what_it_costs_an_arducopter(tmp_path):
     # ARDUCOPTER.md: planned at a 2 s-hold waypoint at 5.66 s, within 0.10 m at 7.16 s; the
     # hold counts from its own "reached"; it left the 0.10 m circle at 11.36 s, planned 7.66 s
@@ -84,6 +86,7 @@ def test_a_stop_costs_what_it_costs_an_arducopter(tmp_path):
     assert t_in + 2.0 <= t_done <= t_out  # the hold counts from reached, at the end of the S-curve
 
 
+@pytest.mark.slow
 def test_with_a_10_cm_radius_corners_are_cut_only_by_the_s_curve_apex(tmp_path):
     corners = [0j, 4 + 4j, 8 + 4j, 8 + 8j, 4 + 10j]
     rows = fly([home(), takeoff(), speed(1.0)] + [waypoint(p.real, p.imag) for p in corners[1:]]
@@ -123,6 +126,7 @@ def test_do_change_speed_sets_the_cruise_speed(tmp_path):
     assert 2.9 <= v.max() <= 3.1
 
 
+@pytest.mark.slow
 def test_a_time_of_day_nav_delay_releases_on_the_vehicles_clock(tmp_path):
     s = start_sim(1, speedup=20.0, readiness_s=0.5)
     try:

@@ -49,6 +49,7 @@ def test_gps_noise_is_on_the_reported_position_only_and_seeded(tmp_path):
     assert not np.allclose(other, ps[:20], atol=0.02)
 
 
+@pytest.mark.slow
 def test_a_slow_vehicle_flies_a_mission_at_a_fraction_of_its_speed(tmp_path):
     s = start_sim(1, speedup=20.0, readiness_s=0.5, speed_factor=0.5)
     try:

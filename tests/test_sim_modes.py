@@ -113,6 +113,7 @@ def test_land_descends_in_place_at_land_speed_and_disarms_after_touchdown(tmp_pa
     assert max(np.hypot(r["x_m"], r["y_m"]) for r in landing) < 0.05  # in place
 
 
+@pytest.mark.slow
 def test_rtl_climbs_to_rtl_alt_first_then_flies_home_and_lands(tmp_path):
     s = start_sim(1, speedup=20.0, readiness_s=0.5, params={"RTL_ALT": 600, "RTL_LOIT_TIME": 1000})
     try:

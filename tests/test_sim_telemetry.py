@@ -39,6 +39,7 @@ def test_nothing_but_heartbeat_until_the_gcs_asks(sim):
     assert set(seen) <= UNASKED_OK and seen["HEARTBEAT"] >= 4, seen
 
 
+@pytest.mark.slow
 def test_set_message_interval_streams_that_message_at_that_rate_until_minus_one():
     s = start_sim(1, speedup=3.0, readiness_s=0.2)  # slow enough not to meet the 20 ms real-time floor
     try:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import struct
 import time
 
+import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -78,6 +79,7 @@ def test_fleet_links_record_a_tlog_per_vehicle(tmp_path):
                                                                                            f"uav{k}.tlog"))
 
 
+@pytest.mark.slow
 def test_cli_records_tlogs_and_status_shows_dropped_packets(tmp_path, capsys):
     import json
 
@@ -107,6 +109,7 @@ def test_cli_records_tlogs_and_status_shows_dropped_packets(tmp_path, capsys):
         assert row["peer"] == f"127.0.0.1:{port}"
 
 
+@pytest.mark.slow
 def test_status_json_of_a_vehicle_never_heard_is_strict_json(tmp_path, capsys):
     import json
 
