@@ -198,10 +198,12 @@ def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float) -> np.nd
     return pts if polyline_length(pts) <= limit_m else None
 
 
-def shortcut_path(g: LRCG, s: int, t: int, config, on_grid: bool = False) -> np.ndarray | None:
+def shortcut_path(g: LRCG, s: int, t: int, config, on_grid: bool = False) -> tuple:
     """The shortest unconstrained CDPS path over the bounded-suboptimal channel paths, pulled
     tight with certified straight segments (the elastic band only on the winner: it is the
-    costly part and does not change which candidate is shortest by much)."""
+    costly part and does not change which candidate is shortest by much); with ``on_grid``,
+    the grid path instead when it is shorter. Returns (the shortcut path, the channel path it
+    replaced or None); either may be None."""
     best, best_len = None, math.inf
     for centres, radii in channel_paths(g, s, t, config.shortcut_paths, config.shortcut_suboptimality):
         pts = string_pull(g.field, shortest_through(centres, radii, config.cdps_layer_points, config.chord_margin))
@@ -213,8 +215,8 @@ def shortcut_path(g: LRCG, s: int, t: int, config, on_grid: bool = False) -> np.
         limit = polyline_length(best) if best is not None else math.inf
         other = grid_shortcut(g.field, g.points[s], g.points[t], limit - 1e-6)
         if other is not None:
-            best = other
-    return best
+            return other, best
+    return best, None
 
 
 def embed(g: LRCG, s: int, t: int, pts: np.ndarray, orig_ids: list[int], originals: np.ndarray,
@@ -271,12 +273,16 @@ def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, deadli
     added = 0
     # (UAVs that swap places could share one shortcut flown both ways, but then they meet head
     # on along one line and the repair sends one round a detour: each computes its own)
-    paths = []
+    paths, replaced = [], []
     on_grid = len(starts) <= config.grid_shortcut_uavs
     for s, t in zip(starts, goals):
-        paths.append(shortcut_path(g, s, t, config, on_grid) if time.perf_counter() <= deadline else None)
-    for s, t, pts in zip(starts, goals, paths):
-        if pts is None or len(pts) < 2:
-            continue
-        added += embed(g, s, t, pts, orig, originals, radii)
+        best, other = shortcut_path(g, s, t, config, on_grid) if time.perf_counter() <= deadline else (None, None)
+        paths.append(best)
+        replaced.append(other)
+    # a channel path that a grid path replaced is embedded too: another way round, for when the
+    # shorter one runs past a UAV parked at its goal
+    for s, t, pts, other in zip(starts, goals, paths, replaced):
+        for p in (pts, other):
+            if p is not None and len(p) >= 2:
+                added += embed(g, s, t, p, orig, originals, radii)
     return added, paths
