@@ -131,3 +131,13 @@ def test_the_compiled_searches_find_the_python_searches_arrival_times(family, mo
     for (a, why_a), (b, why_b) in pairs:
         assert (a is None) == (b is None) and why_a == why_b
         assert a is None or a == pytest.approx(b, abs=1e-6)
+
+
+def test_a_single_uav_flies_within_one_percent_of_the_shortest_path(family):
+    # this task's channels all go the long way round a block; the grid shortcut finds the gap
+    grid, env, ref = family.get(0)
+    task = scale_task(env, 1, seed=1000)
+    sol = plan(grid, task, deadline_s=10.0, env=env)
+    assert verify(grid, task, sol).ok
+    u = task.uavs[0]
+    assert sol.paths[0].arrival_s <= 1.01 * ref.length(u.start, u.goal) / task.speed_m_s
