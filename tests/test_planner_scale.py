@@ -141,3 +141,18 @@ def test_a_single_uav_flies_within_one_percent_of_the_shortest_path(family):
     assert verify(grid, task, sol).ok
     u = task.uavs[0]
     assert sol.paths[0].arrival_s <= 1.01 * ref.length(u.start, u.goal) / task.speed_m_s
+
+
+def test_the_scale_bench_prints_its_table_and_writes_json(tmp_path, capsys):
+    import json
+    from argparse import Namespace
+
+    from planner.bench import scale
+
+    out = tmp_path / "scale.json"
+    args = Namespace(counts="2", instances=1, deadline=10.0, quick=False, anytime=False, json=out)
+    assert scale.run(args) == 0
+    text = capsys.readouterr().out
+    assert "| UAVs | solved+verified | median time s" in text and "|    2 |             1/1 |" in text
+    rows = json.loads(out.read_text())["rows"]
+    assert rows[0]["verified"] and rows[0]["uavs"] == 2 and rows[0]["waypoints"] >= 2
