@@ -185,9 +185,9 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     if result.status != SOLVED:
         who = f"no path for UAV {result.stats['failed_uav']!r}" if "failed_uav" in result.stats else ""
         if result.status == TIMEOUT:
+            counts = f"{stats.get('ct_nodes', 0)} constraint-tree nodes, {low.expansions} expansions"
             sol = _timeout(stats, "hcbs", result.stats.get("ran_out", "time"), t_begin,
-                           ", ".join(x for x in (who, f"{stats.get('ct_nodes', 0)} constraint-tree nodes, "
-                                                      f"{low.expansions} expansions") if x))
+                           ", ".join(x for x in (who, counts) if x))
         else:
             msg = (f"{who}: " if who else "") + "the search space is exhausted"
             sol = Solution(result.status, [], time.perf_counter() - t_begin, stats, message=msg)

@@ -54,7 +54,6 @@ from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet
 from .stkernels import trajectories_clear
 
-
 # a UAV not planned yet is taken to stand at its start this much longer than its current path
 # does: it may well leave later once replanned, and one that cannot leave before an earlier UAV
 # sweeps past its start would fail (measured on the bench scale family: fewer promotions)

@@ -26,7 +26,7 @@ if TYPE_CHECKING:
     from .hcbs import CTNode, Hcbs
 
 
-def initial_order(h: "Hcbs", node: "CTNode") -> list[int]:
+def initial_order(h: Hcbs, node: CTNode) -> list[int]:
     """A priority order in which no UAV parks in the way of one planned after it, as far as
     the current paths tell: i goes before j when j's goal lies within d_min of i's path
     (Kahn's topological order of that relation; on a cycle, the UAV with the fewest UAVs
@@ -50,7 +50,7 @@ def initial_order(h: "Hcbs", node: "CTNode") -> list[int]:
     return order
 
 
-def plan_in_order(h: "Hcbs", node: "CTNode") -> "CTNode | None":
+def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
     """A conflict-free node from prioritised planning with promotion, or None."""
     from .hcbs import CTNode
 
@@ -107,7 +107,7 @@ def _near_path(p, xy, r: float) -> bool:
     return bool(d.min() < r)
 
 
-def promoted(h: "Hcbs", node: "CTNode", order: list[int], failed: int, timed: list) -> tuple[list[int], int]:
+def promoted(h: Hcbs, node: CTNode, order: list[int], failed: int, timed: list) -> tuple[list[int], int]:
     """``order`` with ``failed`` moved before the first UAV that parks in its way, and the
     position it moved to (the UAVs before it keep their paths). Who parks in its way: the UAVs
     whose goals lie within d_min of the path it finds when the others vanish on arrival (or,

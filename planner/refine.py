@@ -148,7 +148,7 @@ class RefinementCache:
         return fwd[0] if v == first_end else bwd[-1]
 
     def _build_chain(self, v: Vertex, m: Move, cid: int) -> tuple:
-        n = int(math.ceil(m.length_m / self.split_m))
+        n = math.ceil(m.length_m / self.split_m)
         cum, pts = m.cum_m, m.points
         cuts = [m.length_m * k / n for k in range(n + 1)]
         at = [np.array([np.interp(c, cum, pts[:, 0]), np.interp(c, cum, pts[:, 1])]) for c in cuts]
@@ -293,7 +293,7 @@ class GraphView:
     def key(self) -> tuple:
         return tuple(sorted(self.refined.items()))
 
-    def refine(self, counts: dict[int, int]) -> "GraphView":
+    def refine(self, counts: dict[int, int]) -> GraphView:
         """A new view with the given edges refined into L sub-paths (refined edges stay as they are)."""
         new = dict(self.refined)
         for eid, L in counts.items():

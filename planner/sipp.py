@@ -12,7 +12,7 @@ carry their signatures: compiled (or loaded from numba's cache) at import, not i
 """
 from __future__ import annotations
 
-import heapq  # noqa: F401  (numba compiles heapq calls inside the kernel)
+import heapq
 import math
 
 import numpy as np
@@ -126,7 +126,7 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
     lim = d_min - 1e-9
     found = -1
     while len(heap) > 0:
-        f, _, t, v, i, move, tries = heapq.heappop(heap)
+        _, _, t, v, i, move, tries = heapq.heappop(heap)
         expansions += 1
         if expansions > budget:
             return EXPANSIONS, expansions, empty

@@ -23,7 +23,7 @@ class Pieces:
     ``table`` packs them as rows (t0, t1, x, y, vx, vy) and ``box`` is (lox, loy, hix, hiy) of
     the points swept, as the compiled kernels take them; ``shift`` delays the whole motion."""
 
-    __slots__ = ("t0", "t1", "x", "y", "vx", "vy", "lo", "hi", "table", "shift")
+    __slots__ = ("hi", "lo", "shift", "t0", "t1", "table", "vx", "vy", "x", "y")
 
     def __init__(self, t0, t1, x, y, vx, vy, box=None):
         self.t0, self.t1, self.x, self.y, self.vx, self.vy = t0, t1, x, y, vx, vy
@@ -38,7 +38,7 @@ class Pieces:
         self.shift = 0.0
 
     @classmethod
-    def of(cls, mt: np.ndarray, mxy: np.ndarray) -> "Pieces":
+    def of(cls, mt: np.ndarray, mxy: np.ndarray) -> Pieces:
         """The pieces of a timed polyline (a single time: a point at that instant)."""
         mt = np.asarray(mt, dtype=float)
         mxy = np.asarray(mxy, dtype=float).reshape(-1, 2)
@@ -59,7 +59,7 @@ class Pieces:
         z = np.zeros(1)
         return cls(mt[:1], mt[-1:], mxy[:1, 0], mxy[:1, 1], z, z)
 
-    def shifted(self, dt: float) -> "Pieces":
+    def shifted(self, dt: float) -> Pieces:
         """The same motion started dt later (positions at piece starts do not change)."""
         out = Pieces.__new__(Pieces)
         out.t0, out.t1 = self.t0 + dt, self.t1 + dt
@@ -111,12 +111,12 @@ class SegmentSet:
         return len(self.t0)
 
     @classmethod
-    def empty(cls) -> "SegmentSet":
+    def empty(cls) -> SegmentSet:
         z = np.zeros(0)
         return cls(z, z, np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0, dtype=np.int64))
 
     @classmethod
-    def from_trajectories(cls, items) -> "SegmentSet":
+    def from_trajectories(cls, items) -> SegmentSet:
         """items: (owner, t_s, xy_m, t_from, t_to); a trajectory holds its last point afterwards."""
         t0s, t1s, p0s, vels, owners = [], [], [], [], []
         for owner, t, xy, t_from, t_to in items:
@@ -147,7 +147,7 @@ class SegmentSet:
                    np.concatenate(owners))
 
     @classmethod
-    def concat(cls, sets: list["SegmentSet"]) -> "SegmentSet":
+    def concat(cls, sets: list[SegmentSet]) -> SegmentSet:
         """One set holding the segments of several (cheaper than rebuilding from trajectories)."""
         sets = [x for x in sets if len(x)]
         if not sets:

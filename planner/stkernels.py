@@ -147,8 +147,7 @@ def unsafe_intervals(seg, px, py, d_min, tol):
         s = starts[idx]
         e = ends[idx]
         if q > 0 and s <= out[q - 1, 1]:
-            if e > out[q - 1, 1]:
-                out[q - 1, 1] = e
+            out[q - 1, 1] = max(out[q - 1, 1], e)
         else:
             out[q, 0] = s
             out[q, 1] = e
@@ -168,8 +167,7 @@ def safe_intervals(seg, px, py, d_min, tol, forever):
             out[q, 0] = t
             out[q, 1] = bad[k, 0]
             q += 1
-        if bad[k, 1] > t:
-            t = bad[k, 1]
+        t = max(t, bad[k, 1])
     if t < forever:
         out[q, 0] = t
         out[q, 1] = forever
@@ -229,7 +227,7 @@ def trajectories_clear(ta, xa, tb, xb, d_min, t_to):
         s = 0.0
         if ww > 0.0:
             s = -(d0x * wx + d0y * wy) / ww
-            s = 0.0 if s < 0.0 else (1.0 if s > 1.0 else s)
+            s = 0.0 if s < 0.0 else (min(s, 1.0))
         cx, cy = d0x + wx * s, d0y + wy * s
         if cx * cx + cy * cy < lim * lim:
             return False

@@ -99,8 +99,7 @@ def test_the_plan_cli_reports_the_anytime_improvement(capsys):
 
 @pytest.mark.slow
 def test_the_compiled_searches_find_the_python_searches_arrival_times(family, monkeypatch):
-    import planner.cdps as cdps
-    import planner.lowlevel as lowlevel
+    from planner import cdps, lowlevel
 
     search, optimise = lowlevel.LowLevel.search, cdps.optimise_path
     pairs = []
