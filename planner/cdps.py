@@ -193,7 +193,8 @@ def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed
                                    np.arange(len(pieces) + 1, dtype=np.int64), pieces,
                                    np.ascontiguousarray(np.vstack(boxes)), pos, obstacles.table, float(d_min),
                                    float(limits.wait_s), float(t_max), int(limits.max_expansions),
-                                   int(MAX_DEPARTURE_TRIES), float(FOREVER_S), tail_next, float(speed))
+                                   int(MAX_DEPARTURE_TRIES), float(FOREVER_S), tail_next, float(speed),
+                                   float(limits.deadline))
     if status != sipp.FOUND:
         return None
     ts, xy = [float(steps[0, 3])], [pos[int(steps[0, 0])]]

@@ -324,7 +324,8 @@ class Hcbs:
             for e in set(c.edges):
                 if e not in node.view.refined:
                     ccm[e] = ccm.get(e, 0) + 1
-        view = node.view.refine({e: k + 1 for e, k in ccm.items()})
+        view = node.view.refine({e: k + 1 for e, k in ccm.items()}, should_stop=lambda: time.perf_counter() > self.deadline)
+        self.check_time()
         if view is not node.view:
             self.stats["refinements"] += 1
             self.stats["refined_edges"] = max(self.stats["refined_edges"], len(view.refined))

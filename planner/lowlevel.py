@@ -128,13 +128,17 @@ class LowLevel:
         key = (id(view.cache), view.key)
         hit = self._views.get(key)
         if hit is None or any(v not in hit.index for v in extra):
-            hit = sipp.CompiledView(view, self.speed, extra)
+            hit = sipp.CompiledView(view, self.speed, extra, lambda: time.perf_counter() > self.limits.deadline)
             self._views[key] = hit
         return hit
 
     def _search_compiled(self, view, start, goal, obstacles, t_start: float, budget: int):
         """``search`` by the compiled kernel (same rules, see ``sipp``)."""
-        cv = self._compiled_view(view, (start, goal))
+        try:
+            cv = self._compiled_view(view, (start, goal))
+        except sipp.Stopped:
+            self.last_reason = SearchEnd.TIME
+            return None
         s, g = cv.index[start], cv.index[goal]
         h = cv.h_seconds(g)
         if not math.isfinite(h[s]):
@@ -144,13 +148,13 @@ class LowLevel:
         status, n, steps = sipp.search(s, g, float(t_start), h, cv.ptr, cv.mv_to, cv.mv_dur, cv.pptr, cv.pieces,
                                        cv.box, cv.pos, obstacles.table, float(self.d_min), float(self.limits.wait_s),
                                        float(t_max), int(budget), int(MAX_DEPARTURE_TRIES), float(FOREVER_S),
-                                       NO_TAIL, float(self.speed))
+                                       NO_TAIL, float(self.speed), float(self.limits.deadline))
         self.expansions += int(n)
         if status == sipp.FOUND:
             self.last_reason = None
             return _steps_to_path(cv, steps)
         self.last_reason = {sipp.EXHAUSTED: SearchEnd.EXHAUSTED, sipp.EXPANSIONS: SearchEnd.EXPANSIONS,
-                            sipp.HORIZON: SearchEnd.HORIZON}[status]
+                            sipp.HORIZON: SearchEnd.HORIZON, sipp.TIME: SearchEnd.TIME}[status]
         return None
 
     def heuristic(self, view: GraphView, goal: Vertex) -> dict:

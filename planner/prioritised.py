@@ -18,6 +18,7 @@ paths: nothing they were planned against changed), up to ``fallback_rounds`` rou
 """
 from __future__ import annotations
 
+import time
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -58,7 +59,8 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
     order = initial_order(h, node)
     if h.fallback_lanes > 1:  # every refinable edge refined: lanes to pass and wait beside each other
         base = node.view.base
-        view = node.view.refine({e: h.fallback_lanes for e in base.refinable if e not in node.view.refined})
+        view = node.view.refine({e: h.fallback_lanes for e in base.refinable if e not in node.view.refined},
+                                should_stop=lambda: time.perf_counter() > h.deadline)
         node = CTNode(view, node.constraints, node.paths, node.timed, node.conflicts, True)
     paths: list = [None] * n
     timed: list = [None] * n

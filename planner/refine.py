@@ -293,10 +293,13 @@ class GraphView:
     def key(self) -> tuple:
         return tuple(sorted(self.refined.items()))
 
-    def refine(self, counts: dict[int, int]) -> GraphView:
-        """A new view with the given edges refined into L sub-paths (refined edges stay as they are)."""
+    def refine(self, counts: dict[int, int], should_stop=None) -> GraphView:
+        """A new view with the given edges refined into L sub-paths (refined edges stay as they
+        are); once ``should_stop()`` says so, the edges not refined yet stay as they are."""
         new = dict(self.refined)
-        for eid, L in counts.items():
+        for k, (eid, L) in enumerate(counts.items()):
+            if should_stop is not None and k % 4 == 3 and should_stop():
+                break
             if eid not in new and self.cache.get(eid, L) is not None:
                 new[eid] = L
         if new == self.refined:

@@ -14,13 +14,14 @@ from __future__ import annotations
 
 import heapq
 import math
+import time
 
 import numpy as np
-from numba import njit
+from numba import njit, objmode
 
 from . import stkernels as K
 
-FOUND, EXHAUSTED, EXPANSIONS, HORIZON = 0, 1, 2, 3
+FOUND, EXHAUSTED, EXPANSIONS, HORIZON, TIME = 0, 1, 2, 3, 4
 LO, HI, BEST, CLOSED, PAR_STATE, PAR_MOVE, PAR_TD, PAR_TA, VERT = range(9)
 COLS = 9
 
@@ -95,10 +96,10 @@ def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cn
     return (j >= 0 and st[beg[goal] + j, HI] >= forever), st, used
 
 
-@njit("Tuple((int64, int64, float64[:, :]))(int64, int64, float64, float64[:], int64[:], int64[:], float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :], float64[:, :], float64, float64, float64, int64, int64, float64, int64[:], float64)",
-      cache=True, nogil=True)
+@njit("Tuple((int64, int64, float64[:, :]))(int64, int64, float64, float64[:], int64[:], int64[:], float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :], float64[:, :], float64, float64, float64, int64, int64, float64, int64[:], float64, float64)",
+      cache=True)
 def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box, pos, seg, d_min, wait,
-           t_max, budget, max_tries, forever, tail_next, speed):
+           t_max, budget, max_tries, forever, tail_next, speed, deadline):
     """The SIPP search; returns (status, expansions, steps) with steps rows (vertex, move,
     t_depart, t_arrive) from the start (move -1 on the first row).
 
@@ -130,6 +131,11 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
         expansions += 1
         if expansions > budget:
             return EXPANSIONS, expansions, empty
+        if expansions % 128 == 0:
+            with objmode(now="float64"):
+                now = time.perf_counter()
+            if now > deadline:
+                return TIME, expansions, empty
         b = beg[v]
         sv = b + i
         real_end = st[sv, HI]
@@ -243,10 +249,15 @@ def distances(goal, ptr, mv_to, mv_len, nv):
                 heapq.heappush(heap, (nd, w))
     return dist
 
+class Stopped(Exception):
+    """Building a ``CompiledView`` was stopped (at a deadline)."""
+
+
 class CompiledView:
     """A GraphView (every vertex reachable from the base graph) as arrays, for one speed."""
 
-    def __init__(self, view, speed: float, extra=()):
+    def __init__(self, view, speed: float, extra=(), should_stop=None):
+        """``should_stop()``, asked every 32 vertices, raises ``Stopped`` when it says so."""
         index: dict = {}
         order: list = []
         stack = list(range(view.base.n_vertices)) + list(extra)
@@ -257,6 +268,8 @@ class CompiledView:
         k = 0
         moves_of: list[list] = []
         while k < len(order):
+            if should_stop is not None and k % 32 == 31 and should_stop():
+                raise Stopped
             v = order[k]
             ms = view.moves(v)
             moves_of.append(ms)
