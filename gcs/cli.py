@@ -291,7 +291,7 @@ def cmd_upload(args) -> int:
     them, as encoded, against the fleet's task; refused with the reason when they fail it."""
     from mission_io.fleet import fleet_task
     from mission_io.plan_file import read_plan
-    from planner.mapio import load_map
+    from planner.maps.mapio import load_map
     from planner.task import UavTask
 
     from .planning import judge_missions

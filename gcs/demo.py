@@ -21,7 +21,7 @@ import numpy as np
 from mission_io.convert import map_fence, write_files
 from mission_io.fleet import Fleet, load_fleet
 from planner.draw import draw_plan
-from planner.mapgen import DATA_DIR
+from planner.maps.mapgen import DATA_DIR
 from planner.solution import SOLVED, Solution, TimedPath
 from planner.verify import VerifyReport, verify
 from sim.clock import SimClock

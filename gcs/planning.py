@@ -35,8 +35,8 @@ from mission_io.fleet import Fleet, fleet_task
 from mission_io.items import Mission
 from planner.api import PlannerConfig, plan
 from planner.flyable import FlyablePlan, MotionLimits, flyable_plan
-from planner.grid import OccupancyGrid
-from planner.mapio import load_map
+from planner.maps.grid import OccupancyGrid
+from planner.maps.mapio import load_map
 from planner.solution import SOLVED, Solution, TimedPath
 from planner.task import Task, UavTask
 from planner.verify import VerifyReport, verify
@@ -147,7 +147,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
 def _endpoint_room(grid, task: Task) -> float:
     """The largest UAV radius every start and goal stays plannable with (the planner needs about
     1.5 cells of certified clearance around a point to join it to its graph)."""
-    from planner.freespace import FreeSpaceChecker
+    from planner.maps.freespace import FreeSpaceChecker
 
     pts = np.array([p for u in task.uavs for p in (u.start, u.goal)], dtype=float)
     return float(FreeSpaceChecker(grid, 0.0).point_clearance(pts).min()) - 1.6 * grid.resolution_m

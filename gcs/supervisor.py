@@ -11,8 +11,8 @@ Every step (``target_rate_hz`` times per second of vehicle time) it
 3. predicts each vehicle over the next second from telemetry (its trajectory ahead at the
    present rate, plus its present position and velocity errors carried on) and holds the fleet
    when any two predictions come closer than d_min or one comes closer than the UAV radius to an
-   obstacle; both judged by the verifier's own functions (``planner.separation``,
-   ``planner.freespace``);
+   obstacle; both judged by the verifier's own functions (``planner.verify.separation``,
+   ``planner.maps.freespace``);
 4. sends every vehicle its trajectory's state at tau as a SET_POSITION_TARGET_LOCAL_NED with
    position, velocity (x rate) and acceleration feed-forward (x rate^2, plus velocity x the
    rate's change): ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md). Not
@@ -40,9 +40,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from mission_io.geo import GeoFrame
 from planner.flyable import FlyablePlan
-from planner.freespace import FreeSpaceChecker
-from planner.grid import OccupancyGrid
-from planner.separation import min_separation
+from planner.maps.freespace import FreeSpaceChecker
+from planner.maps.grid import OccupancyGrid
+from planner.verify.separation import min_separation
 
 from .fleet_clock import FleetClock
 from .link import COPTER_MODES
@@ -152,6 +152,12 @@ class Supervisor:
         self._operator_hold = False
 
     @property
+    def holds(self) -> list[str]:
+        """Why the fleet holds now, as of the last step (the flight's snapshot lags up to a step of
+        its own)."""
+        return sorted(r.value for r in self._holds)
+
+    @property
     def rate_of_vehicle_time(self) -> float:
         """Vehicle seconds per real second (a sped-up simulation runs faster than 1)."""
         rates = [getattr(link, "clock_rate", 1.0) for link in self.links.values()]
@@ -193,7 +199,7 @@ class Supervisor:
         self.report.end_tau_s = fc.tau_s
         self.report.slow_s, self.report.stopped_s, self.report.lost_s = fc.slow_s, fc.stopped_s, fc.lost_s
         self.report.vehicle_seconds += dt
-        return Snapshot(fc.tau_s, fc.rate, self.state, sorted(r.value for r in self._holds),
+        return Snapshot(fc.tau_s, fc.rate, self.state, self.holds,
                         {n: v.error_m for n, v in self.views.items()}, self.report.min_separation_m)
 
     def _rate_for(self, error_m: float) -> float:

@@ -6,7 +6,7 @@ import sys
 from pathlib import Path
 
 from planner.errors import PlannerError
-from planner.mapio import load_map
+from planner.maps.mapio import load_map
 from planner.solution import load_solution
 
 from .convert import check_solution, fleet_missions, map_fence, write_files

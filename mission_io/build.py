@@ -40,8 +40,20 @@ from planner.solution import TimedPath, merge_straight
 
 from .errors import MissionFormatError
 from .geo import GeoFrame
-from .items import (DO_CHANGE_SPEED, FRAME_GLOBAL, FRAME_GLOBAL_RELATIVE_ALT, FRAME_MISSION, NAV_DELAY, NAV_LAND,
-                    NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, Mission, MissionItem, deg_to_e7)
+from .items import (
+    DO_CHANGE_SPEED,
+    FRAME_GLOBAL,
+    FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_MISSION,
+    NAV_DELAY,
+    NAV_LAND,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+    Mission,
+    MissionItem,
+    deg_to_e7,
+)
 
 END_ACTIONS = ("hover", "land", "rtl")
 TIME_TOL_S = 1e-3  # a leg flown at the previous speed may miss its time by this much

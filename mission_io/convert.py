@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.mapio import load_map
+from planner.maps.mapio import load_map
 from planner.solution import SOLVED, Solution
 
 from .build import MissionOptions, build_mission

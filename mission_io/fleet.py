@@ -40,9 +40,9 @@ import math
 import re
 import tomllib
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from planner.task import is_number, unknown_key_message
-from pathlib import Path
 
 from .build import END_ACTIONS
 from .errors import MissionFormatError

@@ -12,10 +12,18 @@ import json
 import math
 from pathlib import Path
 
-from planner.mapio import atomic_write_bytes
+from planner.maps.mapio import atomic_write_bytes
 
 from .errors import MissionFormatError
-from .items import FRAME_GLOBAL, FRAME_MISSION, NAV_WAYPOINT, POSITIONAL, Mission, MissionItem, deg_to_e7
+from .items import (
+    FRAME_GLOBAL,
+    FRAME_MISSION,
+    NAV_WAYPOINT,
+    POSITIONAL,
+    Mission,
+    MissionItem,
+    deg_to_e7,
+)
 
 FIRMWARE = {"ardupilot": 3, "px4": 12}
 VEHICLE_MULTIROTOR = 2

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from planner.mapio import atomic_write_bytes
+from planner.maps.mapio import atomic_write_bytes
 
 from .errors import MissionFormatError
 from .items import FRAME_MISSION, Mission, MissionItem, deg_to_e7

@@ -19,15 +19,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .attach import CentreIndex, attach_point
-from .environment import Environment
 from .errors import PlannerError, PreparationStopped, TaskError
-from .field import ClearanceField
-from .freespace import FreeSpaceChecker
-from .grid import OccupancyGrid
-from .hcbs import Hcbs
-from .lowlevel import LowLevel, SearchLimits
-from .refine import GraphView, RefinementCache
+from .graph.attach import CentreIndex, attach_point
+from .graph.environment import Environment
+from .graph.refine import GraphView, RefinementCache
+from .maps.field import ClearanceField
+from .maps.freespace import FreeSpaceChecker
+from .maps.grid import OccupancyGrid
+from .search.hcbs import Hcbs
+from .search.lowlevel import LowLevel, SearchLimits
 from .solution import SOLVED, TIMEOUT, Solution
 from .task import Task
 
@@ -157,7 +157,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     low = LowLevel(task.speed_m_s, task.d_min_m, limits)
     shortcuts = [None] * len(starts)
     if config.shortcut_embedding:
-        from .shortcut import embed_shortcuts
+        from .search.shortcut import embed_shortcuts
 
         stage("shortcuts")
         t0 = time.perf_counter()
@@ -175,7 +175,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
                   repair_orders=config.repair_orders, seed=config.seed, fallback_lanes=config.fallback_lanes,
                   fallback_conflicts=config.fallback_conflicts)
     if config.post_processing:
-        from .cdps import polisher
+        from .search.cdps import polisher
 
         search.polish = polisher(env.field, task, config, shortcuts, deadline)
     result = search.run()
@@ -202,7 +202,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         stage("cdps", hcbs_detail + "; paths already polished by the prioritised fallback")
         stats["cdps_s"] = 0.0
     elif config.post_processing:
-        from .cdps import post_process
+        from .search.cdps import post_process
 
         stage("cdps", hcbs_detail)
         t0 = time.perf_counter()
@@ -210,7 +210,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if anytime:
-        from .anytime import improve
+        from .search.anytime import improve
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()

@@ -7,10 +7,10 @@ import os
 import sys
 from pathlib import Path
 
-from .environment import Environment
 from .errors import PlannerError
-from .mapio import load_map
-from .refine import GraphView, RefinementCache
+from .graph.environment import Environment
+from .graph.refine import GraphView, RefinementCache
+from .maps.mapio import load_map
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):

@@ -13,8 +13,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .grid import OccupancyGrid
-from .mapio import atomic_write_bytes
+from .maps.grid import OccupancyGrid
+from .maps.mapio import atomic_write_bytes
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 INK = (30, 30, 30)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from .api import PlannerConfig, plan
 from .cli import HelpFormatter
-from .mapio import load_map
+from .maps.mapio import load_map
 from .task import load_task
 from .verify import verify
 

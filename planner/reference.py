@@ -17,8 +17,8 @@ import scipy.ndimage as ndi
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from .freespace import FreeSpaceChecker
-from .grid import OccupancyGrid
+from .maps.freespace import FreeSpaceChecker
+from .maps.grid import OccupancyGrid
 
 MOVES = [(dr, dc) for dr in range(-2, 3) for dc in range(-2, 3)
          if (dr or dc) and math.gcd(abs(dr), abs(dc)) == 1]

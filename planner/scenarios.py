@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .environment import Environment
+from .graph.environment import Environment
 from .task import Task
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import PlannerError
-from .mapio import atomic_write_bytes
+from .maps.mapio import atomic_write_bytes
 
 SOLVED, NO_SOLUTION, TIMEOUT = "solved", "no_solution", "timeout"
 STATUSES = (SOLVED, NO_SOLUTION, TIMEOUT)

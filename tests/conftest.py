@@ -12,10 +12,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import numpy as np
 import pytest
 
-from planner.environment import Environment
-from planner.grid import OccupancyGrid
-from planner.mapgen import bundled_map_path
-from planner.mapio import load_map
+from planner.graph.environment import Environment
+from planner.maps.grid import OccupancyGrid
+from planner.maps.mapgen import bundled_map_path
+from planner.maps.mapio import load_map
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED_MAPS = REPO.parent / "shared" / "maps"

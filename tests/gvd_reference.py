@@ -1,4 +1,4 @@
-"""The pure-Python skeleton tracing the planner used before ``planner.gvdtrace`` (kept as the oracle
+"""The pure-Python skeleton tracing the planner used before ``planner.graph.gvdtrace`` (kept as the oracle
 that the compiled tracing gives the same graph, vertex for vertex and edge for edge)."""
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from collections import deque
 import numpy as np
 import scipy.ndimage as ndi
 
-from planner.gvd import JOINT, LOOP, TERMINAL, GvdGraph
+from planner.graph.gvd import JOINT, LOOP, TERMINAL, GvdGraph
 
 EIGHT = np.ones((3, 3), dtype=bool)
 

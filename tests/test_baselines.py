@@ -12,11 +12,11 @@ from planner.baselines import PLANNERS, BaselineConfig
 from planner.baselines.lns import plan_lns
 from planner.baselines.pbs import lower_in_order, with_priority
 from planner.baselines.roadmap import grid_roadmap, prm_roadmap
-from planner.environment import Environment
 from planner.errors import PlannerError, TaskError
-from planner.field import ClearanceField
-from planner.freespace import FreeSpaceChecker
-from planner.grid import OccupancyGrid
+from planner.graph.environment import Environment
+from planner.maps.field import ClearanceField
+from planner.maps.freespace import FreeSpaceChecker
+from planner.maps.grid import OccupancyGrid
 from planner.scenarios import random_task, swap_task
 from planner.task import Task
 from planner.verify import verify

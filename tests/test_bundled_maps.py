@@ -4,8 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.mapgen import SCENARIOS, bundled_map_path, corridor_width_range, generate
-from planner.mapio import load_map
+from planner.maps.mapgen import (
+    SCENARIOS,
+    bundled_map_path,
+    corridor_width_range,
+    generate,
+)
+from planner.maps.mapio import load_map
 
 TABLE1 = {"scenario1": (0.6417, (0.8, 2.8)), "scenario2": (0.7514, (1.4, 4.9))}
 

@@ -13,12 +13,14 @@ import time
 
 import pytest
 
-from gcs.cli import build_parser as gcs_parser, main as gcs_main
+from gcs.cli import build_parser as gcs_parser
+from gcs.cli import main as gcs_main
 from mission_io.start import describe_start, parse_start_at
 from planner.api import plan
-from planner.cli import build_parser as planner_parser, main as planner_main
-from planner.mapgen import DATA_DIR, bundled_map_path
-from planner.mapio import load_map
+from planner.cli import build_parser as planner_parser
+from planner.cli import main as planner_main
+from planner.maps.mapgen import DATA_DIR, bundled_map_path
+from planner.maps.mapio import load_map
 from planner.task import load_task
 
 MAP = str(bundled_map_path("scenario1"))

@@ -4,7 +4,7 @@ from __future__ import annotations
 import cv2
 
 from planner.cli import main
-from planner.mapgen import bundled_map_path
+from planner.maps.mapgen import bundled_map_path
 
 
 def test_show_writes_a_picture(tmp_path, capsys):

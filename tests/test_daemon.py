@@ -14,7 +14,15 @@ import pytest
 import gcs.daemon
 import gcs.station
 from gcs.cli import main
-from gcs.daemon import DaemonThread, GroundStation, call, check_bind, create_app, follow_job, read_token
+from gcs.daemon import (
+    DaemonThread,
+    GroundStation,
+    call,
+    check_bind,
+    create_app,
+    follow_job,
+    read_token,
+)
 from gcs.demo import DEMO_FLEET, sim_for_fleet
 from gcs.errors import GcsError
 from mission_io.fleet import load_fleet

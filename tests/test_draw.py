@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from planner.draw import Canvas, draw_plan, nice_step, palette
-from planner.mapgen import bundled_map_path
-from planner.mapio import load_map
+from planner.maps.mapgen import bundled_map_path
+from planner.maps.mapio import load_map
 from planner.solution import TimedPath
 
 

@@ -9,7 +9,6 @@ from planner.solution import SOLVED, Solution, TimedPath
 
 from .strategies import timed_paths
 
-
 LIMITS = MotionLimits(2.5, 5.0)
 
 

@@ -2,11 +2,12 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from planner.field import ClearanceField
-from planner.freespace import FreeSpaceChecker
-from planner.grid import OccupancyGrid
+from planner.maps.field import ClearanceField
+from planner.maps.freespace import FreeSpaceChecker
+from planner.maps.grid import OccupancyGrid
 
 from .conftest import random_blocks_grid
 

@@ -4,11 +4,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.ndimage as ndi
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from planner.environment import Environment
-from planner.grid import OccupancyGrid
-from planner.gvd import TERMINAL
+from planner.graph.environment import Environment
+from planner.graph.gvd import TERMINAL
+from planner.maps.grid import OccupancyGrid
 
 from .conftest import random_blocks_grid
 
@@ -96,7 +97,7 @@ def _topology(mask: np.ndarray) -> tuple[int, int]:
 
 def _thin_by_full_scans(mask: np.ndarray) -> np.ndarray:
     """The directional thinning as the parallel algorithm states it: every pixel, every pass."""
-    from planner.thinning import TABLES
+    from planner.graph.thinning import TABLES
 
     img = np.pad(mask, 1).astype(np.uint8)
     w = img.shape[1]
@@ -126,7 +127,7 @@ def _mask(seed, h, w, density, closing):
 @given(masks)
 @settings(max_examples=150, deadline=None)
 def test_thinning_keeps_components_and_holes(params):
-    from planner.thinning import thin
+    from planner.graph.thinning import thin
 
     mask = _mask(*params)
     skel = thin(mask, check_every=1 + params[0] % 5)
@@ -137,9 +138,9 @@ def test_thinning_keeps_components_and_holes(params):
 
 
 def _assert_tracings_agree(occ: np.ndarray) -> None:
-    from planner.field import ClearanceField
-    from planner.gvd import _trace
-    from planner.thinning import thin
+    from planner.graph.gvd import _trace
+    from planner.graph.thinning import thin
+    from planner.maps.field import ClearanceField
 
     from .gvd_reference import trace_reference
 

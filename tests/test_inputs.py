@@ -16,7 +16,7 @@ from mission_io.convert import check_solution, write_files
 from mission_io.errors import MissionFormatError
 from mission_io.fleet import load_fleet
 from planner.errors import MapError, PlannerError, TaskError
-from planner.mapio import load_ros_map
+from planner.maps.mapio import load_ros_map
 from planner.solution import Solution, TimedPath, load_solution
 from planner.task import load_task
 
@@ -220,7 +220,7 @@ def test_convert_prints_the_start_it_wrote(tmp_path, capsys):
 def test_check_solution_accepts_a_good_one(tmp_path):
     _free_map(tmp_path)
     (tmp_path / "f.toml").write_text(FLEET)
-    from planner.mapio import load_map
+    from planner.maps.mapio import load_map
 
     check_solution(_good_solution(), load_fleet(tmp_path / "f.toml"), "s.json", load_map(tmp_path / "m.yaml"))
 
@@ -263,7 +263,7 @@ def test_write_files_is_all_or_nothing(tmp_path, monkeypatch):
 def test_atomic_write_has_one_home():
     import mission_io.plan_file
     import mission_io.wpl
-    from planner.mapio import atomic_write_bytes
+    from planner.maps.mapio import atomic_write_bytes
 
     assert mission_io.plan_file.atomic_write_bytes is atomic_write_bytes
     assert mission_io.wpl.atomic_write_bytes is atomic_write_bytes

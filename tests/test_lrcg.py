@@ -5,13 +5,14 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings, strategies as st
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 
-from planner.attach import CentreIndex, attach_point
-from planner.environment import Environment
-from planner.freespace import FreeSpaceChecker
 from planner.geometry import segments_cross
-from planner.refine import GraphView, RefinementCache
+from planner.graph.attach import CentreIndex, attach_point
+from planner.graph.environment import Environment
+from planner.graph.refine import GraphView, RefinementCache
+from planner.maps.freespace import FreeSpaceChecker
 
 from .conftest import random_blocks_grid
 
@@ -178,7 +179,7 @@ def _construct_channel_in_python(chain, radii, lam):
 @given(st.integers(0, 2**32 - 1), st.integers(2, 60), st.floats(0.1, 1.0))
 @settings(max_examples=200, deadline=None)
 def test_compiled_channel_construction_is_eq14_as_written(seed, n, lam):
-    from planner.lrcg import construct_channel
+    from planner.graph.lrcg import construct_channel
 
     rng = np.random.default_rng(seed)
     chain = np.cumsum(rng.normal(0.0, 0.05, (n, 2)), axis=0)

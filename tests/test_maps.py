@@ -4,11 +4,12 @@ from __future__ import annotations
 import cv2
 import numpy as np
 import pytest
-from hypothesis import given, strategies as st
+from hypothesis import given
+from hypothesis import strategies as st
 
 from planner.errors import MapError
-from planner.grid import OccupancyGrid
-from planner.mapio import load_map, load_movingai_map, load_ros_map, save_ros_map
+from planner.maps.grid import OccupancyGrid
+from planner.maps.mapio import load_map, load_movingai_map, load_ros_map, save_ros_map
 
 from .conftest import shared_map
 

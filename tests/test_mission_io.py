@@ -7,13 +7,27 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from mission_io.build import HoldEncoding, MissionOptions, build_mission, legs_of, trajectory_of
+from mission_io.build import (
+    HoldEncoding,
+    MissionOptions,
+    build_mission,
+    legs_of,
+    trajectory_of,
+)
 from mission_io.errors import MissionFormatError
 from mission_io.fleet import load_fleet
 from mission_io.geo import GeoFrame
-from mission_io.items import DO_CHANGE_SPEED, NAV_DELAY, NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT
+from mission_io.items import (
+    DO_CHANGE_SPEED,
+    NAV_DELAY,
+    NAV_LAND,
+    NAV_RETURN_TO_LAUNCH,
+    NAV_TAKEOFF,
+    NAV_WAYPOINT,
+)
 from mission_io.plan_file import plan_json, read_plan, write_plan
 from mission_io.wpl import read_waypoints, write_waypoints
 from planner.solution import TimedPath
@@ -297,8 +311,8 @@ def test_fleet_errors_name_file_key_and_vehicle(tmp_path, old, new, msg):
 def test_convert_cli_writes_one_file_per_uav(tmp_path, capsys):
     from mission_io.__main__ import main
     from planner.api import plan
-    from planner.mapgen import DATA_DIR
-    from planner.mapio import load_map
+    from planner.maps.mapgen import DATA_DIR
+    from planner.maps.mapio import load_map
     from planner.task import load_task
 
     grid = load_map(DATA_DIR / "scenario1.yaml")

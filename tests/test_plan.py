@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from planner.api import PlannerConfig, plan
-from planner.cdps import optional_point_set
 from planner.errors import TaskError
-from planner.freespace import FreeSpaceChecker
-from planner.mapio import load_movingai_map
+from planner.maps.freespace import FreeSpaceChecker
+from planner.maps.mapio import load_movingai_map
 from planner.scenarios import edge_task, random_task, swap_task
+from planner.search.cdps import optional_point_set
 from planner.task import Task, UavTask
 from planner.verify import verify
 
@@ -51,7 +51,7 @@ def test_random_16_uavs(scenario2_grid, scenario2_env, seed):
                                     PlannerConfig(lam=0.2), PlannerConfig(lam=1.0)],
                          ids=["NSE", "NPP", "lambda0.2", "lambda1.0"])
 def test_ablations_and_lambda_still_solve(scenario1_grid, scenario1_env, config):
-    from planner.environment import Environment
+    from planner.graph.environment import Environment
 
     env = scenario1_env if config.lam == 0.6 else Environment.build(scenario1_grid, 0.15, config.lam)
     solve_and_verify(scenario1_grid, env, swap_task(env, 2), config)
@@ -130,7 +130,7 @@ def test_non_finite_numbers():
 
 
 def test_unreachable_goal():
-    from planner.grid import OccupancyGrid
+    from planner.maps.grid import OccupancyGrid
 
     occ = np.zeros((40, 80), dtype=bool)
     occ[:, 38:42] = True  # a wall cuts the map in two
@@ -162,7 +162,7 @@ def test_moving_ai_map_with_its_scenario_pairs():
 
 def test_cli_plan_writes_the_solution_format(tmp_path, capsys):
     from planner.cli import main
-    from planner.mapgen import bundled_map_path
+    from planner.maps.mapgen import bundled_map_path
 
     task = tmp_path / "task.toml"
     task.write_text('d_min_m = 0.5\nspeed_m_s = 1.0\nuav_radius_m = 0.15\n'
@@ -183,7 +183,7 @@ def test_cli_plan_writes_the_solution_format(tmp_path, capsys):
 
 def test_cli_plan_bad_task_is_one_line(tmp_path, capsys):
     from planner.cli import main
-    from planner.mapgen import bundled_map_path
+    from planner.maps.mapgen import bundled_map_path
 
     task = tmp_path / "task.toml"
     task.write_text('[[uav]]\nname = "a"\nstart = [0.6, 0.6]\n')
@@ -194,8 +194,8 @@ def test_cli_plan_bad_task_is_one_line(tmp_path, capsys):
 
 def test_shortcut_embedding_adds_only_free_edges(scenario1_grid, scenario1_env):
     from planner.api import PlannerConfig as Cfg
-    from planner.attach import CentreIndex, attach_point
-    from planner.shortcut import embed_shortcuts
+    from planner.graph.attach import CentreIndex, attach_point
+    from planner.search.shortcut import embed_shortcuts
 
     g = scenario1_env.lrcg.copy()
     index = CentreIndex(scenario1_env.lrcg)

@@ -8,7 +8,7 @@ import pytest
 
 from planner.api import PlannerConfig, plan
 from planner.bench.scale import Family, run_one, scale_task
-from planner.grid import OccupancyGrid
+from planner.maps.grid import OccupancyGrid
 from planner.task import Task
 from planner.verify import verify
 
@@ -88,7 +88,7 @@ def test_anytime_returns_a_verified_plan_no_worse_than_the_first(family):
 @pytest.mark.slow
 def test_the_plan_cli_reports_the_anytime_improvement(capsys):
     from planner.cli import main as planner_main
-    from planner.mapgen import DATA_DIR, bundled_map_path
+    from planner.maps.mapgen import DATA_DIR, bundled_map_path
 
     args = ["plan", "--map", str(bundled_map_path("scenario1")), "--task", str(DATA_DIR / "scenario1_8uav.toml"),
             "--time-limit", "2", "--anytime"]
@@ -99,7 +99,7 @@ def test_the_plan_cli_reports_the_anytime_improvement(capsys):
 
 @pytest.mark.slow
 def test_the_compiled_searches_find_the_python_searches_arrival_times(family, monkeypatch):
-    from planner import cdps, lowlevel
+    from planner.search import cdps, lowlevel
 
     search, optimise = lowlevel.LowLevel.search, cdps.optimise_path
     pairs = []

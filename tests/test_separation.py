@@ -3,10 +3,16 @@ agree with each other and with dense sampling."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from planner.separation import min_separation, violation_intervals
-from planner.spacetime import Pieces, SegmentSet, safe_intervals, unsafe_intervals
+from planner.search.spacetime import (
+    Pieces,
+    SegmentSet,
+    safe_intervals,
+    unsafe_intervals,
+)
+from planner.verify.separation import min_separation, violation_intervals
 
 coord = st.floats(-5, 5, allow_nan=False)
 

@@ -12,8 +12,17 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 from sim.flightlog import read_log
 from sim.link import Faults
 
-from .simtools import HOME as HOME_, client, download_with_retries, drain, fresh, latlon_e7, recv, start_sim, \
-    upload_with_retries
+from .simtools import HOME as HOME_
+from .simtools import (
+    client,
+    download_with_retries,
+    drain,
+    fresh,
+    latlon_e7,
+    recv,
+    start_sim,
+    upload_with_retries,
+)
 
 C = mav
 

@@ -14,8 +14,15 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .simtools import client, latlon_e7, read_log_rows, start_mission, start_sim, upload_with_retries, \
-    wait_disarmed
+from .simtools import (
+    client,
+    latlon_e7,
+    read_log_rows,
+    start_mission,
+    start_sim,
+    upload_with_retries,
+    wait_disarmed,
+)
 
 M = mav
 NAN = math.nan

@@ -7,8 +7,19 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .simtools import client, command, enter_mode, guided_takeoff, latlon_e7, read_log_rows, recv, start_mission, \
-    start_sim, upload_with_retries, wait_disarmed
+from .simtools import (
+    client,
+    command,
+    enter_mode,
+    guided_takeoff,
+    latlon_e7,
+    read_log_rows,
+    recv,
+    start_mission,
+    start_sim,
+    upload_with_retries,
+    wait_disarmed,
+)
 
 M = mav
 

@@ -7,8 +7,18 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .simtools import MODE_NUMBERS, client, command, guided_takeoff, latlon_e7, read_log_rows, recv, set_mode, \
-    start_sim, wait_disarmed
+from .simtools import (
+    MODE_NUMBERS,
+    client,
+    command,
+    guided_takeoff,
+    latlon_e7,
+    read_log_rows,
+    recv,
+    set_mode,
+    start_sim,
+    wait_disarmed,
+)
 
 M = mav
 VELOCITY_ONLY = 0xDC7  # position, acceleration and yaw ignored

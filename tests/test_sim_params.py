@@ -7,8 +7,17 @@ import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .simtools import client, guided_takeoff, latlon_e7, read_log_rows, recv, start_mission, start_sim, \
-    upload_with_retries, wait_disarmed
+from .simtools import (
+    client,
+    guided_takeoff,
+    latlon_e7,
+    read_log_rows,
+    recv,
+    start_mission,
+    start_sim,
+    upload_with_retries,
+    wait_disarmed,
+)
 
 M = mav
 DEFAULTS = {"WPNAV_RADIUS": 200.0, "WPNAV_SPEED": 1000.0, "WPNAV_ACCEL": 250.0, "WPNAV_JERK": 1.0,

@@ -6,8 +6,18 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .simtools import client, command, drain, fresh, guided_takeoff, latlon_e7, recv, request_streams, set_mode, \
-    start_sim
+from .simtools import (
+    client,
+    command,
+    drain,
+    fresh,
+    guided_takeoff,
+    latlon_e7,
+    recv,
+    request_streams,
+    set_mode,
+    start_sim,
+)
 
 M = mav
 # HEARTBEAT always; TIMESYNC and PARAM_VALUE are what ArduCopter also sends unasked

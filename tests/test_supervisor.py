@@ -11,7 +11,7 @@ from gcs.link import COPTER_MODES, Telemetry
 from gcs.supervisor import HoldReason, Supervisor, SupervisorState
 from mission_io.geo import GeoFrame
 from planner.flyable import flyable_plan
-from planner.grid import OccupancyGrid
+from planner.maps.grid import OccupancyGrid
 from planner.solution import SOLVED, Solution, TimedPath
 
 GEO = GeoFrame(47.397742, 8.545594, 488.0, 20.0)

@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from planner.grid import OccupancyGrid
+from planner.maps.grid import OccupancyGrid
 from planner.solution import Solution, TimedPath
 from planner.task import Task
 from planner.verify import verify

@@ -21,9 +21,9 @@ from sim.link import Faults
 from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
+from .. import protocol
 from ..link import VehicleLink
 from ..operations import parallel
-from .. import protocol
 
 HOME = (47.397742, 8.545594, 488.0)
 

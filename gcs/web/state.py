@@ -22,8 +22,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from planner.draw import palette
-from planner.grid import OccupancyGrid
-from planner.mapio import load_map
+from planner.maps.grid import OccupancyGrid
+from planner.maps.mapio import load_map
 
 from ..planning import plan_fleet
 
@@ -92,7 +92,7 @@ def lrcg_json(station, cache: ViewCache) -> dict:
     with cache.lock:
         if cache.lrcg is not None:
             return cache.lrcg
-    from planner.environment import Environment
+    from planner.graph.environment import Environment
 
     fleet = station.fleet
     env = Environment.build(station_grid(station, cache), fleet.uav_radius_m, float(fleet.planner.get("lam", 0.6)))
@@ -195,6 +195,7 @@ def _flight_part(station) -> dict:
         sup_state = getattr(getattr(sup, "state", None), "value", None)
         if sup_state in FLYING_STATES:
             out["state"] = sup_state
+        out["holds"] = list(sup.holds)
         views = getattr(sup, "views", {})
         out["errors_m"] = {n: _finite(v.error_m) for n, v in views.items()}
         out["troubles"] = {n: v.trouble.value for n, v in views.items() if v.trouble is not None}

@@ -1,6 +1,6 @@
 """CBS [4] on the occupancy-grid lattice, in continuous time with distance-based conflicts.
 
-The high level is the constraint tree of ``planner.hcbs`` with its refinement stage switched
+The high level is the constraint tree of ``planner.search.hcbs`` with its refinement stage switched
 off (``Hcbs(refine=False)``): best-first on the sum of arrival times, the earliest conflict
 split into two children, each forbidding one UAV the other's trajectory over the conflict's
 moves. Using the same high level for CBS, CBS-MP and LRCG-HCBS keeps the comparison about
@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import time
 
-from ..field import ClearanceField
-from ..grid import OccupancyGrid
-from ..hcbs import Hcbs
+from ..maps.field import ClearanceField
+from ..maps.grid import OccupancyGrid
+from ..search.hcbs import Hcbs
 from ..solution import Solution
 from ..task import Task
 from .common import BaselineConfig, failed, low_level, on_grid, solved

@@ -17,8 +17,8 @@ import time
 
 import numpy as np
 
-from ..field import ClearanceField
-from ..grid import OccupancyGrid
+from ..maps.field import ClearanceField
+from ..maps.grid import OccupancyGrid
 from ..solution import Solution
 from ..task import Task
 from .cbs import search

@@ -2,7 +2,7 @@
 
 Every baseline solves the problem of paper section 3 exactly as LRCG does -- discs of the UAV
 radius, d_min between UAVs in continuous time, the speed limit, the sum of arrival times -- with
-the same low level (``planner.lowlevel``: SIPP over closed-form safe intervals, an exact
+the same low level (``planner.search.lowlevel``: SIPP over closed-form safe intervals, an exact
 reverse-Dijkstra heuristic) on its own search space, and returns the same ``Solution`` so that
 ``planner.verify`` judges them all.
 """
@@ -15,14 +15,14 @@ import numpy as np
 
 from ..api import validate_points
 from ..errors import PlannerError
-from ..field import ClearanceField
-from ..freespace import FreeSpaceChecker
-from ..grid import OccupancyGrid
-from ..lowlevel import LowLevel, SearchLimits, to_timed_path
-from ..separation import violation_intervals
+from ..maps.field import ClearanceField
+from ..maps.freespace import FreeSpaceChecker
+from ..maps.grid import OccupancyGrid
+from ..search.lowlevel import LowLevel, SearchLimits, to_timed_path
+from ..search.spacetime import FOREVER_S, SegmentSet
 from ..solution import SOLVED, Solution, TimedPath
-from ..spacetime import FOREVER_S, SegmentSet
 from ..task import Task
+from ..verify.separation import violation_intervals
 from .roadmap import grid_roadmap
 
 

@@ -18,11 +18,19 @@ import time
 
 import numpy as np
 
-from ..field import ClearanceField
-from ..grid import OccupancyGrid
+from ..maps.field import ClearanceField
+from ..maps.grid import OccupancyGrid
 from ..solution import NO_SOLUTION, TIMEOUT, Solution, TimedPath
 from ..task import Task
-from .common import BaselineConfig, PrioritisedPlanner, failed, low_level, on_grid, out_of_time, solved
+from .common import (
+    BaselineConfig,
+    PrioritisedPlanner,
+    failed,
+    low_level,
+    on_grid,
+    out_of_time,
+    solved,
+)
 
 NAME = "lns"
 MAX_RESTARTS = 50

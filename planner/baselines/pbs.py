@@ -16,12 +16,20 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass
 
-from ..field import ClearanceField
-from ..grid import OccupancyGrid
+from ..maps.field import ClearanceField
+from ..maps.grid import OccupancyGrid
 from ..solution import NO_SOLUTION, TIMEOUT, Solution, TimedPath
 from ..task import Task
-from .common import (BaselineConfig, PrioritisedPlanner, conflicting_pairs, failed, low_level, on_grid,
-                     out_of_time, solved)
+from .common import (
+    BaselineConfig,
+    PrioritisedPlanner,
+    conflicting_pairs,
+    failed,
+    low_level,
+    on_grid,
+    out_of_time,
+    solved,
+)
 
 NAME = "pbs"
 

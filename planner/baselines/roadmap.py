@@ -1,7 +1,7 @@
 """Search spaces of the baselines: the occupancy-grid lattice and probabilistic roadmaps.
 
 A ``Roadmap`` is a fixed undirected graph of points joined by straight, certified-free edges.
-It offers what the low level (``planner.lowlevel``) needs of a search space -- ``key``,
+It offers what the low level (``planner.search.lowlevel``) needs of a search space -- ``key``,
 ``position(v)``, ``moves(v)`` -- plus ``distances_to(goal)``, the exact reverse-Dijkstra
 heuristic (scipy on the whole graph at once, cached per goal). Moves are made on first use,
 so a large lattice costs memory only where a search goes.
@@ -20,8 +20,8 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..errors import TaskError
-from ..field import ClearanceField
-from ..refine import Move
+from ..graph.refine import Move
+from ..maps.field import ClearanceField
 from ..task import Task
 
 

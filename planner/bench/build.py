@@ -5,9 +5,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..environment import Environment
-from ..mapgen import SCENARIOS, CitySpec, bundled_map_path, generate
-from ..mapio import load_map, save_ros_map
+from ..graph.environment import Environment
+from ..maps.mapgen import SCENARIOS, CitySpec, bundled_map_path, generate
+from ..maps.mapio import load_map, save_ros_map
 from .common import print_table, write_json
 
 BIG = CitySpec("city2000", 2000, 0.05, 24, (0.8, 2.8), 0.6417, 30, 4)

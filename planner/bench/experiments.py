@@ -16,10 +16,10 @@ import numpy as np
 
 from ..api import PlannerConfig, plan
 from ..baselines import PLANNERS, BaselineConfig
-from ..environment import Environment
 from ..errors import PlannerError
-from ..mapgen import bundled_map_path
-from ..mapio import load_map
+from ..graph.environment import Environment
+from ..maps.mapgen import bundled_map_path
+from ..maps.mapio import load_map
 from ..scenarios import edge_task, random_task, swap_task
 from ..solution import Solution
 from ..task import Task

@@ -16,9 +16,17 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from ..mapio import atomic_write_bytes
+from ..maps.mapio import atomic_write_bytes
 from .common import machine
-from .experiments import ALL_PLANNERS, GRID_PLANNERS, Job, Maps, params, public_maps, run_job
+from .experiments import (
+    ALL_PLANNERS,
+    GRID_PLANNERS,
+    Job,
+    Maps,
+    params,
+    public_maps,
+    run_job,
+)
 from .report import write_report
 
 

@@ -8,16 +8,16 @@ from __future__ import annotations
 import statistics
 from pathlib import Path
 
-
 from ..api import plan
-from ..environment import Environment
-from ..mapgen import bundled_map_path
-from ..mapio import load_map
+from ..graph.environment import Environment
+from ..maps.mapgen import bundled_map_path
+from ..maps.mapio import load_map
 from ..reference import ReferencePlanner
 from ..scenarios import edge_task, random_task, swap_task
 from ..task import Task
 from ..verify import verify
 from .common import SHARED, movingai_pairs, print_table, write_json
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("plan", help="plan the paper's and random tasks, verify, compare with the lower bound")

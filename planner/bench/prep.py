@@ -17,11 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..attach import CentreIndex, attach_point
-from ..environment import Environment, warm_up
 from ..errors import PreparationStopped
-from ..mapgen import generate
-from ..mapio import load_map
+from ..graph.attach import CentreIndex, attach_point
+from ..graph.environment import Environment, warm_up
+from ..maps.mapgen import generate
+from ..maps.mapio import load_map
 from .build import BIG
 from .common import SHARED, print_table, write_json
 

@@ -16,8 +16,8 @@ import numpy as np
 
 from ..baselines.roadmap import grid_roadmap
 from ..draw import draw_plan
-from ..mapgen import corridor_width_range
-from ..mapio import atomic_write_bytes
+from ..maps.mapgen import corridor_width_range
+from ..maps.mapio import atomic_write_bytes
 from ..scenarios import swap_task
 from ..solution import TimedPath
 from . import plots

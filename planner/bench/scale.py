@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from ..api import PlannerConfig, plan
-from ..environment import Environment
-from ..mapgen import ClutterSpec, clutter
+from ..graph.environment import Environment
+from ..maps.mapgen import ClutterSpec, clutter
 from ..reference import ReferencePlanner
 from ..solution import merge_straight
 from ..task import Task

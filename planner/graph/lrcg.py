@@ -14,9 +14,9 @@ from functools import cached_property
 import numba
 import numpy as np
 
-from .errors import PreparationStopped
-from .field import ClearanceField
-from .geometry import polyline_length
+from ..errors import PreparationStopped
+from ..geometry import polyline_length
+from ..maps.field import ClearanceField
 from .gvd import GvdGraph
 
 

@@ -25,9 +25,9 @@ from enum import Enum
 
 import numpy as np
 
+from ..graph.refine import GraphView, Move, Vertex
+from ..solution import TimedPath
 from . import sipp
-from .refine import GraphView, Move, Vertex
-from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet, safe_intervals
 
 NO_TAIL = np.zeros(0, dtype=np.int64)  # the compiled search's plain goal test

@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .geometry import chord, circles_cross, polyline_length, segments_cross
+from ..geometry import chord, circles_cross, polyline_length, segments_cross
+from ..search.spacetime import Pieces
 from .lrcg import LRCG
-from .spacetime import Pieces
 
 Vertex = int | tuple  # base vertices are ints; extended ones are ("x", edge, L, h, end)
 

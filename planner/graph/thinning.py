@@ -32,7 +32,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .errors import PreparationStopped
+from ..errors import PreparationStopped
 
 
 def _directional_tables() -> np.ndarray:

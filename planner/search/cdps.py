@@ -19,12 +19,12 @@ import time
 
 import numpy as np
 
+from ..geometry import chord, circles_cross
+from ..graph.refine import Move, chord_fractions
+from ..maps.field import ClearanceField
+from ..solution import TimedPath
 from . import sipp
-from .field import ClearanceField
-from .geometry import chord, circles_cross
 from .lowlevel import MAX_DEPARTURE_TRIES, GraphPath, LowLevel, SearchLimits
-from .refine import Move, chord_fractions
-from .solution import TimedPath
 from .spacetime import FOREVER_S, Pieces, SegmentSet
 
 log = logging.getLogger(__name__)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import MapError
+from ..errors import MapError
 
 XY = np.ndarray  # (..., 2) float array of map-frame metres
 

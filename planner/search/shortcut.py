@@ -24,9 +24,9 @@ import time
 
 import numpy as np
 
+from ..geometry import polyline_length
+from ..graph.lrcg import LRCG
 from .cdps import shortest_through
-from .geometry import polyline_length
-from .lrcg import LRCG
 
 PENALTY = 1.6
 

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .errors import PlannerError
+from ..errors import PlannerError
 from .lrcg import LRCG
 
 MAX_DIRECT_VERTICES = 3

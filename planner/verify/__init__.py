@@ -13,11 +13,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .freespace import FreeSpaceChecker
-from .grid import OccupancyGrid
+from ..maps.freespace import FreeSpaceChecker
+from ..maps.grid import OccupancyGrid
+from ..solution import SOLVED, Solution
+from ..task import Task
 from .separation import min_separation
-from .solution import SOLVED, Solution
-from .task import Task
 
 POS_TOL_M = 1e-6
 SPEED_TOL = 1e-6

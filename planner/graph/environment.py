@@ -8,9 +8,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import PreparationStopped
-from .field import ClearanceField
-from .grid import OccupancyGrid
+from ..errors import PreparationStopped
+from ..maps.field import ClearanceField
+from ..maps.grid import OccupancyGrid
 from .gvd import GvdGraph, build_gvd
 from .lrcg import LRCG
 

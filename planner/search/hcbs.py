@@ -47,10 +47,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..graph.refine import GraphView, Vertex
+from ..solution import TimedPath
+from ..verify.separation import violation_intervals
 from .lowlevel import GraphPath, LowLevel, SearchEnd, to_timed_path
-from .refine import GraphView, Vertex
-from .separation import violation_intervals
-from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet
 from .stkernels import trajectories_clear
 

@@ -20,8 +20,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import PreparationStopped
-from .field import ClearanceField
+from ..errors import PreparationStopped
+from ..maps.field import ClearanceField
 from .gvdtrace import trace
 from .thinning import thin
 

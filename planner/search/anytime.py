@@ -17,9 +17,9 @@ import time
 
 import numpy as np
 
+from ..solution import TimedPath
 from .cdps import optimise_path
 from .lowlevel import SearchLimits
-from .solution import TimedPath
 from .spacetime import FOREVER_S, SegmentSet
 from .stkernels import trajectories_clear
 

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import yaml
 
-from .errors import MapError
+from ..errors import MapError
 from .grid import OccupancyGrid
 
 ROS_REQUIRED_KEYS = ("image", "resolution", "origin")

@@ -17,12 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .environment import Environment
+from ..graph.environment import Environment
+from ..graph.gvd import JOINT
 from .freespace import FreeSpaceChecker
 from .grid import OccupancyGrid
-from .gvd import JOINT
 
-DATA_DIR = Path(__file__).with_name("data")
+DATA_DIR = Path(__file__).parent.parent / "data"  # planner/data
 
 
 @dataclass(frozen=True)
@@ -222,10 +222,10 @@ def bundled_map_path(name: str) -> Path:
 
 
 def main(argv=None) -> int:
-    """Regenerate the bundled maps: ``python -m planner.mapgen [--out DIR]``."""
+    """Regenerate the bundled maps: ``python -m planner.maps.mapgen [--out DIR]``."""
     from .mapio import save_ros_map
 
-    parser = argparse.ArgumentParser(prog="python -m planner.mapgen", description=main.__doc__)
+    parser = argparse.ArgumentParser(prog="python -m planner.maps.mapgen", description=main.__doc__)
     parser.add_argument("--out", type=Path, default=DATA_DIR)
     args = parser.parse_args(argv)
     for spec in SCENARIOS.values():

@@ -1,0 +1,1 @@
+"""Maps: the occupancy grid, map files, generated maps, the clearance field, free-space checks."""
