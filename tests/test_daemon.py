@@ -332,6 +332,7 @@ def test_a_link_that_could_not_be_opened_is_opened_when_it_can(monkeypatch):
 
 # --- a flight ------------------------------------------------------------------------------------
 @pytest.mark.slow
+@pytest.mark.flight
 def test_a_flight_is_a_job_and_abort_cancels_its_start():
     server = sim_for_fleet(two_vehicles(), speedup=5.0).start()
     station = GroundStation(server.fleet)

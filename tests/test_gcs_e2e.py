@@ -21,9 +21,8 @@ from sim.link import Faults
 
 from .test_mavsdk_crosscheck import free_udp_port as free_port
 
-# flights of seconds each, one after another on one worker (two 8-vehicle flights at 5x on 2 cores
-# starve each other's control loops)
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("flights")]
+# flights of seconds each whose control loops run in real time at 5x: `.ci/run` flies them alone
+pytestmark = [pytest.mark.slow, pytest.mark.flight, pytest.mark.xdist_group("flights")]
 
 SPEEDUP = 5.0  # the supervisor closes its loop over real sockets and threads on 2 cores
 

@@ -19,7 +19,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from .simtools import client, guided_takeoff, read_log_rows, request_streams, start_sim
 
-pytestmark = pytest.mark.slow  # flights / reports of seconds each
+pytestmark = [pytest.mark.slow, pytest.mark.flight]  # GUIDED tracking measured in real time
 
 N, E = 1j, 1 + 0j
 SE = (1 - 1j) / abs(1 - 1j)

@@ -28,7 +28,8 @@ from mission_io.fleet import load_fleet
 from sim.flightlog import FlightLog
 
 SITL = os.environ.get("ARDUCOPTER_SITL")
-pytestmark = pytest.mark.skipif(not SITL, reason="ARDUCOPTER_SITL does not name an ArduCopter SITL binary")
+pytestmark = [pytest.mark.flight,
+              pytest.mark.skipif(not SITL, reason="ARDUCOPTER_SITL does not name an ArduCopter SITL binary")]
 SPEEDUP = float(os.environ.get("ARDUCOPTER_SPEEDUP", "1"))
 
 

@@ -202,6 +202,7 @@ def _markers(page) -> dict:
 
 
 @pytest.mark.slow
+@pytest.mark.flight
 @pytest.mark.xdist_group("flights")
 def test_the_page_shows_the_fleet_flying_and_holding_in_a_browser(tmp_path, capsys):
     from gcs.daemon import GroundStation
