@@ -155,3 +155,22 @@ def test_the_scale_bench_prints_its_table_and_writes_json(tmp_path, capsys):
     assert "| UAVs | solved+verified | median time s" in text and "|    2 |             1/1 |" in text
     rows = json.loads(out.read_text())["rows"]
     assert rows[0]["verified"] and rows[0]["uavs"] == 2 and rows[0]["waypoints"] >= 2
+
+
+def test_the_maze_bench_plans_on_moving_ai_maze_32_32_4(tmp_path, capsys):
+    import json
+    from argparse import Namespace
+
+    from planner.bench import maze
+    from planner.maps.mapio import load_movingai_map
+
+    grid = load_movingai_map(maze.MAZE_PATH, maze.MAZE_CELL_M)
+    assert grid.occupied.shape == (32, 32) and grid.resolution_m == 1.0
+    assert grid.occupied[0].all() and not grid.occupied[1, 1:20].any()  # wall on top, a 4 m corridor below
+    out = tmp_path / "maze.json"
+    args = Namespace(counts="4", instances=1, deadline=10.0, anytime=False, json=out)
+    assert maze.run(args) == 0
+    text = capsys.readouterr().out
+    assert "|    4 |             1/1 |" in text
+    rows = json.loads(out.read_text())["rows"]
+    assert rows[0]["verified"] and rows[0]["uavs"] == 4

@@ -17,10 +17,11 @@ def main(argv=None) -> int:
         plan = None
     if plan is not None:
         plan.add_parser(sub)
-    from . import paper, scale
+    from . import maze, paper, scale
 
     paper.add_parser(sub)
     scale.add_parser(sub)
+    maze.add_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -61,6 +61,8 @@ def scale_task(env: Environment, n: int, seed: int, margin_m: float = 0.1) -> Ta
 class Family:
     """The maps, environments and reference planners of the family, built once each."""
 
+    maps = MAPS  # instance k plans on map k % maps
+
     def __init__(self):
         self._maps: dict[int, tuple] = {}
         self._bounds: dict[tuple, float] = {}
@@ -85,7 +87,7 @@ class Family:
 
 def run_one(family: Family, n: int, k: int, deadline_s: float, config: PlannerConfig | None = None,
             **plan_kw) -> dict:
-    map_seed = k % MAPS
+    map_seed = k % family.maps
     grid, env, _ = family.get(map_seed)
     task = scale_task(env, n, seed=1000 * n + k)
     t0 = time.perf_counter()
@@ -132,13 +134,17 @@ def run(args) -> int:
         for k in range(args.instances):
             r = run_one(family, n, k, args.deadline, **kw)
             rows.append(r)
-            print(f"  M={n:<3} #{k:<2} map {r['map_seed']} {r['status']:<11} {r['time_s']:7.3f} s"
-                  + (f"  cost/bound {r['ratio']:.3f}  waypoints {r['waypoints']:.1f}  min sep {r['min_sep_m']:.3f} m"
-                     f"  verified {r['verified']}" if "ratio" in r else f"  {r['message']}"), flush=True)
+            print_row(r)
     print()
     print_summary(rows)
     write_json(args.json, "scale", rows)
     return 0
+
+
+def print_row(r: dict) -> None:
+    print(f"  M={r['uavs']:<3} #{r['instance']:<2} map {r['map_seed']} {r['status']:<11} {r['time_s']:7.3f} s"
+          + (f"  cost/bound {r['ratio']:.3f}  waypoints {r['waypoints']:.1f}  min sep {r['min_sep_m']:.3f} m"
+             f"  verified {r['verified']}" if "ratio" in r else f"  {r['message']}"), flush=True)
 
 
 def summarise(rows: list[dict]) -> list[dict]:
