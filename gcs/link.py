@@ -48,6 +48,7 @@ import socket
 import struct
 import threading
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -82,8 +83,10 @@ class LinkState(enum.Enum):
     CONNECTED = "connected"  # heartbeats arrive
     LOST = "lost"  # heard before, no HEARTBEAT for lost_after_s
     REBOOTED = "rebooted"  # heartbeats arrive, and the boot time went back within REBOOTED_SHOWN_S
-#: the one MAVLink 2 signing link id of every GCS process (see ``VehicleLink._setup_signing``)
-SIGNING_LINK_ID = 1
+#: the MAVLink 2 signing link id of every GCS process on this machine (see
+#: ``VehicleLink._setup_signing``): one per host, because the processes of one host share its clock
+#: and a stream's timestamps must only go up, while another host's clock may be off by seconds
+SIGNING_LINK_ID = zlib.crc32(socket.gethostname().encode()) % 255 + 1
 SIGNING_EPOCH_S = 1420070400  # MAVLink signing timestamps count 10 us units from 2015-01-01 UTC
 
 
@@ -241,7 +244,7 @@ class VehicleLink:
         parser = self.conn.mav
         # ArduPilot keeps 16 signing streams (link id, system, component) until it reboots and
         # ignores a 17th (seen on SITL: a link id per process locked out the 17th `gcs` command),
-        # so every GCS process signs on one link id, its timestamps on the wall clock (``send``)
+        # so every GCS process of this host signs on one link id, timestamps on its wall clock (``send``)
         self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._refuse,
                                 link_id=SIGNING_LINK_ID)
         check_timestamp_and_signature = parser.check_signature

@@ -16,7 +16,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs import protocol
 from gcs.errors import LinkError
-from gcs.link import COPTER_MODES, LinkState, VehicleLink
+from gcs.link import COPTER_MODES, SIGNING_LINK_ID, LinkState, VehicleLink
 from gcs.operations import FleetLinks
 from mission_io.errors import MissionFormatError
 from mission_io.fleet import load_fleet
@@ -289,7 +289,8 @@ def test_a_vehicle_with_its_signing_streams_full_refuses_a_new_one():
     first, second = VehicleLink("uav1", url, 1, signing_key=KEY), VehicleLink("uav1", url, 1, signing_key=KEY)
     try:
         first.wait_heartbeat(5.0)
-        second.conn.mav.signing.link_id = 8  # another stream of the same key, as another link id makes
+        # another stream of the same key, as another host's link id makes
+        second.conn.mav.signing.link_id = SIGNING_LINK_ID % 255 + 1
         second.send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
         deadline = time.monotonic() + 2.0
         while server.vehicle(1).refused["streams full"] == 0 and time.monotonic() < deadline:
