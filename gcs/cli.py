@@ -390,6 +390,8 @@ def _status_line(row: dict) -> str:
     if not row["connected"]:
         return f"  {row['name']}: {row['state'].upper()}: {row['error']}"
     pos = "no position" if row["x_m"] is None else f"at ({row['x_m']:.2f}, {row['y_m']:.2f}) m"
+    if row["gps_fix"] is None and row["signing"] is None:  # heartbeats, but none of the streams we asked for
+        pos += " (no telemetry: the vehicle ignores our requests; with signing, are its key and clock ours?)"
     alt = row["alt_rel_m"] if row["alt_rel_m"] is not None else float("nan")
     sched = "" if row["schedule_error_m"] is None else f", {row['schedule_error_m']:.2f} m off its schedule"
     sched += "" if row["signing"] is None else f"; {row['signing']}"
