@@ -55,6 +55,10 @@ class PlannerConfig:
     grid_shortcut_uavs: int = 8  # up to this many UAVs, shortcut paths may also come from the grid (shortcut.py)
     post_processing: bool = True
     cdps_layer_points: int = 5  # points per common chord in CDPS
+    # fleets of up to this many UAVs improve their first plan by the anytime search for up to
+    # ``improve_time_factor`` times the time the first plan took (never past the deadline)
+    improve_uavs: int = 8
+    improve_time_factor: float = 2.0
     seed: int = 0
     max_cell_m: float = 0.05
 
@@ -209,12 +213,17 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         paths = post_process(paths, env.field, task, config, shortcuts, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
-    if anytime:
+    until = deadline if anytime else None
+    if not anytime and len(task.uavs) <= config.improve_uavs and config.improve_time_factor > 0:
+        # a small fleet's first plan is cheap and its interactions few: a bounded share of the
+        # first plan's time again in the anytime search (BENCHMARKS.md, fleet scale: 8 UAVs)
+        until = min(deadline, time.perf_counter() + config.improve_time_factor * (time.perf_counter() - t_begin))
+    if until is not None:
         from .search.anytime import improve
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        paths = improve(paths, search, result, env.field, task, config, shortcuts, deadline, stats)
+        paths = improve(paths, search, result, env.field, task, config, shortcuts, until, stats)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     stage("done", f"solved: {hcbs_detail}")

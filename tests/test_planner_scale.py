@@ -77,12 +77,22 @@ def test_scale_tasks_keep_the_family_spacing(family):
 
 @pytest.mark.slow
 def test_anytime_returns_a_verified_plan_no_worse_than_the_first(family):
-    first = run_one(family, 8, 1, deadline_s=20.0)
+    first = run_one(family, 8, 1, deadline_s=20.0, config=PlannerConfig(improve_time_factor=0))  # no improvement
     better = run_one(family, 8, 1, deadline_s=3.0, anytime=True)
     assert first["verified"] and better["verified"]
     assert better["anytime_first_cost_s"] == pytest.approx(first["cost_s"])
     assert better["cost_s"] <= first["cost_s"] + 1e-6
     assert better["time_s"] <= 3.0 + 0.5
+
+
+def test_a_small_fleet_improves_its_first_plan_within_a_bounded_time(family):
+    grid, env, _ = family.get(0)
+    task = scale_task(env, 2, seed=2004)  # the first UAV parks on the other's shortest way
+    plain = plan(grid, task, PlannerConfig(improve_time_factor=0), deadline_s=10.0, env=env)
+    sol = plan(grid, task, deadline_s=10.0, env=env)
+    assert verify(grid, task, sol).ok
+    assert sol.stats["anytime_first_cost_s"] == pytest.approx(plain.sum_of_arrival_times_s)
+    assert sol.sum_of_arrival_times_s <= plain.sum_of_arrival_times_s + 1e-6
 
 
 @pytest.mark.slow

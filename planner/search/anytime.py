@@ -59,9 +59,13 @@ def improve(paths: list[TimedPath], search, result, field_, task, config, shortc
     while n > 0 and time.perf_counter() < deadline - MARGIN_S:
         rounds += 1
         delay = np.array([p.arrival_s - f for p, f in zip(paths, free)])
-        delay = np.where([tabu.get(i, 0) > rounds for i in range(n)], -np.inf, delay)
-        if not np.isfinite(delay).any() or delay.max() <= 1e-6:
-            break
+        if delay.max() <= 1e-6:
+            break  # every UAV flies its shortcut path without waiting: nothing left to gain
+        resting = np.array([tabu.get(i, 0) > rounds for i in range(n)])
+        if (delay[~resting] <= 1e-6).all():
+            tabu.clear()  # only UAVs that just failed are delayed: try them again (new neighbours, order)
+        else:
+            delay = np.where(resting, -np.inf, delay)
         # the most delayed UAV (or, every other round, one drawn by delay) and some of its neighbours
         if rounds % 2 and delay.max() > 0:
             lead = int(np.argmax(delay))
