@@ -108,7 +108,9 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     ``detail`` is a short text on what the stage before gave. It does not change the plan.
 
     ``anytime``: once a plan is found, keep improving its sum of arrival times until the
-    deadline (``anytime.improve``) and return the best verified-by-construction plan."""
+    deadline (``anytime.improve``) and return the best verified-by-construction plan. Without
+    it, a fleet of up to ``config.improve_uavs`` UAVs still gets the same improvement for up to
+    ``config.improve_time_factor`` times the time its first plan took (stage ``anytime``)."""
     config = config or PlannerConfig()
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s
