@@ -16,7 +16,7 @@ import pytest
 from gcs.cli import build_parser as gcs_parser
 from gcs.cli import main as gcs_main
 from mission_io.start import describe_start, parse_start_at
-from planner.api import plan
+from planner.api import PlannerConfig, plan
 from planner.cli import build_parser as planner_parser
 from planner.cli import main as planner_main
 from planner.maps.mapgen import DATA_DIR, bundled_map_path
@@ -93,15 +93,17 @@ def test_verbose_logs_each_stage(caplog):
     with caplog.at_level(logging.INFO, logger="planner.api"):
         assert planner_main(["-v", "plan", "--map", MAP, "--task", TASK8]) == 0
     stages = [r.getMessage().split()[1] for r in caplog.records if r.getMessage().startswith("planning: ")]
-    assert stages == ["environment", "attach", "shortcuts", "hcbs", "cdps", "done"]
+    # up to 8 UAVs, the first plan is improved (anytime) within twice its time
+    assert stages == ["environment", "attach", "shortcuts", "hcbs", "cdps", "anytime", "done"]
 
 
 @pytest.mark.slow
 def test_the_progress_callback_sees_every_stage_and_changes_nothing():
     grid, task = load_map(MAP), load_task(TASK8)
     seen = []
-    with_cb = plan(grid, task, progress=lambda stage, t, detail: seen.append((stage, t, detail)))
-    without = plan(grid, task)
+    fixed = PlannerConfig(improve_time_factor=0.0)  # no improvement for a share of time: the same plan twice
+    with_cb = plan(grid, task, fixed, progress=lambda stage, t, detail: seen.append((stage, t, detail)))
+    without = plan(grid, task, fixed)
     assert [s for s, _, _ in seen] == ["environment", "attach", "shortcuts", "hcbs", "cdps", "done"]
     assert all(a[1] <= b[1] for a, b in zip(seen, seen[1:]))
     assert "constraint-tree node" in seen[4][2] and seen[-1][2].startswith("solved")
