@@ -59,6 +59,9 @@ class PlannerConfig:
     # ``improve_time_factor`` times the time the first plan took (never past the deadline)
     improve_uavs: int = 8
     improve_time_factor: float = 2.0
+    # ... and for at most this many rounds: the rounds are seeded, so a plan that is not cut short
+    # by its time is the same plan on every run and machine (64: what 2x the time gave on 2 cores)
+    improve_rounds: int = 64
     seed: int = 0
     max_cell_m: float = 0.05
 
@@ -215,17 +218,18 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         paths = post_process(paths, env.field, task, config, shortcuts, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
-    until = deadline if anytime else None
+    until, rounds = (deadline if anytime else None), None
     if not anytime and len(task.uavs) <= config.improve_uavs and config.improve_time_factor > 0:
         # a small fleet's first plan is cheap and its interactions few: a bounded share of the
         # first plan's time again in the anytime search (BENCHMARKS.md, fleet scale: 8 UAVs)
         until = min(deadline, time.perf_counter() + config.improve_time_factor * (time.perf_counter() - t_begin))
+        rounds = config.improve_rounds
     if until is not None:
         from .search.anytime import improve
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        paths = improve(paths, search, result, env.field, task, config, shortcuts, until, stats)
+        paths = improve(paths, search, result, env.field, task, config, shortcuts, until, stats, rounds)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     stage("done", f"solved: {hcbs_detail}")

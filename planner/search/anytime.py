@@ -43,8 +43,9 @@ def _near(a: TimedPath, b: TimedPath, reach: float) -> bool:
 
 
 def improve(paths: list[TimedPath], search, result, field_, task, config, shortcuts, deadline: float,
-            stats: dict) -> list[TimedPath]:
-    """The best plan found by deadline, starting from ``paths`` (see the module docstring)."""
+            stats: dict, max_rounds: int | None = None) -> list[TimedPath]:
+    """The best plan found by deadline (or after ``max_rounds`` rounds), starting from ``paths``
+    (see the module docstring)."""
     paths = list(paths)
     n = len(paths)
     rng = np.random.default_rng(config.seed + 7)
@@ -56,7 +57,7 @@ def improve(paths: list[TimedPath], search, result, field_, task, config, shortc
     forever = (lambda p: p.arrival_s) if task.land_at_goal else (lambda p: FOREVER_S)
     free = [_free_time_s(p, s, task.speed_m_s) for p, s in zip(paths, shortcuts)]
     tabu: dict[int, int] = {}
-    while n > 0 and time.perf_counter() < deadline - MARGIN_S:
+    while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
         rounds += 1
         delay = np.array([p.arrival_s - f for p, f in zip(paths, free)])
         if delay.max() <= 1e-6:
