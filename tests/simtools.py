@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import json
+import socket
+import threading
 import time
 from pathlib import Path
 
@@ -13,6 +15,29 @@ from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
 HOME = (47.397742, 8.545594, 488.0)
+
+
+class UdpPeer:
+    """A loopback UDP socket with a thread running ``_run`` for the life of a ``with`` block
+    (spoofers, forgers, radio bridges); ``_run`` returns once ``_stop`` is set."""
+
+    def __init__(self):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def _run(self):
+        raise NotImplementedError
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
 MODE_NUMBERS = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 
 

@@ -19,7 +19,7 @@ from gcs import protocol
 from gcs.errors import CommandFailed, VerifyFailed
 from gcs.link import COPTER_MODES, DROP_REASONS, VehicleLink
 from mission_io.items import MissionItem
-from tests.simtools import latlon_e7, start_sim
+from tests.simtools import UdpPeer, latlon_e7, start_sim
 
 FRAME = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT
 
@@ -35,19 +35,16 @@ def mission(n: int) -> list[MissionItem]:
     return items
 
 
-class Spoofer:
+class Spoofer(UdpPeer):
     """Another local UDP socket that pretends to be vehicle ``sysid``'s autopilot and sends
     ``packets()`` (a function returning MAVLink messages) to the link's local port every
     ``period_s`` until stopped."""
 
     def __init__(self, link: VehicleLink, sysid: int, packets, period_s: float = 0.01):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
+        super().__init__()
         self.target = ("127.0.0.1", link.conn.port.getsockname()[1])
         self.mav = mav.MAVLink(None, srcSystem=sysid, srcComponent=1)
         self.packets, self.period_s, self.sent = packets, period_s, 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
 
     def burst(self):
         for msg in self.packets():
@@ -58,15 +55,6 @@ class Spoofer:
         while not self._stop.is_set():
             self.burst()
             self._stop.wait(self.period_s)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
 
 
 @pytest.fixture

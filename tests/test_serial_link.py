@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import os
 import select
-import socket
-import threading
 import tty
 
 import pytest
@@ -13,13 +11,13 @@ import pytest
 from gcs import protocol
 from gcs.errors import LinkError
 from gcs.link import LinkState, VehicleLink
-from tests.simtools import start_sim
+from tests.simtools import UdpPeer, start_sim
 from tests.test_link_security import mission
 
 KEY = bytes(range(1, 33))
 
 
-class PtyBridge:
+class PtyBridge(UdpPeer):
     """The far end of a pseudo-terminal, as a telemetry radio would be: bytes from the terminal
     go to the vehicle's UDP port, datagrams from the vehicle go into the terminal."""
 
@@ -27,11 +25,8 @@ class PtyBridge:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)  # no echo or line editing (pyserial sets this too, once it opens the device)
         self.device = os.ttyname(self.slave)
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
+        super().__init__()
         self.vehicle = ("127.0.0.1", vehicle_port)
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self):
         while not self._stop.is_set():
@@ -44,14 +39,8 @@ class PtyBridge:
             except OSError:
                 return  # the terminal closed
 
-    def __enter__(self):
-        self._thread.start()
-        return self
-
     def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
+        super().__exit__(*exc)
         os.close(self.master)
         os.close(self.slave)
 

@@ -7,7 +7,6 @@ import dataclasses
 import socket
 import subprocess
 import sys
-import threading
 import time
 
 import pytest
@@ -26,7 +25,7 @@ from sim.errors import SimError
 from sim.fleetfile import configs_for_fleet
 from sim.link import setup_signing
 from sim.server import SimServer
-from tests.simtools import start_sim
+from tests.simtools import UdpPeer, start_sim
 from tests.test_link_security import mission
 from tests.test_sim_fleetfile import fleet_text, free_udp_ports
 
@@ -109,35 +108,23 @@ def test_a_signed_fleet_uploads_and_verifies_end_to_end(tmp_path):
     assert any(m.get_type() == "MISSION_ITEM_INT" and m.get_srcSystem() == 11 for m in msgs)
 
 
-class Forger:
+class Forger(UdpPeer):
     """A local socket sending fake HEARTBEATs as system 1's autopilot to ``target`` every 10 ms:
     unsigned (key None) or signed with a wrong key and a timestamp a day ahead."""
 
     def __init__(self, target, key: bytes | None):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
+        super().__init__()
         self.target, self.sent = target, 0
         self.mav = mav.MAVLink(None, srcSystem=1, srcComponent=1)
         if key is not None:
             setup_signing(self.mav, key, {})
             self.mav.signing.timestamp += 86400 * 100_000
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
 
     def _run(self):
         while not self._stop.is_set():
             self.sock.sendto(heartbeat().pack(self.mav), self.target)
             self.sent += 1
             self._stop.wait(0.01)
-
-    def __enter__(self):
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc):
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
 
 
 def udpin_link(key):
