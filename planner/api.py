@@ -183,10 +183,12 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
                   config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions,
                   repair_orders=config.repair_orders, seed=config.seed, fallback_lanes=config.fallback_lanes,
                   fallback_conflicts=config.fallback_conflicts)
+    seeds: list = [[] for _ in shortcuts]
     if config.post_processing:
-        from .search.cdps import polisher
+        from .search.cdps import polisher, shortcut_seeds
 
-        search.polish = polisher(env.field, task, config, shortcuts, deadline)
+        seeds = [shortcut_seeds(env.field, s, config) for s in shortcuts]
+        search.polish = polisher(env.field, task, config, seeds, deadline)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
     stats.update(result.stats)
@@ -215,7 +217,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("cdps", hcbs_detail)
         t0 = time.perf_counter()
-        paths = post_process(paths, env.field, task, config, shortcuts, deadline)
+        paths = post_process(paths, env.field, task, config, shortcuts, deadline, seeds)
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     until, rounds = (deadline if anytime else None), None
@@ -229,7 +231,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        paths = improve(paths, search, result, env.field, task, config, shortcuts, until, stats, rounds)
+        paths = improve(paths, search, result, env.field, task, config, shortcuts, until, stats, rounds, seeds)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     stage("done", f"solved: {hcbs_detail}")

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mission_io.build import (
+    STRAIGHT_TOL_M,
     HoldEncoding,
     MissionOptions,
     build_mission,
@@ -117,14 +118,21 @@ def test_a_leg_faster_than_the_vehicle_is_refused_by_name():
         build_mission(path([0, 1], [[0, 0], [2, 0]], "uav7"), FRAME, MissionOptions(max_speed_m_s=1.5))
 
 
-def _check_reproduces(p, m, pos_tol=0.01, t_tol=0.01):
+# what the encoding may move a path by: merging near-straight breakpoints moves each point by
+# at most STRAIGHT_TOL_M in space-time (time scaled by 1 m/s, the plans' speed here), so the
+# position at the same time by up to sqrt(2) STRAIGHT_TOL_M and the arrival by STRAIGHT_TOL_M
+# / speed; quantising positions to 1e-7 degrees adds up to 1.2 cm (and as much flown time)
+QUANTUM_M = 0.012
+
+
+def _check_reproduces(p, m, pos_tol=math.sqrt(2) * STRAIGHT_TOL_M + QUANTUM_M, t_tol=STRAIGHT_TOL_M + QUANTUM_M):
     tr = trajectory_of(m, FRAME)
     assert abs(tr.arrival_s - _last_move_end(p)) < t_tol
     ts = np.linspace(0, p.arrival_s, 200)
     # the same positions at the same times: compare the trajectories' positions at the planned
     # breakpoint times and on a grid (time error shows up as position error at speed <= 1 m/s)
     for t in np.concatenate([p.t_s, ts]):
-        assert np.hypot(*(tr.position(t) - p.position(t))) < pos_tol + t_tol * 1.0
+        assert np.hypot(*(tr.position(t) - p.position(t))) < pos_tol
 
 
 @settings(max_examples=80, deadline=None)

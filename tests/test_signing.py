@@ -273,14 +273,16 @@ def test_gcs_commands_one_after_another_share_one_signing_stream():
 def test_a_vehicle_with_its_signing_streams_full_refuses_a_new_one():
     server = start_sim(1, speedup=10.0, signing_key=KEY, signing_streams=1)
     url = f"udpout:127.0.0.1:{server.ports[0]}"
-    first, second = VehicleLink("uav1", url, 1, signing_key=KEY), VehicleLink("uav1", url, 1, signing_key=KEY)
+    first = VehicleLink("uav1", url, 1, signing_key=KEY)
+    # another stream of the same key, as another host's link id makes; a bare connection, so
+    # that no packet goes out on the first link's stream before its link id is set
+    second = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    second.setup_signing(KEY, sign_outgoing=True, link_id=SIGNING_LINK_ID % 255 + 1)
     try:
         first.wait_heartbeat(5.0)
-        # another stream of the same key, as another host's link id makes
-        second.conn.mav.signing.link_id = SIGNING_LINK_ID % 255 + 1
-        second.send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
         deadline = time.monotonic() + 2.0
         while server.vehicle(1).refused["streams full"] == 0 and time.monotonic() < deadline:
+            second.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
             time.sleep(0.05)
         assert server.vehicle(1).refused["streams full"] > 0
         assert server.vehicle(1).refused["replayed"] == 0

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from ..solution import TimedPath
-from .cdps import optimise_path
+from .cdps import optimise_path, seed_paths, shortcut_seeds
 from .lowlevel import SearchLimits
 from .spacetime import FOREVER_S, SegmentSet
 from .stkernels import trajectories_clear
@@ -43,11 +43,12 @@ def _near(a: TimedPath, b: TimedPath, reach: float) -> bool:
 
 
 def improve(paths: list[TimedPath], search, result, field_, task, config, shortcuts, deadline: float,
-            stats: dict, max_rounds: int | None = None) -> list[TimedPath]:
+            stats: dict, max_rounds: int | None = None, seeds: list | None = None) -> list[TimedPath]:
     """The best plan found by deadline (or after ``max_rounds`` rounds), starting from ``paths``
     (see the module docstring)."""
     paths = list(paths)
     n = len(paths)
+    seeds = seeds if seeds is not None else [shortcut_seeds(field_, s, config) for s in shortcuts]
     rng = np.random.default_rng(config.seed + 7)
     view = result.view if result.view is not None else search.root_view
     first = float(sum(p.arrival_s for p in paths))
@@ -93,8 +94,7 @@ def improve(paths: list[TimedPath], search, result, field_, task, config, shortc
             cand = r[1]
             others = SegmentSet.from_trajectories([(j, p.t_s, p.xy_m, 0.0, forever(p))
                                                    for j, p in enumerate(trial) if p is not None and j != i])
-            for seed in ([cand] + ([TimedPath(cand.name, np.arange(len(shortcuts[i]), dtype=float), shortcuts[i])]
-                                   if shortcuts[i] is not None else [])):
+            for seed in [cand] + seed_paths(cand.name, seeds[i]):
                 polished = optimise_path(seed, field_, others, task.speed_m_s, task.d_min_m,
                                          config.cdps_layer_points, config.chord_margin, limits)
                 if polished is not None and polished.arrival_s < cand.arrival_s - 1e-9:

@@ -19,7 +19,7 @@ import time
 
 import numpy as np
 
-from ..geometry import chord, circles_cross
+from ..geometry import chord, circles_cross, polyline_length
 from ..graph.refine import Move, chord_fractions
 from ..maps.field import ClearanceField
 from ..solution import TimedPath
@@ -226,14 +226,63 @@ def _with_tail(name: str, gp: GraphPath, graph: LayerGraph, layers, nxt, speed: 
     return TimedPath(name, np.array(ts), np.array(xy)).simplified()
 
 
+def disc_chain(field_: ClearanceField, pts: np.ndarray, spacing: float = 0.9) -> np.ndarray:
+    """A certified polyline resampled into a chain of crossing free discs (a channel), so that
+    refinement can split it into parallel sub-paths and CDPS finds room beside it: points every
+    0.9 disc radius along it (consecutive discs then overlap, so every pair has a common chord).
+    The polyline's own points are kept, so every two consecutive points lie on one of its
+    segments."""
+    out = [pts[0]]
+    for a, b in zip(pts[:-1], pts[1:]):
+        length = float(np.hypot(*(b - a)))
+        t = 0.0
+        while True:
+            r = float(field_.radius_at(a + (b - a) * (t / length))) if length > 0 else 0.0
+            t += max(spacing * r, field_.cell_m)
+            if t >= length:
+                break
+            out.append(a + (b - a) * (t / length))
+        out.append(b)
+    return np.array(out)
+
+
+# a resampled shortcut seed is used when its DP optimum is at most this much longer than the
+# polyline (the chords of neighbouring discs of very different radii can fall out of order)
+CHAIN_SLACK = 1.01
+
+
+def shortcut_seeds(field_: ClearanceField, shortcut: np.ndarray | None, config) -> list[np.ndarray]:
+    """The CDPS seeds a UAV's shortcut path gives: the polyline itself (its few discs hold its
+    shortest way, but most of them touch an obstacle at a corner, so its OPS leaves no room to
+    step aside) and the polyline as a disc chain (``disc_chain``), whose chords give room to
+    pass a UAV standing or flying beside the line: measured on the fleet-scale bench, the
+    polyline alone found no path past the others for half of 32 UAVs."""
+    if shortcut is None or len(shortcut) < 2:
+        return []
+    seeds = [shortcut]
+    chain = disc_chain(field_, shortcut)
+    if len(chain) > len(shortcut):
+        best = shortest_through(chain, field_.radius_at(chain), config.cdps_layer_points, config.chord_margin)
+        if polyline_length(best) <= CHAIN_SLACK * polyline_length(shortcut):
+            seeds.append(chain)
+    return seeds
+
+
+def seed_paths(name: str, seeds: list[np.ndarray]) -> list[TimedPath]:
+    """Seeds as timed paths (CDPS reads only their points)."""
+    return [TimedPath(name, np.arange(len(pts), dtype=float), pts) for pts in seeds]
+
+
 def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, shortcuts,
-                 deadline: float) -> list[TimedPath]:
+                 deadline: float, seeds: list | None = None) -> list[TimedPath]:
     """CDPS on every UAV's path in a seeded random order, the others as moving obstacles.
 
-    Besides the UAV's own path, its shortcut path (when there is one) seeds a second CDPS: a
-    UAV that HCBS sent round a detour to let another pass can often do better by waiting and
-    then flying its shortest way, which local optimisation of the detour cannot reach.
+    Besides the UAV's own path, its shortcut path (when there is one) seeds more CDPS runs
+    (``seeds[i]``, from ``shortcut_seeds``): a UAV that HCBS sent round a detour to let another
+    pass can often do better by waiting and then flying its shortest way, which local
+    optimisation of the detour cannot reach.
     """
+    seeds = seeds if seeds is not None else [shortcut_seeds(field_, s, config) for s in shortcuts]
     rng = np.random.default_rng(config.seed)
     paths = list(paths)
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
@@ -247,10 +296,7 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
         if shortcuts[i] is not None and len(shortcuts[i]) > 1 and paths[i].arrival_s <= (
                 float(np.hypot(*np.diff(shortcuts[i], axis=0).T).sum()) / task.speed_m_s + 1e-6):
             continue  # already flies its shortcut path without waiting: nothing to gain
-        seeds = [paths[i]]
-        if shortcuts[i] is not None:
-            seeds.append(TimedPath(paths[i].name, np.arange(len(shortcuts[i]), dtype=float), shortcuts[i]))
-        for seed in seeds:
+        for seed in [paths[i]] + seed_paths(paths[i].name, seeds[i]):
             better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m,
                                    config.cdps_layer_points, config.chord_margin, limits)
             if better is not None and better.arrival_s < paths[i].arrival_s - 1e-9:
@@ -258,18 +304,19 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
     return paths
 
 
-def polisher(field_: ClearanceField, task, config, shortcuts, deadline: float):
+def polisher(field_: ClearanceField, task, config, seeds: list, deadline: float):
     """``polish(i, path, obstacles)`` for the prioritised fallback of HCBS: the best of CDPS on
-    the path and on UAV i's shortcut path against the given obstacles, or None."""
+    the path and on UAV i's shortcut seeds (``shortcut_seeds``) against the given obstacles, or
+    None. The shortcut seeds go first: when one of them gives a path flown without waiting,
+    nothing shorter is left to find, and the path's own CDPS (the costliest: a graph path has
+    the most discs) is skipped."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
+    free_s = [polyline_length(s[0]) / task.speed_m_s if s else 0.0 for s in seeds]
 
     def polish(i: int, path: TimedPath, obstacles: SegmentSet) -> TimedPath | None:
         best = None
-        seeds = [path]
-        if shortcuts[i] is not None:
-            seeds.append(TimedPath(path.name, np.arange(len(shortcuts[i]), dtype=float), shortcuts[i]))
-        for seed in seeds:
-            if time.perf_counter() > deadline:
+        for seed in seed_paths(path.name, seeds[i]) + [path]:
+            if time.perf_counter() > deadline or (best is not None and best.arrival_s <= free_s[i] * (1 + 1e-3)):
                 break
             better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m, config.cdps_layer_points,
                                    config.chord_margin, limits)

@@ -26,7 +26,7 @@ import numpy as np
 
 from ..geometry import polyline_length
 from ..graph.lrcg import LRCG
-from .cdps import shortest_through
+from .cdps import disc_chain, shortest_through
 
 PENALTY = 1.6
 
@@ -241,26 +241,8 @@ def embed(g: LRCG, s: int, t: int, pts: np.ndarray, orig_ids: list[int], origina
     chain.append(t)
     for a, b, ka, kb in zip(chain[:-1], chain[1:], cut[:-1], cut[1:]):
         if kb > ka:
-            g.refinable.add(g.add_edge(a, b, as_channel(g.field, pts[ka:kb + 1])))
+            g.refinable.add(g.add_edge(a, b, disc_chain(g.field, pts[ka:kb + 1])))
     return added
-
-
-def as_channel(field_, pts: np.ndarray) -> np.ndarray:
-    """A certified polyline resampled into a chain of crossing free discs (a channel), so that
-    refinement can split it into parallel sub-paths: points every 0.9 disc radius along it
-    (consecutive discs then overlap, so every pair has a common chord)."""
-    out = [pts[0]]
-    for a, b in zip(pts[:-1], pts[1:]):
-        length = float(np.hypot(*(b - a)))
-        t = 0.0
-        while True:
-            r = float(field_.radius_at(a + (b - a) * (t / length))) if length > 0 else 0.0
-            t += max(0.9 * r, field_.cell_m)
-            if t >= length:
-                break
-            out.append(a + (b - a) * (t / length))
-        out.append(b)
-    return np.array(out)
 
 
 def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, deadline: float = math.inf) -> tuple[int, list]:
