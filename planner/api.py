@@ -62,6 +62,9 @@ class PlannerConfig:
     # ... and for at most this many rounds: the rounds are seeded, so a plan that is not cut short
     # by its time is the same plan on every run and machine (64: what 2x the time gave on 2 cores)
     improve_rounds: int = 64
+    # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
+    # (``search.straighten``: fewer waypoints, the same arrival times)
+    straighten: bool = True
     seed: int = 0
     max_cell_m: float = 0.05
 
@@ -107,7 +110,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     """Plan deconflicted timed paths for every UAV of ``task`` within ``deadline_s`` seconds.
 
     ``progress(stage, elapsed_s, detail)``, if given, is called as each stage begins
-    (``environment``, ``attach``, ``shortcuts``, ``hcbs``, ``cdps``) and once more with ``done``;
+    (``environment``, ``attach``, ``shortcuts``, ``hcbs``, ``cdps``, ``anytime``, ``straighten``) and
+    once more with ``done``;
     ``detail`` is a short text on what the stage before gave. It does not change the plan.
 
     ``anytime``: once a plan is found, keep improving its sum of arrival times until the
@@ -234,5 +238,12 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         paths = improve(paths, search, result, env.field, task, config, shortcuts, until, stats, rounds, seeds)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
+    if config.straighten:
+        from .search.straighten import straighten
+
+        stage("straighten", hcbs_detail)
+        t0 = time.perf_counter()
+        paths = straighten(paths, env.field, task, deadline)
+        stats["straighten_s"] = time.perf_counter() - t0
     stage("done", f"solved: {hcbs_detail}")
     return Solution(SOLVED, paths, time.perf_counter() - t_begin, stats)

@@ -14,7 +14,7 @@ from .verify import verify
 
 STAGE_NAMES = {"environment": "distance field, GVD and LRCG", "attach": "joining starts and goals",
                "shortcuts": "shortcut-path embedding", "hcbs": "LRCG-HCBS search", "cdps": "CDPS post-processing",
-               "anytime": "improving the plan (anytime search)"}
+               "anytime": "improving the plan (anytime search)", "straighten": "straightening the paths"}
 
 
 class TerminalProgress:

@@ -94,7 +94,7 @@ def test_verbose_logs_each_stage(caplog):
         assert planner_main(["-v", "plan", "--map", MAP, "--task", TASK8]) == 0
     stages = [r.getMessage().split()[1] for r in caplog.records if r.getMessage().startswith("planning: ")]
     # up to 8 UAVs, the first plan is improved (anytime) within twice its time
-    assert stages == ["environment", "attach", "shortcuts", "hcbs", "cdps", "anytime", "done"]
+    assert stages == ["environment", "attach", "shortcuts", "hcbs", "cdps", "anytime", "straighten", "done"]
 
 
 @pytest.mark.slow
@@ -104,7 +104,7 @@ def test_the_progress_callback_sees_every_stage_and_changes_nothing():
     fixed = PlannerConfig(improve_time_factor=0.0)  # no improvement for a share of time: the same plan twice
     with_cb = plan(grid, task, fixed, progress=lambda stage, t, detail: seen.append((stage, t, detail)))
     without = plan(grid, task, fixed)
-    assert [s for s, _, _ in seen] == ["environment", "attach", "shortcuts", "hcbs", "cdps", "done"]
+    assert [s for s, _, _ in seen] == ["environment", "attach", "shortcuts", "hcbs", "cdps", "straighten", "done"]
     assert all(a[1] <= b[1] for a, b in zip(seen, seen[1:]))
     assert "constraint-tree node" in seen[4][2] and seen[-1][2].startswith("solved")
     assert with_cb.sum_of_arrival_times_s == without.sum_of_arrival_times_s

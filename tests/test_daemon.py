@@ -203,7 +203,8 @@ def test_plan_and_upload_are_jobs_with_progress_and_a_result(daemon):
     assert job["state"] == "done" and job["error"] is None
     stages = job["progress"]["stages"]
     assert stages[0] == "starting" and stages[-1] == "done"
-    assert ["environment", "attach", "shortcuts", "hcbs", "cdps", "anytime", "flyable and missions"] == stages[1:8]
+    assert ["environment", "attach", "shortcuts", "hcbs", "cdps", "anytime", "straighten",
+            "flyable and missions"] == stages[1:9]
     assert job["result"]["status"] == "solved" and job["result"]["missions_verified"]
     assert job["result"]["min_separation_m"] >= 0.5
 

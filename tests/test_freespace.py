@@ -113,6 +113,16 @@ def test_compiled_radius_is_the_vectorised_formula(seed, points, radius):
     assert field.radius_at(pts[0]) == field.radius_at_vectorised(pts[0])
 
 
+@given(st.sampled_from(sorted(GRIDS)), st.lists(st.tuples(points, points), min_size=1, max_size=20),
+       st.sampled_from([0.0, 0.15, 0.3]))
+@settings(max_examples=60, deadline=None)
+def test_compiled_certify_is_the_vectorised_march(seed, segments, radius):
+    field = ClearanceField(GRIDS[seed], radius, max_cell_m=0.05)
+    a = np.array([s[0] for s in segments])
+    b = np.array([s[1] for s in segments])
+    assert field.certify_segments(a, b).tolist() == field.certify_segments_vectorised(a, b).tolist()
+
+
 def _field_by_opencv(grid: OccupancyGrid, radius: float, factor: int):
     """The clearance as the planner first computed it: OpenCV's exact transform, then the bound."""
     import math

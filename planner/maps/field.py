@@ -95,6 +95,17 @@ class ClearanceField:
         return np.maximum(best, 0.0)
 
     def certify_segments(self, a, b, max_steps: int = 2000) -> np.ndarray:
+        """Which segments a[i]-b[i] are certified free, by sphere tracing the distance field
+        (``certify_segments_vectorised`` says how). Compiled: the planner asks about one or a
+        few segments thousands of times per plan, and in numpy each question cost about 0.2 ms
+        of per-call overhead; ``tests/test_freespace.py`` holds the two to the same answers."""
+        a = np.ascontiguousarray(np.atleast_2d(np.asarray(a, dtype=float)))
+        b = np.ascontiguousarray(np.atleast_2d(np.asarray(b, dtype=float)))
+        fine = self._fine
+        return _certify(a, b, self._flat_clearance, self.shape[0], self.shape[1], self.cell_m, fine.origin_m[0],
+                        fine.origin_m[1], fine.resolution_m, float(fine.height), max_steps)
+
+    def certify_segments_vectorised(self, a, b, max_steps: int = 2000) -> np.ndarray:
         """Which segments a[i]-b[i] are certified free, by sphere tracing the distance field.
 
         From a point at distance t along the segment, the disc of radius r_M there is free, so
@@ -209,28 +220,63 @@ def _clearance_of_blocks(occupied, factor, s, radius):
     return clearance, mask
 
 
+@numba.njit("float64(float64, float64, float64[:], int64, int64, float64, float64, float64, float64, float64)",
+            cache=True, nogil=True)
+def _radius_one(x, y, flat, h, w, s, ox, oy, res, fine_height):
+    """``ClearanceField.radius_at_vectorised`` at one point (same operations, same order)."""
+    if not (x == x and y == y):  # NaN: nothing is certified there
+        return 0.0
+    # the fine grid's xy_to_cell_float, then +0.5 (pad and centres)
+    row = (fine_height - (y - oy) / res) + 0.5
+    col = (x - ox) / res + 0.5
+    # points outside the padded grid are outside the map: no clearance there
+    row = min(max(row, 0.0), h - 1.000001)
+    col = min(max(col, 0.0), w - 1.000001)
+    r0 = np.int64(row)
+    c0 = np.int64(col)
+    fr, fc = row - r0, col - c0
+    base = r0 * w + c0
+    best = flat[base] - math.sqrt(fr * fr + fc * fc) * s
+    best = max(best, flat[base + 1] - math.sqrt(fr * fr + (1 - fc) * (1 - fc)) * s)
+    best = max(best, flat[base + w] - math.sqrt((1 - fr) * (1 - fr) + fc * fc) * s)
+    best = max(best, flat[base + w + 1] - math.sqrt((1 - fr) * (1 - fr) + (1 - fc) * (1 - fc)) * s)
+    return max(best, 0.0)
+
+
 @numba.njit(cache=True, nogil=True)
 def _radius_at(pts, flat, h, w, s, ox, oy, res, fine_height):
-    """``ClearanceField.radius_at_vectorised`` point by point (same operations, same order)."""
+    """``_radius_one`` at every point."""
     out = np.empty(len(pts))
     for i in range(len(pts)):
-        x, y = pts[i, 0], pts[i, 1]
-        if not (x == x and y == y):  # NaN: nothing is certified there
-            out[i] = 0.0
-            continue
-        # the fine grid's xy_to_cell_float, then +0.5 (pad and centres)
-        row = (fine_height - (y - oy) / res) + 0.5
-        col = (x - ox) / res + 0.5
-        # points outside the padded grid are outside the map: no clearance there
-        row = min(max(row, 0.0), h - 1.000001)
-        col = min(max(col, 0.0), w - 1.000001)
-        r0 = np.int64(row)
-        c0 = np.int64(col)
-        fr, fc = row - r0, col - c0
-        base = r0 * w + c0
-        best = flat[base] - math.sqrt(fr * fr + fc * fc) * s
-        best = max(best, flat[base + 1] - math.sqrt(fr * fr + (1 - fc) * (1 - fc)) * s)
-        best = max(best, flat[base + w] - math.sqrt((1 - fr) * (1 - fr) + fc * fc) * s)
-        best = max(best, flat[base + w + 1] - math.sqrt((1 - fr) * (1 - fr) + (1 - fc) * (1 - fc)) * s)
-        out[i] = max(best, 0.0)
+        out[i] = _radius_one(pts[i, 0], pts[i, 1], flat, h, w, s, ox, oy, res, fine_height)
     return out
+
+
+@numba.njit("boolean[:](float64[:, :], float64[:, :], float64[:], int64, int64, float64, float64, float64, float64, float64, int64)",
+            cache=True, nogil=True)
+def _certify(a, b, flat, h, w, s, ox, oy, res, fine_height, max_steps):
+    """``ClearanceField.certify_segments_vectorised`` segment by segment (the same marches)."""
+    n = a.shape[0]
+    ok = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        dx, dy = b[i, 0] - a[i, 0], b[i, 1] - a[i, 1]
+        length = math.hypot(dx, dy)
+        if length <= 0:  # a point: certified where the field certifies it
+            ok[i] = _radius_one(a[i, 0], a[i, 1], flat, h, w, s, ox, oy, res, fine_height) >= 1e-6
+            continue
+        ux, uy = dx / length, dy / length
+        from_a = 0.0
+        from_b = 0.0
+        for _ in range(max_steps):
+            ra = _radius_one(a[i, 0] + ux * from_a, a[i, 1] + uy * from_a, flat, h, w, s, ox, oy, res, fine_height)
+            rb = _radius_one(b[i, 0] - ux * from_b, b[i, 1] - uy * from_b, flat, h, w, s, ox, oy, res, fine_height)
+            stuck = ra < 1e-6
+            from_a += ra
+            if rb >= 1e-6:  # a stuck b-end only stops helping
+                from_b += rb
+            if from_a + from_b >= length:
+                ok[i] = not stuck
+                break
+            if stuck:
+                break
+    return ok

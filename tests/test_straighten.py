@@ -1,0 +1,77 @@
+"""Straightening keeps a plan's times and safety and removes the turns it does not need."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from planner.api import PlannerConfig, plan
+from planner.maps.field import ClearanceField
+from planner.maps.grid import OccupancyGrid
+from planner.search.spacetime import FOREVER_S, SegmentSet
+from planner.search.straighten import straighten, straightened
+from planner.solution import TimedPath, merge_straight
+from planner.verify import verify
+
+D_MIN = 0.5
+
+
+@pytest.fixture(scope="module")
+def block_field() -> ClearanceField:
+    """10 m x 10 m, one 2 m block in the middle (x and y from 4 to 6 m)."""
+    occ = np.zeros((100, 100), dtype=bool)
+    occ[40:60, 40:60] = True
+    return ClearanceField(OccupancyGrid(occ, 0.1), 0.15)
+
+
+def timed(points, times) -> TimedPath:
+    return TimedPath("uav1", np.array(times, dtype=float), np.array(points, dtype=float))
+
+
+def standing(*points) -> SegmentSet:
+    return SegmentSet.from_trajectories([(k, [0.0], [p], 0.0, FOREVER_S) for k, p in enumerate(points)])
+
+
+KINKED = [(1.0, 2.0), (2.0, 2.2), (3.0, 2.0)]
+KINKED_T = [0.0, 1.1, 2.2]
+
+
+def test_a_kinked_leg_in_open_space_becomes_one_leg_with_the_same_times(block_field):
+    out = straightened(timed(KINKED, KINKED_T), block_field, SegmentSet.empty(), D_MIN)
+    assert out.t_s.tolist() == [0.0, 2.2]
+    assert out.xy_m.tolist() == [[1.0, 2.0], [3.0, 2.0]]
+
+
+def test_a_leg_is_not_pulled_through_an_obstacle(block_field):
+    around = timed([(3.0, 5.0), (5.0, 6.8), (7.0, 5.0)], [0.0, 2.8, 5.6])
+    assert straightened(around, block_field, SegmentSet.empty(), D_MIN).t_s.tolist() == [0.0, 2.8, 5.6]
+
+
+def test_a_leg_is_not_pulled_into_another_uav(block_field):
+    # the kinked path passes 0.6 m from a UAV parked at (2, 1.6); the straight one would pass 0.4 m
+    out = straightened(timed(KINKED, KINKED_T), block_field, standing((2.0, 1.6)), D_MIN)
+    assert len(out.t_s) == 3
+
+
+def test_waits_keep_both_ends(block_field):
+    p = timed([(1.0, 2.0), (1.0, 2.0)] + KINKED[1:], [0.0, 2.0, 3.1, 4.2])
+    out = straightened(p, block_field, SegmentSet.empty(), D_MIN)
+    assert out.t_s.tolist() == [0.0, 2.0, 4.2]
+    assert out.xy_m[1].tolist() == [1.0, 2.0]
+
+
+def test_a_planned_fleet_keeps_its_arrivals_and_separation_with_fewer_waypoints():
+    from planner.bench.scale import Family, scale_task
+
+    grid, env, _ = Family().get(0)
+    task = scale_task(env, 8, seed=8000)
+    sol = plan(grid, task, PlannerConfig(straighten=False), env=env)
+    assert sol.status == "solved"
+    out = straighten(sol.paths, env.field, task, deadline=float("inf"))
+    assert verify(grid, task, dataclasses.replace(sol, paths=out)).ok
+    assert [p.arrival_s for p in out] == [p.arrival_s for p in sol.paths]
+    before = [len(merge_straight(p).t_s) for p in sol.paths]
+    after = [len(merge_straight(p).t_s) for p in out]
+    assert all(a <= b for a, b in zip(after, before)) and sum(after) < sum(before)
+
