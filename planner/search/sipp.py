@@ -253,6 +253,39 @@ class Stopped(Exception):
     """Building a ``CompiledView`` was stopped (at a deadline)."""
 
 
+def _move_pieces(moves, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every move's ``Move.pieces(speed)`` in one table (rows t0, t1, x, y, vx, vy, move after
+    move), the row offsets of each move, and each move's box (lox, loy, hix, hiy); built in one
+    pass over all the points (one ``Pieces`` object per move cost most of a view's build: 0.37 s
+    of 15 000 moves on a 48-UAV view). A move without a piece of positive duration is one row
+    standing at its first point, as ``Pieces.of`` makes it."""
+    m = len(moves)
+    if m == 0:
+        return np.zeros((0, 6)), np.zeros(1, dtype=np.int64), np.zeros((0, 4))
+    counts = np.array([len(mv.points) for mv in moves], dtype=np.int64)
+    pts = np.vstack([mv.points for mv in moves]).astype(float)
+    t = np.concatenate([mv.cum_m for mv in moves]) / speed
+    owner = np.repeat(np.arange(m), counts)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    k = np.arange(len(t) - 1)
+    inner = owner[k] == owner[k + 1]
+    dt = t[1:] - t[:-1]
+    seg = k[inner & (dt > 0)]
+    rows_of = np.bincount(owner[seg], minlength=m)
+    still = np.flatnonzero(rows_of == 0)  # moves that stand: one row each
+    dur = dt[seg][:, None]
+    vel = (pts[seg + 1] - pts[seg]) / dur
+    table = np.column_stack([t[seg], t[seg + 1], pts[seg], vel])
+    last = first + counts - 1
+    standing = np.column_stack([t[first[still]], t[last[still]], pts[first[still]], np.zeros((len(still), 2))])
+    order = np.argsort(np.concatenate([owner[seg], still]), kind="stable")
+    table = np.ascontiguousarray(np.vstack([table, standing])[order])
+    pptr = np.concatenate([[0], np.cumsum(np.maximum(rows_of, 1))]).astype(np.int64)
+    lo = np.column_stack([np.minimum.reduceat(pts[:, 0], first), np.minimum.reduceat(pts[:, 1], first)])
+    hi = np.column_stack([np.maximum.reduceat(pts[:, 0], first), np.maximum.reduceat(pts[:, 1], first)])
+    return table, pptr, np.column_stack([lo, hi])
+
+
 class CompiledView:
     """A GraphView (every vertex reachable from the base graph) as arrays, for one speed."""
 
@@ -279,25 +312,14 @@ class CompiledView:
                     order.append(m.to)
             k += 1
         self.index, self.vertices = index, order
+        self.moves = [m for ms in moves_of for m in ms]
         ptr = np.zeros(len(order) + 1, dtype=np.int64)
-        mv_to, mv_len, pptr, tables, boxes, self.moves = [], [], [0], [], [], []
-        for a, ms in enumerate(moves_of):
-            ptr[a + 1] = ptr[a] + len(ms)
-            for m in ms:
-                P = m.pieces(speed)
-                mv_to.append(index[m.to])
-                mv_len.append(m.length_m)
-                tables.append(P.table)
-                pptr.append(pptr[-1] + len(P.table))
-                boxes.append((P.lo[0], P.lo[1], P.hi[0], P.hi[1]))
-                self.moves.append(m)
+        ptr[1:] = np.cumsum([len(ms) for ms in moves_of])
         self.ptr = ptr
-        self.mv_to = np.array(mv_to, dtype=np.int64)
-        self.mv_len = np.array(mv_len, dtype=float)
+        self.mv_to = np.array([index[m.to] for m in self.moves], dtype=np.int64)
+        self.mv_len = np.array([m.length_m for m in self.moves], dtype=float)
         self.mv_dur = self.mv_len / speed
-        self.pptr = np.array(pptr, dtype=np.int64)
-        self.pieces = np.ascontiguousarray(np.vstack(tables)) if tables else np.zeros((0, 6))
-        self.box = np.array(boxes, dtype=float).reshape(-1, 4)
+        self.pieces, self.pptr, self.box = _move_pieces(self.moves, speed)
         self.pos = np.array([view.position(v) for v in order], dtype=float).reshape(-1, 2)
         self.speed = speed
         self._h: dict = {}
