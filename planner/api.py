@@ -55,13 +55,14 @@ class PlannerConfig:
     grid_shortcut_uavs: int = 8  # up to this many UAVs, shortcut paths may also come from the grid (shortcut.py)
     post_processing: bool = True
     cdps_layer_points: int = 5  # points per common chord in CDPS
-    # fleets of up to this many UAVs improve their first plan by the anytime search for up to
-    # ``improve_time_factor`` times the time the first plan took (never past the deadline)
+    # fleets of up to this many UAVs improve their first plan by ``improve_rounds`` rounds of the
+    # anytime search. The rounds are seeded, so the plan is the same on every run and machine;
+    # ``improve_time_factor`` times the first plan's time (and the deadline) only caps a slow
+    # round. Measured (paper 8-UAV tasks, sum of arrival times): 16 rounds 131.09 / 131.93 s,
+    # 32 rounds 129.04 / 131.53 s; the fleet-scale family's 8 UAVs: 1.056 of the bound either way
     improve_uavs: int = 8
-    improve_time_factor: float = 2.0
-    # ... and for at most this many rounds: the rounds are seeded, so a plan that is not cut short
-    # by its time is the same plan on every run and machine (64: what 2x the time gave on 2 cores)
-    improve_rounds: int = 64
+    improve_time_factor: float = 8.0
+    improve_rounds: int = 32
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
@@ -116,8 +117,9 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
     ``anytime``: once a plan is found, keep improving its sum of arrival times until the
     deadline (``anytime.improve``) and return the best verified-by-construction plan. Without
-    it, a fleet of up to ``config.improve_uavs`` UAVs still gets the same improvement for up to
-    ``config.improve_time_factor`` times the time its first plan took (stage ``anytime``)."""
+    it, a fleet of up to ``config.improve_uavs`` UAVs still gets ``config.improve_rounds`` rounds
+    of the same improvement (stage ``anytime``; capped by ``config.improve_time_factor`` times
+    the time its first plan took)."""
     config = config or PlannerConfig()
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s

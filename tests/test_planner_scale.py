@@ -95,6 +95,30 @@ def test_a_small_fleet_improves_its_first_plan_within_a_bounded_time(family):
     assert sol.sum_of_arrival_times_s <= plain.sum_of_arrival_times_s + 1e-6
 
 
+def test_a_small_fleet_gets_the_same_improved_plan_on_every_run_whatever_the_load(family):
+    """The improvement is bounded by rounds, not time: a plan made on a busy machine (every
+    search step slowed) is the plan made on an idle one."""
+    import planner.search.anytime as anytime_module
+
+    grid, env, _ = family.get(1)
+    task = scale_task(env, 8, seed=8001)
+    idle = plan(grid, task, deadline_s=20.0, env=env)
+    real = anytime_module.optimise_path
+
+    def slow(*args, **kw):
+        time.sleep(0.0005)
+        return real(*args, **kw)
+
+    anytime_module.optimise_path = slow
+    try:
+        busy = plan(grid, task, deadline_s=20.0, env=env)
+    finally:
+        anytime_module.optimise_path = real
+    assert busy.stats["anytime_rounds"] == idle.stats["anytime_rounds"] == PlannerConfig().improve_rounds
+    assert [p.t_s.tolist() for p in busy.paths] == [p.t_s.tolist() for p in idle.paths]
+    assert [p.xy_m.tolist() for p in busy.paths] == [p.xy_m.tolist() for p in idle.paths]
+
+
 @pytest.mark.slow
 def test_the_plan_cli_reports_the_anytime_improvement(capsys):
     from planner.cli import main as planner_main
