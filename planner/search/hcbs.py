@@ -56,11 +56,11 @@ from .stkernels import trajectories_clear
 
 # a UAV not planned yet is taken to stand at its start this much longer than its current path
 # does: it may well leave later once replanned, and one that cannot leave before an earlier UAV
-# sweeps past its start would fail (measured on the bench scale family: fewer promotions). Too
-# long a stand holds up the UAVs planned earlier that pass its start: 2 s gave a median
-# cost/bound of 1.437 on 8 instances of 32 UAVs, 1 s 1.383 and 0.5 s 1.380, all solved, and
-# 1 s kept every 48-UAV instance tried solved
-START_SLACK_S = 1.0
+# sweeps past its start would fail (measured on the bench scale family: fewer promotions). A
+# shorter stand holds up less the UAVs planned earlier that pass its start (1 s: median
+# cost/bound of 8 instances of 32 UAVs 1.383 against 1.437), but then 1 of 16 instances of 48
+# UAVs found no plan in 20 s (2 s: 2.8 s): completeness first
+START_SLACK_S = 2.0
 
 
 class OutOfTime(Exception):
