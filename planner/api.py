@@ -55,6 +55,10 @@ class PlannerConfig:
     grid_shortcut_uavs: int = 8  # up to this many UAVs, shortcut paths may also come from the grid (shortcut.py)
     post_processing: bool = True
     cdps_layer_points: int = 5  # points per common chord in CDPS
+    # up to this many UAVs, CDPS is also seeded by each shortcut path as a chain of crossing discs
+    # (``cdps.shortcut_seeds``; one more CDPS per UAV planned): 48 UAVs took a median 3.4 s with
+    # it and 2.3 s without (6 instances), for 4 % of cost/bound
+    chain_seed_uavs: int = 32
     # fleets of up to this many UAVs improve their first plan by ``improve_rounds`` rounds of the
     # anytime search. The rounds are seeded, so the plan is the same on every run and machine;
     # ``improve_time_factor`` times the first plan's time (and the deadline) only caps a slow
@@ -193,7 +197,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     if config.post_processing:
         from .search.cdps import polisher, shortcut_seeds
 
-        seeds = [shortcut_seeds(env.field, s, config) for s in shortcuts]
+        chain = len(task.uavs) <= config.chain_seed_uavs
+        seeds = [shortcut_seeds(env.field, s, config, chain) for s in shortcuts]
         search.polish = polisher(env.field, task, config, seeds, deadline)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0

@@ -251,15 +251,18 @@ def disc_chain(field_: ClearanceField, pts: np.ndarray, spacing: float = 0.9) ->
 CHAIN_SLACK = 1.01
 
 
-def shortcut_seeds(field_: ClearanceField, shortcut: np.ndarray | None, config) -> list[np.ndarray]:
+def shortcut_seeds(field_: ClearanceField, shortcut: np.ndarray | None, config, chain: bool = True) -> list[np.ndarray]:
     """The CDPS seeds a UAV's shortcut path gives: the polyline itself (its few discs hold its
     shortest way, but most of them touch an obstacle at a corner, so its OPS leaves no room to
     step aside) and the polyline as a disc chain (``disc_chain``), whose chords give room to
     pass a UAV standing or flying beside the line: measured on the fleet-scale bench, the
-    polyline alone found no path past the others for half of 32 UAVs."""
+    polyline alone found no path past the others for half of 32 UAVs. ``chain=False``: the
+    polyline only."""
     if shortcut is None or len(shortcut) < 2:
         return []
     seeds = [shortcut]
+    if not chain:
+        return seeds
     chain = disc_chain(field_, shortcut)
     if len(chain) > len(shortcut):
         best = shortest_through(chain, field_.radius_at(chain), config.cdps_layer_points, config.chord_margin)
