@@ -59,13 +59,17 @@ class PlannerConfig:
     # (``cdps.shortcut_seeds``; one more CDPS per UAV planned): 48 UAVs took a median 3.4 s with
     # it and 2.3 s without (6 instances), for 4 % of cost/bound
     chain_seed_uavs: int = 32
-    # fleets of up to this many UAVs improve their first plan by ``improve_rounds`` rounds of the
-    # anytime search. The rounds are seeded, so the plan is the same on every run and machine;
-    # ``improve_time_factor`` times the first plan's time (and the deadline) only caps a slow
-    # round. Measured (paper 8-UAV tasks, sum of arrival times): 16 rounds 131.09 / 131.93 s,
-    # 32 rounds 129.04 / 131.53 s; the fleet-scale family's 8 UAVs: 1.056 of the bound either way
+    # fleets of up to this many UAVs improve their first plan by the anytime search, for
+    # ``improve_rounds_per_uav`` rounds per UAV (at most ``improve_rounds``). The rounds are
+    # seeded, so the plan is the same on every run and machine; ``improve_time_factor`` times the first plan's time
+    # (and the deadline) only caps a slow round. Measured: the paper's 8-UAV tasks
+    # (sum of arrival times) 131.60 / 134.88 s at first, 127.48 / 132.25 s after 32 rounds; the
+    # fleet-scale family's 8 UAVs 1.071 -> 1.055 of the bound. Rounds per UAV keep small tasks
+    # fast (32 rounds took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s;
+    # stopping after 8 rounds without a better plan instead cost the 8-UAV scenario2 task 2 %)
     improve_uavs: int = 8
-    improve_time_factor: float = 8.0
+    improve_time_factor: float = 20.0
+    improve_rounds_per_uav: int = 4
     improve_rounds: int = 32
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
@@ -121,7 +125,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
     ``anytime``: once a plan is found, keep improving its sum of arrival times until the
     deadline (``anytime.improve``) and return the best verified-by-construction plan. Without
-    it, a fleet of up to ``config.improve_uavs`` UAVs still gets ``config.improve_rounds`` rounds
+    it, a fleet of up to ``config.improve_uavs`` UAVs still gets a bounded number of rounds
     of the same improvement (stage ``anytime``; capped by ``config.improve_time_factor`` times
     the time its first plan took)."""
     config = config or PlannerConfig()
@@ -236,7 +240,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         # a small fleet's first plan is cheap and its interactions few: a bounded share of the
         # first plan's time again in the anytime search (BENCHMARKS.md, fleet scale: 8 UAVs)
         until = min(deadline, time.perf_counter() + config.improve_time_factor * (time.perf_counter() - t_begin))
-        rounds = config.improve_rounds
+        rounds = min(config.improve_rounds, config.improve_rounds_per_uav * len(task.uavs))
     if until is not None:
         from .search.anytime import improve
 

@@ -114,7 +114,7 @@ def test_a_small_fleet_gets_the_same_improved_plan_on_every_run_whatever_the_loa
         busy = plan(grid, task, deadline_s=20.0, env=env)
     finally:
         anytime_module.optimise_path = real
-    assert busy.stats["anytime_rounds"] == idle.stats["anytime_rounds"] == PlannerConfig().improve_rounds
+    assert busy.stats["anytime_rounds"] == idle.stats["anytime_rounds"] == PlannerConfig().improve_rounds_per_uav * 8
     assert [p.t_s.tolist() for p in busy.paths] == [p.t_s.tolist() for p in idle.paths]
     assert [p.xy_m.tolist() for p in busy.paths] == [p.xy_m.tolist() for p in idle.paths]
 
