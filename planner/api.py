@@ -102,6 +102,8 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
                                 f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)")
 
 
+STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` per UAV
+
 RAN_OUT_TEXT = {"time": "the time limit ran out", "ct_nodes": "the constraint-tree node limit ran out",
                 "expansions": "a low-level search ran out of expansions",
                 "horizon": "a low-level search reached its time horizon or retry cap"}
@@ -235,7 +237,9 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         paths = post_process(paths, env.field, task, config, shortcuts, deadline, seeds)
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
-    until, rounds = (deadline if anytime else None), None
+    # anytime mode stops improving early enough for the straightening after it (about 3 ms per UAV)
+    reserve = min(STRAIGHTEN_S_PER_UAV * len(task.uavs), 0.25 * deadline_s) if config.straighten else 0.0
+    until, rounds = (deadline - reserve if anytime else None), None
     if not anytime and len(task.uavs) <= config.improve_uavs and config.improve_time_factor > 0:
         # a small fleet's first plan is cheap and its interactions few: a bounded share of the
         # first plan's time again in the anytime search (BENCHMARKS.md, fleet scale: 8 UAVs)
@@ -254,7 +258,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("straighten", hcbs_detail)
         t0 = time.perf_counter()
-        paths = straighten(paths, env.field, task, deadline)
+        paths = straighten(paths, env.field, task, deadline, stats)
         stats["straighten_s"] = time.perf_counter() - t0
     stage("done", f"solved: {hcbs_detail}")
     return Solution(SOLVED, paths, time.perf_counter() - t_begin, stats)

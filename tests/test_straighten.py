@@ -75,3 +75,15 @@ def test_a_planned_fleet_keeps_its_arrivals_and_separation_with_fewer_waypoints(
     after = [len(merge_straight(p).t_s) for p in out]
     assert all(a <= b for a, b in zip(after, before)) and sum(after) < sum(before)
 
+
+
+@pytest.mark.slow
+def test_an_anytime_plan_is_straightened_before_its_deadline():
+    from planner.bench.scale import Family, scale_task
+
+    grid, env, _ = Family().get(2)
+    task = scale_task(env, 32, seed=32002)
+    sol = plan(grid, task, deadline_s=2.0, env=env, anytime=True)
+    assert sol.status == "solved" and sol.planning_time_s <= 2.0 + 0.5
+    assert sol.stats["anytime_rounds"] > 1  # it improved until near the deadline ...
+    assert sol.stats["straightened_uavs"] == 32  # ... and then straightened every path

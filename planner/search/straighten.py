@@ -62,14 +62,19 @@ def straightened(p: TimedPath, field_: ClearanceField, others: SegmentSet, d_min
     return TimedPath(p.name, t[kept], xy[kept])
 
 
-def straighten(paths: list[TimedPath], field_: ClearanceField, task, deadline: float) -> list[TimedPath]:
+def straighten(paths: list[TimedPath], field_: ClearanceField, task, deadline: float,
+               stats: dict | None = None) -> list[TimedPath]:
     """Every UAV's path straightened in turn against the others (stops at the deadline, with
-    the paths straightened so far)."""
+    the paths straightened so far; ``stats['straightened_uavs']`` says how many were)."""
     paths = list(paths)
     until = (lambda q: q.arrival_s) if task.land_at_goal else (lambda q: FOREVER_S)
+    if stats is not None:
+        stats["straightened_uavs"] = 0
     for i in range(len(paths)):
         if time.perf_counter() > deadline:
             break
+        if stats is not None:
+            stats["straightened_uavs"] = i + 1
         others = SegmentSet.from_trajectories([(j, q.t_s, q.xy_m, 0.0, until(q))
                                                for j, q in enumerate(paths) if j != i])
         paths[i] = straightened(paths[i], field_, others, task.d_min_m)
