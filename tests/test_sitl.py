@@ -125,8 +125,11 @@ def test_two_arducopters_fly_the_plan_on_one_clock(tmp_path):
     logs = [FlightLog(v.sysid, grid_t, np.column_stack([np.interp(grid_t, t, xy[:, 0]), np.interp(grid_t, t, xy[:, 1])]),
                       np.zeros_like(grid_t), np.zeros_like(grid_t, dtype=bool)) for v, (t, xy) in zip(vehicles, tracks)]
     flown = judge_flight(plan, logs, [v.name for v in vehicles])
-    print(f"SITL: flown separation {flown.min_separation_m:.3f} m, {flown.summary()}, flight "
+    arrivals = ", ".join(f"{n} {e:+.2f} s" for n, e in sorted(flight.report.arrival_error_s.items()))
+    print(f"SITL: flown separation {flown.min_separation_m:.3f} m, obstacle clearance beyond the UAV radius "
+          f"{flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}, flight "
           f"{flight.report.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan, slow {flight.report.slow_s:.1f} s, "
-          f"stopped {flight.report.stopped_s:.1f} s, max errors {flight.report.max_error_m}")
+          f"stopped {flight.report.stopped_s:.1f} s, arrival errors {arrivals or 'none recorded'}, "
+          f"max errors {flight.report.max_error_m}")
     assert flown.ok, flown.summary()
     assert math.isfinite(flight.report.min_separation_m)
