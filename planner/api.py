@@ -61,8 +61,8 @@ class PlannerConfig:
     chain_seed_uavs: int = 32
     # fleets of up to this many UAVs improve their first plan by the anytime search, for
     # ``improve_rounds_per_uav`` rounds per UAV (at most ``improve_rounds``). The rounds are
-    # seeded, so the plan is the same on every run and machine; ``improve_time_factor`` times the first plan's time
-    # (and the deadline) only caps a slow round. Measured: the paper's 8-UAV tasks
+    # seeded, so the plan is the same on every run and machine; ``improve_time_factor`` times
+    # the first plan's time (and the deadline) only caps a slow round. Measured: the paper's 8-UAV tasks
     # (sum of arrival times) 131.60 / 134.88 s at first, 127.48 / 132.25 s after 32 rounds; the
     # fleet-scale family's 8 UAVs 1.071 -> 1.055 of the bound. Rounds per UAV keep small tasks
     # fast (32 rounds took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s;
@@ -203,8 +203,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     if config.post_processing:
         from .search.cdps import polisher, shortcut_seeds
 
-        chain = len(task.uavs) <= config.chain_seed_uavs
-        seeds = [shortcut_seeds(env.field, s, config, chain) for s in shortcuts]
+        with_chain = len(task.uavs) <= config.chain_seed_uavs
+        seeds = [shortcut_seeds(env.field, s, config, with_chain) for s in shortcuts]
         search.polish = polisher(env.field, task, config, seeds, deadline)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
@@ -241,8 +241,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     reserve = min(STRAIGHTEN_S_PER_UAV * len(task.uavs), 0.25 * deadline_s) if config.straighten else 0.0
     until, rounds = (deadline - reserve if anytime else None), None
     if not anytime and len(task.uavs) <= config.improve_uavs and config.improve_time_factor > 0:
-        # a small fleet's first plan is cheap and its interactions few: a bounded share of the
-        # first plan's time again in the anytime search (BENCHMARKS.md, fleet scale: 8 UAVs)
+        # a small fleet's first plan is cheap and its interactions few: a bounded number of seeded
+        # rounds of the anytime search, time only a cap (see ``PlannerConfig.improve_uavs``)
         until = min(deadline, time.perf_counter() + config.improve_time_factor * (time.perf_counter() - t_begin))
         rounds = min(config.improve_rounds, config.improve_rounds_per_uav * len(task.uavs))
     if until is not None:

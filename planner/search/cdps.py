@@ -226,7 +226,7 @@ def _with_tail(name: str, gp: GraphPath, graph: LayerGraph, layers, nxt, speed: 
     return TimedPath(name, np.array(ts), np.array(xy)).simplified()
 
 
-def disc_chain(field_: ClearanceField, pts: np.ndarray, spacing: float = 0.9) -> np.ndarray:
+def disc_chain(field_: ClearanceField, pts: np.ndarray) -> np.ndarray:
     """A certified polyline resampled into a chain of crossing free discs (a channel), so that
     refinement can split it into parallel sub-paths and CDPS finds room beside it: points every
     0.9 disc radius along it (consecutive discs then overlap, so every pair has a common chord).
@@ -238,7 +238,7 @@ def disc_chain(field_: ClearanceField, pts: np.ndarray, spacing: float = 0.9) ->
         t = 0.0
         while True:
             r = float(field_.radius_at(a + (b - a) * (t / length))) if length > 0 else 0.0
-            t += max(spacing * r, field_.cell_m)
+            t += max(0.9 * r, field_.cell_m)
             if t >= length:
                 break
             out.append(a + (b - a) * (t / length))
@@ -251,17 +251,18 @@ def disc_chain(field_: ClearanceField, pts: np.ndarray, spacing: float = 0.9) ->
 CHAIN_SLACK = 1.01
 
 
-def shortcut_seeds(field_: ClearanceField, shortcut: np.ndarray | None, config, chain: bool = True) -> list[np.ndarray]:
+def shortcut_seeds(field_: ClearanceField, shortcut: np.ndarray | None, config,
+                   with_chain: bool = True) -> list[np.ndarray]:
     """The CDPS seeds a UAV's shortcut path gives: the polyline itself (its few discs hold its
     shortest way, but most of them touch an obstacle at a corner, so its OPS leaves no room to
     step aside) and the polyline as a disc chain (``disc_chain``), whose chords give room to
     pass a UAV standing or flying beside the line: measured on the fleet-scale bench, the
-    polyline alone found no path past the others for half of 32 UAVs. ``chain=False``: the
-    polyline only."""
+    polyline alone found no path past the others for 17 of 32 UAVs, the chain for 6.
+    ``with_chain=False``: the polyline only."""
     if shortcut is None or len(shortcut) < 2:
         return []
     seeds = [shortcut]
-    if not chain:
+    if not with_chain:
         return seeds
     chain = disc_chain(field_, shortcut)
     if len(chain) > len(shortcut):
