@@ -234,7 +234,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("cdps", hcbs_detail)
         t0 = time.perf_counter()
-        paths = post_process(paths, env.field, task, config, shortcuts, deadline, seeds)
+        paths = post_process(paths, env.field, task, config, shortcuts, seeds, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     # anytime mode stops improving early enough for the straightening after it (about 3 ms per UAV)
@@ -250,7 +250,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        paths = improve(paths, search, result, env.field, task, config, shortcuts, until, stats, rounds, seeds)
+        paths = improve(paths, search, result, env.field, task, config, shortcuts, seeds, until, stats, rounds)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if config.straighten:

@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from ..solution import TimedPath
-from .cdps import optimise_path, seed_paths, shortcut_seeds
+from .cdps import optimise_path, seed_paths
 from .lowlevel import SearchLimits
 from .spacetime import FOREVER_S, SegmentSet
 from .stkernels import trajectories_clear
@@ -42,13 +42,12 @@ def _near(a: TimedPath, b: TimedPath, reach: float) -> bool:
     return bool(np.all(lo_a - reach <= hi_b) and np.all(lo_b - reach <= hi_a))
 
 
-def improve(paths: list[TimedPath], search, result, field_, task, config, shortcuts, deadline: float,
-            stats: dict, max_rounds: int | None = None, seeds: list | None = None) -> list[TimedPath]:
+def improve(paths: list[TimedPath], search, result, field_, task, config, shortcuts, seeds: list, deadline: float,
+            stats: dict, max_rounds: int | None = None) -> list[TimedPath]:
     """The best plan found by deadline (or after ``max_rounds`` rounds), starting from ``paths``
     (see the module docstring)."""
     paths = list(paths)
     n = len(paths)
-    seeds = seeds if seeds is not None else [shortcut_seeds(field_, s, config) for s in shortcuts]
     rng = np.random.default_rng(config.seed + 7)
     view = result.view if result.view is not None else search.root_view
     first = float(sum(p.arrival_s for p in paths))

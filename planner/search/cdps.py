@@ -277,8 +277,8 @@ def seed_paths(name: str, seeds: list[np.ndarray]) -> list[TimedPath]:
     return [TimedPath(name, np.arange(len(pts), dtype=float), pts) for pts in seeds]
 
 
-def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, shortcuts,
-                 deadline: float, seeds: list | None = None) -> list[TimedPath]:
+def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, shortcuts, seeds: list,
+                 deadline: float) -> list[TimedPath]:
     """CDPS on every UAV's path in a seeded random order, the others as moving obstacles.
 
     Besides the UAV's own path, its shortcut path (when there is one) seeds more CDPS runs
@@ -286,7 +286,6 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
     pass can often do better by waiting and then flying its shortest way, which local
     optimisation of the detour cannot reach.
     """
-    seeds = seeds if seeds is not None else [shortcut_seeds(field_, s, config) for s in shortcuts]
     rng = np.random.default_rng(config.seed)
     paths = list(paths)
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
