@@ -13,6 +13,7 @@ from planner.graph.attach import CentreIndex, attach_point
 from planner.graph.environment import Environment
 from planner.graph.refine import GraphView, RefinementCache
 from planner.maps.freespace import FreeSpaceChecker
+from planner.maps.grid import OccupancyGrid
 
 from .conftest import random_blocks_grid
 
@@ -143,6 +144,25 @@ def test_any_free_point_attaches_by_free_segments(seed, x, y):
     g = env.lrcg.copy()
     v = attach_point(g, p, "start", CentreIndex(env.lrcg))
     assert g.adj[v], "an attached point has at least one edge"
+    for _, eid in g.adj[v]:
+        assert exact.polyline_is_free(g.edges[eid].centres)
+
+
+OPEN_FIELD = Environment.build(OccupancyGrid(np.zeros((200, 200), dtype=bool), 0.05), 0.25)
+
+
+@settings(max_examples=40, deadline=None)
+@given(x=st.floats(0.3, 9.7), y=st.floats(0.3, 9.7))
+def test_any_point_of_an_open_field_attaches_by_free_segments(x, y):
+    """An open field (no obstacle but the map's edge) has a GVD of one vertex and no channel:
+    every free point is still joined to it, by segments that are free."""
+    env = OPEN_FIELD
+    p = np.array([x, y])
+    assume(env.field.radius_at(p) >= 1.5 * env.field.cell_m)
+    g = env.lrcg.copy()
+    v = attach_point(g, p, "start", CentreIndex(env.lrcg))
+    assert g.adj[v], "an attached point has at least one edge"
+    exact = FreeSpaceChecker(env.grid, env.field.uav_radius_m)
     for _, eid in g.adj[v]:
         assert exact.polyline_is_free(g.edges[eid].centres)
 

@@ -139,6 +139,23 @@ def test_unreachable_goal():
         plan(grid, one((0.5, 1.0), (3.5, 1.0)))
 
 
+def test_an_open_field_with_uavs_near_its_edges_is_planned():
+    """No obstacle at all: the GVD is one vertex in the middle, and UAVs near the edges and
+    corners (which see no channel) still get verified paths, nearly straight."""
+    from planner.maps.grid import OccupancyGrid
+
+    grid = OccupancyGrid(np.zeros((200, 200), dtype=bool), 0.05)
+    starts = [(9.56, 2.64), (0.5, 0.5), (9.5, 9.5), (0.6, 8.0)]
+    goals = [(2.76, 1.07), (9.4, 0.6), (0.5, 9.4), (6.0, 5.0)]
+    task = Task.from_points(starts, goals, d_min_m=0.5, uav_radius_m=0.25, speed_m_s=1.0)
+    sol = plan(grid, task, deadline_s=30.0)
+    assert sol.status == "solved", sol.message
+    rep = verify(grid, task, sol)
+    assert rep.ok, rep.summary()
+    straight = sum(float(np.hypot(*(np.subtract(g, s)))) for s, g in zip(starts, goals))
+    assert sol.sum_of_arrival_times_s <= 1.2 * straight
+
+
 def test_moving_ai_map_with_its_scenario_pairs():
     path = shared_map("movingai", "room-64-64-8", "room-64-64-8.map")
     scen = path.with_name("room-64-64-8-random-1.scen")

@@ -4,7 +4,8 @@ A segment a-b is certified free when |ab| <= r_M(a) + r_M(b): the two free discs
 A point is joined to the nearest channel disc centre it is certified to see, and from there along
 that channel to both of its vertices. A point that sees no centre (deep in a pocket the GVD
 pruning left out) walks the conservative free mask (8-neighbour steps, each certified) to the
-first pixel that sees one; the walk is then string-pulled with the same certificate.
+first pixel that sees one, or that sees a graph vertex (an open field's GVD can be a single vertex
+with no channel at all); the walk is then string-pulled with the same certificate.
 """
 from __future__ import annotations
 
@@ -91,12 +92,16 @@ def attach_point(g: LRCG, xy, kind: str, index: CentreIndex | None = None) -> in
     c = index.visible_from(xy, r)
     prefix = [xy]
     if c is None:
-        walk = _walk_to_visible(g, xy, index)
+        walk = _walk_to_visible(g, xy, index, below=v)
         if walk is None:
             if near:
                 return v
             raise PlannerError(f"point ({xy[0]:.3f}, {xy[1]:.3f}) cannot be joined to the channel graph")
-        prefix, c = walk
+        prefix, c, u = walk
+        if u is not None:  # the walk ends in sight of a vertex: one edge straight to it
+            if not any(w == u for _, w in near):
+                g.add_edge(v, u, np.vstack([np.asarray(prefix, dtype=float), g.points[u]]))
+            return v
     eid, i = index.owner[c]
     ch = g.edges[eid]
     prefix = np.asarray(prefix, dtype=float)
@@ -107,8 +112,9 @@ def attach_point(g: LRCG, xy, kind: str, index: CentreIndex | None = None) -> in
     return v
 
 
-def _walk_to_visible(g: LRCG, xy: np.ndarray, index: CentreIndex, max_pixels: int = 200_000):
-    """Dijkstra on the free mask from xy to the first pixel that sees a channel centre."""
+def _walk_to_visible(g: LRCG, xy: np.ndarray, index: CentreIndex, below: int, max_pixels: int = 200_000):
+    """Dijkstra on the free mask from xy to the first pixel that sees a channel centre or a
+    vertex u < ``below``: (string-pulled walk without its end, centre index or None, vertex or None)."""
     field_ = g.field
     mask = field_.mask
     r0, c0 = field_.xy_to_pixel(xy)
@@ -141,7 +147,9 @@ def _walk_to_visible(g: LRCG, xy: np.ndarray, index: CentreIndex, max_pixels: in
         popped += 1
         pxy = field_.pixel_to_xy(*p)
         c = index.visible_from(pxy, float(field_.clearance[p]))
-        if c is not None:
+        seen = [] if c is not None else index.near_vertices(g, pxy, float(field_.clearance[p]), below)
+        if c is not None or seen:
+            u = min(seen)[1] if seen else None
             chain = []
             node = p
             while node is not None:
@@ -149,9 +157,9 @@ def _walk_to_visible(g: LRCG, xy: np.ndarray, index: CentreIndex, max_pixels: in
                 node = parent[node]
             chain = chain[::-1]
             pts = field_.pixel_to_xy(np.array([q[0] for q in chain]), np.array([q[1] for q in chain]))
-            pts = np.vstack([xy, pts, index.points[c]])
+            pts = np.vstack([xy, pts, index.points[c] if u is None else g.points[u]])
             pulled = string_pull(pts, field_.radius_at(pts))
-            return pulled[:-1], c
+            return pulled[:-1], c, u
         for dr, dc, cost in steps:
             q = (p[0] + dr, p[1] + dc)
             if 0 <= q[0] < h and 0 <= q[1] < w and mask[q]:
