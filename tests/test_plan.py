@@ -153,7 +153,7 @@ def test_an_open_field_with_uavs_near_its_edges_is_planned():
     rep = verify(grid, task, sol)
     assert rep.ok, rep.summary()
     straight = sum(float(np.hypot(*(np.subtract(g, s)))) for s, g in zip(starts, goals))
-    assert sol.sum_of_arrival_times_s <= 1.2 * straight
+    assert sol.sum_of_arrival_times_s <= 1.05 * straight
 
 
 def test_moving_ai_map_with_its_scenario_pairs():

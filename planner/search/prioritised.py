@@ -62,19 +62,20 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
         view = node.view.refine({e: h.fallback_lanes for e in base.refinable if e not in node.view.refined},
                                 should_stop=lambda: time.perf_counter() > h.deadline)
         node = CTNode(view, node.constraints, node.paths, node.timed, node.conflicts, True)
-    paths: list = [None] * n
+    paths: list = [None] * n  # this round's paths, in the order planned
     timed: list = [None] * n
-    keep = 0  # the first ``keep`` UAVs of the order are planned as before: their paths stand
+    last_paths: list = [None] * n  # the previous round's: kept where they still stand
+    last_timed: list = [None] * n
     tried = {tuple(order)}
     for round_ in range(h.fallback_rounds):
         h.stats["fallback_rounds"] = round_ + 1
-        planned = set(order[:keep])
-        for j in range(n):
-            if j not in planned:
-                paths[j] = timed[j] = None
+        paths, timed = [None] * n, [None] * n
         failed = None
-        for i in order[keep:]:
+        for k, i in enumerate(order):
             h.check_time()
+            if last_timed[i] is not None and _still_stands(h, i, order[:k], last_paths, last_timed, paths, timed):
+                paths[i], timed[i] = last_paths[i], last_timed[i]
+                continue
             starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
             r = h.plan_against(node.view, i, node.constraints, timed, starting, h.fallback_expansions, polish=True)
             if r is None:
@@ -88,6 +89,10 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
             failed = h._repair_order(conflicts, timed)[0]
         if order[0] == failed:
             return None  # it finds no path even when planned first: priorities cannot help
+        # the UAVs after the failed one keep the path of their last round
+        last_paths = [p if p is not None else q for p, q in zip(paths, last_paths)]
+        last_timed = [p if p is not None else q for p, q in zip(timed, last_timed)]
+        last_paths[failed] = last_timed[failed] = None
         order, keep = promoted(h, node, order, failed, timed)
         if tuple(order) in tried:  # the promotions go round in a circle: a random restart
             tail = [order[k] for k in h.rng.permutation(range(keep, n))]
@@ -95,6 +100,14 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
             h.stats["fallback_restarts"] = h.stats.get("fallback_restarts", 0) + 1
         tried.add(tuple(order))
     return None
+
+
+def _still_stands(h: Hcbs, i: int, before: list[int], last_paths, last_timed, paths, timed) -> bool:
+    """Whether UAV i's path of the previous round keeps d_min from the paths of this round of
+    every UAV planned before it (then it need not be planned again: a promotion changes few)."""
+    trial_paths, trial_timed = list(paths), list(timed)
+    trial_paths[i], trial_timed[i] = last_paths[i], last_timed[i]
+    return all(h._conflict(min(i, j), max(i, j), trial_paths, trial_timed) is None for j in before)
 
 
 def _near_path(p, xy, r: float) -> bool:
