@@ -11,10 +11,16 @@ UAVs planned later fly round the shorter paths, not the graph ones.
 
 Order: the UAVs in no conflict first (they keep their paths), then the conflicted ones with
 those whose goal the others pass later planned last (``Hcbs._repair_order``). A UAV that finds
-no path within the budget is moved in front of the first UAV planned before it that parks in
-its way (``promoted``); when there is none it goes to the front; when the promotions go round
-in a circle, the UAVs after the kept prefix are shuffled (a seeded random restart). The round then goes on from there (the UAVs before that place keep their
-paths: nothing they were planned against changed), up to ``fallback_rounds`` rounds.
+no path within the budget is moved in front of the first UAV planned before it that is in its
+way (``promoted``): when even with the arrived UAVs gone it finds no path, it is boxed in at its
+start, and the first UAV whose path passes through its start is in its way; otherwise the first
+that parks within d_min of the path it would fly then. When there is none it goes to the
+front; when the promotions go round in a circle, the UAVs after the kept prefix are shuffled (a
+seeded random restart). The next round keeps the paths of the UAVs before that place (nothing
+they were planned against changed) and, after it, every path of an earlier round that still
+keeps d_min from the paths of this round planned before it (``_still_stands``): a promotion
+changes a few paths, and planning all 64 UAVs of a crowded map again each round cost about two
+seconds. Up to ``fallback_rounds`` rounds.
 """
 from __future__ import annotations
 
@@ -66,6 +72,7 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
     timed: list = [None] * n
     last_paths: list = [None] * n  # the previous round's: kept where they still stand
     last_timed: list = [None] * n
+    keep = 0  # the first ``keep`` UAVs of the order are where they were: their paths stand
     tried = {tuple(order)}
     for round_ in range(h.fallback_rounds):
         h.stats["fallback_rounds"] = round_ + 1
@@ -73,7 +80,8 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
         failed = None
         for k, i in enumerate(order):
             h.check_time()
-            if last_timed[i] is not None and _still_stands(h, i, order[:k], last_paths, last_timed, paths, timed):
+            if last_timed[i] is not None and (k < keep or _still_stands(h, i, order[:k], last_paths, last_timed,
+                                                                        paths, timed)):
                 paths[i], timed[i] = last_paths[i], last_timed[i]
                 continue
             starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
@@ -131,12 +139,14 @@ def promoted(h: Hcbs, node: CTNode, order: list[int], failed: int, timed: list) 
     n = len(timed)
     starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
     r = h.plan_against(node.view, failed, node.constraints, timed, starting, h.fallback_expansions, parked=False)
-    path = r[1] if r is not None else node.timed[failed]
     reach = h.d_min + 1e-6
-    target = 0
-    for k in range(pos):
-        if _near_path(path, node.timed[order[k]].xy_m[-1], reach):
-            target = k
-            break
+    target = None
+    if r is None:  # boxed in while still at its start: by the first UAV that passes through it
+        start = node.timed[failed].xy_m[0]
+        target = next((k for k in range(pos) if timed[order[k]] is not None
+                       and _near_path(timed[order[k]], start, reach)), None)
+    if target is None:
+        path = r[1] if r is not None else node.timed[failed]
+        target = next((k for k in range(pos) if _near_path(path, node.timed[order[k]].xy_m[-1], reach)), 0)
     rest = [j for j in order if j != failed]
     return rest[:target] + [failed] + rest[target:], target
