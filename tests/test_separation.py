@@ -93,3 +93,44 @@ def test_safe_intervals_are_exactly_the_safe_times(b, p, d_min):
         if dist > d_min + 1e-6:
             assert not inside_unsafe
             assert any(s - 1e-9 <= t <= e + 1e-9 for s, e in safe)
+
+
+@settings(max_examples=100, deadline=None)
+@given(trajs=st.lists(trajectory(), min_size=1, max_size=6), p=st.tuples(coord, coord),
+       d_min=st.floats(0.2, 2.0), cell=st.floats(0.3, 3.0), parked=st.booleans())
+def test_safe_intervals_from_a_points_cell_are_those_from_every_segment(trajs, p, d_min, cell, parked):
+    """The search bins the segments by grid cells and reads a vertex's safe intervals from the
+    rows of its cell only: the same intervals as a scan of every segment."""
+    from planner.search import stkernels as K
+    from planner.search.spacetime import FOREVER_S
+
+    seg = SegmentSet.from_trajectories([(k, t, xy, 0.0, FOREVER_S if parked else t[-1] + 5.0)
+                                        for k, (t, xy) in enumerate(trajs)])
+    x0, y0 = p[0] - 2.0 * cell, p[1] - 2.0 * cell  # p lies in cell (2, 2) of a 5 x 5 grid
+    ptr, rows = K.cell_index(seg.table, x0, y0, cell, 5, 5, d_min)
+    c = int(np.floor((p[1] - y0) / cell)) * 5 + int(np.floor((p[0] - x0) / cell))
+    near = K.safe_intervals_of_rows(seg.table, rows[ptr[c]:ptr[c + 1]], p[0], p[1], d_min, 1e-9, FOREVER_S)
+    every = K.safe_intervals(seg.table, p[0], p[1], d_min, 1e-9, FOREVER_S)
+    assert np.array_equal(near, every)
+
+
+@settings(max_examples=100, deadline=None)
+@given(mover=trajectory(), goal=st.tuples(coord, coord), t_arrive=st.floats(0.0, 10.0),
+       d_min=st.floats(0.2, 2.0))
+def test_a_motion_blocked_by_a_parked_uav_is_blocked_at_every_later_start(mover, goal, t_arrive, d_min):
+    """``first_clear_shift`` gives up (-2) on a motion that a UAV standing at its goal for ever
+    blocks: starting it later never clears, which a plain scan of later starts confirms."""
+    from planner.search import stkernels as K
+    from planner.search.spacetime import FOREVER_S
+
+    t, xy = mover
+    parked = SegmentSet.from_trajectories([(0, [0.0, t_arrive + 0.1], [goal, goal], t_arrive, FOREVER_S)])
+    motion = Pieces.of(t, xy)
+    k = K.first_clear_shift(parked.table, motion.table, motion.shift, 0.5, 40, *motion.lo, *motion.hi, d_min,
+                            FOREVER_S)
+    plain = K.first_clear_shift(parked.table, motion.table, motion.shift, 0.5, 40, *motion.lo, *motion.hi, d_min,
+                                np.inf)
+    if k == -2:
+        assert plain == -1
+    else:
+        assert k == plain

@@ -24,19 +24,24 @@ from . import stkernels as K
 FOUND, EXHAUSTED, EXPANSIONS, HORIZON, TIME = 0, 1, 2, 3, 4
 LO, HI, BEST, CLOSED, PAR_STATE, PAR_MOVE, PAR_TD, PAR_TA, VERT = range(9)
 COLS = 9
+CELL_M = 1.0  # side of the cells the other UAVs' segments are binned by for safe intervals
 
 
-@njit("Tuple((float64[:, :], int64))(int64, float64[:, :], int64, int64[:], int64[:], float64[:, :], float64[:, :], float64, float64)",
+@njit("Tuple((float64[:, :], int64))(int64, float64[:, :], int64, int64[:], int64[:], float64[:, :], float64[:, :], float64, float64, int64[:], int64[:], float64[:])",
       cache=True, nogil=True)
-def _ensure(v, st, used, beg, cnt, pos, seg, d_min, forever):
-    """Safe intervals of vertex v into the state table (grown when full)."""
+def _ensure(v, st, used, beg, cnt, pos, seg, d_min, forever, cell_ptr, cell_rows, grid):
+    """Safe intervals of vertex v into the state table (grown when full); only the segments
+    of v's cell of the ``grid`` (x0, y0, cell, nx, ny; see ``K.cell_index``) can come near it."""
     if beg[v] >= 0:
         return st, used
     if seg.shape[0] == 0:
         iv = np.empty((1, 2))
         iv[0, 0], iv[0, 1] = 0.0, forever
     else:
-        iv = K.safe_intervals(seg, pos[v, 0], pos[v, 1], d_min, 1e-9, forever)
+        nx = int(grid[3])
+        c = int(math.floor((pos[v, 1] - grid[1]) / grid[2])) * nx + int(math.floor((pos[v, 0] - grid[0]) / grid[2]))
+        iv = K.safe_intervals_of_rows(seg, cell_rows[cell_ptr[c]:cell_ptr[c + 1]], pos[v, 0], pos[v, 1], d_min,
+                                      1e-9, forever)
     m = iv.shape[0]
     if used + m > st.shape[0]:
         new = np.empty((max(2 * st.shape[0], used + m + 64), COLS))
@@ -69,9 +74,9 @@ def _interval_at(st, b, c, t):
     return -1
 
 
-@njit("Tuple((boolean, float64[:, :], int64))(int64, float64, int64[:], float64[:, :], float64[:, :], float64, float64, int64, float64[:, :], int64, int64[:], int64[:], float64)",
+@njit("Tuple((boolean, float64[:, :], int64))(int64, float64, int64[:], float64[:, :], float64[:, :], float64, float64, int64, float64[:, :], int64, int64[:], int64[:], float64, int64[:], int64[:], float64[:])",
       cache=True, nogil=True)
-def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever):
+def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever, cell_ptr, cell_rows, grid):
     """CDPS's arrival criterion at vertex v, time t (see ``search``)."""
     lim = d_min - 1e-9
     mot = np.zeros((1, 6))
@@ -91,7 +96,7 @@ def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cn
                 return False, st, used
         tt += length / speed
         u = w
-    st, used = _ensure(goal, st, used, beg, cnt, pos, seg, d_min, forever)
+    st, used = _ensure(goal, st, used, beg, cnt, pos, seg, d_min, forever, cell_ptr, cell_rows, grid)
     j = _interval_at(st, beg[goal], cnt[goal], tt)
     return (j >= 0 and st[beg[goal] + j, HI] >= forever), st, used
 
@@ -112,7 +117,14 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
     st = np.empty((256, COLS))
     used = 0
     empty = np.empty((0, 4))
-    st, used = _ensure(start, st, used, beg, cnt, pos, seg, d_min, forever)
+    # the other UAVs' segments binned by the cells of a grid over the vertices (safe intervals of
+    # a vertex scanned all of them: about 14 us a vertex with 64 UAVs)
+    grid = np.empty(5)
+    grid[0], grid[1], grid[2] = pos[:, 0].min() - CELL_M, pos[:, 1].min() - CELL_M, CELL_M
+    grid[3] = int((pos[:, 0].max() - grid[0]) / CELL_M) + 2
+    grid[4] = int((pos[:, 1].max() - grid[1]) / CELL_M) + 2
+    cell_ptr, cell_rows = K.cell_index(seg, grid[0], grid[1], CELL_M, int(grid[3]), int(grid[4]), d_min)
+    st, used = _ensure(start, st, used, beg, cnt, pos, seg, d_min, forever, cell_ptr, cell_rows, grid)
     i0 = _interval_at(st, beg[start], cnt[start], t_start)
     if i0 < 0 or not np.isfinite(h[start]):
         return EXHAUSTED, 0, empty
@@ -150,7 +162,8 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
                     found = sv
                     break
             else:
-                ok, st, used = _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever)
+                ok, st, used = _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever,
+                                           cell_ptr, cell_rows, grid)
                 if ok:
                     found = sv
                     break
@@ -165,7 +178,7 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
             td = t
             my_tries = 0 if move < 0 else tries
             dur = mv_dur[m]
-            st, used = _ensure(w, st, used, beg, cnt, pos, seg, d_min, forever)
+            st, used = _ensure(w, st, used, beg, cnt, pos, seg, d_min, forever, cell_ptr, cell_rows, grid)
             bw, cw = beg[w], cnt[w]
             mot = pieces[mv_pptr[m]:mv_pptr[m + 1]]
             lox, loy, hix, hiy = mv_box[m, 0], mv_box[m, 1], mv_box[m, 2], mv_box[m, 3]
@@ -186,7 +199,10 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
                 if st[sw, CLOSED] > 0 or st[sw, BEST] <= ta:
                     td = max(td, st[sw, HI] - dur) + 1e-6  # aim for w's next safe interval instead
                     continue
-                clear = seg.shape[0] == 0 or K.min_distance(seg, mot, td, lox, loy, hix, hiy, d_min, lim) >= lim
+                clear, row = True, -1
+                if seg.shape[0] > 0:
+                    d, row = K.closest(seg, mot, td, lox, loy, hix, hiy, d_min, lim)
+                    clear = d >= lim
                 if clear:
                     st[sw, BEST] = ta
                     st[sw, PAR_STATE], st[sw, PAR_MOVE], st[sw, PAR_TD], st[sw, PAR_TA] = sv, m, td, ta
@@ -194,9 +210,16 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
                     tie += 1
                     td = max(td, st[sw, HI] - dur) + 1e-6
                     continue
+                if K.stands_for_ever(seg, row, forever):  # a UAV parked in the way: no later start clears
+                    gave_up = True
+                    break
                 window = min(end_v, st[sw, HI] - dur)
                 left = max(0, min(max_tries - my_tries, int((window - td) / wait)))
-                k = K.first_clear_shift(seg, mot, td + wait, wait, left, lox, loy, hix, hiy, d_min) if left > 0 else -1
+                k = K.first_clear_shift(seg, mot, td + wait, wait, left, lox, loy, hix, hiy, d_min, forever) \
+                    if left > 0 else -1
+                if k == -2:
+                    gave_up = True
+                    break
                 if k < 0 and my_tries + left < max_tries and td + (left + 1) * wait <= end_v:
                     k = left
                 if k >= 0:

@@ -9,6 +9,8 @@ implementation of the same formula; the tests hold the two against each other.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from . import stkernels as _k
@@ -194,7 +196,7 @@ class SegmentSet:
         if len(self.t0) == 0:
             return 0
         return int(_k.first_clear_shift(self.table, P.table, P.shift + shift, step, tries,
-                                        P.lo[0], P.lo[1], P.hi[0], P.hi[1], d_min))
+                                        P.lo[0], P.lo[1], P.hi[0], P.hi[1], d_min, math.inf))
 
     def clears_standing(self, p: np.ndarray, t_from: float, d_min: float) -> bool:
         """Whether standing at p from t_from on keeps d_min from every segment."""

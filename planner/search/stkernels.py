@@ -37,11 +37,14 @@ def _first_at_least(seg, col, value, lo, hi):
     return lo
 
 
-@njit("float64(float64[:, :], float64[:, :], float64, float64, float64, float64, float64, float64, float64)", cache=True, nogil=True)
-def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
+@njit("Tuple((float64, int64))(float64[:, :], float64[:, :], float64, float64, float64, float64, float64, float64, float64)",
+      cache=True, nogil=True)
+def closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
     """Closest approach of the motion (shifted by ``shift`` s) to any segment, capped at
-    ``d_limit``; returns as soon as a pair closer than ``stop_below`` is found."""
+    ``d_limit``, and the segment's row (-1: none under ``d_limit``); returns as soon as a pair
+    closer than ``stop_below`` is found."""
     best = d_limit
+    row = -1
     k = mot.shape[0]
     ta = mot[0, 0] + shift
     tb = mot[k - 1, 1] + shift
@@ -86,32 +89,53 @@ def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
             d = math.sqrt(cx * cx + cy * cy)
             if d < best:
                 best = d
+                row = s
                 if best < stop_below:
-                    return best
+                    return best, row
         s += 1
-    return best
+    return best, row
 
 
-@njit("int64(float64[:, :], float64[:, :], float64, float64, int64, float64, float64, float64, float64, float64)", cache=True, nogil=True)
-def first_clear_shift(seg, mot, shift, step, tries, lox, loy, hix, hiy, d_min):
+@njit("float64(float64[:, :], float64[:, :], float64, float64, float64, float64, float64, float64, float64)", cache=True, nogil=True)
+def min_distance(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
+    """``closest`` without the row."""
+    return closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below)[0]
+
+
+@njit("boolean(float64[:, :], int64, float64)", cache=True, nogil=True)
+def stands_for_ever(seg, row, forever):
+    """Whether segment ``row`` is a UAV standing still from its start time for ever (parked at
+    its goal): a motion it blocks at one start time it blocks at every later one too."""
+    return row >= 0 and seg[row, VX] == 0.0 and seg[row, VY] == 0.0 and seg[row, T1] >= forever
+
+
+@njit("int64(float64[:, :], float64[:, :], float64, float64, int64, float64, float64, float64, float64, float64, float64)",
+      cache=True, nogil=True)
+def first_clear_shift(seg, mot, shift, step, tries, lox, loy, hix, hiy, d_min, forever):
     """The first of shift, shift + step, ... (``tries`` of them) at which the motion keeps d_min
-    from every segment, as an index k (shift + k step), or -1."""
+    from every segment, as an index k (shift + k step); -1 if none, -2 if a UAV standing for
+    ever blocks it (then no later shift can clear: ``stands_for_ever``)."""
     lim = d_min - 1e-9
     for k in range(tries):
-        if min_distance(seg, mot, shift + k * step, lox, loy, hix, hiy, d_min, lim) >= lim:
+        d, row = closest(seg, mot, shift + k * step, lox, loy, hix, hiy, d_min, lim)
+        if d >= lim:
             return k
+        if stands_for_ever(seg, row, forever):
+            return -2
     return -1
 
 
-@njit("float64[:, :](float64[:, :], float64, float64, float64, float64)", cache=True, nogil=True)
-def unsafe_intervals(seg, px, py, d_min, tol):
-    """Merged time intervals (M, 2) during which standing at (px, py) is closer than d_min."""
-    n = seg.shape[0]
+@njit("float64[:, :](float64[:, :], int64[:], float64, float64, float64, float64)", cache=True, nogil=True)
+def unsafe_intervals_of_rows(seg, rows, px, py, d_min, tol):
+    """Merged time intervals (M, 2) during which standing at (px, py) is closer than d_min to
+    one of the segments ``rows`` (every segment that can come that close must be among them)."""
+    n = rows.shape[0]
     lim = d_min - tol
     starts = np.empty(n)
     ends = np.empty(n)
     m = 0
-    for s in range(n):
+    for r in range(n):
+        s = rows[r]
         if seg[s, LOX] > px + lim or seg[s, HIX] < px - lim or seg[s, LOY] > py + lim or seg[s, HIY] < py - lim:
             continue
         rx = seg[s, X] - px
@@ -144,21 +168,27 @@ def unsafe_intervals(seg, px, py, d_min, tol):
     order = np.argsort(starts[:m])
     q = 0
     for idx in order:
-        s = starts[idx]
+        s0 = starts[idx]
         e = ends[idx]
-        if q > 0 and s <= out[q - 1, 1]:
+        if q > 0 and s0 <= out[q - 1, 1]:
             out[q - 1, 1] = max(out[q - 1, 1], e)
         else:
-            out[q, 0] = s
+            out[q, 0] = s0
             out[q, 1] = e
             q += 1
     return out[:q]
 
 
-@njit("float64[:, :](float64[:, :], float64, float64, float64, float64, float64)", cache=True, nogil=True)
-def safe_intervals(seg, px, py, d_min, tol, forever):
-    """The complement of ``unsafe_intervals`` in [0, forever], as rows (start, end)."""
-    bad = unsafe_intervals(seg, px, py, d_min, tol)
+@njit("float64[:, :](float64[:, :], float64, float64, float64, float64)", cache=True, nogil=True)
+def unsafe_intervals(seg, px, py, d_min, tol):
+    """Merged time intervals (M, 2) during which standing at (px, py) is closer than d_min."""
+    return unsafe_intervals_of_rows(seg, np.arange(seg.shape[0]), px, py, d_min, tol)
+
+
+@njit("float64[:, :](float64[:, :], int64[:], float64, float64, float64, float64, float64)", cache=True, nogil=True)
+def safe_intervals_of_rows(seg, rows, px, py, d_min, tol, forever):
+    """The complement of ``unsafe_intervals_of_rows`` in [0, forever], as rows (start, end)."""
+    bad = unsafe_intervals_of_rows(seg, rows, px, py, d_min, tol)
     out = np.empty((bad.shape[0] + 1, 2))
     q = 0
     t = 0.0
@@ -173,6 +203,47 @@ def safe_intervals(seg, px, py, d_min, tol, forever):
         out[q, 1] = forever
         q += 1
     return out[:q]
+
+
+@njit("float64[:, :](float64[:, :], float64, float64, float64, float64, float64)", cache=True, nogil=True)
+def safe_intervals(seg, px, py, d_min, tol, forever):
+    """The complement of ``unsafe_intervals`` in [0, forever], as rows (start, end)."""
+    return safe_intervals_of_rows(seg, np.arange(seg.shape[0]), px, py, d_min, tol, forever)
+
+
+@njit("UniTuple(int64, 4)(float64[:, :], int64, float64, float64, float64, int64, int64, float64)",
+      cache=True, nogil=True)
+def _cells_of(seg, s, x0, y0, cell, nx, ny, reach):
+    """The cell ranges (i0, i1, j0, j1) that segment s's box, grown by ``reach``, meets."""
+    i0 = max(0, int(math.floor((seg[s, LOX] - reach - x0) / cell)))
+    i1 = min(nx - 1, int(math.floor((seg[s, HIX] + reach - x0) / cell)))
+    j0 = max(0, int(math.floor((seg[s, LOY] - reach - y0) / cell)))
+    j1 = min(ny - 1, int(math.floor((seg[s, HIY] + reach - y0) / cell)))
+    return i0, i1, j0, j1
+
+
+@njit("Tuple((int64[:], int64[:]))(float64[:, :], float64, float64, float64, int64, int64, float64)", cache=True, nogil=True)
+def cell_index(seg, x0, y0, cell, nx, ny, reach):
+    """The segments near each square cell of a grid (origin x0, y0; ``cell`` m; nx x ny cells,
+    row-major by y then x), as CSR (ptr, rows): every segment whose box, grown by ``reach``,
+    meets the cell. A point's safe intervals then need only the rows of its own cell."""
+    n = seg.shape[0]
+    counts = np.zeros(nx * ny + 1, dtype=np.int64)
+    for s in range(n):
+        i0, i1, j0, j1 = _cells_of(seg, s, x0, y0, cell, nx, ny, reach)
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                counts[j * nx + i + 1] += 1
+    ptr = np.cumsum(counts)
+    fill = ptr[:-1].copy()
+    rows = np.empty(ptr[-1], dtype=np.int64)
+    for s in range(n):
+        i0, i1, j0, j1 = _cells_of(seg, s, x0, y0, cell, nx, ny, reach)
+        for j in range(j0, j1 + 1):
+            for i in range(i0, i1 + 1):
+                rows[fill[j * nx + i]] = s
+                fill[j * nx + i] += 1
+    return ptr, rows
 
 
 @njit("UniTuple(float64, 2)(float64[:], float64[:, :], float64)", cache=True, nogil=True, inline="always")
