@@ -107,7 +107,7 @@ def test_safe_intervals_from_a_points_cell_are_those_from_every_segment(trajs, p
     seg = SegmentSet.from_trajectories([(k, t, xy, 0.0, FOREVER_S if parked else t[-1] + 5.0)
                                         for k, (t, xy) in enumerate(trajs)])
     x0, y0 = p[0] - 2.0 * cell, p[1] - 2.0 * cell  # p lies in cell (2, 2) of a 5 x 5 grid
-    ptr, rows = K.cell_index(seg.table, x0, y0, cell, 5, 5, d_min)
+    ptr, rows, _ = K.cell_index(seg.table, x0, y0, cell, 5, 5, d_min)
     c = int(np.floor((p[1] - y0) / cell)) * 5 + int(np.floor((p[0] - x0) / cell))
     near = K.safe_intervals_of_rows(seg.table, rows[ptr[c]:ptr[c + 1]], p[0], p[1], d_min, 1e-9, FOREVER_S)
     every = K.safe_intervals(seg.table, p[0], p[1], d_min, 1e-9, FOREVER_S)
@@ -134,3 +134,30 @@ def test_a_motion_blocked_by_a_parked_uav_is_blocked_at_every_later_start(mover,
         assert plain == -1
     else:
         assert k == plain
+
+
+@settings(max_examples=150, deadline=None)
+@given(trajs=st.lists(trajectory(), min_size=1, max_size=6), mover=trajectory(), shift=st.floats(0.0, 5.0),
+       d_min=st.floats(0.2, 2.0), cell=st.floats(0.3, 3.0), parked=st.booleans())
+def test_closest_approach_from_the_cells_a_motion_crosses_is_that_over_every_segment(trajs, mover, shift, d_min,
+                                                                                     cell, parked):
+    """The search reads a move's closest approach from the segments of the cells its box meets
+    (each cell scanned from the first row that can still overlap it in time): the same distance
+    as the scan of the whole table, and the same answer to "closer than d_min?"."""
+    from planner.search import stkernels as K
+    from planner.search.spacetime import FOREVER_S
+
+    seg = SegmentSet.from_trajectories([(k, t, xy, 0.0, FOREVER_S if parked else t[-1] + 5.0)
+                                        for k, (t, xy) in enumerate(trajs)])
+    m = Pieces.of(*mover)
+    (lox, loy), (hix, hiy) = m.lo, m.hi
+    grid = np.array([lox - cell, loy - cell, cell, int((hix - lox) / cell) + 3, int((hiy - loy) / cell) + 3])
+    ptr, rows, run = K.cell_index(seg.table, grid[0], grid[1], cell, int(grid[3]), int(grid[4]), d_min)
+    for stop_below in (0.0, d_min - 1e-9):
+        every = K.closest(seg.table, m.table, shift, lox, loy, hix, hiy, d_min, stop_below)[0]
+        cells = K.closest_in_cells(seg.table, ptr, rows, run, grid, m.table, shift, lox, loy, hix, hiy, d_min,
+                                   stop_below)[0]
+        if stop_below == 0.0:
+            assert cells == every
+        else:
+            assert (cells < stop_below) == (every < stop_below)

@@ -117,13 +117,17 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
     st = np.empty((256, COLS))
     used = 0
     empty = np.empty((0, 4))
-    # the other UAVs' segments binned by the cells of a grid over the vertices (safe intervals of
-    # a vertex scanned all of them: about 14 us a vertex with 64 UAVs)
+    # the other UAVs' segments binned by 1 m cells: a vertex's safe intervals scanned all of them
+    # (about 14 us a vertex with 64 UAVs)
+    # (and every move's closest approach: about 6 us a move, most of the search), over a grid that
+    # holds every vertex and every move's box
     grid = np.empty(5)
-    grid[0], grid[1], grid[2] = pos[:, 0].min() - CELL_M, pos[:, 1].min() - CELL_M, CELL_M
-    grid[3] = int((pos[:, 0].max() - grid[0]) / CELL_M) + 2
-    grid[4] = int((pos[:, 1].max() - grid[1]) / CELL_M) + 2
-    cell_ptr, cell_rows = K.cell_index(seg, grid[0], grid[1], CELL_M, int(grid[3]), int(grid[4]), d_min)
+    x_lo, y_lo = min(pos[:, 0].min(), mv_box[:, 0].min()), min(pos[:, 1].min(), mv_box[:, 1].min())
+    x_hi, y_hi = max(pos[:, 0].max(), mv_box[:, 2].max()), max(pos[:, 1].max(), mv_box[:, 3].max())
+    grid[0], grid[1], grid[2] = x_lo - CELL_M, y_lo - CELL_M, CELL_M
+    grid[3] = int((x_hi - grid[0]) / CELL_M) + 2
+    grid[4] = int((y_hi - grid[1]) / CELL_M) + 2
+    cell_ptr, cell_rows, cell_run = K.cell_index(seg, grid[0], grid[1], CELL_M, int(grid[3]), int(grid[4]), d_min)
     st, used = _ensure(start, st, used, beg, cnt, pos, seg, d_min, forever, cell_ptr, cell_rows, grid)
     i0 = _interval_at(st, beg[start], cnt[start], t_start)
     if i0 < 0 or not np.isfinite(h[start]):
@@ -201,7 +205,8 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
                     continue
                 clear, row = True, -1
                 if seg.shape[0] > 0:
-                    d, row = K.closest(seg, mot, td, lox, loy, hix, hiy, d_min, lim)
+                    d, row = K.closest_in_cells(seg, cell_ptr, cell_rows, cell_run, grid, mot, td, lox, loy, hix, hiy,
+                                                d_min, lim)
                     clear = d >= lim
                 if clear:
                     st[sw, BEST] = ta
@@ -215,8 +220,8 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
                     break
                 window = min(end_v, st[sw, HI] - dur)
                 left = max(0, min(max_tries - my_tries, int((window - td) / wait)))
-                k = K.first_clear_shift(seg, mot, td + wait, wait, left, lox, loy, hix, hiy, d_min, forever) \
-                    if left > 0 else -1
+                k = K.first_clear_shift_in_cells(seg, cell_ptr, cell_rows, cell_run, grid, mot, td + wait, wait, left,
+                                                 lox, loy, hix, hiy, d_min, forever) if left > 0 else -1
                 if k == -2:
                     gave_up = True
                     break

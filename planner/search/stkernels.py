@@ -37,6 +37,51 @@ def _first_at_least(seg, col, value, lo, hi):
     return lo
 
 
+@njit("float64(float64[:, :], int64, float64[:, :], float64, float64, float64)", cache=True, nogil=True)
+def _row_distance(seg, s, mot, shift, best, stop_below):
+    """min(best, closest approach of the motion to segment s), stopping below ``stop_below``."""
+    st0 = seg[s, T0]
+    st1 = seg[s, T1]
+    for p in range(mot.shape[0]):
+        pt0 = mot[p, 0] + shift
+        pt1 = mot[p, 1] + shift
+        lo_t = max(pt0, st0)
+        hi_t = min(pt1, st1)
+        span = hi_t - lo_t
+        if span < 0.0:
+            continue
+        dx = (mot[p, 2] + mot[p, 4] * (lo_t - pt0)) - (seg[s, X] + seg[s, VX] * (lo_t - st0))
+        dy = (mot[p, 3] + mot[p, 5] * (lo_t - pt0)) - (seg[s, Y] + seg[s, VY] * (lo_t - st0))
+        wx = mot[p, 4] - seg[s, VX]
+        wy = mot[p, 5] - seg[s, VY]
+        ww = wx * wx + wy * wy
+        tau = 0.0
+        if ww > 0.0:
+            tau = -(dx * wx + dy * wy) / ww
+            if tau < 0.0:
+                tau = 0.0
+            elif tau > span:
+                tau = span
+        cx = dx + wx * tau
+        cy = dy + wy * tau
+        d = math.sqrt(cx * cx + cy * cy)
+        if d < best:
+            best = d
+            if best < stop_below:
+                return best
+    return best
+
+
+@njit("boolean(float64[:, :], int64, float64, float64, float64, float64, float64, float64, float64)",
+      cache=True, nogil=True)
+def _may_meet(seg, s, ta, tb, lox, loy, hix, hiy, best):
+    """Whether segment s overlaps [ta, tb] and comes within ``best`` of the box."""
+    if seg[s, T1] < ta or seg[s, T0] > tb:
+        return False
+    return not (seg[s, LOX] > hix + best or seg[s, HIX] < lox - best or seg[s, LOY] > hiy + best
+                or seg[s, HIY] < loy - best)
+
+
 @njit("Tuple((float64, int64))(float64[:, :], float64[:, :], float64, float64, float64, float64, float64, float64, float64)",
       cache=True, nogil=True)
 def closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
@@ -45,9 +90,8 @@ def closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
     closer than ``stop_below`` is found."""
     best = d_limit
     row = -1
-    k = mot.shape[0]
     ta = mot[0, 0] + shift
-    tb = mot[k - 1, 1] + shift
+    tb = mot[mot.shape[0] - 1, 1] + shift
     n = seg.shape[0]
     first = _first_at_least(seg, RUN, ta, 0, n)  # rows before it end before ta
     long0 = _first_at_least(seg, RUN, math.inf, first, n)  # the block of long rows
@@ -56,43 +100,62 @@ def closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
         if s < long0 and seg[s, T0] > tb:  # sorted short rows: none further can overlap
             s = long0
             continue
-        if seg[s, T1] < ta or seg[s, T0] > tb:
-            s += 1
-            continue
-        if seg[s, LOX] > hix + best or seg[s, HIX] < lox - best or seg[s, LOY] > hiy + best or seg[s, HIY] < loy - best:
-            s += 1
-            continue
-        st0 = seg[s, T0]
-        st1 = seg[s, T1]
-        for p in range(k):
-            pt0 = mot[p, 0] + shift
-            pt1 = mot[p, 1] + shift
-            lo_t = max(pt0, st0)
-            hi_t = min(pt1, st1)
-            span = hi_t - lo_t
-            if span < 0.0:
-                continue
-            dx = (mot[p, 2] + mot[p, 4] * (lo_t - pt0)) - (seg[s, X] + seg[s, VX] * (lo_t - st0))
-            dy = (mot[p, 3] + mot[p, 5] * (lo_t - pt0)) - (seg[s, Y] + seg[s, VY] * (lo_t - st0))
-            wx = mot[p, 4] - seg[s, VX]
-            wy = mot[p, 5] - seg[s, VY]
-            ww = wx * wx + wy * wy
-            tau = 0.0
-            if ww > 0.0:
-                tau = -(dx * wx + dy * wy) / ww
-                if tau < 0.0:
-                    tau = 0.0
-                elif tau > span:
-                    tau = span
-            cx = dx + wx * tau
-            cy = dy + wy * tau
-            d = math.sqrt(cx * cx + cy * cy)
+        if _may_meet(seg, s, ta, tb, lox, loy, hix, hiy, best):
+            d = _row_distance(seg, s, mot, shift, best, stop_below)
             if d < best:
-                best = d
-                row = s
+                best, row = d, s
                 if best < stop_below:
                     return best, row
         s += 1
+    return best, row
+
+
+@njit("int64(float64[:], float64, int64, int64)", cache=True, nogil=True)
+def _first_at_least_1d(a, value, lo, hi):
+    """The first index in [lo, hi) whose (non-decreasing) a is >= value, or hi."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if a[mid] < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit("Tuple((float64, int64))(float64[:, :], int64[:], int64[:], float64[:], float64[:], float64[:, :], float64, float64, float64, float64, float64, float64, float64)",
+      cache=True, nogil=True)
+def closest_in_cells(seg, cell_ptr, cell_rows, cell_run, grid, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
+    """``closest`` over the segments binned by ``cell_index`` (grid: x0, y0, cell, nx, ny; its
+    reach at least ``d_limit``, and the motion's box inside the grid): only the cells the
+    motion's box meets, each scanned from its first row that can still overlap the motion in
+    time. A segment in several cells may be looked at more than once (the same answer)."""
+    best = d_limit
+    row = -1
+    ta = mot[0, 0] + shift
+    tb = mot[mot.shape[0] - 1, 1] + shift
+    x0, y0, cell, nx = grid[0], grid[1], grid[2], int(grid[3])
+    i0 = max(0, int(math.floor((lox - x0) / cell)))
+    i1 = min(nx - 1, int(math.floor((hix - x0) / cell)))
+    j0 = max(0, int(math.floor((loy - y0) / cell)))
+    j1 = min(int(grid[4]) - 1, int(math.floor((hiy - y0) / cell)))
+    for j in range(j0, j1 + 1):
+        for i in range(i0, i1 + 1):
+            c = j * nx + i
+            end = cell_ptr[c + 1]
+            q = _first_at_least_1d(cell_run, ta, cell_ptr[c], end)
+            long0 = _first_at_least_1d(cell_run, math.inf, q, end)
+            while q < end:
+                s = cell_rows[q]
+                if q < long0 and seg[s, T0] > tb:
+                    q = long0
+                    continue
+                if _may_meet(seg, s, ta, tb, lox, loy, hix, hiy, best):
+                    d = _row_distance(seg, s, mot, shift, best, stop_below)
+                    if d < best:
+                        best, row = d, s
+                        if best < stop_below:
+                            return best, row
+                q += 1
     return best, row
 
 
@@ -118,6 +181,22 @@ def first_clear_shift(seg, mot, shift, step, tries, lox, loy, hix, hiy, d_min, f
     lim = d_min - 1e-9
     for k in range(tries):
         d, row = closest(seg, mot, shift + k * step, lox, loy, hix, hiy, d_min, lim)
+        if d >= lim:
+            return k
+        if stands_for_ever(seg, row, forever):
+            return -2
+    return -1
+
+
+@njit("int64(float64[:, :], int64[:], int64[:], float64[:], float64[:], float64[:, :], float64, float64, int64, float64, float64, float64, float64, float64, float64)",
+      cache=True, nogil=True)
+def first_clear_shift_in_cells(seg, cell_ptr, cell_rows, cell_run, grid, mot, shift, step, tries, lox, loy, hix, hiy,
+                               d_min, forever):
+    """``first_clear_shift`` by ``closest_in_cells``."""
+    lim = d_min - 1e-9
+    for k in range(tries):
+        d, row = closest_in_cells(seg, cell_ptr, cell_rows, cell_run, grid, mot, shift + k * step, lox, loy, hix, hiy,
+                                  d_min, lim)
         if d >= lim:
             return k
         if stands_for_ever(seg, row, forever):
@@ -222,11 +301,15 @@ def _cells_of(seg, s, x0, y0, cell, nx, ny, reach):
     return i0, i1, j0, j1
 
 
-@njit("Tuple((int64[:], int64[:]))(float64[:, :], float64, float64, float64, int64, int64, float64)", cache=True, nogil=True)
+@njit("Tuple((int64[:], int64[:], float64[:]))(float64[:, :], float64, float64, float64, int64, int64, float64)",
+      cache=True, nogil=True)
 def cell_index(seg, x0, y0, cell, nx, ny, reach):
     """The segments near each square cell of a grid (origin x0, y0; ``cell`` m; nx x ny cells,
-    row-major by y then x), as CSR (ptr, rows): every segment whose box, grown by ``reach``,
-    meets the cell. A point's safe intervals then need only the rows of its own cell."""
+    row-major by y then x), as CSR (ptr, rows, run): every segment whose box, grown by
+    ``reach``, meets the cell, in table order (short rows by start time, then the long ones),
+    and ``run`` the running maximum of their end times within the cell (inf on long rows), as
+    the table's RUN column. A point's safe intervals then need only the rows of its own cell,
+    and a motion's closest approach (within ``reach``) only those of the cells it crosses."""
     n = seg.shape[0]
     counts = np.zeros(nx * ny + 1, dtype=np.int64)
     for s in range(n):
@@ -243,7 +326,17 @@ def cell_index(seg, x0, y0, cell, nx, ny, reach):
             for i in range(i0, i1 + 1):
                 rows[fill[j * nx + i]] = s
                 fill[j * nx + i] += 1
-    return ptr, rows
+    run = np.empty(rows.shape[0])
+    for c in range(nx * ny):
+        top = -math.inf
+        for q in range(ptr[c], ptr[c + 1]):
+            s = rows[q]
+            if seg[s, RUN] == math.inf:
+                run[q] = math.inf
+            else:
+                top = max(top, seg[s, T1])
+                run[q] = top
+    return ptr, rows, run
 
 
 @njit("UniTuple(float64, 2)(float64[:], float64[:, :], float64)", cache=True, nogil=True, inline="always")
