@@ -53,3 +53,13 @@ def test_a_uav_nobody_is_in_the_way_of_goes_to_the_front():
     node = SimpleNamespace(view=None, constraints=(), timed=others + [failed_root])
     order, at = promoted(search_that_finds(failed_root), node, [0, 1, 2], 2, others + [None])
     assert order == [2, 0, 1] and at == 0
+
+
+def test_after_rounds_of_promotions_the_uav_in_the_way_is_demoted_behind_the_failed_one():
+    failed_root = line("failed", (0.0, 5.0), (10.0, 5.0))
+    others = [line("a", (1.0, 0.0), (1.0, 1.0)),
+              line("parks-on-the-way", (9.0, 9.0), (5.0, 5.2)),
+              line("c", (2.0, 9.0), (3.0, 9.0))]
+    node = SimpleNamespace(view=None, constraints=(), timed=others + [failed_root])
+    order, at = promoted(search_that_finds(failed_root), node, [0, 1, 2, 3], 3, others + [None], demote=True)
+    assert order == [0, 2, 3, 1] and at == 1  # only the UAV in the way changes place: c keeps its path

@@ -95,7 +95,7 @@ def run_one(family: Family, n: int, k: int, deadline_s: float, config: PlannerCo
     wall = time.perf_counter() - t0
     row = {"uavs": n, "instance": k, "map_seed": map_seed, "status": sol.status, "time_s": sol.planning_time_s,
            "wall_s": wall, "ct_nodes": sol.stats.get("ct_nodes"), "message": sol.message}
-    for key in ("ran_out", "anytime_first_cost_s", "anytime_rounds", "fallback"):
+    for key in ("ran_out", "anytime_first_cost_s", "anytime_rounds", "fallback", "fallback_rounds"):
         if key in sol.stats:
             row[key] = sol.stats[key]
     if sol.paths:

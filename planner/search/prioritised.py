@@ -15,12 +15,18 @@ no path within the budget is moved in front of the first UAV planned before it t
 way (``promoted``): when even with the arrived UAVs gone it finds no path, it is boxed in at its
 start, and the first UAV whose path passes through its start is in its way; otherwise the first
 that parks within d_min of the path it would fly then. When there is none it goes to the
-front; when the promotions go round in a circle, the UAVs after the kept prefix are shuffled (a
-seeded random restart). The next round keeps the paths of the UAVs before that place (nothing
-they were planned against changed) and, after it, every path of an earlier round that still
-keeps d_min from the paths of this round planned before it (``_still_stands``): a promotion
-changes a few paths, and planning all 64 UAVs of a crowded map again each round cost about two
-seconds. Up to ``fallback_rounds`` rounds.
+front. From round ``DEMOTE_AFTER_ROUNDS`` on, the UAV in the way is moved to just after the
+failed one instead (a demotion): promotions keep the plan short but, on a crowded map, go on
+without end, while a demotion changes only the one UAV's place. When the order comes round to
+one tried before, the UAVs after the kept prefix are shuffled (a seeded random restart).
+
+The next round keeps the paths of the UAVs before the first changed place (nothing they were
+planned against changed) and, after it, every path of an earlier round that still keeps d_min
+from the paths of this round planned before it (``_still_stands``): planning all 64 UAVs of a
+crowded map again each round cost about two seconds. Up to ``fallback_rounds`` rounds.
+
+Measured on the 64-UAV scale family (instances 0-15, 20 s): promotions only, 5/16 solved;
+demotions from round 8 on, 11/16, at a cost/bound of about 2.3-2.6 instead of 2.1.
 """
 from __future__ import annotations
 
@@ -28,6 +34,12 @@ import time
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+#: rounds of promotions before the UAV in the way is moved after the failed one instead: a
+#: promotion keeps the plan short but, on a crowded map, can go on without end (64 UAVs on the
+#: scale family); a demotion changes less of the order (only the UAV in the way is planned again)
+#: and the blocker waits, which costs time at its goal
+DEMOTE_AFTER_ROUNDS = 8
 
 if TYPE_CHECKING:
     from .hcbs import CTNode, Hcbs
@@ -101,7 +113,7 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
         last_paths = [p if p is not None else q for p, q in zip(paths, last_paths)]
         last_timed = [p if p is not None else q for p, q in zip(timed, last_timed)]
         last_paths[failed] = last_timed[failed] = None
-        order, keep = promoted(h, node, order, failed, timed)
+        order, keep = promoted(h, node, order, failed, timed, demote=round_ + 1 >= DEMOTE_AFTER_ROUNDS)
         if tuple(order) in tried:  # the promotions go round in a circle: a random restart
             tail = [order[k] for k in h.rng.permutation(range(keep, n))]
             order = order[:keep] + tail
@@ -130,11 +142,14 @@ def _near_path(p, xy, r: float) -> bool:
     return bool(d.min() < r)
 
 
-def promoted(h: Hcbs, node: CTNode, order: list[int], failed: int, timed: list) -> tuple[list[int], int]:
-    """``order`` with ``failed`` moved before the first UAV that parks in its way, and the
-    position it moved to (the UAVs before it keep their paths). Who parks in its way: the UAVs
-    whose goals lie within d_min of the path it finds when the others vanish on arrival (or,
-    when even that fails, of its current path)."""
+def promoted(h: Hcbs, node: CTNode, order: list[int], failed: int, timed: list,
+             demote: bool = False) -> tuple[list[int], int]:
+    """``order`` with ``failed`` moved before the first UAV in its way (or, with ``demote``, that
+    UAV moved to just after ``failed``), and the first position that changed (the UAVs before it
+    keep their paths). Who is in its way: when it finds no path even with the arrived UAVs gone,
+    it is boxed in at its start, by the first UAV whose path passes through the start; otherwise
+    the first UAV whose goal lies within d_min of the path it finds then (or, when there is no
+    such path, of its current one). Nobody in its way: it goes to the front."""
     pos = order.index(failed)
     n = len(timed)
     starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
@@ -147,6 +162,13 @@ def promoted(h: Hcbs, node: CTNode, order: list[int], failed: int, timed: list) 
                        and _near_path(timed[order[k]], start, reach)), None)
     if target is None:
         path = r[1] if r is not None else node.timed[failed]
-        target = next((k for k in range(pos) if _near_path(path, node.timed[order[k]].xy_m[-1], reach)), 0)
+        target = next((k for k in range(pos) if _near_path(path, node.timed[order[k]].xy_m[-1], reach)), None)
+    if target is None:
+        return [failed] + [j for j in order if j != failed], 0
+    if demote:
+        blocker = order[target]
+        rest = [j for j in order if j != blocker]
+        at = rest.index(failed) + 1
+        return rest[:at] + [blocker] + rest[at:], target
     rest = [j for j in order if j != failed]
     return rest[:target] + [failed] + rest[target:], target
