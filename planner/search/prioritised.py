@@ -26,7 +26,8 @@ from the paths of this round planned before it (``_still_stands``): planning all
 crowded map again each round cost about two seconds. Up to ``fallback_rounds`` rounds.
 
 Measured on the 64-UAV scale family (instances 0-15, 20 s): promotions only, 5/16 solved;
-demotions from round 8 on, 11/16, at a cost/bound of about 2.3-2.6 instead of 2.1.
+demotions from round 8 on, 11/16; from round 4 on, 12/16 (median 7.7 s, cost/bound 2.35
+against 2.1); from round 2 on, 11/16. At 48 UAVs, rounds 4 and 8 give the same median cost.
 """
 from __future__ import annotations
 
@@ -39,7 +40,7 @@ import numpy as np
 #: promotion keeps the plan short but, on a crowded map, can go on without end (64 UAVs on the
 #: scale family); a demotion changes less of the order (only the UAV in the way is planned again)
 #: and the blocker waits, which costs time at its goal
-DEMOTE_AFTER_ROUNDS = 8
+DEMOTE_AFTER_ROUNDS = 4
 
 if TYPE_CHECKING:
     from .hcbs import CTNode, Hcbs
