@@ -162,7 +162,10 @@ def test_the_compiled_searches_find_the_python_searches_arrival_times(family, mo
     assert run_one(family, 16, 1, deadline_s=60.0)["verified"]
     assert len(pairs) > 20
     for (a, why_a), (b, why_b) in pairs:
-        assert (a is None) == (b is None) and why_a == why_b
+        # the compiled search gives up on a move a UAV parked for ever blocks, where the Python
+        # one retries until its horizon: its "horizon" may be the compiled one's proof
+        assert (a is None) == (b is None)
+        assert why_a == why_b or (why_a, why_b) == (lowlevel.SearchEnd.HORIZON, lowlevel.SearchEnd.EXHAUSTED)
         assert a is None or a == pytest.approx(b, abs=1e-6)
 
 

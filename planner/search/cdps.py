@@ -15,9 +15,11 @@ the chord ends lie on the disc boundaries, i.e. touch the inflated obstacles.
 from __future__ import annotations
 
 import logging
+import math
 import time
 
 import numpy as np
+from numba import njit
 
 from ..geometry import chord, circles_cross, polyline_length
 from ..graph.refine import Move, chord_fractions
@@ -125,6 +127,8 @@ def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet
     radii = field_.radius_at(pts)
     layers = optional_point_set(pts, radii, L, margin)
     eta, nxt = tail_costs(layers)
+    if COMPILED:
+        return _optimise_compiled(path.name, layers, eta, nxt, obstacles, speed, d_min, limits)
     graph = LayerGraph(layers)
     h = {(k, i): float(eta[k][i]) for k in range(len(layers)) for i in range(len(layers[k]))}
     goal = layers[-1][0]
@@ -139,8 +143,6 @@ def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet
             t = float(tt[-1])
         return obstacles.clears_standing(goal, t, d_min)
 
-    if COMPILED:
-        return _optimise_compiled(path.name, layers, eta, nxt, obstacles, speed, d_min, limits)
     low = LowLevel(speed, d_min, limits)
     gp = low.search(graph, (0, 0), (len(layers) - 1, 0), obstacles, h=h, accept=accept)
     if gp is None:
@@ -162,36 +164,18 @@ def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed
     off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
     pos = np.ascontiguousarray(np.vstack(layers), dtype=float)
     nv = int(off[-1])
-    ptr = np.zeros(nv + 1, dtype=np.int64)
-    to, lens, tables, boxes = [], [], [], []
+    if len(layers) < 2:
+        return None
+    ptr, to, mv_len, pieces, boxes = _layer_moves(pos, off, float(speed))
     tail_next = np.full(nv, -1, dtype=np.int64)
     for k in range(len(layers) - 1):
-        a, b = layers[k], layers[k + 1]
-        na, nb = len(a), len(b)
-        d = b[None, :, :] - a[:, None, :]
-        length = np.hypot(d[..., 0], d[..., 1]).reshape(-1)
-        dur = length / speed
-        with np.errstate(invalid="ignore", divide="ignore"):
-            vel = np.where(dur[:, None] > 0, d.reshape(-1, 2) / dur[:, None], 0.0)
-        start = np.repeat(a, nb, axis=0)
-        end = np.tile(b, (na, 1))
-        tables.append(np.column_stack([np.zeros(na * nb), dur, start, vel]))
-        boxes.append(np.column_stack([np.minimum(start, end), np.maximum(start, end)]))
-        to.append(off[k + 1] + np.tile(np.arange(nb), na))
-        lens.append(length)
-        ptr[off[k] + 1: off[k] + na + 1] = nb
-        tail_next[off[k]: off[k] + na] = off[k + 1] + np.asarray(nxt[k], dtype=np.int64)
-    ptr = np.cumsum(ptr)
-    if not tables:
-        return None
-    pieces = np.ascontiguousarray(np.vstack(tables))
-    mv_len = np.concatenate(lens)
+        tail_next[off[k]: off[k + 1]] = off[k + 1] + np.asarray(nxt[k], dtype=np.int64)
     h = np.concatenate(eta) / speed
     goal = nv - 1
     t_max = 3.0 * h[0] + 1.5 * obstacles.last_finite_s + 30.0
-    status, _, steps = sipp.search(0, goal, 0.0, h, ptr, np.concatenate(to).astype(np.int64), mv_len / speed,
+    status, _, steps = sipp.search(0, goal, 0.0, h, ptr, to, mv_len / speed,
                                    np.arange(len(pieces) + 1, dtype=np.int64), pieces,
-                                   np.ascontiguousarray(np.vstack(boxes)), pos, obstacles.table, float(d_min),
+                                   boxes, pos, obstacles.table, float(d_min),
                                    float(limits.wait_s), float(t_max), int(limits.max_expansions),
                                    int(MAX_DEPARTURE_TRIES), float(FOREVER_S), tail_next, float(speed),
                                    float(limits.deadline))
@@ -211,6 +195,45 @@ def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed
         xy.append(pos[w])
         u = w
     return TimedPath(name, np.array(ts), np.array(xy)).simplified()
+
+
+@njit("Tuple((int64[:], int64[:], float64[:], float64[:, :], float64[:, :]))(float64[:, :], int64[:], float64)",
+      cache=True, nogil=True)
+def _layer_moves(pos, off, speed):
+    """The layer graph as the compiled SIPP takes it: a straight move from every point of a
+    layer (points ``off[k]`` to ``off[k + 1]`` of ``pos``) to every point of the next, as CSR
+    rows ``ptr`` with targets, lengths, one linear piece (t0, t1, x, y, vx, vy) and box each.
+    (Built with numpy per layer pair before: about a millisecond of per-call overhead for each
+    CDPS, a third of the anytime rounds.)"""
+    nl = off.shape[0] - 1
+    nv = off[nl]
+    m = 0
+    for k in range(nl - 1):
+        m += (off[k + 1] - off[k]) * (off[k + 2] - off[k + 1])
+    ptr = np.zeros(nv + 1, dtype=np.int64)
+    to = np.empty(m, dtype=np.int64)
+    length = np.empty(m)
+    pieces = np.zeros((m, 6))
+    boxes = np.empty((m, 4))
+    q = 0
+    for k in range(nl - 1):
+        for u in range(off[k], off[k + 1]):
+            ptr[u + 1] = ptr[u] + off[k + 2] - off[k + 1]
+            for w in range(off[k + 1], off[k + 2]):
+                dx, dy = pos[w, 0] - pos[u, 0], pos[w, 1] - pos[u, 1]
+                d = math.hypot(dx, dy)
+                dur = d / speed
+                pieces[q, 1], pieces[q, 2], pieces[q, 3] = dur, pos[u, 0], pos[u, 1]
+                if dur > 0:
+                    pieces[q, 4], pieces[q, 5] = dx / dur, dy / dur
+                boxes[q, 0], boxes[q, 1] = min(pos[u, 0], pos[w, 0]), min(pos[u, 1], pos[w, 1])
+                boxes[q, 2], boxes[q, 3] = max(pos[u, 0], pos[w, 0]), max(pos[u, 1], pos[w, 1])
+                to[q] = w
+                length[q] = d
+                q += 1
+    for u in range(off[nl - 1], nv):  # the last layer: no moves
+        ptr[u + 1] = ptr[u]
+    return ptr, to, length, pieces, boxes
 
 
 def _with_tail(name: str, gp: GraphPath, graph: LayerGraph, layers, nxt, speed: float) -> TimedPath:
