@@ -120,13 +120,11 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
     # the other UAVs' segments binned by 1 m cells: a vertex's safe intervals scanned all of them
     # (about 14 us a vertex with 64 UAVs)
     # (and every move's closest approach: about 6 us a move, most of the search), over a grid that
-    # holds every vertex and every move's box
+    # holds every vertex (a move's pieces outside it are checked against the whole table)
     grid = np.empty(5)
-    x_lo, y_lo = min(pos[:, 0].min(), mv_box[:, 0].min()), min(pos[:, 1].min(), mv_box[:, 1].min())
-    x_hi, y_hi = max(pos[:, 0].max(), mv_box[:, 2].max()), max(pos[:, 1].max(), mv_box[:, 3].max())
-    grid[0], grid[1], grid[2] = x_lo - CELL_M, y_lo - CELL_M, CELL_M
-    grid[3] = int((x_hi - grid[0]) / CELL_M) + 2
-    grid[4] = int((y_hi - grid[1]) / CELL_M) + 2
+    grid[0], grid[1], grid[2] = pos[:, 0].min() - CELL_M, pos[:, 1].min() - CELL_M, CELL_M
+    grid[3] = int((pos[:, 0].max() - grid[0]) / CELL_M) + 2
+    grid[4] = int((pos[:, 1].max() - grid[1]) / CELL_M) + 2
     cell_ptr, cell_rows, cell_run = K.cell_index(seg, grid[0], grid[1], CELL_M, int(grid[3]), int(grid[4]), d_min)
     st, used = _ensure(start, st, used, beg, cnt, pos, seg, d_min, forever, cell_ptr, cell_rows, grid)
     i0 = _interval_at(st, beg[start], cnt[start], t_start)

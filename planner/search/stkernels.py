@@ -37,7 +37,8 @@ def _first_at_least(seg, col, value, lo, hi):
     return lo
 
 
-@njit("float64(float64[:, :], int64, float64[:, :], float64, float64, float64)", cache=True, nogil=True)
+@njit("float64(float64[:, :], int64, float64[:, :], float64, float64, float64)", cache=True, nogil=True,
+      inline="always")
 def _row_distance(seg, s, mot, shift, best, stop_below):
     """min(best, closest approach of the motion to segment s), stopping below ``stop_below``."""
     st0 = seg[s, T0]
@@ -73,7 +74,7 @@ def _row_distance(seg, s, mot, shift, best, stop_below):
 
 
 @njit("boolean(float64[:, :], int64, float64, float64, float64, float64, float64, float64, float64)",
-      cache=True, nogil=True)
+      cache=True, nogil=True, inline="always")
 def _may_meet(seg, s, ta, tb, lox, loy, hix, hiy, best):
     """Whether segment s overlaps [ta, tb] and comes within ``best`` of the box."""
     if seg[s, T1] < ta or seg[s, T0] > tb:
@@ -90,8 +91,9 @@ def closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
     closer than ``stop_below`` is found."""
     best = d_limit
     row = -1
+    k = mot.shape[0]
     ta = mot[0, 0] + shift
-    tb = mot[mot.shape[0] - 1, 1] + shift
+    tb = mot[k - 1, 1] + shift
     n = seg.shape[0]
     first = _first_at_least(seg, RUN, ta, 0, n)  # rows before it end before ta
     long0 = _first_at_least(seg, RUN, math.inf, first, n)  # the block of long rows
@@ -100,10 +102,40 @@ def closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
         if s < long0 and seg[s, T0] > tb:  # sorted short rows: none further can overlap
             s = long0
             continue
-        if _may_meet(seg, s, ta, tb, lox, loy, hix, hiy, best):
-            d = _row_distance(seg, s, mot, shift, best, stop_below)
+        if seg[s, T1] < ta or seg[s, T0] > tb:
+            s += 1
+            continue
+        if seg[s, LOX] > hix + best or seg[s, HIX] < lox - best or seg[s, LOY] > hiy + best or seg[s, HIY] < loy - best:
+            s += 1
+            continue
+        st0 = seg[s, T0]
+        st1 = seg[s, T1]
+        for p in range(k):
+            pt0 = mot[p, 0] + shift
+            pt1 = mot[p, 1] + shift
+            lo_t = max(pt0, st0)
+            hi_t = min(pt1, st1)
+            span = hi_t - lo_t
+            if span < 0.0:
+                continue
+            dx = (mot[p, 2] + mot[p, 4] * (lo_t - pt0)) - (seg[s, X] + seg[s, VX] * (lo_t - st0))
+            dy = (mot[p, 3] + mot[p, 5] * (lo_t - pt0)) - (seg[s, Y] + seg[s, VY] * (lo_t - st0))
+            wx = mot[p, 4] - seg[s, VX]
+            wy = mot[p, 5] - seg[s, VY]
+            ww = wx * wx + wy * wy
+            tau = 0.0
+            if ww > 0.0:
+                tau = -(dx * wx + dy * wy) / ww
+                if tau < 0.0:
+                    tau = 0.0
+                elif tau > span:
+                    tau = span
+            cx = dx + wx * tau
+            cy = dy + wy * tau
+            d = math.sqrt(cx * cx + cy * cy)
             if d < best:
-                best, row = d, s
+                best = d
+                row = s
                 if best < stop_below:
                     return best, row
         s += 1
@@ -126,18 +158,21 @@ def _first_at_least_1d(a, value, lo, hi):
       cache=True, nogil=True)
 def closest_in_cells(seg, cell_ptr, cell_rows, cell_run, grid, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
     """``closest`` over the segments binned by ``cell_index`` (grid: x0, y0, cell, nx, ny; its
-    reach at least ``d_limit``, and the motion's box inside the grid): only the cells the
-    motion's box meets, each scanned from its first row that can still overlap the motion in
-    time. A segment in several cells may be looked at more than once (the same answer)."""
+    reach at least ``d_limit``): only the cells the motion's box meets, each scanned from its
+    first row that can still overlap the motion in time (a segment in several of them may be
+    looked at more than once: the same answer). A motion that leaves the grid is answered by
+    ``closest``."""
     best = d_limit
     row = -1
     ta = mot[0, 0] + shift
     tb = mot[mot.shape[0] - 1, 1] + shift
     x0, y0, cell, nx = grid[0], grid[1], grid[2], int(grid[3])
-    i0 = max(0, int(math.floor((lox - x0) / cell)))
-    i1 = min(nx - 1, int(math.floor((hix - x0) / cell)))
-    j0 = max(0, int(math.floor((loy - y0) / cell)))
-    j1 = min(int(grid[4]) - 1, int(math.floor((hiy - y0) / cell)))
+    i0 = int(math.floor((lox - x0) / cell))
+    i1 = int(math.floor((hix - x0) / cell))
+    j0 = int(math.floor((loy - y0) / cell))
+    j1 = int(math.floor((hiy - y0) / cell))
+    if i0 < 0 or j0 < 0 or i1 >= nx or j1 >= int(grid[4]):  # the motion leaves the grid: scan the table
+        return closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below)
     for j in range(j0, j1 + 1):
         for i in range(i0, i1 + 1):
             c = j * nx + i
