@@ -102,40 +102,10 @@ def closest(seg, mot, shift, lox, loy, hix, hiy, d_limit, stop_below):
         if s < long0 and seg[s, T0] > tb:  # sorted short rows: none further can overlap
             s = long0
             continue
-        if seg[s, T1] < ta or seg[s, T0] > tb:
-            s += 1
-            continue
-        if seg[s, LOX] > hix + best or seg[s, HIX] < lox - best or seg[s, LOY] > hiy + best or seg[s, HIY] < loy - best:
-            s += 1
-            continue
-        st0 = seg[s, T0]
-        st1 = seg[s, T1]
-        for p in range(k):
-            pt0 = mot[p, 0] + shift
-            pt1 = mot[p, 1] + shift
-            lo_t = max(pt0, st0)
-            hi_t = min(pt1, st1)
-            span = hi_t - lo_t
-            if span < 0.0:
-                continue
-            dx = (mot[p, 2] + mot[p, 4] * (lo_t - pt0)) - (seg[s, X] + seg[s, VX] * (lo_t - st0))
-            dy = (mot[p, 3] + mot[p, 5] * (lo_t - pt0)) - (seg[s, Y] + seg[s, VY] * (lo_t - st0))
-            wx = mot[p, 4] - seg[s, VX]
-            wy = mot[p, 5] - seg[s, VY]
-            ww = wx * wx + wy * wy
-            tau = 0.0
-            if ww > 0.0:
-                tau = -(dx * wx + dy * wy) / ww
-                if tau < 0.0:
-                    tau = 0.0
-                elif tau > span:
-                    tau = span
-            cx = dx + wx * tau
-            cy = dy + wy * tau
-            d = math.sqrt(cx * cx + cy * cy)
+        if _may_meet(seg, s, ta, tb, lox, loy, hix, hiy, best):
+            d = _row_distance(seg, s, mot, shift, best, stop_below)
             if d < best:
-                best = d
-                row = s
+                best, row = d, s
                 if best < stop_below:
                     return best, row
         s += 1
