@@ -84,7 +84,10 @@ class UdpLink:
 
     def __init__(self, port: int, faults: Faults | None = None, seed: int = 0, host: str = "127.0.0.1"):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        # no SO_REUSEADDR: with it, Linux lets a second socket bind a port already taken, and the
+        # two share its datagrams (the likely cause of a CI failure: a GCS heard a heartbeat from
+        # a simulator never started, on a port another test's vehicle had taken too). A port in
+        # use is an error that names the vehicle (SimServer).
         self.sock.bind((host, port))
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]

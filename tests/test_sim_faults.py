@@ -231,3 +231,18 @@ def test_a_bad_fault_option_is_one_line_naming_it(argv, what, capsys):
     assert main(["--vehicles", "2", *argv]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and what in err, err
+
+
+def test_a_second_simulator_cannot_take_a_port_in_use():
+    """Two simulators on one UDP port would share its datagrams (a vehicle of one answering the
+    GCS of the other): the second one's bind fails, naming the vehicle."""
+    from sim.link import UdpLink
+    from sim.server import SimServer
+    from sim.vehicle import VehicleConfig
+
+    first = UdpLink(0)
+    try:
+        with pytest.raises(OSError, match=rf"vehicle 3: cannot bind UDP 127.0.0.1:{first.port}"):
+            SimServer([VehicleConfig(sysid=3, port=first.port, lat_deg=47.4, lon_deg=8.5)])
+    finally:
+        first.close()
