@@ -74,6 +74,10 @@ class PlannerConfig:
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
+    # the prioritised fallback and the anytime search also plan each UAV on an 8-connected
+    # lattice of the free space this fine, and keep the earlier arrival (0: LRCG view only; see
+    # ``search.hcbs``). Measured on the fleet-scale bench: 32 UAVs 1.437 -> 1.24 of the bound
+    lattice_m: float = 0.2
     seed: int = 0
     max_cell_m: float = 0.05
 
@@ -103,6 +107,30 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
 
 
 STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` per UAV
+
+LATTICE_MAX_POINTS = 250_000  # a larger map gets a coarser lattice (memory, and the build's time)
+
+
+def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict):
+    """The 8-connected lattice of the free space (``roadmap.grid_roadmap``) with every UAV's start
+    and goal joined to it, for the prioritised fallback and the anytime search; None (logged, and
+    said in ``stats['lattice']``) when a start or goal sees no lattice point. Its spacing grows on
+    a large map so that it has at most ``LATTICE_MAX_POINTS`` points."""
+    from .graph.roadmap import grid_roadmap
+
+    x0, y0, x1, y1 = field.grid.bounds_m
+    spacing = max(spacing_m, float(np.sqrt((x1 - x0) * (y1 - y0) / LATTICE_MAX_POINTS)))
+    t0 = time.perf_counter()
+    try:
+        lattice = grid_roadmap(field, task, spacing)
+    except TaskError as exc:
+        log.warning("no free-space lattice: %s", exc)
+        stats["lattice"] = f"off: {exc}"
+        return None
+    stats["lattice"] = f"{lattice[0].n_vertices} points, {spacing:g} m"
+    stats["lattice_s"] = time.perf_counter() - t0
+    return lattice
+
 
 RAN_OUT_TEXT = {"time": "the time limit ran out", "ct_nodes": "the constraint-tree node limit ran out",
                 "expansions": "a low-level search ran out of expansions",
@@ -206,6 +234,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         with_chain = len(task.uavs) <= config.chain_seed_uavs
         seeds = [shortcut_seeds(env.field, s, config, with_chain) for s in shortcuts]
         search.polish = polisher(env.field, task, config, seeds, deadline)
+    if config.lattice_m > 0 and len(task.uavs) > 1:
+        search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
     stats.update(result.stats)

@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from planner.baselines import PLANNERS, BaselineConfig
 from planner.baselines.lns import plan_lns
 from planner.baselines.pbs import lower_in_order, with_priority
-from planner.baselines.roadmap import grid_roadmap, prm_roadmap
+from planner.graph.roadmap import grid_roadmap, prm_roadmap
 from planner.errors import PlannerError, TaskError
 from planner.graph.environment import Environment
 from planner.maps.field import ClearanceField

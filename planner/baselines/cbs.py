@@ -21,7 +21,7 @@ from ..search.hcbs import Hcbs
 from ..solution import Solution
 from ..task import Task
 from .common import BaselineConfig, failed, low_level, on_grid, solved
-from .roadmap import Roadmap
+from ..graph.roadmap import Roadmap
 
 NAME = "cbs"
 

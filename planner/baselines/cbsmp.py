@@ -23,7 +23,7 @@ from ..solution import Solution
 from ..task import Task
 from .cbs import search
 from .common import BaselineConfig, failed, prepare
-from .roadmap import prm_roadmap, union
+from ..graph.roadmap import prm_roadmap, union
 
 NAME = "cbs-mp"
 

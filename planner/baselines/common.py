@@ -23,7 +23,7 @@ from ..search.spacetime import FOREVER_S, SegmentSet
 from ..solution import SOLVED, Solution, TimedPath
 from ..task import Task
 from ..verify.separation import violation_intervals
-from .roadmap import grid_roadmap
+from ..graph.roadmap import grid_roadmap
 
 
 @dataclass(frozen=True)

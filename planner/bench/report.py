@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..baselines.roadmap import grid_roadmap
+from ..graph.roadmap import grid_roadmap
 from ..draw import draw_plan
 from ..maps.mapgen import corridor_width_range
 from ..maps.mapio import atomic_write_bytes

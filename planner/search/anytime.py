@@ -86,7 +86,7 @@ def improve(paths: list[TimedPath], search, result, field_, task, config, shortc
                 ok = False
                 break
             waiting = [paths[j] if trial[j] is None and j != i else None for j in range(n)]
-            r = search.plan_against(view, i, (), trial, waiting, config.repair_expansions)
+            r = search.plan_against(view, i, (), trial, waiting, config.repair_expansions, lattice=True)
             if r is None:
                 ok = False
                 break

@@ -61,6 +61,7 @@ from .stkernels import trajectories_clear
 # cost/bound of 8 instances of 32 UAVs 1.383 against 1.437), but then 1 of 16 instances of 48
 # UAVs found no plan in 20 s (2 s: 2.8 s): completeness first
 START_SLACK_S = 2.0
+_UNBUILT = object()
 
 
 class OutOfTime(Exception):
@@ -140,6 +141,10 @@ class Hcbs:
         #: ``polish(i, path, obstacles) -> TimedPath | None``: CDPS of a path the fallback planned,
         #: against what it was planned against (so later UAVs see the shorter path)
         self.polish = None
+        #: ``make_lattice() -> (Roadmap, starts, goals) | None``: the free-space lattice the
+        #: prioritised fallback and the anytime search also plan on (``api.free_space_lattice``)
+        self.make_lattice = None
+        self._lattice = _UNBUILT
         self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
                       "repairs": 0}
         self.lost_to_budget: set[str] = set()  # why child nodes or repairs were lost (not proofs)
@@ -181,11 +186,13 @@ class Hcbs:
                                  self.repair_expansions if others else None)
 
     def plan_against(self, view: GraphView, i: int, constraints, others, starting, budget, parked: bool = True,
-                     polish: bool = False):
+                     polish: bool = False, lattice: bool | None = None):
         """``_plan_one`` with an explicit expansion budget (None: the low level's own);
         ``parked=False`` ignores the others once they have arrived (to see who is in the way);
         ``polish``: the timed path is then shortened by ``self.polish`` (CDPS) against the same
-        obstacles, when one is set."""
+        obstacles, when one is set. ``lattice`` (default: as ``polish``): UAV i is also planned
+        on the free-space lattice (``make_lattice``) against the same obstacles, polished
+        likewise, and the earlier arrival of the two is kept (see the module docstring)."""
         items = [(0, c.t_s, c.xy_m, c.t_from, c.t_to) for c in constraints if c.agent == i]
         sets = [SegmentSet.from_trajectories(items)] if items else []
         if others:
@@ -195,16 +202,39 @@ class Hcbs:
             if j != i and p is not None:
                 sets.append(self.standing_at_start(j, p))
         obstacles = SegmentSet.concat(sets)
+        best = self._candidate(view, self.starts[i], self.goals[i], i, obstacles, budget, polish)
+        reasons = [self.low.last_reason]
+        space = self.lattice_space() if (polish if lattice is None else lattice) else None
+        if space is not None and not constraints:
+            roadmap, starts, goals = space
+            other = self._candidate(roadmap, starts[i], goals[i], i, obstacles, budget, polish)
+            reasons.append(self.low.last_reason)
+            if other is not None and (best is None or other[1].arrival_s < best[1].arrival_s - 1e-9):
+                self.stats["lattice_paths"] = self.stats.get("lattice_paths", 0) + 1
+                best = other
+        if best is None:  # a budget that ran out in either space is no proof that there is no path
+            self.low.last_reason = next((r for r in reasons if r is not SearchEnd.EXHAUSTED), SearchEnd.EXHAUSTED)
+        return best
+
+    def _candidate(self, space, start, goal, i: int, obstacles: SegmentSet, budget, polish: bool):
+        """UAV i's earliest path from start to goal in one search space, CDPS-polished on request."""
         self.stats["low_level_calls"] += 1
-        gp = self.low.search(view, self.starts[i], self.goals[i], obstacles, max_expansions=budget)
+        gp = self.low.search(space, start, goal, obstacles, max_expansions=budget)
         if gp is None:
             return None
-        tp = to_timed_path(self.names[i], gp, view, self.speed)
+        tp = to_timed_path(self.names[i], gp, space, self.speed)
         if polish and self.polish is not None:
             better = self.polish(i, tp, obstacles)
             if better is not None and better.arrival_s < tp.arrival_s - 1e-9:
                 tp = better
         return gp, tp
+
+    def lattice_space(self):
+        """The free-space lattice (roadmap, start and goal vertex per UAV), built on first use by
+        ``make_lattice`` (None: no lattice)."""
+        if self._lattice is _UNBUILT:
+            self._lattice = self.make_lattice() if self.make_lattice is not None else None
+        return self._lattice
 
     def _conflict(self, i: int, j: int, paths: list[GraphPath], timed: list[TimedPath]) -> Conflict | None:
         a, b = timed[i], timed[j]

@@ -26,6 +26,7 @@ from enum import Enum
 import numpy as np
 
 from ..graph.refine import GraphView, Move, Vertex
+from ..graph.roadmap import Roadmap
 from ..solution import TimedPath
 from . import sipp
 from .spacetime import FOREVER_S, SegmentSet, safe_intervals
@@ -125,6 +126,12 @@ class LowLevel:
         self._views: dict = {}
 
     def _compiled_view(self, view, extra):
+        if isinstance(view, Roadmap):
+            key = (id(view), view.key)
+            hit = self._views.get(key)
+            if hit is None:
+                hit = self._views[key] = sipp.CompiledRoadmap(view, self.speed)
+            return hit
         key = (id(view.cache), view.key)
         hit = self._views.get(key)
         if hit is None or any(v not in hit.index for v in extra):
@@ -185,7 +192,7 @@ class LowLevel:
         self.last_reason = SearchEnd.TIME
         if time.perf_counter() > self.limits.deadline:
             return None
-        if self.compiled and h is None and accept is None and hasattr(view, "cache"):
+        if self.compiled and h is None and accept is None and (hasattr(view, "cache") or isinstance(view, Roadmap)):
             return self._search_compiled(view, start, goal, obstacles, t_start, budget)
         if h is None:
             h = self.heuristic(view, goal)

@@ -357,3 +357,60 @@ class CompiledView:
             h = distances(goal, self.ptr, self.mv_to, self.mv_len, len(self.vertices)) / self.speed
             self._h[goal] = h
         return h
+
+
+class _Identity:
+    """Vertex numbers of a roadmap, which are already 0..n-1 (CompiledView's ``index``)."""
+
+    def __init__(self, n: int):
+        self.n = n
+
+    def __getitem__(self, v):
+        return int(v)
+
+    def __contains__(self, v) -> bool:
+        return isinstance(v, (int, np.integer)) and 0 <= v < self.n
+
+
+class _RoadmapMoves:
+    """A roadmap's moves, in CSR order, made as ``Move`` objects only when a path is unwound."""
+
+    def __init__(self, roadmap, ptr_to, lengths):
+        self.roadmap, self.to, self.lengths = roadmap, ptr_to, lengths
+        self.owner = None
+
+    def __getitem__(self, m: int):
+        from ..graph.refine import Move
+
+        u = int(self.owner[m])
+        w = int(self.to[m])
+        pts = self.roadmap.points
+        return Move(w, np.stack([pts[u], pts[w]]), float(self.lengths[m]), None)
+
+
+class CompiledRoadmap:
+    """A ``Roadmap`` (points joined by straight certified edges) as the arrays ``search`` takes,
+    with the same attributes as ``CompiledView``; built with numpy in one pass (a 0.2 m lattice
+    of a 15 m map has about 45 000 moves, too many for one ``Move`` object each)."""
+
+    def __init__(self, roadmap, speed: float):
+        g = roadmap.graph
+        n = roadmap.n_vertices
+        self.ptr = np.ascontiguousarray(g.indptr, dtype=np.int64)
+        self.mv_to = np.ascontiguousarray(g.indices, dtype=np.int64)
+        self.mv_len = np.ascontiguousarray(g.data, dtype=float)
+        self.mv_dur = self.mv_len / speed
+        owner = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.ptr))
+        a, b = roadmap.points[owner], roadmap.points[self.mv_to]
+        dur = np.maximum(self.mv_dur, 1e-300)
+        self.pieces = np.ascontiguousarray(np.column_stack([np.zeros(len(owner)), self.mv_dur, a, (b - a) / dur[:, None]]))
+        self.pptr = np.arange(len(owner) + 1, dtype=np.int64)
+        self.box = np.ascontiguousarray(np.column_stack([np.minimum(a, b), np.maximum(a, b)]))
+        self.pos = np.ascontiguousarray(roadmap.points, dtype=float)
+        self.index, self.vertices = _Identity(n), range(n)
+        self.moves = _RoadmapMoves(roadmap, self.mv_to, self.mv_len)
+        self.moves.owner = owner
+        self.speed = speed
+        self._h: dict = {}
+
+    h_seconds = CompiledView.h_seconds

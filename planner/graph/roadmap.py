@@ -20,7 +20,7 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..errors import TaskError
-from ..graph.refine import Move
+from .refine import Move
 from ..maps.field import ClearanceField
 from ..task import Task
 
