@@ -8,6 +8,7 @@ import pytest
 
 from planner.api import PlannerConfig, plan
 from planner.bench.scale import Family, run_one, scale_task
+from planner.graph.roadmap import Roadmap
 from planner.maps.grid import OccupancyGrid
 from planner.task import Task
 from planner.verify import verify
@@ -137,9 +138,11 @@ def test_the_compiled_searches_find_the_python_searches_arrival_times(family, mo
 
     search, optimise = lowlevel.LowLevel.search, cdps.optimise_path
     pairs = []
+    lattice_searches = []  # per LRCG-view or lattice search, whether it was on the lattice
 
     def both_searches(self, view, start, goal, obstacles, t_start=0.0, max_expansions=None, h=None, accept=None):
-        if h is None and accept is None and hasattr(view, "cache"):
+        if h is None and accept is None and (hasattr(view, "cache") or isinstance(view, Roadmap)):
+            lattice_searches.append(isinstance(view, Roadmap))
             self.compiled = False
             python = search(self, view, start, goal, obstacles, t_start, max_expansions)
             why = self.last_reason
@@ -161,6 +164,7 @@ def test_the_compiled_searches_find_the_python_searches_arrival_times(family, mo
     monkeypatch.setattr(cdps, "optimise_path", both_cdps)
     assert run_one(family, 16, 1, deadline_s=60.0)["verified"]
     assert len(pairs) > 20
+    assert any(lattice_searches) and not all(lattice_searches)  # both spaces were searched
     for (a, why_a), (b, why_b) in pairs:
         # the compiled search gives up on a move a UAV parked for ever blocks, where the Python
         # one retries until its horizon: its "horizon" may be the compiled one's proof

@@ -1,0 +1,106 @@
+"""The free-space lattice of the prioritised fallback and the anytime search (issue 12).
+
+A crowded fleet is planned on the refined LRCG view *and* on an 8-connected lattice of the free
+space, each UAV keeping the earlier arrival: these tests hold the lattice's searches to the
+Python low level's rules, check that a crowded fleet flies shorter with it, and that the
+planner goes on without it when it cannot be built.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+import planner.api as api
+from planner.api import PlannerConfig, free_space_lattice, plan
+from planner.bench.scale import Family, scale_task
+from planner.errors import TaskError
+from planner.graph.roadmap import grid_roadmap
+from planner.search.lowlevel import LowLevel, SearchLimits
+from planner.search.spacetime import SegmentSet
+from planner.verify import verify
+
+
+@pytest.fixture(scope="module")
+def family():
+    return Family()
+
+
+@pytest.fixture(scope="module")
+def lattice_case(family):
+    grid, env, _ = family.get(1)
+    task = scale_task(env, 12, seed=77)
+    roadmap, starts, goals = grid_roadmap(env.field, task, 0.2)
+    return task, roadmap, starts, goals
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(uav=st.integers(0, 11), movers=st.integers(1, 6), seed=st.integers(0, 10_000))
+def test_the_compiled_lattice_search_keeps_the_python_search_s_arrival_time(lattice_case, uav, movers, seed):
+    """Other UAVs fly straight between random lattice points; UAV ``uav`` crosses among them."""
+    task, roadmap, starts, goals = lattice_case
+    rng = np.random.default_rng(seed)
+    items = []
+    for k in range(movers):
+        a, b = roadmap.points[rng.integers(0, roadmap.n_vertices, 2)]
+        t0 = float(rng.uniform(0.0, 4.0))
+        t1 = t0 + float(np.hypot(*(b - a)))  # at 1 m/s, the speed the UAVs fly
+        items.append((k, np.array([t0, t1]), np.stack([a, b]), 0.0, t1 + float(rng.uniform(0.0, 6.0))))
+    obstacles = SegmentSet.from_trajectories(items)
+    low = LowLevel(task.speed_m_s, task.d_min_m, SearchLimits(40000, float("inf"), 0.5))
+    low.compiled = False
+    python = low.search(roadmap, starts[uav], goals[uav], obstacles)
+    why_python = low.last_reason
+    low.compiled = True
+    compiled = low.search(roadmap, starts[uav], goals[uav], obstacles)
+    assert (python is None) == (compiled is None), (why_python, low.last_reason)
+    if python is not None:
+        assert compiled.arrival_s == pytest.approx(python.arrival_s, abs=1e-6)
+        # the compiled path flies the lattice's own edges: every move is one certified edge
+        for k, m in enumerate(compiled.moves):
+            u, w = compiled.vertices[k], compiled.vertices[k + 1]
+            if m is None:
+                assert u == w
+            else:
+                assert roadmap.graph[u, w] > 0 and m.to == w
+                assert np.allclose(m.points, roadmap.points[[u, w]])
+
+
+def test_a_crowded_fleet_flies_shorter_with_the_free_space_lattice(family):
+    grid, env, _ = family.get(0)
+    task = scale_task(env, 32, seed=32_000)  # the scale bench's first 32-UAV instance
+    with_lattice = plan(grid, task, PlannerConfig(), deadline_s=60.0, env=env)
+    view_only = plan(grid, task, PlannerConfig(lattice_m=0.0), deadline_s=60.0, env=env)
+    for sol in (with_lattice, view_only):
+        assert sol.status == "solved" and verify(grid, task, sol).ok
+    assert with_lattice.stats.get("fallback") == "prioritised"
+    assert with_lattice.stats.get("lattice_paths", 0) > 0 and "lattice_paths" not in view_only.stats
+    assert with_lattice.sum_of_arrival_times_s < 0.95 * view_only.sum_of_arrival_times_s
+
+
+def test_the_plan_goes_on_without_the_lattice_when_it_cannot_be_built(family, monkeypatch):
+    import planner.graph.roadmap as roadmap_module
+
+    def no_lattice(field, task, spacing_m):
+        raise TaskError(f"UAV {task.uavs[0].name!r}: start sees no grid vertex within 0.42 m")
+
+    monkeypatch.setattr(roadmap_module, "grid_roadmap", no_lattice)
+    grid, env, _ = family.get(0)
+    task = scale_task(env, 24, seed=24_000)
+    sol = plan(grid, task, PlannerConfig(), deadline_s=60.0, env=env)
+    assert sol.status == "solved" and verify(grid, task, sol).ok
+    assert sol.stats["lattice"].startswith("off: UAV 'uav1'") and "lattice_paths" not in sol.stats
+
+
+def test_a_large_map_gets_a_coarser_lattice_of_bounded_size(family, monkeypatch):
+    grid, env, _ = family.get(2)
+    task = scale_task(env, 4, seed=5)
+    monkeypatch.setattr(api, "LATTICE_MAX_POINTS", 2_000)
+    stats: dict = {}
+    roadmap, starts, goals = free_space_lattice(env.field, task, 0.2, stats)
+    x0, y0, x1, y1 = grid.bounds_m
+    spacing = float(stats["lattice"].split(", ")[1].split(" m")[0])
+    assert spacing == pytest.approx(np.sqrt((x1 - x0) * (y1 - y0) / 2_000))
+    assert roadmap.n_vertices <= 2_000 + 2 * len(task.uavs)
+    assert len(starts) == len(goals) == len(task.uavs)
