@@ -1,4 +1,7 @@
-"""Search spaces of the baselines: the occupancy-grid lattice and probabilistic roadmaps.
+"""Search spaces beside the LRCG: the free-space lattice and probabilistic roadmaps.
+
+The lattice is the grid baselines' search space and the second space of LRCG-HCBS's
+prioritised fallback and anytime search (``search.hcbs``); the roadmaps are CBS-MP's.
 
 A ``Roadmap`` is a fixed undirected graph of points joined by straight, certified-free edges.
 It offers what the low level (``planner.search.lowlevel``) needs of a search space -- ``key``,
@@ -7,8 +10,8 @@ heuristic (scipy on the whole graph at once, cached per goal). Moves are made on
 so a large lattice costs memory only where a search goes.
 
 Edges are certified with the same distance field the LRCG uses (sphere tracing of r_M,
-``ClearanceField.certify_segments``), so every baseline flies in the same free space and is
-judged by the same verifier.
+``ClearanceField.certify_segments``), so every planner flies in the same free space and is
+judged by the same verifier. The low level searches a roadmap compiled (``sipp.CompiledRoadmap``).
 """
 from __future__ import annotations
 

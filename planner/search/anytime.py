@@ -4,7 +4,8 @@ Not in the paper. Once LRCG-HCBS (and CDPS) have a conflict-free plan, each roun
 neighbourhood of UAVs, the most delayed one (arrival time over its shortcut path's time) and
 others picked at random among those whose paths come near it, removes their paths and plans
 them again one after another, in a random order, in the LRCG view the plan was found in
-(refinement kept), each against all the other UAVs' paths; CDPS then polishes each new path.
+(refinement kept) and on the free-space lattice (the earlier arrival kept, as in the
+prioritised fallback), each against all the other UAVs' paths; CDPS then polishes each new path.
 The new paths replace the old ones only when every UAV found one and the sum of arrival times
 went down, so the plan held is always conflict-free (and is judged again by the conflict check
 of the search before it is kept). Rounds go on until the deadline; ``stats`` gets the first

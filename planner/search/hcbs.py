@@ -33,6 +33,15 @@ Where the paper is vague, we chose (and say so here):
   dozens of UAVs the constraint tree would otherwise branch on a node with tens of conflicts,
   which no deadline survives. If the fallback fails too, the constraint-tree search goes on
   from the repaired node.
+* Free-space lattice (a departure from the paper, issue 12): in the prioritised fallback and the
+  anytime search, each UAV is also planned by the same SIPP on an 8-connected lattice of the
+  free space (``PlannerConfig.lattice_m``, certified edges, ``graph.roadmap.grid_roadmap``),
+  against the same obstacles and polished by the same CDPS, and the earlier arrival of the two
+  is kept. The refined LRCG's sub-paths run the length of a channel, so a UAV can pass another
+  or wait beside its way only where a lane lies; with dozens of UAVs most delays came from
+  that (the 32-UAV plans of the scale bench: 1.44 of the bound with the LRCG view alone,
+  1.24 with the lattice beside it; 8 UAVs 1.055 -> 1.03). The constraint-tree search itself
+  (constraints, refinement of conflicting edges) stays on the LRCG.
 * Running out of time, nodes or low-level expansions gives ``timeout`` with ``ran_out`` in the
   statistics; ``no_solution`` only when the constraint tree is exhausted and no child was lost
   to a budget (every failed low-level search exhausted its view).

@@ -4,10 +4,12 @@ When the repair after the root's conflict-oriented refinement still leaves confl
 is planned one after another in the refined LRCG view, each against the UAVs planned before it
 (as moving obstacles, standing at their goals afterwards) and against those not planned yet
 standing at their starts (until their current paths leave them). The low level is the same SIPP on
-the same view, so the paper's refinement stays the space the UAVs fly in; only the way the
-constraint tree would resolve dozens of conflicts one pair at a time is replaced. Each path is
-polished by CDPS (``Hcbs.polish``) as soon as it is planned, against the same obstacles, so the
-UAVs planned later fly round the shorter paths, not the graph ones.
+the same view, so the paper's refinement stays a space the UAVs fly in; only the way the
+constraint tree would resolve dozens of conflicts one pair at a time is replaced. Each UAV is
+also planned on the free-space lattice, and the earlier of the two arrivals is kept
+(``Hcbs.plan_against``; the module docstring of ``hcbs`` says why). Each path is polished by
+CDPS (``Hcbs.polish``) as soon as it is planned, against the same obstacles, so the UAVs planned
+later fly round the shorter paths, not the graph ones.
 
 Order: the UAVs in no conflict first (they keep their paths), then the conflicted ones with
 those whose goal the others pass later planned last (``Hcbs._repair_order``). A UAV that finds

@@ -1,8 +1,9 @@
-"""The low level's SIPP, compiled (numba): the same search as ``LowLevel.search`` on an LRCG view.
+"""The low level's SIPP, compiled (numba): the same search as ``LowLevel.search`` on an LRCG
+view or a roadmap (the free-space lattice, PRMs).
 
 ``LowLevel.search`` in Python spent about 20 microseconds of interpreter time per departure it
 tried, so the searches of dozens of UAVs took seconds. Here a view becomes arrays once
-(``CompiledView``: vertices, moves as CSR rows with their linear pieces) and one kernel runs
+(``CompiledView``, ``CompiledRoadmap``: vertices, moves as CSR rows with their linear pieces) and one kernel runs
 the whole search: safe intervals of a vertex are computed when it is first reached, states are
 (vertex, safe interval), a blocked departure is retried ``wait`` apart (the first clear one
 found by one scan) while the arrival stays in the target's interval, and the goal must be safe
