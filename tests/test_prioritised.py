@@ -1,4 +1,4 @@
-"""The prioritised fallback's promotion rule: who a UAV that found no path is moved in front of."""
+"""The prioritised fallback: who a UAV that found no path is moved in front of, and the start slack per round."""
 from __future__ import annotations
 
 from types import SimpleNamespace
@@ -63,3 +63,30 @@ def test_after_rounds_of_promotions_the_uav_in_the_way_is_demoted_behind_the_fai
     node = SimpleNamespace(view=None, constraints=(), timed=others + [failed_root])
     order, at = promoted(search_that_finds(failed_root), node, [0, 1, 2, 3], 3, others + [None], demote=True)
     assert order == [0, 2, 3, 1] and at == 1  # only the UAV in the way changes place: c keeps its path
+
+
+def test_the_first_round_plans_without_start_slack_and_later_rounds_with_it():
+    """Round one: UAVs not planned yet stand at their starts only until their paths leave them;
+    once a round has failed, the later rounds add ``START_SLACK_S`` (and the search keeps it)."""
+    from planner.search import hcbs, prioritised
+
+    paths = [line("a", (0.0, 0.0), (4.0, 0.0)), line("b", (0.0, 3.0), (4.0, 3.0)), line("c", (0.0, 6.0), (4.0, 6.0))]
+    slack_seen: list[tuple[int, float]] = []
+
+    def plan_against(view, i, constraints, others, starting, budget, parked=True, polish=False, lattice=None):
+        slack_seen.append((h.stats["fallback_rounds"], h.start_slack_s))
+        if h.stats["fallback_rounds"] == 1 and i == 2 and polish:
+            return None  # the last UAV fails the first round
+        return None, paths[i]
+
+    h = SimpleNamespace(d_min=D_MIN, fallback_expansions=100, fallback_lanes=1, fallback_rounds=5,
+                        stats={}, rng=np.random.default_rng(0), start_slack_s=hcbs.START_SLACK_S,
+                        check_time=lambda: None, plan_against=plan_against,
+                        _repair_order=lambda conflicts, timed: list(range(len(timed))),
+                        _all_conflicts=lambda p, t: {}, _conflict=lambda i, j, p, t: None)
+    node = SimpleNamespace(view=None, constraints=(), timed=paths, paths=[None] * 3, conflicts={})
+    found = prioritised.plan_in_order(h, node)
+    assert found is not None and h.stats["fallback_rounds"] == 2
+    assert {s for r, s in slack_seen if r == 1} == {prioritised.FIRST_ROUND_SLACK_S}
+    assert {s for r, s in slack_seen if r == 2} == {hcbs.START_SLACK_S}
+    assert h.start_slack_s == hcbs.START_SLACK_S  # the constraint-tree search after it keeps its slack

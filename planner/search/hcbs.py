@@ -68,7 +68,9 @@ from .stkernels import trajectories_clear
 # sweeps past its start would fail (measured on the bench scale family: fewer promotions). A
 # shorter stand holds up less the UAVs planned earlier that pass its start (1 s: median
 # cost/bound of 8 instances of 32 UAVs 1.383 against 1.437), but then 1 of 16 instances of 48
-# UAVs found no plan in 20 s (2 s: 2.8 s): completeness first
+# UAVs found no plan in 20 s (2 s: 2.8 s): completeness first. (Measured before the free-space
+# lattice; the prioritised fallback's first round now uses ``prioritised.FIRST_ROUND_SLACK_S``,
+# and this slack from its second round on.)
 START_SLACK_S = 2.0
 _UNBUILT = object()
 
@@ -153,6 +155,7 @@ class Hcbs:
         #: ``make_lattice() -> (Roadmap, starts, goals) | None``: the free-space lattice the
         #: prioritised fallback and the anytime search also plan on (``api.free_space_lattice``)
         self.make_lattice = None
+        self.start_slack_s = START_SLACK_S  # see START_SLACK_S; the prioritised fallback sets it per round
         self._lattice = _UNBUILT
         self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
                       "repairs": 0}
@@ -177,11 +180,11 @@ class Hcbs:
     def standing_at_start(self, j: int, p: TimedPath) -> SegmentSet:
         """UAV j standing at its start until its path ``p`` leaves it (a UAV not replanned yet
         cannot be anywhere else at t = 0; its motion is not known yet, only where it waits)."""
-        key = (id(p), "start")
+        key = (id(p), "start", self.start_slack_s)
         hit = self._segments.get(key)
         if hit is not None and hit[0] is p:
             return hit[1]
-        t_leave = _leaves_start(p, self.d_min) + START_SLACK_S
+        t_leave = _leaves_start(p, self.d_min) + self.start_slack_s
         seg = SegmentSet.from_trajectories([(1 + j, [0.0, t_leave], [p.xy_m[0], p.xy_m[0]], 0.0, t_leave)])
         self._segments[key] = (p, seg)
         return seg

@@ -22,8 +22,10 @@ failed one instead (a demotion): promotions keep the plan short but, on a crowde
 without end, while a demotion changes only the one UAV's place. When the order comes round to
 one tried before, the UAVs after the kept prefix are shuffled (a seeded random restart).
 
-The next round keeps the paths of the UAVs before the first changed place (nothing they were
-planned against changed) and, after it, every path of an earlier round that still keeps d_min
+A UAV not planned yet stands at its start until its current path leaves it (in the first
+round; later rounds add ``hcbs.START_SLACK_S``, see ``FIRST_ROUND_SLACK_S``). The next round
+keeps the paths of the UAVs before the first changed place (nothing they were planned against
+changed) and, after it, every path of an earlier round that still keeps d_min
 from the paths of this round planned before it (``_still_stands``): planning all 64 UAVs of a
 crowded map again each round cost about two seconds. Up to ``fallback_rounds`` rounds.
 
@@ -43,6 +45,12 @@ import numpy as np
 #: scale family); a demotion changes less of the order (only the UAV in the way is planned again)
 #: and the blocker waits, which costs time at its goal
 DEMOTE_AFTER_ROUNDS = 4
+#: how long after its current path leaves its start a UAV not planned yet is taken to stand
+#: there, in the first round (``hcbs.START_SLACK_S`` from the second round on): measured on the
+#: scale bench with the lattice, a first round without slack solved 16/16 instances of 48 UAVs
+#: in one round (cost/bound 1.35 against 1.41) and 8/8 of 64 (1.48 against 1.54, same rounds);
+#: a plan that fails it falls back to the slack that keeps crowded fleets complete
+FIRST_ROUND_SLACK_S = 0.0
 
 if TYPE_CHECKING:
     from .hcbs import CTNode, Hcbs
@@ -74,6 +82,15 @@ def initial_order(h: Hcbs, node: CTNode) -> list[int]:
 
 def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
     """A conflict-free node from prioritised planning with promotion, or None."""
+    from .hcbs import START_SLACK_S
+
+    try:
+        return _plan_in_order(h, node, START_SLACK_S)
+    finally:
+        h.start_slack_s = START_SLACK_S
+
+
+def _plan_in_order(h: Hcbs, node: CTNode, later_slack_s: float) -> CTNode | None:
     from .hcbs import CTNode
 
     n = len(node.timed)
@@ -91,6 +108,7 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
     tried = {tuple(order)}
     for round_ in range(h.fallback_rounds):
         h.stats["fallback_rounds"] = round_ + 1
+        h.start_slack_s = FIRST_ROUND_SLACK_S if round_ == 0 else later_slack_s
         paths, timed = [None] * n, [None] * n
         failed = None
         for k, i in enumerate(order):
