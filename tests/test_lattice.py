@@ -12,7 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import planner.api as api
+from planner import api
 from planner.api import PlannerConfig, free_space_lattice, plan
 from planner.bench.scale import Family, scale_task
 from planner.errors import TaskError
@@ -29,7 +29,7 @@ def family():
 
 @pytest.fixture(scope="module")
 def lattice_case(family):
-    grid, env, _ = family.get(1)
+    _, env, _ = family.get(1)
     task = scale_task(env, 12, seed=77)
     roadmap, starts, goals = grid_roadmap(env.field, task, 0.2)
     return task, roadmap, starts, goals

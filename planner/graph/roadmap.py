@@ -23,9 +23,9 @@ from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from ..errors import TaskError
-from .refine import Move
 from ..maps.field import ClearanceField
 from ..task import Task
+from .refine import Move
 
 
 class Distances:
