@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import PlannerError, PreparationStopped, TaskError
+from .geometry import polyline_length
 from .graph.attach import CentreIndex, attach_point
 from .graph.environment import Environment
 from .graph.refine import GraphView, RefinementCache
@@ -234,6 +235,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         with_chain = len(task.uavs) <= config.chain_seed_uavs
         seeds = [shortcut_seeds(env.field, s, config, with_chain) for s in shortcuts]
         search.polish = polisher(env.field, task, config, seeds, deadline)
+    search.free_s = [polyline_length(s) / task.speed_m_s if s is not None and len(s) > 1 else 0.0 for s in shortcuts]
     if config.lattice_m > 0 and len(task.uavs) > 1:
         search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats)
     result = search.run()

@@ -331,17 +331,17 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
 
 
 def polisher(field_: ClearanceField, task, config, seeds: list, deadline: float):
-    """``polish(i, path, obstacles)`` for the prioritised fallback of HCBS: the best of CDPS on
-    the path and on UAV i's shortcut seeds (``shortcut_seeds``) against the given obstacles, or
-    None. The shortcut seeds go first: when one of them gives a path flown without waiting,
+    """``polish(i, path, obstacles, with_seeds=True)`` for the prioritised fallback of HCBS: the
+    best of CDPS on the path and (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``)
+    against the given obstacles, or None. The shortcut seeds go first: when one of them gives a path flown without waiting,
     nothing shorter is left to find, and the path's own CDPS (the costliest: a graph path has
     the most discs) is skipped."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
     free_s = [polyline_length(s[0]) / task.speed_m_s if s else 0.0 for s in seeds]
 
-    def polish(i: int, path: TimedPath, obstacles: SegmentSet) -> TimedPath | None:
+    def polish(i: int, path: TimedPath, obstacles: SegmentSet, with_seeds: bool = True) -> TimedPath | None:
         best = None
-        for seed in seed_paths(path.name, seeds[i]) + [path]:
+        for seed in (seed_paths(path.name, seeds[i]) if with_seeds else []) + [path]:
             if time.perf_counter() > deadline or (best is not None and best.arrival_s <= free_s[i] * (1 + 1e-3)):
                 break
             better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m, config.cdps_layer_points,

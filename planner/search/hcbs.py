@@ -149,13 +149,15 @@ class Hcbs:
         self.fallback_expansions = fallback_expansions
         self.fallback_lanes = fallback_lanes
         self.fallback_conflicts = fallback_conflicts  # more root conflicts: no repair, the fallback at once
-        #: ``polish(i, path, obstacles) -> TimedPath | None``: CDPS of a path the fallback planned,
+        #: ``polish(i, path, obstacles, with_seeds) -> TimedPath | None``: CDPS of a path the fallback planned,
         #: against what it was planned against (so later UAVs see the shorter path)
         self.polish = None
         #: ``make_lattice() -> (Roadmap, starts, goals) | None``: the free-space lattice the
         #: prioritised fallback and the anytime search also plan on (``api.free_space_lattice``)
         self.make_lattice = None
         self.start_slack_s = START_SLACK_S  # see START_SLACK_S; the prioritised fallback sets it per round
+        #: each UAV's own shortest flight time, where known (its shortcut path at full speed), else 0
+        self.free_s = [0.0] * len(starts)
         self._lattice = _UNBUILT
         self.stats = {"ct_nodes": 0, "expanded": 0, "refinements": 0, "refined_edges": 0, "low_level_calls": 0,
                       "repairs": 0}
@@ -214,12 +216,15 @@ class Hcbs:
             if j != i and p is not None:
                 sets.append(self.standing_at_start(j, p))
         obstacles = SegmentSet.concat(sets)
-        best = self._candidate(view, self.starts[i], self.goals[i], i, obstacles, budget, polish)
+        best = self._candidate(view, self.starts[i], self.goals[i], i, obstacles, budget, polish, True)
         reasons = [self.low.last_reason]
         space = self.lattice_space() if (polish if lattice is None else lattice) else None
+        if best is not None and best[1].arrival_s <= self.free_s[i] * (1 + 1e-3):
+            space = None  # it flies its own shortest time: the lattice cannot do better
         if space is not None and not constraints:
             roadmap, starts, goals = space
-            other = self._candidate(roadmap, starts[i], goals[i], i, obstacles, budget, polish)
+            # (the shortcut seeds were polished with the view's path, against the same obstacles)
+            other = self._candidate(roadmap, starts[i], goals[i], i, obstacles, budget, polish, False)
             reasons.append(self.low.last_reason)
             if other is not None and (best is None or other[1].arrival_s < best[1].arrival_s - 1e-9):
                 self.stats["lattice_paths"] = self.stats.get("lattice_paths", 0) + 1
@@ -228,15 +233,16 @@ class Hcbs:
             self.low.last_reason = next((r for r in reasons if r is not SearchEnd.EXHAUSTED), SearchEnd.EXHAUSTED)
         return best
 
-    def _candidate(self, space, start, goal, i: int, obstacles: SegmentSet, budget, polish: bool):
-        """UAV i's earliest path from start to goal in one search space, CDPS-polished on request."""
+    def _candidate(self, space, start, goal, i: int, obstacles: SegmentSet, budget, polish: bool, seeds: bool):
+        """UAV i's earliest path from start to goal in one search space, CDPS-polished on request
+        (``seeds``: also from UAV i's shortcut seeds)."""
         self.stats["low_level_calls"] += 1
         gp = self.low.search(space, start, goal, obstacles, max_expansions=budget)
         if gp is None:
             return None
         tp = to_timed_path(self.names[i], gp, space, self.speed)
         if polish and self.polish is not None:
-            better = self.polish(i, tp, obstacles)
+            better = self.polish(i, tp, obstacles, seeds)
             if better is not None and better.arrival_s < tp.arrival_s - 1e-9:
                 tp = better
         return gp, tp
