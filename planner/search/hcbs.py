@@ -39,8 +39,9 @@ Where the paper is vague, we chose (and say so here):
   against the same obstacles and polished by the same CDPS, and the earlier arrival of the two
   is kept. The refined LRCG's sub-paths run the length of a channel, so a UAV can pass another
   or wait beside its way only where a lane lies; with dozens of UAVs most delays came from
-  that (the 32-UAV plans of the scale bench: 1.44 of the bound with the LRCG view alone,
-  1.24 with the lattice beside it; 8 UAVs 1.055 -> 1.03). The constraint-tree search itself
+  that (median cost/bound of the scale bench: 32 UAVs 1.448 with the LRCG view alone, 1.221
+  with the lattice beside it; 8 UAVs 1.055 -> 1.028). A UAV whose view path already flies its
+  own shortest time skips the lattice. The constraint-tree search itself
   (constraints, refinement of conflicting edges) stays on the LRCG.
 * Running out of time, nodes or low-level expansions gives ``timeout`` with ``ran_out`` in the
   statistics; ``no_solution`` only when the constraint tree is exhausted and no child was lost
