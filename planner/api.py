@@ -110,14 +110,14 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
 
 STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` per UAV
 
-LATTICE_MAX_POINTS = 250_000  # a larger map gets a coarser lattice (memory, and the build's time)
+LATTICE_MAX_POINTS = 250_000  # lattice cells over the map; a larger map gets a coarser lattice (memory, build time)
 
 
 def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict):
     """The 8-connected lattice of the free space (``roadmap.grid_roadmap``) with every UAV's start
     and goal joined to it, for the prioritised fallback and the anytime search; None (logged, and
     said in ``stats['lattice']``) when a start or goal sees no lattice point. Its spacing grows on
-    a large map so that it has at most ``LATTICE_MAX_POINTS`` points."""
+    a large map so that the map holds at most ``LATTICE_MAX_POINTS`` lattice cells."""
     from .graph.roadmap import grid_roadmap
 
     x0, y0, x1, y1 = field.grid.bounds_m

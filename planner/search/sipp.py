@@ -2,12 +2,12 @@
 view or a roadmap (the free-space lattice, PRMs).
 
 ``LowLevel.search`` in Python spent about 20 microseconds of interpreter time per departure it
-tried, so the searches of dozens of UAVs took seconds. Here a view becomes arrays once
-(``CompiledView``, ``CompiledRoadmap``: vertices, moves as CSR rows with their linear pieces) and one kernel runs
-the whole search: safe intervals of a vertex are computed when it is first reached, states are
-(vertex, safe interval), a blocked departure is retried ``wait`` apart (the first clear one
-found by one scan) while the arrival stays in the target's interval, and the goal must be safe
-for ever after. The rules are those of ``lowlevel`` (its docstring), kept in one place there;
+tried, so the searches of dozens of UAVs took seconds. Here a view or a roadmap becomes arrays
+once (``CompiledView``, ``CompiledRoadmap``: vertices, moves as CSR rows with their linear
+pieces) and one kernel runs the whole search: safe intervals of a vertex are computed when it
+is first reached, states are (vertex, safe interval), a blocked departure is retried ``wait``
+apart (the first clear one found by one scan) while the arrival stays in the target's interval,
+and the goal must be safe for ever after. The rules are those of ``lowlevel`` (its docstring), kept in one place there;
 this is their compiled form, and the tests hold the two to the same arrival times. The kernels
 carry their signatures: compiled (or loaded from numba's cache) at import, not inside a plan.
 """
@@ -376,9 +376,8 @@ class _Identity:
 class _RoadmapMoves:
     """A roadmap's moves, in CSR order, made as ``Move`` objects only when a path is unwound."""
 
-    def __init__(self, roadmap, ptr_to, lengths):
-        self.roadmap, self.to, self.lengths = roadmap, ptr_to, lengths
-        self.owner = None
+    def __init__(self, roadmap, owner, to, lengths):
+        self.roadmap, self.owner, self.to, self.lengths = roadmap, owner, to, lengths
 
     def __getitem__(self, m: int):
         from ..graph.refine import Move
@@ -404,13 +403,13 @@ class CompiledRoadmap:
         owner = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.ptr))
         a, b = roadmap.points[owner], roadmap.points[self.mv_to]
         dur = np.maximum(self.mv_dur, 1e-300)
-        self.pieces = np.ascontiguousarray(np.column_stack([np.zeros(len(owner)), self.mv_dur, a, (b - a) / dur[:, None]]))
+        velocity = (b - a) / dur[:, None]
+        self.pieces = np.ascontiguousarray(np.column_stack([np.zeros(len(owner)), self.mv_dur, a, velocity]))
         self.pptr = np.arange(len(owner) + 1, dtype=np.int64)
         self.box = np.ascontiguousarray(np.column_stack([np.minimum(a, b), np.maximum(a, b)]))
         self.pos = np.ascontiguousarray(roadmap.points, dtype=float)
         self.index, self.vertices = _Identity(n), range(n)
-        self.moves = _RoadmapMoves(roadmap, self.mv_to, self.mv_len)
-        self.moves.owner = owner
+        self.moves = _RoadmapMoves(roadmap, owner, self.mv_to, self.mv_len)
         self.speed = speed
         self._h: dict = {}
 
