@@ -75,10 +75,11 @@ class PlannerConfig:
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
-    # the prioritised fallback and the anytime search also plan each UAV on an 8-connected
+    # the prioritised fallback and the anytime search also plan each UAV on a 16-connected
     # lattice of the free space this fine, and keep the earlier arrival (0: LRCG view only; see
-    # ``search.hcbs``). Measured on the fleet-scale bench (median cost/bound): 8 UAVs 1.055 -> 1.028,
-    # 32 UAVs 1.448 -> 1.221, 64 UAVs 2.35 -> 1.51 (and 16 of 16 solved instead of 11)
+    # ``search.hcbs``). Measured on the fleet-scale bench (median cost/bound, LRCG view alone ->
+    # 8-connected lattice -> 16-connected): 8 UAVs 1.055 -> 1.028 -> 1.018, 32 UAVs 1.448 -> 1.221
+    # -> 1.185, 64 UAVs 2.35 (11 of 16 solved) -> 1.51 -> 1.44 (16 of 16), the same times
     lattice_m: float = 0.2
     seed: int = 0
     max_cell_m: float = 0.05
@@ -114,7 +115,7 @@ LATTICE_MAX_POINTS = 250_000  # lattice cells over the map; a larger map gets a 
 
 
 def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict):
-    """The 8-connected lattice of the free space (``roadmap.grid_roadmap``) with every UAV's start
+    """The 16-connected lattice of the free space (``roadmap.grid_roadmap``) with every UAV's start
     and goal joined to it, for the prioritised fallback and the anytime search; None (logged, and
     said in ``stats['lattice']``) when a start or goal sees no lattice point. Its spacing grows on
     a large map so that the map holds at most ``LATTICE_MAX_POINTS`` lattice cells."""
@@ -124,7 +125,7 @@ def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stat
     spacing = max(spacing_m, float(np.sqrt((x1 - x0) * (y1 - y0) / LATTICE_MAX_POINTS)))
     t0 = time.perf_counter()
     try:
-        lattice = grid_roadmap(field, task, spacing)
+        lattice = grid_roadmap(field, task, spacing, knight_moves=True)
     except TaskError as exc:
         log.warning("no free-space lattice: %s", exc)
         stats["lattice"] = f"off: {exc}"

@@ -1,6 +1,6 @@
 """The free-space lattice of the prioritised fallback and the anytime search (issue 12).
 
-A crowded fleet is planned on the refined LRCG view *and* on an 8-connected lattice of the free
+A crowded fleet is planned on the refined LRCG view *and* on a 16-connected lattice of the free
 space, each UAV keeping the earlier arrival: these tests hold the lattice's searches to the
 Python low level's rules, check that a crowded fleet flies shorter with it, and that the
 planner goes on without it when it cannot be built.
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from planner import api
@@ -31,7 +31,7 @@ def family():
 def lattice_case(family):
     _, env, _ = family.get(1)
     task = scale_task(env, 12, seed=77)
-    roadmap, starts, goals = grid_roadmap(env.field, task, 0.2)
+    roadmap, starts, goals = grid_roadmap(env.field, task, 0.2, knight_moves=True)  # the planner's lattice
     return task, roadmap, starts, goals
 
 
@@ -82,7 +82,7 @@ def test_a_crowded_fleet_flies_shorter_with_the_free_space_lattice(family):
 def test_the_plan_goes_on_without_the_lattice_when_it_cannot_be_built(family, monkeypatch):
     import planner.graph.roadmap as roadmap_module
 
-    def no_lattice(field, task, spacing_m):
+    def no_lattice(field, task, spacing_m, knight_moves=False):
         raise TaskError(f"UAV {task.uavs[0].name!r}: start sees no grid vertex within 0.42 m")
 
     monkeypatch.setattr(roadmap_module, "grid_roadmap", no_lattice)
@@ -104,3 +104,33 @@ def test_a_large_map_gets_a_coarser_lattice_of_bounded_size(family, monkeypatch)
     assert spacing == pytest.approx(np.sqrt((x1 - x0) * (y1 - y0) / 2_000))
     assert roadmap.n_vertices <= 2_000 + 2 * len(task.uavs)
     assert len(starts) == len(goals) == len(task.uavs)
+
+
+@pytest.fixture(scope="module")
+def open_field():
+    from planner.maps.field import ClearanceField
+    from planner.maps.grid import OccupancyGrid
+
+    grid = OccupancyGrid(np.zeros((200, 200), dtype=bool), 0.05)  # 10 m x 10 m, no obstacle
+    return ClearanceField(grid, 0.25)
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(st.tuples(*[st.floats(0.6, 9.4)] * 4))
+def test_the_planner_s_lattice_flies_within_three_percent_of_the_straight_line(open_field, xyxy):
+    """Knight moves (16-connected): a lattice path is off the straight line by at most 13 degrees,
+    2.7 % in length; the 8-connected lattice of the baselines can be 8.2 % longer."""
+    from planner.task import Task
+
+    start, goal = np.array(xyxy[:2]), np.array(xyxy[2:])
+    straight = float(np.hypot(*(goal - start)))
+    assume(straight > 4.0)
+    task = Task.from_points([start], [goal], d_min_m=0.5, uav_radius_m=0.25, speed_m_s=1.0)
+    knight, s16, g16 = free_space_lattice(open_field, task, 0.2, {})
+    king, s8, g8 = grid_roadmap(open_field, task, 0.2)
+    d16 = knight.distances_to(g16[0])[s16[0]]
+    d8 = king.distances_to(g8[0])[s8[0]]
+    # start and goal join the best of the lattice points they see nearby: a few centimetres
+    # (measured at most -0.013 m over 1.0275 times the line; the 8-connected lattice 0.41 m)
+    assert d16 <= 1.0275 * straight + 0.05
+    assert d16 <= d8 + 1e-9

@@ -128,8 +128,16 @@ def _with_task_points(field: ClearanceField, points: np.ndarray, edges: np.ndarr
     return pts, e, starts, goals
 
 
-def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float) -> tuple[Roadmap, list[int], list[int]]:
-    """The 8-connected lattice of the free space at ``spacing_m``, with the task's starts and goals.
+KING_MOVES = ((0, 1), (1, 0), (1, 1), (1, -1))  # (row, column) steps, each undirected pair once
+KNIGHT_MOVES = ((1, 2), (2, 1), (2, -1), (1, -2))
+
+
+def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float,
+                 knight_moves: bool = False) -> tuple[Roadmap, list[int], list[int]]:
+    """The 8-connected lattice of the free space at ``spacing_m``, with the task's starts and goals
+    (16-connected with ``knight_moves``: also the (1, 2) steps, so that a path's heading is off
+    the straight line by at most 13 degrees instead of 22.5, and its length by 2.7 % instead of
+    8.2 %).
 
     Lattice points are cell centres of a grid of ``spacing_m`` over the map; a point is a vertex
     when r_M > 0 there (certified free after inflation), a move to one of its 8 neighbours is an
@@ -147,7 +155,7 @@ def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float) -> tuple[R
     points = np.stack([X[free], Y[free]], axis=1)
     pairs = []
     rows, cols = np.nonzero(free)
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):  # each undirected neighbour pair once
+    for dr, dc in KING_MOVES + (KNIGHT_MOVES if knight_moves else ()):
         r2, c2 = rows + dr, cols + dc
         ok = (r2 < ny) & (c2 >= 0) & (c2 < nx)
         ok[ok] = free[r2[ok], c2[ok]]
@@ -155,7 +163,7 @@ def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float) -> tuple[R
     edges = _certified_pairs(field, points, np.vstack(pairs))
     reach = 1.5 * spacing_m * math.sqrt(2)
     pts, e, starts, goals = _with_task_points(field, points, edges, task, reach, "grid")
-    return Roadmap(pts, e, f"grid:{spacing_m}:{id(field)}"), starts, goals
+    return Roadmap(pts, e, f"grid:{spacing_m}:{16 if knight_moves else 8}:{id(field)}"), starts, goals
 
 
 def sample_free(field: ClearanceField, n: int, rng: np.random.Generator) -> np.ndarray:

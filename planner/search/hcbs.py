@@ -34,13 +34,14 @@ Where the paper is vague, we chose (and say so here):
   which no deadline survives. If the fallback fails too, the constraint-tree search goes on
   from the repaired node.
 * Free-space lattice (a departure from the paper, issue 12): in the prioritised fallback and the
-  anytime search, each UAV is also planned by the same SIPP on an 8-connected lattice of the
+  anytime search, each UAV is also planned by the same SIPP on a 16-connected lattice of the
   free space (``PlannerConfig.lattice_m``, certified edges, ``graph.roadmap.grid_roadmap``),
   against the same obstacles and polished by the same CDPS, and the earlier arrival of the two
   is kept. The refined LRCG's sub-paths run the length of a channel, so a UAV can pass another
   or wait beside its way only where a lane lies; with dozens of UAVs most delays came from
   that (median cost/bound of the scale bench: 32 UAVs 1.448 with the LRCG view alone, 1.221
-  with the lattice beside it; 8 UAVs 1.055 -> 1.028). A UAV whose view path already flies its
+  with an 8-connected lattice beside it, 1.185 with the 16-connected one; 8 UAVs 1.055 -> 1.028
+  -> 1.018). A UAV whose view path already flies its
   own shortest time skips the lattice. The constraint-tree search itself
   (constraints, refinement of conflicting edges) stays on the LRCG.
 * Running out of time, nodes or low-level expansions gives ``timeout`` with ``ran_out`` in the
