@@ -230,14 +230,16 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
                   config.max_ct_nodes, deadline, task.land_at_goal, config.repair_expansions,
                   repair_orders=config.repair_orders, seed=config.seed, fallback_lanes=config.fallback_lanes,
                   fallback_conflicts=config.fallback_conflicts)
+    # each UAV's own shortest flight time where it has a shortcut path (else 0): what the
+    # polish, the lattice and the anytime search cannot beat
+    search.free_s = [polyline_length(s) / task.speed_m_s if s is not None and len(s) > 1 else 0.0 for s in shortcuts]
     seeds: list = [[] for _ in shortcuts]
     if config.post_processing:
         from .search.cdps import polisher, shortcut_seeds
 
         with_chain = len(task.uavs) <= config.chain_seed_uavs
         seeds = [shortcut_seeds(env.field, s, config, with_chain) for s in shortcuts]
-        search.polish = polisher(env.field, task, config, seeds, deadline)
-    search.free_s = [polyline_length(s) / task.speed_m_s if s is not None and len(s) > 1 else 0.0 for s in shortcuts]
+        search.polish = polisher(env.field, task, config, seeds, search.free_s, deadline)
     if config.lattice_m > 0 and len(task.uavs) > 1:
         search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats)
     result = search.run()
@@ -268,7 +270,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("cdps", hcbs_detail)
         t0 = time.perf_counter()
-        paths = post_process(paths, env.field, task, config, shortcuts, seeds, deadline)
+        paths = post_process(paths, env.field, task, config, search.free_s, seeds, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     # anytime mode stops improving early enough for the straightening after it (about 3 ms per UAV)
@@ -284,7 +286,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        paths = improve(paths, search, result, env.field, task, config, shortcuts, seeds, until, stats, rounds)
+        paths = improve(paths, search, result, env.field, task, config, seeds, until, stats, rounds)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if config.straighten:

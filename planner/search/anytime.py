@@ -30,10 +30,11 @@ NEIGHBOURHOOD = 4  # UAVs replanned per round
 MARGIN_S = 0.05  # a round is not started this close to the deadline
 
 
-def _free_time_s(p: TimedPath, shortcut, speed: float) -> float:
-    """A lower estimate of the UAV's own time: its shortcut path flown at full speed."""
-    if shortcut is not None and len(shortcut) > 1:
-        return float(np.hypot(*np.diff(shortcut, axis=0).T).sum()) / speed
+def _free_time_s(p: TimedPath, own_s: float, speed: float) -> float:
+    """A lower estimate of the UAV's own time: its shortcut path flown at full speed
+    (``Hcbs.free_s``), or without one the straight line."""
+    if own_s > 0:
+        return own_s
     return float(np.hypot(*(p.xy_m[-1] - p.xy_m[0]))) / speed
 
 
@@ -43,7 +44,7 @@ def _near(a: TimedPath, b: TimedPath, reach: float) -> bool:
     return bool(np.all(lo_a - reach <= hi_b) and np.all(lo_b - reach <= hi_a))
 
 
-def improve(paths: list[TimedPath], search, result, field_, task, config, shortcuts, seeds: list, deadline: float,
+def improve(paths: list[TimedPath], search, result, field_, task, config, seeds: list, deadline: float,
             stats: dict, max_rounds: int | None = None) -> list[TimedPath]:
     """The best plan found by deadline (or after ``max_rounds`` rounds), starting from ``paths``
     (see the module docstring)."""
@@ -56,7 +57,7 @@ def improve(paths: list[TimedPath], search, result, field_, task, config, shortc
     rounds = better = 0
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
     forever = (lambda p: p.arrival_s) if task.land_at_goal else (lambda p: FOREVER_S)
-    free = [_free_time_s(p, s, task.speed_m_s) for p, s in zip(paths, shortcuts)]
+    free = [_free_time_s(p, f, task.speed_m_s) for p, f in zip(paths, search.free_s)]
     tabu: dict[int, int] = {}
     while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
         rounds += 1

@@ -300,14 +300,15 @@ def seed_paths(name: str, seeds: list[np.ndarray]) -> list[TimedPath]:
     return [TimedPath(name, np.arange(len(pts), dtype=float), pts) for pts in seeds]
 
 
-def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, shortcuts, seeds: list,
+def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, free_s: list[float], seeds: list,
                  deadline: float) -> list[TimedPath]:
     """CDPS on every UAV's path in a seeded random order, the others as moving obstacles.
 
     Besides the UAV's own path, its shortcut path (when there is one) seeds more CDPS runs
     (``seeds[i]``, from ``shortcut_seeds``): a UAV that HCBS sent round a detour to let another
     pass can often do better by waiting and then flying its shortest way, which local
-    optimisation of the detour cannot reach.
+    optimisation of the detour cannot reach. A UAV that already arrives in its own shortest
+    time (``free_s[i]``, ``Hcbs.free_s``) is left as it is.
     """
     rng = np.random.default_rng(config.seed)
     paths = list(paths)
@@ -319,8 +320,7 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
         t_end = (lambda p: p.arrival_s) if task.land_at_goal else (lambda p: FOREVER_S)
         items = [(j, p.t_s, p.xy_m, 0.0, t_end(p)) for j, p in enumerate(paths) if j != i]
         obstacles = SegmentSet.from_trajectories(items)
-        if shortcuts[i] is not None and len(shortcuts[i]) > 1 and paths[i].arrival_s <= (
-                float(np.hypot(*np.diff(shortcuts[i], axis=0).T).sum()) / task.speed_m_s + 1e-6):
+        if free_s[i] > 0 and paths[i].arrival_s <= free_s[i] + 1e-6:
             continue  # already flies its shortcut path without waiting: nothing to gain
         for seed in [paths[i]] + seed_paths(paths[i].name, seeds[i]):
             better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m,
@@ -330,14 +330,13 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, s
     return paths
 
 
-def polisher(field_: ClearanceField, task, config, seeds: list, deadline: float):
+def polisher(field_: ClearanceField, task, config, seeds: list, free_s: list[float], deadline: float):
     """``polish(i, path, obstacles, with_seeds=True)`` for the prioritised fallback of HCBS: the
     best of CDPS on the path and (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``)
     against the given obstacles, or None. The shortcut seeds go first: when one of them gives a path flown without waiting,
     nothing shorter is left to find, and the path's own CDPS (the costliest: a graph path has
-    the most discs) is skipped."""
+    the most discs) is skipped. ``free_s[i]``: UAV i's own shortest flight time (``Hcbs.free_s``)."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
-    free_s = [polyline_length(s[0]) / task.speed_m_s if s else 0.0 for s in seeds]
 
     def polish(i: int, path: TimedPath, obstacles: SegmentSet, with_seeds: bool = True) -> TimedPath | None:
         best = None
