@@ -14,6 +14,7 @@ whatever the number of UAVs; a timeout names what ran out in ``stats['ran_out']`
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 
@@ -60,17 +61,23 @@ class PlannerConfig:
     # (``cdps.shortcut_seeds``; one more CDPS per UAV planned): 48 UAVs took a median 3.4 s with
     # it and 2.3 s without (6 instances), for 4 % of cost/bound
     chain_seed_uavs: int = 32
-    # fleets of up to this many UAVs improve their first plan by the anytime search, for
-    # ``improve_rounds_per_uav`` rounds per UAV (at most ``improve_rounds``). The rounds are
-    # seeded, so the plan is the same on every run and machine; ``improve_time_factor`` times
-    # the first plan's time (and the deadline) only caps a slow round. Measured: the paper's 8-UAV tasks
-    # (sum of arrival times) 131.60 / 134.88 s at first, 127.48 / 132.25 s after 32 rounds; the
-    # fleet-scale family's 8 UAVs 1.071 -> 1.055 of the bound. Rounds per UAV keep small tasks
-    # fast (32 rounds took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s;
-    # stopping after 8 rounds without a better plan instead cost the 8-UAV scenario2 task 2 %)
+    # outside anytime mode, every plan is improved by a bounded number of rounds of the anytime
+    # search (``improve_rounds``): a fleet of up to ``improve_uavs`` UAVs gets
+    # ``improve_rounds_per_uav`` rounds per UAV, a larger one ``big_fleet_rounds_per_uav``
+    # (its rounds cost more and its first plan took longer), at most ``improve_rounds``. The
+    # rounds are seeded, so the plan is the same on every run and machine;
+    # ``improve_time_factor`` times the first plan's time (and the deadline) only caps a slow
+    # round. Measured: the paper's 8-UAV tasks (sum of arrival times) 126.16 / 128.87 s at
+    # first, 124.55 / 128.50 s after 32 rounds; the fleet-scale family (instances 0-7, median
+    # cost/bound without -> with): 16 UAVs (6 rounds) 1.137 -> 1.073, 32 UAVs (12 rounds) 1.182
+    # -> 1.139, 48 UAVs (18 rounds) 1.28 -> 1.24, for 0.1 / 0.5 / 1.1 s more. Rounds per UAV
+    # keep small tasks fast (32 rounds took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds
+    # take 0.1-0.2 s; stopping after 8 rounds without a better plan instead cost the 8-UAV
+    # scenario2 task 2 %)
     improve_uavs: int = 8
     improve_time_factor: float = 20.0
     improve_rounds_per_uav: int = 4
+    big_fleet_rounds_per_uav: float = 0.375
     improve_rounds: int = 32
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
@@ -107,6 +114,14 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
             if field.radius_at(p) <= 0:
                 raise TaskError(f"{where} is only {clearance:.3f} m clear of the inflated obstacles; "
                                 f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)")
+
+
+def improve_rounds(config: PlannerConfig, n: int) -> int:
+    """Rounds of the anytime search a plan of n UAVs gets outside anytime mode (before the cap
+    of ``config.improve_rounds``)."""
+    if n <= config.improve_uavs:
+        return config.improve_rounds_per_uav * n
+    return math.ceil(config.big_fleet_rounds_per_uav * n)
 
 
 STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` per UAV
@@ -158,9 +173,9 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
     ``anytime``: once a plan is found, keep improving its sum of arrival times until the
     deadline (``anytime.improve``) and return the best verified-by-construction plan. Without
-    it, a fleet of up to ``config.improve_uavs`` UAVs still gets a bounded number of rounds
-    of the same improvement (stage ``anytime``; capped by ``config.improve_time_factor`` times
-    the time its first plan took)."""
+    it, the plan still gets a bounded number of rounds of the same improvement (stage
+    ``anytime``, ``improve_rounds``; capped by ``config.improve_time_factor`` times the time its
+    first plan took)."""
     config = config or PlannerConfig()
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s
@@ -276,17 +291,17 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     # anytime mode stops improving early enough for the straightening after it (about 3 ms per UAV)
     reserve = min(STRAIGHTEN_S_PER_UAV * len(task.uavs), 0.25 * deadline_s) if config.straighten else 0.0
     until, rounds = (deadline - reserve if anytime else None), None
-    if not anytime and len(task.uavs) <= config.improve_uavs and config.improve_time_factor > 0:
-        # a small fleet's first plan is cheap and its interactions few: a bounded number of seeded
-        # rounds of the anytime search, time only a cap (see ``PlannerConfig.improve_uavs``)
+    if not anytime and config.improve_time_factor > 0 and improve_rounds(config, len(task.uavs)) > 0:
+        # a bounded number of seeded rounds of the anytime search, time only a cap (see
+        # ``PlannerConfig.improve_uavs``)
         until = min(deadline, time.perf_counter() + config.improve_time_factor * (time.perf_counter() - t_begin))
-        rounds = min(config.improve_rounds, config.improve_rounds_per_uav * len(task.uavs))
+        rounds = min(config.improve_rounds, improve_rounds(config, len(task.uavs)))
     if until is not None:
         from .search.anytime import improve
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        paths = improve(paths, search, result, env.field, task, config, seeds, until, stats, rounds)
+        paths = improve(paths, search, result, task, config, seeds, until, stats, rounds)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if config.straighten:

@@ -1,6 +1,7 @@
 """Issue 12: honest deadlines and statuses, the midline swap, the anytime mode, the scale bench."""
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -99,25 +100,37 @@ def test_a_small_fleet_improves_its_first_plan_within_a_bounded_time(family):
 def test_a_small_fleet_gets_the_same_improved_plan_on_every_run_whatever_the_load(family):
     """The improvement is bounded by rounds, not time: a plan made on a busy machine (every
     search step slowed) is the plan made on an idle one."""
-    import planner.search.anytime as anytime_module
+    import planner.search.cdps as cdps_module
 
     grid, env, _ = family.get(1)
     task = scale_task(env, 8, seed=8001)
     idle = plan(grid, task, deadline_s=20.0, env=env)
-    real = anytime_module.optimise_path
+    real = cdps_module.optimise_path
 
     def slow(*args, **kw):
         time.sleep(0.0005)
         return real(*args, **kw)
 
-    anytime_module.optimise_path = slow
+    cdps_module.optimise_path = slow
     try:
         busy = plan(grid, task, deadline_s=20.0, env=env)
     finally:
-        anytime_module.optimise_path = real
+        cdps_module.optimise_path = real
     assert busy.stats["anytime_rounds"] == idle.stats["anytime_rounds"] == PlannerConfig().improve_rounds_per_uav * 8
     assert [p.t_s.tolist() for p in busy.paths] == [p.t_s.tolist() for p in idle.paths]
     assert [p.xy_m.tolist() for p in busy.paths] == [p.xy_m.tolist() for p in idle.paths]
+
+
+def test_a_large_fleet_gets_fewer_rounds_per_uav_and_a_plan_no_longer_than_its_first(family):
+    grid, env, _ = family.get(2)
+    task = scale_task(env, 16, seed=16002)
+    config = PlannerConfig()
+    plain = plan(grid, task, PlannerConfig(improve_time_factor=0), deadline_s=20.0, env=env)
+    sol = plan(grid, task, config, deadline_s=20.0, env=env)
+    assert verify(grid, task, sol).ok
+    assert sol.stats["anytime_rounds"] == math.ceil(config.big_fleet_rounds_per_uav * 16) < config.improve_rounds
+    assert sol.stats["anytime_first_cost_s"] == pytest.approx(plain.sum_of_arrival_times_s)
+    assert sol.sum_of_arrival_times_s <= plain.sum_of_arrival_times_s + 1e-6
 
 
 @pytest.mark.slow

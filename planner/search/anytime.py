@@ -1,15 +1,23 @@
 """Anytime improvement of a found plan (issue 12): large-neighbourhood search until the deadline.
 
 Not in the paper. Once LRCG-HCBS (and CDPS) have a conflict-free plan, each round takes a small
-neighbourhood of UAVs, the most delayed one (arrival time over its shortcut path's time) and
-others picked at random among those whose paths come near it, removes their paths and plans
-them again one after another, in a random order, in the LRCG view the plan was found in
-(refinement kept) and on the free-space lattice (the earlier arrival kept, as in the
-prioritised fallback), each against all the other UAVs' paths; CDPS then polishes each new path.
+neighbourhood of UAVs (``_neighbourhood``): the most delayed one (arrival time over its shortcut
+path's time; every other round one drawn by delay), the lead, and those whose paths cross its
+ideal flight (its shortcut path at full speed from t = 0), then others whose paths come near
+it. It removes their paths and plans them again one after another, the lead first, the others
+in a random order (``_replan``): CDPS on the shortcut seeds, else the LRCG view the plan was
+found in (refinement kept) and the free-space lattice (the earlier arrival kept, as in the
+prioritised fallback), each against all the other UAVs' paths. A round is given up as soon as
+its new paths, with the others' own shortest times, can no longer beat the paths they replace.
 The new paths replace the old ones only when every UAV found one and the sum of arrival times
 went down, so the plan held is always conflict-free (and is judged again by the conflict check
 of the search before it is kept). Rounds go on until the deadline; ``stats`` gets the first
 and final sum and how many rounds improved it.
+
+Measured on the fleet-scale bench (32 UAVs, instances 0-3, 5 s): the neighbourhood of UAVs near
+the lead, in a random order, reached a mean 1.157 of the bound; with the blockers of its ideal
+flight first and the lead replanned first, 1.139 (the round that can no longer win given up
+early and the seeds polished before any search: 1.139, in 20-40 % more rounds).
 """
 from __future__ import annotations
 
@@ -19,9 +27,6 @@ import time
 import numpy as np
 
 from ..solution import TimedPath
-from .cdps import optimise_path, seed_paths
-from .lowlevel import SearchLimits
-from .spacetime import FOREVER_S, SegmentSet
 from .stkernels import trajectories_clear
 
 log = logging.getLogger(__name__)
@@ -44,7 +49,54 @@ def _near(a: TimedPath, b: TimedPath, reach: float) -> bool:
     return bool(np.all(lo_a - reach <= hi_b) and np.all(lo_b - reach <= hi_a))
 
 
-def improve(paths: list[TimedPath], search, result, field_, task, config, seeds: list, deadline: float,
+def _ideal_path(p: TimedPath, seeds: list, speed: float) -> TimedPath:
+    """The UAV's shortcut path (its first seed; else its current path's polyline) flown at full
+    speed from t = 0: its flight if there were no other UAVs."""
+    xy = np.asarray(seeds[0] if seeds else p.xy_m, dtype=float)
+    steps = np.hypot(*np.diff(xy, axis=0).T)
+    return TimedPath(p.name, np.concatenate([[0.0], np.cumsum(steps)]) / speed, xy)
+
+
+def _neighbourhood(lead: int, paths: list[TimedPath], ideal: TimedPath, task, rng) -> list[int]:
+    """The lead and up to ``NEIGHBOURHOOD - 1`` others: first those whose paths come within
+    d_min of the lead's ideal flight (``_ideal_path``; they are why it is late), then others
+    whose paths come near its own. The lead is replanned first, the others in a random order."""
+    near = [j for j in range(len(paths)) if j != lead and _near(paths[lead], paths[j], task.d_min_m)]
+    t_to = -1.0
+    blockers = []
+    for j in near:
+        if task.land_at_goal:
+            t_to = min(ideal.arrival_s, paths[j].arrival_s)
+        if not trajectories_clear(ideal.t_s, ideal.xy_m, paths[j].t_s, paths[j].xy_m, task.d_min_m, t_to):
+            blockers.append(j)
+    k = min(NEIGHBOURHOOD - 1, len(blockers))
+    picked = [int(j) for j in rng.choice(blockers, size=k, replace=False)] if k else []
+    rest = [j for j in near if j not in picked]
+    k = min(NEIGHBOURHOOD - 1 - len(picked), len(rest))
+    if k > 0:
+        picked += [int(j) for j in rng.choice(rest, size=k, replace=False)]
+    rng.shuffle(picked)
+    return [lead] + picked
+
+
+def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, budget: int) -> TimedPath | None:
+    """UAV i's earliest path against the others of ``trial`` (and the ``waiting`` UAVs at their
+    starts), or None: CDPS on its shortcut seeds first (``Hcbs.polish``), since a seed flown
+    without waiting leaves nothing shorter to find; else the better of that and the view and
+    lattice searches (``Hcbs.plan_against``). The path a search finds is not polished again:
+    on the fleet-scale bench (32 UAVs, 12 rounds) that CDPS ran on 60-120 lattice points and
+    took 9 ms, and the plans were as short without it (1.1393 against 1.1396 of the bound)."""
+    obstacles = search.obstacles_for(i, (), trial, waiting)
+    best = search.polish(i, None, obstacles) if search.polish is not None else None
+    if best is not None and best.arrival_s <= free_s * (1 + 1e-3):
+        return best
+    r = search.plan_against(view, i, (), trial, waiting, budget, lattice=True, obstacles=obstacles)
+    if r is not None and (best is None or r[1].arrival_s < best.arrival_s - 1e-9):
+        return r[1]
+    return best
+
+
+def improve(paths: list[TimedPath], search, result, task, config, seeds: list, deadline: float,
             stats: dict, max_rounds: int | None = None) -> list[TimedPath]:
     """The best plan found by deadline (or after ``max_rounds`` rounds), starting from ``paths``
     (see the module docstring)."""
@@ -55,10 +107,9 @@ def improve(paths: list[TimedPath], search, result, field_, task, config, seeds:
     first = float(sum(p.arrival_s for p in paths))
     stats["anytime_first_cost_s"] = first
     rounds = better = 0
-    limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
-    forever = (lambda p: p.arrival_s) if task.land_at_goal else (lambda p: FOREVER_S)
     free = [_free_time_s(p, f, task.speed_m_s) for p, f in zip(paths, search.free_s)]
     tabu: dict[int, int] = {}
+    ideal = [_ideal_path(p, s, task.speed_m_s) for p, s in zip(paths, seeds)]
     while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
         rounds += 1
         delay = np.array([p.arrival_s - f for p, f in zip(paths, free)])
@@ -75,32 +126,23 @@ def improve(paths: list[TimedPath], search, result, field_, task, config, seeds:
         else:
             w = np.clip(delay, 0, None)
             lead = int(rng.choice(n, p=w / w.sum())) if w.sum() > 0 else int(np.argmax(delay))
-        near = [j for j in range(n) if j != lead and _near(paths[lead], paths[j], task.d_min_m)]
-        k = min(NEIGHBOURHOOD - 1, len(near))
-        group = [lead] + [int(j) for j in rng.choice(near, size=k, replace=False)] if k else [lead]
-        rng.shuffle(group)
+        group = _neighbourhood(lead, paths, ideal[lead], task, rng)
         trial = list(paths)
         for i in group:
             trial[i] = None
         ok = True
-        for i in group:
+        held_s = sum(paths[i].arrival_s for i in group)
+        for k, i in enumerate(group):
             if time.perf_counter() > deadline:
                 ok = False
                 break
             waiting = [paths[j] if trial[j] is None and j != i else None for j in range(n)]
-            r = search.plan_against(view, i, (), trial, waiting, config.repair_expansions, lattice=True)
-            if r is None:
+            trial[i] = _replan(search, view, i, trial, waiting, free[i], config.repair_expansions)
+            # give up on a round that can no longer beat the paths it replaces
+            if trial[i] is None or sum(trial[j].arrival_s for j in group[:k + 1]) \
+                    + sum(free[j] for j in group[k + 1:]) >= held_s - 1e-6:
                 ok = False
                 break
-            cand = r[1]
-            others = SegmentSet.from_trajectories([(j, p.t_s, p.xy_m, 0.0, forever(p))
-                                                   for j, p in enumerate(trial) if p is not None and j != i])
-            for seed in [cand] + seed_paths(cand.name, seeds[i]):
-                polished = optimise_path(seed, field_, others, task.speed_m_s, task.d_min_m,
-                                         config.cdps_layer_points, config.chord_margin, limits)
-                if polished is not None and polished.arrival_s < cand.arrival_s - 1e-9:
-                    cand = polished
-            trial[i] = cand
         if ok and sum(p.arrival_s for p in trial) < sum(p.arrival_s for p in paths) - 1e-6 \
                 and _conflict_free(trial, group, task):
             paths = trial

@@ -331,21 +331,24 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, f
 
 
 def polisher(field_: ClearanceField, task, config, seeds: list, free_s: list[float], deadline: float):
-    """``polish(i, path, obstacles, with_seeds=True)`` for the prioritised fallback of HCBS: the
-    best of CDPS on the path and (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``)
-    against the given obstacles, or None. The shortcut seeds go first: when one of them gives a path flown without waiting,
+    """``polish(i, path, obstacles, with_seeds=True)`` for the prioritised fallback of HCBS and
+    the anytime search: the best of CDPS on the path (none when ``path`` is None) and
+    (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``) against the given
+    obstacles, or None. The shortcut seeds go first: when one of them gives a path flown without waiting,
     nothing shorter is left to find, and the path's own CDPS (the costliest: a graph path has
     the most discs) is skipped. ``free_s[i]``: UAV i's own shortest flight time (``Hcbs.free_s``)."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
 
-    def polish(i: int, path: TimedPath, obstacles: SegmentSet, with_seeds: bool = True) -> TimedPath | None:
+    def polish(i: int, path: TimedPath | None, obstacles: SegmentSet, with_seeds: bool = True) -> TimedPath | None:
         best = None
-        for seed in (seed_paths(path.name, seeds[i]) if with_seeds else []) + [path]:
+        name = task.uavs[i].name
+        for seed in (seed_paths(name, seeds[i]) if with_seeds else []) + ([path] if path is not None else []):
             if time.perf_counter() > deadline or (best is not None and best.arrival_s <= free_s[i] * (1 + 1e-3)):
                 break
             better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m, config.cdps_layer_points,
                                    config.chord_margin, limits)
-            if better is not None and better.arrival_s < (best or path).arrival_s - 1e-9:
+            held = best or path
+            if better is not None and (held is None or better.arrival_s < held.arrival_s - 1e-9):
                 best = better
         return best
 

@@ -201,14 +201,10 @@ class Hcbs:
         return self.plan_against(view, i, constraints, others, starting,
                                  self.repair_expansions if others else None)
 
-    def plan_against(self, view: GraphView, i: int, constraints, others, starting, budget, parked: bool = True,
-                     polish: bool = False, lattice: bool | None = None):
-        """``_plan_one`` with an explicit expansion budget (None: the low level's own);
-        ``parked=False`` ignores the others once they have arrived (to see who is in the way);
-        ``polish``: the timed path is then shortened by ``self.polish`` (CDPS) against the same
-        obstacles, when one is set. ``lattice`` (default: as ``polish``): UAV i is also planned
-        on the free-space lattice (``make_lattice``) against the same obstacles, polished
-        likewise, and the earlier arrival of the two is kept (see the module docstring)."""
+    def obstacles_for(self, i: int, constraints, others, starting, parked: bool = True) -> SegmentSet:
+        """What UAV i must keep d_min from: its constraints, the ``others``' paths (standing at
+        their goals for ever after, unless ``parked=False`` or they land) and the ``starting``
+        UAVs at their starts until their paths leave them."""
         items = [(0, c.t_s, c.xy_m, c.t_from, c.t_to) for c in constraints if c.agent == i]
         sets = [SegmentSet.from_trajectories(items)] if items else []
         if others:
@@ -217,7 +213,19 @@ class Hcbs:
         for j, p in enumerate(starting or ()):
             if j != i and p is not None:
                 sets.append(self.standing_at_start(j, p))
-        obstacles = SegmentSet.concat(sets)
+        return SegmentSet.concat(sets)
+
+    def plan_against(self, view: GraphView, i: int, constraints, others, starting, budget, parked: bool = True,
+                     polish: bool = False, lattice: bool | None = None, obstacles: SegmentSet | None = None):
+        """``_plan_one`` with an explicit expansion budget (None: the low level's own);
+        ``parked=False`` ignores the others once they have arrived (to see who is in the way);
+        ``polish``: the timed path is then shortened by ``self.polish`` (CDPS) against the same
+        obstacles, when one is set. ``lattice`` (default: as ``polish``): UAV i is also planned
+        on the free-space lattice (``make_lattice``) against the same obstacles, polished
+        likewise, and the earlier arrival of the two is kept (see the module docstring).
+        ``obstacles``: ``obstacles_for``'s set for these arguments, when the caller has it."""
+        if obstacles is None:
+            obstacles = self.obstacles_for(i, constraints, others, starting, parked)
         best = self._candidate(view, self.starts[i], self.goals[i], i, obstacles, budget, polish, True)
         reasons = [self.low.last_reason]
         space = self.lattice_space() if (polish if lattice is None else lattice) else None
