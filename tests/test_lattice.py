@@ -67,6 +67,32 @@ def test_the_compiled_lattice_search_keeps_the_python_search_s_arrival_time(latt
                 assert np.allclose(m.points, roadmap.points[[u, w]])
 
 
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(uav=st.integers(0, 11), seed=st.integers(0, 10_000), compiled=st.booleans())
+def test_a_search_told_to_arrive_by_a_time_finds_the_same_path_or_says_it_stopped_at_its_horizon(
+        lattice_case, uav, seed, compiled):
+    """The anytime search asks only for a path that still lets its round win (``arrive_by``):
+    the bound must prune, never change the path found."""
+    from planner.search.lowlevel import SearchEnd
+
+    task, roadmap, starts, goals = lattice_case
+    rng = np.random.default_rng(seed)
+    items = []
+    for k in range(4):
+        a, b = roadmap.points[rng.integers(0, roadmap.n_vertices, 2)]
+        t1 = float(np.hypot(*(b - a)))
+        items.append((k, np.array([0.0, t1]), np.stack([a, b]), 0.0, t1 + 3.0))
+    obstacles = SegmentSet.from_trajectories(items)
+    low = LowLevel(task.speed_m_s, task.d_min_m, SearchLimits(40000, float("inf"), 0.5))
+    low.compiled = compiled
+    free = low.search(roadmap, starts[uav], goals[uav], obstacles)
+    assume(free is not None)
+    held = low.search(roadmap, starts[uav], goals[uav], obstacles, arrive_by=free.arrival_s + 1e-6)
+    assert held is not None and held.arrival_s == pytest.approx(free.arrival_s, abs=1e-9)
+    assert low.search(roadmap, starts[uav], goals[uav], obstacles, arrive_by=free.arrival_s - 0.05) is None
+    assert low.last_reason is SearchEnd.HORIZON
+
+
 def test_a_crowded_fleet_flies_shorter_with_the_free_space_lattice(family):
     grid, env, _ = family.get(0)
     task = scale_task(env, 32, seed=32_000)  # the scale bench's first 32-UAV instance

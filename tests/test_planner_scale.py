@@ -153,17 +153,18 @@ def test_the_compiled_searches_find_the_python_searches_arrival_times(family, mo
     pairs = []
     lattice_searches = []  # per LRCG-view or lattice search, whether it was on the lattice
 
-    def both_searches(self, view, start, goal, obstacles, t_start=0.0, max_expansions=None, h=None, accept=None):
+    def both_searches(self, view, start, goal, obstacles, t_start=0.0, max_expansions=None, h=None, accept=None,
+                      arrive_by=math.inf):
         if h is None and accept is None and (hasattr(view, "cache") or isinstance(view, Roadmap)):
             lattice_searches.append(isinstance(view, Roadmap))
             self.compiled = False
-            python = search(self, view, start, goal, obstacles, t_start, max_expansions)
+            python = search(self, view, start, goal, obstacles, t_start, max_expansions, arrive_by=arrive_by)
             why = self.last_reason
             self.compiled = True
-            compiled = search(self, view, start, goal, obstacles, t_start, max_expansions)
+            compiled = search(self, view, start, goal, obstacles, t_start, max_expansions, arrive_by=arrive_by)
             pairs.append(((python and python.arrival_s, why), (compiled and compiled.arrival_s, self.last_reason)))
             return compiled
-        return search(self, view, start, goal, obstacles, t_start, max_expansions, h, accept)
+        return search(self, view, start, goal, obstacles, t_start, max_expansions, h, accept, arrive_by)
 
     def both_cdps(*args):
         monkeypatch.setattr(cdps, "COMPILED", False)

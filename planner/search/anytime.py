@@ -79,18 +79,20 @@ def _neighbourhood(lead: int, paths: list[TimedPath], ideal: TimedPath, task, rn
     return [lead] + picked
 
 
-def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, budget: int) -> TimedPath | None:
+def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, budget: int,
+            arrive_by: float) -> TimedPath | None:
     """UAV i's earliest path against the others of ``trial`` (and the ``waiting`` UAVs at their
-    starts), or None: CDPS on its shortcut seeds first (``Hcbs.polish``), since a seed flown
+    starts) arriving by ``arrive_by``, or None: CDPS on its shortcut seeds first (``Hcbs.polish``), since a seed flown
     without waiting leaves nothing shorter to find; else the better of that and the view and
     lattice searches (``Hcbs.plan_against``). The path a search finds is not polished again:
     on the fleet-scale bench (32 UAVs, 12 rounds) that CDPS ran on 60-120 lattice points and
     took 9 ms, and the plans were as short without it (1.1393 against 1.1396 of the bound)."""
     obstacles = search.obstacles_for(i, (), trial, waiting)
-    best = search.polish(i, None, obstacles) if search.polish is not None else None
+    best = search.polish(i, None, obstacles, arrive_by=arrive_by) if search.polish is not None else None
     if best is not None and best.arrival_s <= free_s * (1 + 1e-3):
         return best
-    r = search.plan_against(view, i, (), trial, waiting, budget, lattice=True, obstacles=obstacles)
+    by = arrive_by if best is None else min(arrive_by, best.arrival_s)
+    r = search.plan_against(view, i, (), trial, waiting, budget, lattice=True, obstacles=obstacles, arrive_by=by)
     if r is not None and (best is None or r[1].arrival_s < best.arrival_s - 1e-9):
         return r[1]
     return best
@@ -137,10 +139,11 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
                 ok = False
                 break
             waiting = [paths[j] if trial[j] is None and j != i else None for j in range(n)]
-            trial[i] = _replan(search, view, i, trial, waiting, free[i], config.repair_expansions)
-            # give up on a round that can no longer beat the paths it replaces
-            if trial[i] is None or sum(trial[j].arrival_s for j in group[:k + 1]) \
-                    + sum(free[j] for j in group[k + 1:]) >= held_s - 1e-6:
+            # the arrival by which UAV i must arrive for the round to beat the paths it replaces
+            # (the UAVs after it at their own shortest times): a round that cannot is given up
+            arrive_by = held_s - 1e-6 - sum(trial[j].arrival_s for j in group[:k]) - sum(free[j] for j in group[k + 1:])
+            trial[i] = _replan(search, view, i, trial, waiting, free[i], config.repair_expansions, arrive_by)
+            if trial[i] is None or trial[i].arrival_s >= arrive_by:
                 ok = False
                 break
         if ok and sum(p.arrival_s for p in trial) < sum(p.arrival_s for p in paths) - 1e-6 \

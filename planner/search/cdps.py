@@ -119,8 +119,9 @@ def shortest_through(centres: np.ndarray, radii: np.ndarray, L: int, margin: flo
 
 
 def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet, speed: float, d_min: float,
-                  L: int, margin: float, limits: SearchLimits) -> TimedPath | None:
-    """CDPS of one path against moving obstacles; None when no better path was found."""
+                  L: int, margin: float, limits: SearchLimits, arrive_by: float = math.inf) -> TimedPath | None:
+    """CDPS of one path against moving obstacles; None when no path (arriving by ``arrive_by``)
+    was found."""
     pts = dedupe(path.xy_m)
     if len(pts) < 2:
         return None
@@ -128,7 +129,7 @@ def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet
     layers = optional_point_set(pts, radii, L, margin)
     eta, nxt = tail_costs(layers)
     if COMPILED:
-        return _optimise_compiled(path.name, layers, eta, nxt, obstacles, speed, d_min, limits)
+        return _optimise_compiled(path.name, layers, eta, nxt, obstacles, speed, d_min, limits, arrive_by)
     graph = LayerGraph(layers)
     h = {(k, i): float(eta[k][i]) for k in range(len(layers)) for i in range(len(layers[k]))}
     goal = layers[-1][0]
@@ -144,7 +145,7 @@ def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet
         return obstacles.clears_standing(goal, t, d_min)
 
     low = LowLevel(speed, d_min, limits)
-    gp = low.search(graph, (0, 0), (len(layers) - 1, 0), obstacles, h=h, accept=accept)
+    gp = low.search(graph, (0, 0), (len(layers) - 1, 0), obstacles, h=h, accept=accept, arrive_by=arrive_by)
     if gp is None:
         return None
     return _with_tail(path.name, gp, graph, layers, nxt, speed)
@@ -154,7 +155,7 @@ COMPILED = True  # the layer search by the compiled SIPP (``sipp.search``); Fals
 
 
 def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed: float, d_min: float,
-                       limits: SearchLimits) -> TimedPath | None:
+                       limits: SearchLimits, arrive_by: float) -> TimedPath | None:
     """The same search over the layers as ``optimise_path``'s Python one, by the compiled SIPP:
     moves from every point of a layer to every point of the next, the DP tail as the arrival
     criterion."""
@@ -178,7 +179,7 @@ def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed
                                    boxes, pos, obstacles.table, float(d_min),
                                    float(limits.wait_s), float(t_max), int(limits.max_expansions),
                                    int(MAX_DEPARTURE_TRIES), float(FOREVER_S), tail_next, float(speed),
-                                   float(limits.deadline))
+                                   float(limits.deadline), float(arrive_by))
     if status != sipp.FOUND:
         return None
     ts, xy = [float(steps[0, 3])], [pos[int(steps[0, 0])]]
@@ -331,23 +332,25 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, f
 
 
 def polisher(field_: ClearanceField, task, config, seeds: list, free_s: list[float], deadline: float):
-    """``polish(i, path, obstacles, with_seeds=True)`` for the prioritised fallback of HCBS and
-    the anytime search: the best of CDPS on the path (none when ``path`` is None) and
-    (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``) against the given
-    obstacles, or None. The shortcut seeds go first: when one of them gives a path flown without waiting,
+    """``polish(i, path, obstacles, with_seeds=True, arrive_by=inf)`` for the prioritised
+    fallback of HCBS and the anytime search: the best of CDPS on the path (none when ``path``
+    is None) and (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``) against the
+    given obstacles, arriving earlier than the path and by ``arrive_by``, or None. The shortcut seeds go first: when one of them gives a path flown without waiting,
     nothing shorter is left to find, and the path's own CDPS (the costliest: a graph path has
     the most discs) is skipped. ``free_s[i]``: UAV i's own shortest flight time (``Hcbs.free_s``)."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
 
-    def polish(i: int, path: TimedPath | None, obstacles: SegmentSet, with_seeds: bool = True) -> TimedPath | None:
+    def polish(i: int, path: TimedPath | None, obstacles: SegmentSet, with_seeds: bool = True,
+               arrive_by: float = math.inf) -> TimedPath | None:
         best = None
         name = task.uavs[i].name
         for seed in (seed_paths(name, seeds[i]) if with_seeds else []) + ([path] if path is not None else []):
             if time.perf_counter() > deadline or (best is not None and best.arrival_s <= free_s[i] * (1 + 1e-3)):
                 break
-            better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m, config.cdps_layer_points,
-                                   config.chord_margin, limits)
             held = best or path
+            by = arrive_by if held is None else min(arrive_by, held.arrival_s)  # only a better path is kept
+            better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m, config.cdps_layer_points,
+                                   config.chord_margin, limits, by)
             if better is not None and (held is None or better.arrival_s < held.arrival_s - 1e-9):
                 best = better
         return best

@@ -53,6 +53,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import logging
+import math
 import time
 from dataclasses import dataclass, field
 
@@ -216,17 +217,19 @@ class Hcbs:
         return SegmentSet.concat(sets)
 
     def plan_against(self, view: GraphView, i: int, constraints, others, starting, budget, parked: bool = True,
-                     polish: bool = False, lattice: bool | None = None, obstacles: SegmentSet | None = None):
+                     polish: bool = False, lattice: bool | None = None, obstacles: SegmentSet | None = None,
+                     arrive_by: float = math.inf):
         """``_plan_one`` with an explicit expansion budget (None: the low level's own);
         ``parked=False`` ignores the others once they have arrived (to see who is in the way);
         ``polish``: the timed path is then shortened by ``self.polish`` (CDPS) against the same
         obstacles, when one is set. ``lattice`` (default: as ``polish``): UAV i is also planned
         on the free-space lattice (``make_lattice``) against the same obstacles, polished
         likewise, and the earlier arrival of the two is kept (see the module docstring).
-        ``obstacles``: ``obstacles_for``'s set for these arguments, when the caller has it."""
+        ``obstacles``: ``obstacles_for``'s set for these arguments, when the caller has it;
+        ``arrive_by``: only a path arriving by then is wanted (``LowLevel.search``)."""
         if obstacles is None:
             obstacles = self.obstacles_for(i, constraints, others, starting, parked)
-        best = self._candidate(view, self.starts[i], self.goals[i], i, obstacles, budget, polish, True)
+        best = self._candidate(view, self.starts[i], self.goals[i], i, obstacles, budget, polish, True, arrive_by)
         reasons = [self.low.last_reason]
         space = self.lattice_space() if (polish if lattice is None else lattice) else None
         if best is not None and best[1].arrival_s <= self.free_s[i] * (1 + 1e-3):
@@ -234,7 +237,9 @@ class Hcbs:
         if space is not None and not constraints:
             roadmap, starts, goals = space
             # (the shortcut seeds were polished with the view's path, against the same obstacles)
-            other = self._candidate(roadmap, starts[i], goals[i], i, obstacles, budget, polish, False)
+            # unpolished, it must beat the view's path (polished, the two are compared polished)
+            by = arrive_by if best is None or polish else min(arrive_by, best[1].arrival_s)
+            other = self._candidate(roadmap, starts[i], goals[i], i, obstacles, budget, polish, False, by)
             reasons.append(self.low.last_reason)
             if other is not None and (best is None or other[1].arrival_s < best[1].arrival_s - 1e-9):
                 self.stats["lattice_paths"] = self.stats.get("lattice_paths", 0) + 1
@@ -243,11 +248,12 @@ class Hcbs:
             self.low.last_reason = next((r for r in reasons if r is not SearchEnd.EXHAUSTED), SearchEnd.EXHAUSTED)
         return best
 
-    def _candidate(self, space, start, goal, i: int, obstacles: SegmentSet, budget, polish: bool, seeds: bool):
-        """UAV i's earliest path from start to goal in one search space, CDPS-polished on request
-        (``seeds``: also from UAV i's shortcut seeds)."""
+    def _candidate(self, space, start, goal, i: int, obstacles: SegmentSet, budget, polish: bool, seeds: bool,
+                   arrive_by: float = math.inf):
+        """UAV i's earliest path from start to goal in one search space (arriving by
+        ``arrive_by``), CDPS-polished on request (``seeds``: also from UAV i's shortcut seeds)."""
         self.stats["low_level_calls"] += 1
-        gp = self.low.search(space, start, goal, obstacles, max_expansions=budget)
+        gp = self.low.search(space, start, goal, obstacles, max_expansions=budget, arrive_by=arrive_by)
         if gp is None:
             return None
         tp = to_timed_path(self.names[i], gp, space, self.speed)

@@ -139,7 +139,7 @@ class LowLevel:
             self._views[key] = hit
         return hit
 
-    def _search_compiled(self, view, start, goal, obstacles, t_start: float, budget: int):
+    def _search_compiled(self, view, start, goal, obstacles, t_start: float, budget: int, arrive_by: float):
         """``search`` by the compiled kernel (same rules, see ``sipp``)."""
         try:
             cv = self._compiled_view(view, (start, goal))
@@ -155,7 +155,7 @@ class LowLevel:
         status, n, steps = sipp.search(s, g, float(t_start), h, cv.ptr, cv.mv_to, cv.mv_dur, cv.pptr, cv.pieces,
                                        cv.box, cv.pos, obstacles.table, float(self.d_min), float(self.limits.wait_s),
                                        float(t_max), int(budget), int(MAX_DEPARTURE_TRIES), float(FOREVER_S),
-                                       NO_TAIL, float(self.speed), float(self.limits.deadline))
+                                       NO_TAIL, float(self.speed), float(self.limits.deadline), float(arrive_by))
         self.expansions += int(n)
         if status == sipp.FOUND:
             self.last_reason = None
@@ -176,7 +176,7 @@ class LowLevel:
 
     def search(self, view: GraphView, start: Vertex, goal: Vertex, obstacles: SegmentSet,
                t_start: float = 0.0, max_expansions: int | None = None, h: dict | None = None,
-               accept=None) -> GraphPath | None:
+               accept=None, arrive_by: float = math.inf) -> GraphPath | None:
         """The earliest-arriving valid path from start to goal, or None within the budget.
 
         States are (vertex, safe interval) as in SIPP: standing at a vertex is safe over a set
@@ -187,13 +187,15 @@ class LowLevel:
 
         ``h`` (metres to go, per vertex) replaces the graph-distance heuristic, and
         ``accept(vertex, t)`` the goal test (CDPS's arrival criterion); both must come together.
+        ``arrive_by``: only a path arriving by then is wanted; the search ends (reason
+        ``HORIZON``) as soon as every state left would arrive later (f, a lower bound, is past it).
         """
         budget = self.limits.max_expansions if max_expansions is None else max_expansions
         self.last_reason = SearchEnd.TIME
         if time.perf_counter() > self.limits.deadline:
             return None
         if self.compiled and h is None and accept is None and (hasattr(view, "cache") or isinstance(view, Roadmap)):
-            return self._search_compiled(view, start, goal, obstacles, t_start, budget)
+            return self._search_compiled(view, start, goal, obstacles, t_start, budget, arrive_by)
         if h is None:
             h = self.heuristic(view, goal)
         self.last_reason = SearchEnd.EXHAUSTED
@@ -281,7 +283,11 @@ class LowLevel:
                 pruned = True
 
         while heap:
-            _, _, t, v, i, move, tries = heapq.heappop(heap)
+            f, _, t, v, i, move, tries = heapq.heappop(heap)
+            if f > arrive_by:
+                self.expansions += expansions
+                self.last_reason = SearchEnd.HORIZON
+                return None
             state = (v, i)
             expansions += 1
             if expansions > budget:

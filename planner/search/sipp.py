@@ -102,12 +102,13 @@ def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cn
     return (j >= 0 and st[beg[goal] + j, HI] >= forever), st, used
 
 
-@njit("Tuple((int64, int64, float64[:, :]))(int64, int64, float64, float64[:], int64[:], int64[:], float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :], float64[:, :], float64, float64, float64, int64, int64, float64, int64[:], float64, float64)",
+@njit("Tuple((int64, int64, float64[:, :]))(int64, int64, float64, float64[:], int64[:], int64[:], float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :], float64[:, :], float64, float64, float64, int64, int64, float64, int64[:], float64, float64, float64)",
       cache=True)
 def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box, pos, seg, d_min, wait,
-           t_max, budget, max_tries, forever, tail_next, speed, deadline):
+           t_max, budget, max_tries, forever, tail_next, speed, deadline, arrive_by):
     """The SIPP search; returns (status, expansions, steps) with steps rows (vertex, move,
-    t_depart, t_arrive) from the start (move -1 on the first row).
+    t_depart, t_arrive) from the start (move -1 on the first row). ``arrive_by`` (inf: none):
+    the search ends (HORIZON) once every state left would arrive later.
 
     With a non-empty ``tail_next`` (CDPS: each vertex's next point on its DP tail, -1 at the
     goal) the goal test is CDPS's arrival criterion instead: the tail flown at ``speed`` from
@@ -142,7 +143,9 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
     lim = d_min - 1e-9
     found = -1
     while len(heap) > 0:
-        _, _, t, v, i, move, tries = heapq.heappop(heap)
+        f, _, t, v, i, move, tries = heapq.heappop(heap)
+        if f > arrive_by:  # f is a lower bound of the arrival (h admissible), popped in order
+            return HORIZON, expansions, empty
         expansions += 1
         if expansions > budget:
             return EXPANSIONS, expansions, empty
