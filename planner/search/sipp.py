@@ -75,10 +75,13 @@ def _interval_at(st, b, c, t):
     return -1
 
 
-@njit("Tuple((boolean, float64[:, :], int64))(int64, float64, int64[:], float64[:, :], float64[:, :], float64, float64, int64, float64[:, :], int64, int64[:], int64[:], float64, int64[:], int64[:], float64[:])",
+@njit("Tuple((boolean, float64[:, :], int64))(int64, float64, int64[:], float64[:, :], float64[:, :], float64, float64, int64, float64[:, :], int64, int64[:], int64[:], float64, int64[:], int64[:], float64[:], float64[:])",
       cache=True, nogil=True)
-def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever, cell_ptr, cell_rows, grid):
-    """CDPS's arrival criterion at vertex v, time t (see ``search``)."""
+def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever, cell_ptr, cell_rows,
+                cell_run, grid):
+    """CDPS's arrival criterion at vertex v, time t (see ``search``); each leg of the tail is
+    checked against the segments of the cells it crosses (the whole table took 11 us an
+    expansion, most of CDPS's time)."""
     lim = d_min - 1e-9
     mot = np.zeros((1, 6))
     u = v
@@ -93,7 +96,8 @@ def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cn
             mot[0, 4], mot[0, 5] = dx / dur, dy / dur
             lox, hix = min(pos[u, 0], pos[w, 0]), max(pos[u, 0], pos[w, 0])
             loy, hiy = min(pos[u, 1], pos[w, 1]), max(pos[u, 1], pos[w, 1])
-            if K.min_distance(seg, mot, tt, lox, loy, hix, hiy, d_min, lim) < lim:
+            if K.closest_in_cells(seg, cell_ptr, cell_rows, cell_run, grid, mot, tt, lox, loy, hix, hiy, d_min,
+                                  lim)[0] < lim:
                 return False, st, used
         tt += length / speed
         u = w
@@ -169,7 +173,7 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
                     break
             else:
                 ok, st, used = _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cnt, forever,
-                                           cell_ptr, cell_rows, grid)
+                                           cell_ptr, cell_rows, cell_run, grid)
                 if ok:
                     found = sv
                     break
