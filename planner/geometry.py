@@ -1,7 +1,6 @@
 """Small plane-geometry helpers: circle chords and segment tests."""
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
@@ -13,27 +12,33 @@ def cross2(u, v) -> np.ndarray:
     return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
 
 
-def circles_cross(x1, r1: float, x2, r2: float) -> bool:
-    """Whether two circles meet in two points (neither inside the other, not apart)."""
-    d = math.dist(x1, x2)
-    return abs(r1 - r2) < d < r1 + r2
+def chords(centres: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The common chords of every consecutive pair of circles: (crosses, phi_L, phi_R), arrays
+    of n - 1 rows. ``crosses``: the pair meets in two points (neither inside the other, not
+    apart); phi_L and phi_R, the chord's endpoints left and right of the vector from the first
+    centre to the second, hold only where it does."""
+    c = np.asarray(centres, dtype=float)
+    r = np.asarray(radii, dtype=float)
+    v = c[1:] - c[:-1]
+    d = np.hypot(v[:, 0], v[:, 1])
+    r1, r2 = r[:-1], r[1:]
+    crosses = (np.abs(r1 - r2) < d) & (d < r1 + r2)
+    ds = np.where(crosses, d, 1.0)
+    a = (ds * ds + r1 * r1 - r2 * r2) / (2.0 * ds)
+    h = np.sqrt(np.maximum(r1 * r1 - a * a, 0.0))
+    e = v / ds[:, None]
+    foot = c[:-1] + a[:, None] * e
+    left = np.stack([-e[:, 1], e[:, 0]], axis=1)
+    return crosses, foot + h[:, None] * left, foot - h[:, None] * left
 
 
-def chord(x1, r1: float, x2, r2: float) -> tuple[np.ndarray, np.ndarray]:
-    """(phi_L, phi_R): the common chord's endpoints left and right of the vector x1 -> x2.
-
-    The circles must cross (``circles_cross``).
-    """
-    x1 = np.asarray(x1, dtype=float)
-    x2 = np.asarray(x2, dtype=float)
-    v = x2 - x1
-    d = math.hypot(v[0], v[1])
-    a = (d * d + r1 * r1 - r2 * r2) / (2.0 * d)
-    h = math.sqrt(max(r1 * r1 - a * a, 0.0))
-    e = v / d
-    foot = x1 + a * e
-    left = np.array([-e[1], e[0]])
-    return foot + h * left, foot - h * left
+def segments_cross_many(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
+    """``segments_cross`` row by row of four (n, 2) arrays."""
+    d1 = cross2(p2 - p1, q1 - p1)
+    d2 = cross2(p2 - p1, q2 - p1)
+    d3 = cross2(q2 - q1, p1 - q1)
+    d4 = cross2(q2 - q1, p2 - q1)
+    return (d1 * d2 < 0) & (d3 * d4 < 0)
 
 
 def segments_cross(p1, p2, q1, q2) -> bool:

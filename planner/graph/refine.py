@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..geometry import chord, circles_cross, polyline_length, segments_cross
+from ..geometry import chords, polyline_length, segments_cross_many
 from ..search.spacetime import Pieces
 from .lrcg import LRCG
 
@@ -51,8 +51,13 @@ class Move:
     cum_m: np.ndarray = field(init=False, repr=False)  # distance along the polyline at each point
 
     def __post_init__(self) -> None:
-        steps = np.hypot(*np.diff(self.points, axis=0).T) if len(self.points) > 1 else np.zeros(0)
-        object.__setattr__(self, "cum_m", np.concatenate([[0.0], np.cumsum(steps)]))
+        p = self.points
+        if len(p) == 2:  # most moves (a few microseconds of numpy saved on each of thousands)
+            cum = np.array([0.0, math.hypot(p[1, 0] - p[0, 0], p[1, 1] - p[0, 1])])
+        else:
+            steps = np.hypot(*np.diff(p, axis=0).T) if len(p) > 1 else np.zeros(0)
+            cum = np.concatenate([[0.0], np.cumsum(steps)])
+        object.__setattr__(self, "cum_m", cum)
         object.__setattr__(self, "_pieces", {})
 
     def pieces(self, speed: float) -> Pieces:
@@ -83,14 +88,10 @@ def chord_fractions(L: int, margin: float) -> np.ndarray:
 
 def channel_chords(centres: np.ndarray, radii: np.ndarray):
     """Left and right chord endpoints z_L, z_R (eq. 17) of a channel, or None if a pair fails."""
-    zl, zr = [], []
-    for k in range(len(radii) - 1):
-        if not circles_cross(centres[k], radii[k], centres[k + 1], radii[k + 1]):
-            return None
-        left, right = chord(centres[k], radii[k], centres[k + 1], radii[k + 1])
-        zl.append(left)
-        zr.append(right)
-    return np.array(zl), np.array(zr)
+    crosses, zl, zr = chords(centres, radii)
+    if not crosses.all():
+        return None
+    return zl, zr
 
 
 def sub_paths(centres: np.ndarray, radii: np.ndarray, L: int, margin: float = 0.1):
@@ -106,13 +107,9 @@ def sub_paths(centres: np.ndarray, radii: np.ndarray, L: int, margin: float = 0.
 
 def _any_crossing(subs: np.ndarray) -> bool:
     """Whether two sub-paths cross (their segments between the same pair of chords meet)."""
-    L, n, _ = subs.shape
-    for k in range(n - 1):
-        for h in range(L):
-            for g in range(h + 1, L):
-                if segments_cross(subs[h, k], subs[h, k + 1], subs[g, k], subs[g, k + 1]):
-                    return True
-    return False
+    L = subs.shape[0]
+    a, b = subs[:, :-1], subs[:, 1:]
+    return any(segments_cross_many(a[h], b[h], a[g], b[g]).any() for h in range(L) for g in range(h + 1, L))
 
 
 class RefinementCache:

@@ -21,7 +21,7 @@ import time
 import numpy as np
 from numba import njit
 
-from ..geometry import chord, circles_cross, polyline_length
+from ..geometry import chords, polyline_length
 from ..graph.refine import Move, chord_fractions
 from ..maps.field import ClearanceField
 from ..solution import TimedPath
@@ -47,10 +47,10 @@ def optional_point_set(centres: np.ndarray, radii: np.ndarray, L: int, margin: f
     u = chord_fractions(L, margin)
     n = len(centres)
     last_single = 0  # index of the centre the last single-point layer holds, or -1
-
+    crosses, left, right = chords(centres, radii)
     for k in range(1, n):
-        if circles_cross(centres[k - 1], radii[k - 1], centres[k], radii[k]):
-            zl, zr = chord(centres[k - 1], radii[k - 1], centres[k], radii[k])
+        if crosses[k - 1]:
+            zl, zr = left[k - 1], right[k - 1]
             layers.append(zl[None, :] + u[:, None] * (zr - zl)[None, :])
             last_single = -1
         else:
