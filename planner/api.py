@@ -68,16 +68,16 @@ class PlannerConfig:
     # rounds are seeded, so the plan is the same on every run and machine;
     # ``improve_time_factor`` times the first plan's time (and the deadline) only caps a slow
     # round. Measured: the paper's 8-UAV tasks (sum of arrival times) 126.16 / 128.87 s at
-    # first, 124.55 / 128.50 s after 32 rounds; the fleet-scale family (instances 0-7, median
-    # cost/bound without -> with): 16 UAVs (6 rounds) 1.137 -> 1.073, 32 UAVs (12 rounds) 1.182
-    # -> 1.139, 48 UAVs (18 rounds) 1.28 -> 1.24, for 0.1 / 0.5 / 1.1 s more. Rounds per UAV
-    # keep small tasks fast (32 rounds took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds
-    # take 0.1-0.2 s; stopping after 8 rounds without a better plan instead cost the 8-UAV
-    # scenario2 task 2 %)
+    # first, 124.55 / 128.50 s after 32 rounds; the fleet-scale family (16 instances, median
+    # cost/bound and time): 16 UAVs 1.129 / 0.24 s without rounds, 1.051 / 0.44 s with 16;
+    # 32 UAVs 1.185 / 0.61 s without, 1.114 / 1.11 s with 32, 1.105 / 1.35 s with 48 (too
+    # close to the 1.5 s the issue allows). Rounds per UAV keep small tasks fast (32 rounds
+    # took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s; stopping
+    # after 8 rounds without a better plan instead cost the 8-UAV scenario2 task 2 %)
     improve_uavs: int = 8
     improve_time_factor: float = 20.0
     improve_rounds_per_uav: int = 4
-    big_fleet_rounds_per_uav: float = 0.375
+    big_fleet_rounds_per_uav: float = 1.0
     improve_rounds: int = 32
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)

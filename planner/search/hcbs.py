@@ -229,21 +229,26 @@ class Hcbs:
         ``arrive_by``: only a path arriving by then is wanted (``LowLevel.search``)."""
         if obstacles is None:
             obstacles = self.obstacles_for(i, constraints, others, starting, parked)
-        best = self._candidate(view, self.starts[i], self.goals[i], i, obstacles, budget, polish, True, arrive_by)
-        reasons = [self.low.last_reason]
-        space = self.lattice_space() if (polish if lattice is None else lattice) else None
-        if best is not None and best[1].arrival_s <= self.free_s[i] * (1 + 1e-3):
-            space = None  # it flies its own shortest time: the lattice cannot do better
-        if space is not None and not constraints:
-            roadmap, starts, goals = space
-            # (the shortcut seeds were polished with the view's path, against the same obstacles)
-            # unpolished, it must beat the view's path (polished, the two are compared polished)
+        spaces = [(view, self.starts[i], self.goals[i], True)]
+        lattice_space = self.lattice_space() if (polish if lattice is None else lattice) and not constraints else None
+        if lattice_space is not None:
+            roadmap, starts, goals = lattice_space
+            # paths compared as found (unpolished): the lattice's, the earlier one for most UAVs
+            # of a crowd, goes first and bounds the view's search (5 % of a 32-UAV plan's time);
+            # polished ones are compared polished, the view's first (its seeds are polished with it)
+            on_lattice = (roadmap, starts[i], goals[i], False)
+            spaces = spaces + [on_lattice] if polish else [on_lattice] + spaces
+        best, best_space, reasons = None, None, []
+        for space, start, goal, seeds in spaces:
+            if best is not None and best[1].arrival_s <= self.free_s[i] * (1 + 1e-3):
+                break  # it flies its own shortest time: no space can do better
             by = arrive_by if best is None or polish else min(arrive_by, best[1].arrival_s)
-            other = self._candidate(roadmap, starts[i], goals[i], i, obstacles, budget, polish, False, by)
+            found = self._candidate(space, start, goal, i, obstacles, budget, polish, seeds, by)
             reasons.append(self.low.last_reason)
-            if other is not None and (best is None or other[1].arrival_s < best[1].arrival_s - 1e-9):
-                self.stats["lattice_paths"] = self.stats.get("lattice_paths", 0) + 1
-                best = other
+            if found is not None and (best is None or found[1].arrival_s < best[1].arrival_s - 1e-9):
+                best, best_space = found, space
+        if best is not None and best_space is not view:
+            self.stats["lattice_paths"] = self.stats.get("lattice_paths", 0) + 1
         if best is None:  # a budget that ran out in either space is no proof that there is no path
             self.low.last_reason = next((r for r in reasons if r is not SearchEnd.EXHAUSTED), SearchEnd.EXHAUSTED)
         return best
