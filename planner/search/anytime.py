@@ -82,9 +82,9 @@ def _neighbourhood(lead: int, paths: list[TimedPath], ideal: TimedPath, task, rn
 def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, budget: int,
             arrive_by: float) -> TimedPath | None:
     """UAV i's earliest path against the others of ``trial`` (and the ``waiting`` UAVs at their
-    starts) arriving by ``arrive_by``, or None: CDPS on its shortcut seeds first (``Hcbs.polish``), since a seed flown
-    without waiting leaves nothing shorter to find; else the better of that and the view and
-    lattice searches (``Hcbs.plan_against``). The path a search finds is not polished again:
+    starts) arriving by ``arrive_by``, or None: CDPS on its shortcut seeds first
+    (``Hcbs.polish``), since a seed flown without waiting leaves nothing shorter to find; else
+    the better of that and the view and lattice searches (``Hcbs.plan_against``). The path a search finds is not polished again:
     on the fleet-scale bench (32 UAVs, 12 rounds) that CDPS ran on 60-120 lattice points and
     took 9 ms, and the plans were as short without it (1.1393 against 1.1396 of the bound)."""
     obstacles = search.obstacles_for(i, (), trial, waiting)
@@ -139,9 +139,11 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
                 ok = False
                 break
             waiting = [paths[j] if trial[j] is None and j != i else None for j in range(n)]
-            # the arrival by which UAV i must arrive for the round to beat the paths it replaces
-            # (the UAVs after it at their own shortest times): a round that cannot is given up
-            arrive_by = held_s - 1e-6 - sum(trial[j].arrival_s for j in group[:k]) - sum(free[j] for j in group[k + 1:])
+            # the arrival by which UAV i must arrive for the round to beat the paths it replaces,
+            # the UAVs after it at their own shortest times (their shortcut paths': an estimate, a
+            # lattice path can be a little shorter, so a round cut short could rarely have won)
+            later_s = sum(free[j] for j in group[k + 1:])
+            arrive_by = held_s - 1e-6 - sum(trial[j].arrival_s for j in group[:k]) - later_s
             trial[i] = _replan(search, view, i, trial, waiting, free[i], config.repair_expansions, arrive_by)
             if trial[i] is None or trial[i].arrival_s >= arrive_by:
                 ok = False

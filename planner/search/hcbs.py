@@ -41,9 +41,12 @@ Where the paper is vague, we chose (and say so here):
   or wait beside its way only where a lane lies; with dozens of UAVs most delays came from
   that (median cost/bound of the scale bench: 32 UAVs 1.448 with the LRCG view alone, 1.221
   with an 8-connected lattice beside it, 1.185 with the 16-connected one; 8 UAVs 1.055 -> 1.028
-  -> 1.018). A UAV whose view path already flies its
-  own shortest time skips the lattice. The constraint-tree search itself
-  (constraints, refinement of conflicting edges) stays on the LRCG.
+  -> 1.018). A UAV whose first path already flies its own shortest time skips the other
+  space. The fallback searches the view first (its paths are compared once polished, the
+  view's with the UAV's shortcut seeds); the anytime search compares unpolished paths, so it
+  searches the lattice first and stops the view's search once it cannot arrive earlier
+  (``arrive_by``). The constraint-tree search itself (constraints, refinement of conflicting
+  edges) stays on the LRCG.
 * Running out of time, nodes or low-level expansions gives ``timeout`` with ``ran_out`` in the
   statistics; ``no_solution`` only when the constraint tree is exhausted and no child was lost
   to a budget (every failed low-level search exhausted its view).
