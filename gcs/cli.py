@@ -6,10 +6,13 @@ fleet file and key, why planning failed) and a non-zero exit code; no tracebacks
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import math
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -103,6 +106,21 @@ def _job_lines(job: dict, last: dict) -> list[str]:
     return lines
 
 
+@contextlib.contextmanager
+def _ctrl_c_holds():
+    """SIGINT raises KeyboardInterrupt (the hold) while the CLI is attached to a flight, even
+    when the process started with SIGINT ignored, as a shell starts a background job: a hold
+    asked for by Ctrl-C or ``kill -INT`` must never be dropped."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, before)
+
+
 def _follow(args, job: dict, token, label: str) -> dict:
     """Follow a job until it ends, printing its progress; during a flight Ctrl-C holds the
     fleet and a second Ctrl-C aborts (lands everyone in place), as without the daemon."""
@@ -113,27 +131,28 @@ def _follow(args, job: dict, token, label: str) -> dict:
     def show(j):
         for line in _job_lines(j, last):
             print(line, flush=True)
-    interrupts = 0
-    while True:
-        try:
-            return follow_job(args.daemon, job, token, show)
-        except KeyboardInterrupt:
-            if label != "start":
-                raise
-            interrupts += 1
+    with _ctrl_c_holds() if label == "start" else contextlib.nullcontext():
+        interrupts = 0
+        while True:
             try:
-                if interrupts == 1:
-                    call(args.daemon, "POST", "/hold", token)
-                    print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
-                          "everyone in place", flush=True)
-                else:
-                    call(args.daemon, "POST", "/abort", token)
-                    print("ABORT: holding, then landing in place", flush=True)
-            except GcsError as exc:
-                print(f"  {exc}", flush=True)
-                if interrupts == 1:
-                    call(args.daemon, "POST", "/abort", token)
-                    print("ABORT: holding, then landing in place", flush=True)
+                return follow_job(args.daemon, job, token, show)
+            except KeyboardInterrupt:
+                if label != "start":
+                    raise
+                interrupts += 1
+                try:
+                    if interrupts == 1:
+                        call(args.daemon, "POST", "/hold", token)
+                        print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
+                              "everyone in place", flush=True)
+                    else:
+                        call(args.daemon, "POST", "/abort", token)
+                        print("ABORT: holding, then landing in place", flush=True)
+                except GcsError as exc:
+                    print(f"  {exc}", flush=True)
+                    if interrupts == 1:
+                        call(args.daemon, "POST", "/abort", token)
+                        print("ABORT: holding, then landing in place", flush=True)
 
 
 def _via_daemon(args, steps) -> int:
@@ -199,8 +218,6 @@ def _fly(fl, fp) -> int:
     """Fly the plan and stay attached until every vehicle has landed or hovers at its goal.
     Ctrl-C holds the fleet (every vehicle stops on its path); a second Ctrl-C lands everyone
     in place."""
-    import threading
-
     from .demo import print_report, progress_line
     from .flight import Flight, FlightFailed
 
@@ -216,20 +233,21 @@ def _fly(fl, fp) -> int:
         finally:
             done.set()
 
-    threading.Thread(target=work, name="flight", daemon=True).start()
-    interrupts = 0
-    while not done.is_set():
-        try:
-            done.wait(0.2)
-        except KeyboardInterrupt:
-            interrupts += 1
-            if interrupts == 1:
-                flight.hold()
-                print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
-                      "everyone in place", flush=True)
-            else:
-                flight.abort()
-                print("ABORT: holding, then landing in place", flush=True)
+    with _ctrl_c_holds():
+        threading.Thread(target=work, name="flight", daemon=True).start()
+        interrupts = 0
+        while not done.is_set():
+            try:
+                done.wait(0.2)
+            except KeyboardInterrupt:
+                interrupts += 1
+                if interrupts == 1:
+                    flight.hold()
+                    print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
+                          "everyone in place", flush=True)
+                else:
+                    flight.abort()
+                    print("ABORT: holding, then landing in place", flush=True)
     if "error" in outcome:
         print(f"flight {flight.state.value}: {outcome['error']}")
         return 5

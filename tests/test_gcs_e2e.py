@@ -315,7 +315,9 @@ def test_an_rtl_end_is_a_planned_return_that_lands_at_home(fleet4):
 
 def test_ctrl_c_holds_the_fleet_and_a_second_ctrl_c_lands_everyone(fleet, tmp_path):
     """The CLI stays attached while the fleet flies; Ctrl-C stops the fleet clock (every vehicle
-    brakes on its path), a second Ctrl-C lands everyone in place."""
+    brakes on its path), a second Ctrl-C lands everyone in place. The CLI is started with
+    SIGINT ignored, as a non-interactive shell starts a background job: the hold
+    must still come."""
     import signal
     import subprocess
     import sys
@@ -325,7 +327,8 @@ def test_ctrl_c_holds_the_fleet_and_a_second_ctrl_c_lands_everyone(fleet, tmp_pa
     try:
         path = _fleet_file(tmp_path, server, keep=2)
         proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", path, "--start"],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
         lines = []
 
         def read_until(pattern, timeout_s=60.0):
