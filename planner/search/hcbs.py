@@ -233,9 +233,9 @@ class Hcbs:
         if obstacles is None:
             obstacles = self.obstacles_for(i, constraints, others, starting, parked)
         spaces = [(view, self.starts[i], self.goals[i], True)]
-        lattice_space = self.lattice_space() if (polish if lattice is None else lattice) and not constraints else None
-        if lattice_space is not None:
-            roadmap, starts, goals = lattice_space
+        on_grid = self.lattice_space() if (polish if lattice is None else lattice) and not constraints else None
+        if on_grid is not None:
+            roadmap, starts, goals = on_grid
             # paths compared as found (unpolished): the lattice's, the earlier one for most UAVs
             # of a crowd, goes first and bounds the view's search (5 % of a 32-UAV plan's time);
             # polished ones are compared polished, the view's first (its seeds are polished with it)
