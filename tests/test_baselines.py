@@ -124,6 +124,16 @@ def test_cbs_mp_is_reproducible_and_reports_a_roadmap_that_misses(scenario1_grid
     assert not sparse.paths
 
 
+@pytest.mark.parametrize("name", ["pbs", "lns"])
+def test_a_search_that_runs_out_of_expansions_is_a_timeout_not_a_proof(scenario1_grid, scenario1_env, name):
+    """PBS dropped a child whose replanning ran out of a budget and, with none left, said
+    ``no_solution``; a 0.3 s deadline met inside that replanning did it on CI."""
+    task = random_task(scenario1_env, 8, seed=1)
+    sol = PLANNERS[name](scenario1_grid, task, BaselineConfig(grid_spacing_m=0.2, max_expansions=30),
+                         field=scenario1_env.field)
+    assert sol.status == "timeout" and not sol.paths, sol.message
+
+
 @pytest.mark.parametrize("name", sorted(PLANNERS))
 def test_a_deadline_ends_the_search_with_timeout(scenario1_grid, scenario1_env, name):
     task = random_task(scenario1_env, 16, seed=1)

@@ -18,9 +18,9 @@ from ..errors import PlannerError
 from ..maps.field import ClearanceField
 from ..maps.freespace import FreeSpaceChecker
 from ..maps.grid import OccupancyGrid
-from ..search.lowlevel import LowLevel, SearchLimits, to_timed_path
+from ..search.lowlevel import LowLevel, SearchEnd, SearchLimits, to_timed_path
 from ..search.spacetime import FOREVER_S, SegmentSet
-from ..solution import SOLVED, Solution, TimedPath
+from ..solution import NO_SOLUTION, SOLVED, TIMEOUT, Solution, TimedPath
 from ..task import Task
 from ..verify.separation import violation_intervals
 from ..graph.roadmap import grid_roadmap
@@ -112,6 +112,7 @@ class PrioritisedPlanner:
     def __init__(self, roadmap, starts: list[int], goals: list[int], task: Task, low: LowLevel):
         self.roadmap, self.starts, self.goals, self.task, self.low = roadmap, starts, goals, task, low
         self.calls = 0
+        self.lost_to_budget = False  # a search failed on time or expansions, not by exhausting the roadmap
 
     def plan(self, i: int, fixed: list[TimedPath], waiting: list[int] = ()) -> TimedPath | None:
         """UAV i's earliest arrival avoiding ``fixed`` and the starts of the ``waiting`` UAVs."""
@@ -120,8 +121,14 @@ class PrioritisedPlanner:
         obstacles = obstacles_of(self.task, fixed, waiting_starts)
         gp = self.low.search(self.roadmap, self.starts[i], self.goals[i], obstacles)
         if gp is None:
+            self.lost_to_budget |= self.low.last_reason is not SearchEnd.EXHAUSTED
             return None
         return to_timed_path(self.task.uavs[i].name, gp, self.roadmap, self.task.speed_m_s)
+
+    def failure(self, deadline: float) -> str:
+        """How a search that found nothing ended: ``timeout`` when the deadline passed or a
+        low-level search ran out of a budget (no proof), else ``no_solution``."""
+        return TIMEOUT if out_of_time(deadline) or self.lost_to_budget else NO_SOLUTION
 
 
 def solved(planner: str, paths: list[TimedPath], t_begin: float, stats: dict) -> Solution:

@@ -77,7 +77,7 @@ def plan_lns(grid: OccupancyGrid, task: Task, config: BaselineConfig | None = No
     for i in range(n):
         p = pp.plan(i, [])
         if p is None:
-            return failed(NAME, TIMEOUT if out_of_time(deadline) else NO_SOLUTION, t_begin, stats,
+            return failed(NAME, pp.failure(deadline), t_begin, stats,
                           f"no path for UAV {task.uavs[i].name!r}")
         solo[i] = p
     paths = None

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 from ..maps.field import ClearanceField
 from ..maps.grid import OccupancyGrid
-from ..solution import NO_SOLUTION, TIMEOUT, Solution, TimedPath
+from ..solution import TIMEOUT, Solution, TimedPath
 from ..task import Task
 from .common import (
     BaselineConfig,
@@ -86,7 +86,7 @@ class Pbs:
         for i in range(self.n):
             p = self.pp.plan(i, [])
             if p is None:
-                return (TIMEOUT if out_of_time(self.deadline) else NO_SOLUTION), []
+                return self.pp.failure(self.deadline), []
             paths.append(p)
         stack = [PriorityNode({}, paths, conflicting_pairs(paths, self.task.d_min_m, self.task.land_at_goal))]
         self.stats["pt_nodes"] = 1
@@ -106,7 +106,8 @@ class Pbs:
                 if child is not None:
                     children.append(child)
             stack.extend(sorted(children, key=lambda c: -c.cost))  # the cheaper child is popped first
-        return NO_SOLUTION, []
+        # a child lost to the deadline or a search budget (``_update``) is no proof: timeout
+        return self.pp.failure(self.deadline), []
 
 
 def plan_pbs(grid: OccupancyGrid, task: Task, config: BaselineConfig | None = None, deadline_s: float = 60.0,
