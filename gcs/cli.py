@@ -106,6 +106,10 @@ def _job_lines(job: dict, last: dict) -> list[str]:
     return lines
 
 
+HOLD_SAID = "HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands everyone in place"
+ABORT_SAID = "ABORT: holding, then landing in place"
+
+
 @contextlib.contextmanager
 def _ctrl_c_holds():
     """SIGINT raises KeyboardInterrupt (the hold) while the CLI is attached to a flight, even
@@ -143,16 +147,15 @@ def _follow(args, job: dict, token, label: str) -> dict:
                 try:
                     if interrupts == 1:
                         call(args.daemon, "POST", "/hold", token)
-                        print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
-                              "everyone in place", flush=True)
+                        print(HOLD_SAID, flush=True)
                     else:
                         call(args.daemon, "POST", "/abort", token)
-                        print("ABORT: holding, then landing in place", flush=True)
+                        print(ABORT_SAID, flush=True)
                 except GcsError as exc:
                     print(f"  {exc}", flush=True)
                     if interrupts == 1:
                         call(args.daemon, "POST", "/abort", token)
-                        print("ABORT: holding, then landing in place", flush=True)
+                        print(ABORT_SAID, flush=True)
 
 
 def _via_daemon(args, steps) -> int:
@@ -243,11 +246,10 @@ def _fly(fl, fp) -> int:
                 interrupts += 1
                 if interrupts == 1:
                     flight.hold()
-                    print("HOLD: the fleet clock stops, every vehicle brakes on its path; Ctrl-C again lands "
-                          "everyone in place", flush=True)
+                    print(HOLD_SAID, flush=True)
                 else:
                     flight.abort()
-                    print("ABORT: holding, then landing in place", flush=True)
+                    print(ABORT_SAID, flush=True)
     if "error" in outcome:
         print(f"flight {flight.state.value}: {outcome['error']}")
         return 5

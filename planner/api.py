@@ -126,7 +126,8 @@ def improve_rounds(config: PlannerConfig, n: int) -> int:
 
 STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` per UAV
 
-LATTICE_MAX_POINTS = 250_000  # lattice cells over the map; a larger map gets a coarser lattice (memory, build time)
+#: lattice cells over the map; a larger map gets a coarser lattice (memory, build time)
+LATTICE_MAX_POINTS = 250_000
 
 
 def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict):

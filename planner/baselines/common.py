@@ -2,9 +2,9 @@
 
 Every baseline solves the problem of paper section 3 exactly as LRCG does -- discs of the UAV
 radius, d_min between UAVs in continuous time, the speed limit, the sum of arrival times -- with
-the same low level (``planner.search.lowlevel``, compiled on their roadmaps as on LRCG views: SIPP over closed-form safe intervals, an exact
-reverse-Dijkstra heuristic) on its own search space, and returns the same ``Solution`` so that
-``planner.verify`` judges them all.
+the same low level (``planner.search.lowlevel``, compiled on their roadmaps as on LRCG views:
+SIPP over closed-form safe intervals, an exact reverse-Dijkstra heuristic) on its own search
+space, and returns the same ``Solution`` so that ``planner.verify`` judges them all.
 """
 from __future__ import annotations
 

@@ -141,8 +141,8 @@ def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float,
 
     Lattice points are cell centres of a grid of ``spacing_m`` over the map; a point is a vertex
     when r_M > 0 there (certified free after inflation), a move to one of its 8 (or 16)
-    neighbours is an edge when its segment is certified. Starts and goals are extra vertices joined to the lattice
-    points they see within 1.5 spacings.
+    neighbours is an edge when its segment is certified. Starts and goals are extra vertices
+    joined to the lattice points they see within 1.5 spacings.
     """
     x0, y0, x1, y1 = field.grid.bounds_m
     nx, ny = max(1, int((x1 - x0) / spacing_m)), max(1, int((y1 - y0) / spacing_m))

@@ -84,9 +84,10 @@ def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, bud
     """UAV i's earliest path against the others of ``trial`` (and the ``waiting`` UAVs at their
     starts) arriving by ``arrive_by``, or None: CDPS on its shortcut seeds first
     (``Hcbs.polish``), since a seed flown without waiting leaves nothing shorter to find; else
-    the better of that and the view and lattice searches (``Hcbs.plan_against``). The path a search finds is not polished again:
-    on the fleet-scale bench (32 UAVs, 12 rounds) that CDPS ran on 60-120 lattice points and
-    took 9 ms, and the plans were as short without it (1.1393 against 1.1396 of the bound)."""
+    the better of that and the view and lattice searches (``Hcbs.plan_against``). The path a
+    search finds is not polished again: on the fleet-scale bench (32 UAVs, 12 rounds) that CDPS
+    ran on 60-120 lattice points and took 9 ms, and the plans were as short without it (1.1393
+    against 1.1396 of the bound)."""
     obstacles = search.obstacles_for(i, (), trial, waiting)
     best = search.polish(i, None, obstacles, arrive_by=arrive_by) if search.polish is not None else None
     if best is not None and best.arrival_s <= free_s * (1 + 1e-3):

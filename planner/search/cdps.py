@@ -335,9 +335,10 @@ def polisher(field_: ClearanceField, task, config, seeds: list, free_s: list[flo
     """``polish(i, path, obstacles, with_seeds=True, arrive_by=inf)`` for the prioritised
     fallback of HCBS and the anytime search: the best of CDPS on the path (none when ``path``
     is None) and (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``) against the
-    given obstacles, arriving earlier than the path and by ``arrive_by``, or None. The shortcut seeds go first: when one of them gives a path flown without waiting,
-    nothing shorter is left to find, and the path's own CDPS (the costliest: a graph path has
-    the most discs) is skipped. ``free_s[i]``: UAV i's own shortest flight time (``Hcbs.free_s``)."""
+    given obstacles, arriving earlier than the path and by ``arrive_by``, or None. The shortcut
+    seeds go first: when one of them gives a path flown without waiting, nothing shorter is left
+    to find, and the path's own CDPS (the costliest: a graph path has the most discs) is
+    skipped. ``free_s[i]``: UAV i's own shortest flight time (``Hcbs.free_s``)."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
 
     def polish(i: int, path: TimedPath | None, obstacles: SegmentSet, with_seeds: bool = True,

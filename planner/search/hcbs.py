@@ -155,8 +155,8 @@ class Hcbs:
         self.fallback_expansions = fallback_expansions
         self.fallback_lanes = fallback_lanes
         self.fallback_conflicts = fallback_conflicts  # more root conflicts: no repair, the fallback at once
-        #: ``polish(i, path, obstacles, with_seeds) -> TimedPath | None``: CDPS of a path the fallback planned,
-        #: against what it was planned against (so later UAVs see the shorter path)
+        #: ``polish(i, path, obstacles, with_seeds) -> TimedPath | None``: CDPS of a path the
+        #: fallback planned, against what it was planned against (so later UAVs see the shorter path)
         self.polish = None
         #: ``make_lattice() -> (Roadmap, starts, goals) | None``: the free-space lattice the
         #: prioritised fallback and the anytime search also plan on (``api.free_space_lattice``)
