@@ -63,22 +63,25 @@ class PlannerConfig:
     chain_seed_uavs: int = 32
     # outside anytime mode, every plan is improved by a bounded number of rounds of the anytime
     # search (``improve_rounds``): a fleet of up to ``improve_uavs`` UAVs gets
-    # ``improve_rounds_per_uav`` rounds per UAV, a larger one ``big_fleet_rounds_per_uav``
-    # (its rounds cost more and its first plan took longer), at most ``improve_rounds``. The
-    # rounds are seeded, so the plan is the same on every run and machine;
-    # ``improve_time_factor`` times the first plan's time (and the deadline) only caps a slow
-    # round. Measured: the paper's 8-UAV tasks (sum of arrival times) 126.16 / 128.87 s at
-    # first, 124.55 / 128.50 s after 32 rounds; the fleet-scale family (16 instances, median
-    # cost/bound and time): 16 UAVs 1.129 / 0.24 s without rounds, 1.051 / 0.44 s with 16;
-    # 32 UAVs 1.185 / 0.61 s without, 1.114 / 1.11 s with 32, 1.105 / 1.35 s with 48 (too
-    # close to the 1.5 s the issue allows). Rounds per UAV keep small tasks fast (32 rounds
-    # took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s; stopping
-    # after 8 rounds without a better plan instead cost the 8-UAV scenario2 task 2 %)
+    # ``improve_rounds_per_uav`` rounds per UAV; a larger one ``big_fleet_rounds_per_uav``
+    # rounds per UAV, or n / ``big_fleet_uavs`` per UAV when that is more (the delayed UAVs
+    # grow with the fleet and so do the UAVs in each one's way, while a round replans one
+    # neighbourhood), at most ``improve_rounds``. The rounds are seeded, so the plan is the same
+    # on every run and machine; ``improve_time_factor`` times the first plan's time (and the
+    # deadline) only caps a slow round. Measured: the paper's 8-UAV tasks (sum of arrival
+    # times) 126.16 / 128.87 s at first, 124.55 / 128.50 s after 32 rounds; the fleet-scale
+    # family (16 instances, median cost/bound and time): 16 UAVs 1.129 / 0.24 s without rounds,
+    # 1.051 / 0.41 s with 16, 1.048 / 0.51 s with 32; 32 UAVs 1.185 / 0.61 s without, 1.114 /
+    # 1.07 s with 32, 1.100 / 1.39 s with 64; 48 UAVs 1.241 / 1.67 s with 48, 1.218 / 2.33 s
+    # with 64. Rounds per UAV keep small tasks fast (32 rounds took the paper's 2-UAV swap from
+    # 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s; stopping after 8 rounds without a better plan
+    # instead cost the 8-UAV scenario2 task 2 %)
     improve_uavs: int = 8
     improve_time_factor: float = 20.0
     improve_rounds_per_uav: int = 4
     big_fleet_rounds_per_uav: float = 1.0
-    improve_rounds: int = 32
+    big_fleet_uavs: int = 16
+    improve_rounds: int = 64
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
@@ -121,7 +124,7 @@ def improve_rounds(config: PlannerConfig, n: int) -> int:
     of ``config.improve_rounds``)."""
     if n <= config.improve_uavs:
         return config.improve_rounds_per_uav * n
-    return math.ceil(config.big_fleet_rounds_per_uav * n)
+    return math.ceil(n * max(config.big_fleet_rounds_per_uav, n / config.big_fleet_uavs))
 
 
 STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` per UAV

@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from planner.api import PlannerConfig, plan
+from planner.api import PlannerConfig, improve_rounds, plan
 from planner.bench.scale import Family, run_one, scale_task
 from planner.graph.roadmap import Roadmap
 from planner.maps.grid import OccupancyGrid
@@ -128,9 +128,16 @@ def test_a_large_fleet_gets_fewer_rounds_per_uav_and_a_plan_no_longer_than_its_f
     plain = plan(grid, task, PlannerConfig(improve_time_factor=0), deadline_s=20.0, env=env)
     sol = plan(grid, task, config, deadline_s=20.0, env=env)
     assert verify(grid, task, sol).ok
-    assert sol.stats["anytime_rounds"] == math.ceil(config.big_fleet_rounds_per_uav * 16) < config.improve_rounds
+    assert sol.stats["anytime_rounds"] == improve_rounds(config, 16) < config.improve_rounds_per_uav * 16
     assert sol.stats["anytime_first_cost_s"] == pytest.approx(plain.sum_of_arrival_times_s)
     assert sol.sum_of_arrival_times_s <= plain.sum_of_arrival_times_s + 1e-6
+
+
+def test_a_bigger_fleet_never_gets_fewer_rounds_per_uav():
+    config = PlannerConfig()
+    per_uav = [improve_rounds(config, n) / n for n in range(config.improve_uavs + 1, 129)]
+    assert all(a <= b + 1e-9 for a, b in zip(per_uav, per_uav[1:]))  # never fewer per UAV as it grows
+    assert improve_rounds(config, 2 * config.big_fleet_uavs) == 4 * config.big_fleet_uavs  # n / 16 per UAV
 
 
 @pytest.mark.slow

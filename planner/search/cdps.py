@@ -118,18 +118,52 @@ def shortest_through(centres: np.ndarray, radii: np.ndarray, L: int, margin: flo
     return dp_path(layers, nxt, 0, 0)
 
 
-def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet, speed: float, d_min: float,
-                  L: int, margin: float, limits: SearchLimits, arrive_by: float = math.inf) -> TimedPath | None:
-    """CDPS of one path against moving obstacles; None when no path (arriving by ``arrive_by``)
-    was found."""
-    pts = dedupe(path.xy_m)
-    if len(pts) < 2:
+class LayerProblem:
+    """What CDPS needs of one path before it meets any other UAV: the OPS layers, the DP tail
+    (eta_H, l*) and the layer graph as the compiled SIPP takes it. It depends on the path's
+    points only, so the polisher builds it once per shortcut seed and reuses it in every search
+    against new obstacles (building it was a third of a seed's CDPS)."""
+
+    def __init__(self, name: str, pts: np.ndarray, field_: ClearanceField, speed: float, L: int, margin: float):
+        self.name, self.speed = name, float(speed)
+        pts = dedupe(pts)
+        self.layers = optional_point_set(pts, field_.radius_at(pts), L, margin) if len(pts) >= 2 else []
+        self.eta, self.nxt = tail_costs(self.layers) if len(self.layers) >= 2 else ([], [])
+        self._arrays = None
+
+    @property
+    def empty(self) -> bool:
+        return len(self.layers) < 2
+
+    def arrays(self):
+        """(pos, ptr, to, durations, pieces, piece rows, boxes, tail_next, h) for ``sipp.search``."""
+        if self._arrays is None:
+            layers = self.layers
+            sizes = [len(a) for a in layers]
+            off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+            pos = np.ascontiguousarray(np.vstack(layers), dtype=float)
+            ptr, to, mv_len, pieces, boxes = _layer_moves(pos, off, self.speed)
+            tail_next = np.full(int(off[-1]), -1, dtype=np.int64)
+            for k in range(len(layers) - 1):
+                tail_next[off[k]: off[k + 1]] = off[k + 1] + np.asarray(self.nxt[k], dtype=np.int64)
+            h = np.concatenate(self.eta) / self.speed
+            self._arrays = (pos, ptr, to, mv_len / self.speed, pieces,
+                            np.arange(len(pieces) + 1, dtype=np.int64), boxes, tail_next, h)
+        return self._arrays
+
+
+def optimise_path(path: TimedPath | LayerProblem, field_: ClearanceField, obstacles: SegmentSet, speed: float,
+                  d_min: float, L: int, margin: float, limits: SearchLimits,
+                  arrive_by: float = math.inf) -> TimedPath | None:
+    """CDPS of one path (or of its prepared ``LayerProblem``) against moving obstacles; None when
+    no path (arriving by ``arrive_by``) was found."""
+    problem = path if isinstance(path, LayerProblem) else LayerProblem(path.name, path.xy_m, field_, speed, L,
+                                                                        margin)
+    if problem.empty:
         return None
-    radii = field_.radius_at(pts)
-    layers = optional_point_set(pts, radii, L, margin)
-    eta, nxt = tail_costs(layers)
+    layers, eta, nxt = problem.layers, problem.eta, problem.nxt
     if COMPILED:
-        return _optimise_compiled(path.name, layers, eta, nxt, obstacles, speed, d_min, limits, arrive_by)
+        return _optimise_compiled(problem, obstacles, d_min, limits, arrive_by)
     graph = LayerGraph(layers)
     h = {(k, i): float(eta[k][i]) for k in range(len(layers)) for i in range(len(layers[k]))}
     goal = layers[-1][0]
@@ -148,34 +182,24 @@ def optimise_path(path: TimedPath, field_: ClearanceField, obstacles: SegmentSet
     gp = low.search(graph, (0, 0), (len(layers) - 1, 0), obstacles, h=h, accept=accept, arrive_by=arrive_by)
     if gp is None:
         return None
-    return _with_tail(path.name, gp, graph, layers, nxt, speed)
+    return _with_tail(problem.name, gp, graph, layers, nxt, speed)
 
 
 COMPILED = True  # the layer search by the compiled SIPP (``sipp.search``); False: ``LowLevel.search``
 
 
-def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed: float, d_min: float,
-                       limits: SearchLimits, arrive_by: float) -> TimedPath | None:
+def _optimise_compiled(problem: LayerProblem, obstacles: SegmentSet, d_min: float, limits: SearchLimits,
+                       arrive_by: float) -> TimedPath | None:
     """The same search over the layers as ``optimise_path``'s Python one, by the compiled SIPP:
     moves from every point of a layer to every point of the next, the DP tail as the arrival
     criterion."""
     if time.perf_counter() > limits.deadline:
         return None
-    sizes = [len(a) for a in layers]
-    off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-    pos = np.ascontiguousarray(np.vstack(layers), dtype=float)
-    nv = int(off[-1])
-    if len(layers) < 2:
-        return None
-    ptr, to, mv_len, pieces, boxes = _layer_moves(pos, off, float(speed))
-    tail_next = np.full(nv, -1, dtype=np.int64)
-    for k in range(len(layers) - 1):
-        tail_next[off[k]: off[k + 1]] = off[k + 1] + np.asarray(nxt[k], dtype=np.int64)
-    h = np.concatenate(eta) / speed
-    goal = nv - 1
+    pos, ptr, to, durations, pieces, piece_rows, boxes, tail_next, h = problem.arrays()
+    goal = len(pos) - 1
     t_max = 3.0 * h[0] + 1.5 * obstacles.last_finite_s + 30.0
-    status, _, steps = sipp.search(0, goal, 0.0, h, ptr, to, mv_len / speed,
-                                   np.arange(len(pieces) + 1, dtype=np.int64), pieces,
+    speed = problem.speed
+    status, _, steps = sipp.search(0, goal, 0.0, h, ptr, to, durations, piece_rows, pieces,
                                    boxes, pos, obstacles.table, float(d_min),
                                    float(limits.wait_s), float(t_max), int(limits.max_expansions),
                                    int(MAX_DEPARTURE_TRIES), float(FOREVER_S), tail_next, float(speed),
@@ -195,7 +219,7 @@ def _optimise_compiled(name: str, layers, eta, nxt, obstacles: SegmentSet, speed
         ts.append(ts[-1] + float(np.hypot(*(pos[w] - pos[u]))) / speed)
         xy.append(pos[w])
         u = w
-    return TimedPath(name, np.array(ts), np.array(xy)).simplified()
+    return TimedPath(problem.name, np.array(ts), np.array(xy)).simplified()
 
 
 @njit("Tuple((int64[:], int64[:], float64[:], float64[:, :], float64[:, :]))(float64[:, :], int64[:], float64)",
@@ -340,12 +364,18 @@ def polisher(field_: ClearanceField, task, config, seeds: list, free_s: list[flo
     to find, and the path's own CDPS (the costliest: a graph path has the most discs) is
     skipped. ``free_s[i]``: UAV i's own shortest flight time (``Hcbs.free_s``)."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
+    problems: dict[int, list[LayerProblem]] = {}  # each UAV's seeds, prepared on first use
+
+    def seed_problems(i: int) -> list[LayerProblem]:
+        if i not in problems:
+            problems[i] = [LayerProblem(task.uavs[i].name, pts, field_, task.speed_m_s, config.cdps_layer_points,
+                                        config.chord_margin) for pts in seeds[i]]
+        return problems[i]
 
     def polish(i: int, path: TimedPath | None, obstacles: SegmentSet, with_seeds: bool = True,
                arrive_by: float = math.inf) -> TimedPath | None:
         best = None
-        name = task.uavs[i].name
-        for seed in (seed_paths(name, seeds[i]) if with_seeds else []) + ([path] if path is not None else []):
+        for seed in (seed_problems(i) if with_seeds else []) + ([path] if path is not None else []):
             if time.perf_counter() > deadline or (best is not None and best.arrival_s <= free_s[i] * (1 + 1e-3)):
                 break
             held = best or path
