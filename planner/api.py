@@ -82,6 +82,11 @@ class PlannerConfig:
     big_fleet_rounds_per_uav: float = 1.0
     big_fleet_uavs: int = 16
     improve_rounds: int = 64
+    # ... and they stop once this many rounds in a row found no better plan (not in anytime
+    # mode): on maze-32-32-4 a round of 32 UAVs takes 0.1-0.14 s and on some tasks none of 64
+    # improved (11.5 s instead of 3.5 s); measured, 16 keeps every median cost (fleet-scale
+    # 8 and 32 UAVs, maze 32 UAVs, the paper's 8-UAV tasks: their longest gap is 7 rounds)
+    improve_stall_rounds: int = 16
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
@@ -305,7 +310,8 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        paths = improve(paths, search, result, task, config, seeds, until, stats, rounds)
+        paths = improve(paths, search, result, task, config, seeds, until, stats, rounds,
+                        None if anytime else config.improve_stall_rounds)
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if config.straighten:

@@ -116,7 +116,7 @@ def test_a_small_fleet_gets_the_same_improved_plan_on_every_run_whatever_the_loa
         busy = plan(grid, task, deadline_s=20.0, env=env)
     finally:
         cdps_module.optimise_path = real
-    assert busy.stats["anytime_rounds"] == idle.stats["anytime_rounds"] == PlannerConfig().improve_rounds_per_uav * 8
+    assert busy.stats["anytime_rounds"] == idle.stats["anytime_rounds"] <= PlannerConfig().improve_rounds_per_uav * 8
     assert [p.t_s.tolist() for p in busy.paths] == [p.t_s.tolist() for p in idle.paths]
     assert [p.xy_m.tolist() for p in busy.paths] == [p.xy_m.tolist() for p in idle.paths]
 
@@ -128,9 +128,24 @@ def test_a_large_fleet_gets_fewer_rounds_per_uav_and_a_plan_no_longer_than_its_f
     plain = plan(grid, task, PlannerConfig(improve_time_factor=0), deadline_s=20.0, env=env)
     sol = plan(grid, task, config, deadline_s=20.0, env=env)
     assert verify(grid, task, sol).ok
-    assert sol.stats["anytime_rounds"] == improve_rounds(config, 16) < config.improve_rounds_per_uav * 16
+    s = sol.stats
+    assert improve_rounds(config, 16) < config.improve_rounds_per_uav * 16
+    assert s["anytime_rounds"] == min(improve_rounds(config, 16), s["anytime_last_improved_round"] + config.improve_stall_rounds)
     assert sol.stats["anytime_first_cost_s"] == pytest.approx(plain.sum_of_arrival_times_s)
     assert sol.sum_of_arrival_times_s <= plain.sum_of_arrival_times_s + 1e-6
+
+
+def test_the_bounded_rounds_stop_once_a_run_of_them_found_nothing_better(family):
+    grid, env, _ = family.get(1)
+    task = scale_task(env, 16, seed=16001)
+    config = PlannerConfig(improve_stall_rounds=2)
+    sol = plan(grid, task, config, deadline_s=20.0, env=env)
+    s = sol.stats
+    assert verify(grid, task, sol).ok
+    assert s["anytime_rounds"] == s["anytime_last_improved_round"] + 2 < improve_rounds(config, 16)
+    # anytime mode has a deadline to use: it goes on past such a run
+    anytime = plan(grid, task, config, deadline_s=1.5, env=env, anytime=True)
+    assert anytime.stats["anytime_rounds"] > anytime.stats["anytime_last_improved_round"] + 2
 
 
 def test_a_bigger_fleet_never_gets_fewer_rounds_per_uav():

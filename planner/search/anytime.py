@@ -100,20 +100,22 @@ def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, bud
 
 
 def improve(paths: list[TimedPath], search, result, task, config, seeds: list, deadline: float,
-            stats: dict, max_rounds: int | None = None) -> list[TimedPath]:
-    """The best plan found by deadline (or after ``max_rounds`` rounds), starting from ``paths``
-    (see the module docstring)."""
+            stats: dict, max_rounds: int | None = None, stall_rounds: int | None = None) -> list[TimedPath]:
+    """The best plan found by deadline (or after ``max_rounds`` rounds, or once ``stall_rounds``
+    rounds in a row found nothing better), starting from ``paths`` (see the module docstring)."""
     paths = list(paths)
     n = len(paths)
     rng = np.random.default_rng(config.seed + 7)
     view = result.view if result.view is not None else search.root_view
     first = float(sum(p.arrival_s for p in paths))
     stats["anytime_first_cost_s"] = first
-    rounds = better = 0
+    rounds = better = last_better = 0
     free = [_free_time_s(p, f, task.speed_m_s) for p, f in zip(paths, search.free_s)]
     tabu: dict[int, int] = {}
     ideal = [_ideal_path(p, s, task.speed_m_s) for p, s in zip(paths, seeds)]
     while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
+        if stall_rounds is not None and rounds - last_better >= stall_rounds:
+            break
         rounds += 1
         delay = np.array([p.arrival_s - f for p, f in zip(paths, free)])
         if delay.max() <= 1e-6:
@@ -153,10 +155,12 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
                 and _conflict_free(trial, group, task):
             paths = trial
             better += 1
+            last_better = rounds
         else:
             tabu[lead] = rounds + 3  # let others lead for a few rounds
     stats["anytime_rounds"] = rounds
     stats["anytime_improved_rounds"] = better
+    stats["anytime_last_improved_round"] = last_better
     stats["anytime_final_cost_s"] = float(sum(p.arrival_s for p in paths))
     log.info("anytime: %d rounds, %d improved, sum of arrival times %.2f -> %.2f s", rounds, better, first,
              stats["anytime_final_cost_s"])
