@@ -34,6 +34,7 @@ SPECS = (
     ParamSpec("PSC_JERK_XY", 5.0, "m/s/s/s", 1.0),  # GUIDED target shaping jerk
     ParamSpec("PSC_POSXY_P", 1.0, "", 0.5),
     ParamSpec("PSC_VELXY_P", 2.0, "", 0.1),
+    ParamSpec("PSC_VELXY_I", 1.0, "", 0.0),
     ParamSpec("GUID_TIMEOUT", 3.0, "s", 0.1),  # GUIDED velocity targets expire after this
     ParamSpec("LOIT_SPEED", 1250.0, "cm/s", 20.0),
     ParamSpec("LOIT_ACC_MAX", 500.0, "cm/s/s", 100.0),

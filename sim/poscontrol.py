@@ -10,10 +10,13 @@ Two layers, as in ArduCopter's AC_PosControl:
   ``shape_to`` (a square-root controller on the position error with the feed-forward velocity
   and acceleration added, the acceleration limited to WPNAV_ACCEL and its change to PSC_JERK_XY);
   BRAKE and LOITER slow it down with ``shape_velocity`` and ``loiter_brake``.
-* the **airframe**: position and velocity loops (PSC_POSXY_P, PSC_VELXY_P) with the setpoint's
-  acceleration as feed-forward, and a first-order lag for the time the frame takes to tilt.
-  The lag is what makes a real copter cut corners and overshoot stops a little more than its
-  setpoint does.
+* the **airframe**: a position P loop (PSC_POSXY_P) into a velocity PI loop (PSC_VELXY_P,
+  PSC_VELXY_I) with the setpoint's acceleration as feed-forward; the acceleration asked for is
+  reached with a first-order lag (the attitude controller's input time constant, ATC_INPUT_TC),
+  and the frame feels a drag proportional to its speed. Drag and lag are why a copter runs a few
+  centimetres behind its setpoint and about 0.1 m behind while accelerating: ArduCopter SITL
+  needed 0.28 m/s^2 of tilt to hold 0.95 m/s, and its velocity integrator takes seconds to
+  take that over from the P terms.
 """
 from __future__ import annotations
 
@@ -144,17 +147,27 @@ class Airframe:
 
     pos_p: float = 1.0  # PSC_POSXY_P, 1/s
     vel_p: float = 2.0  # PSC_VELXY_P, 1/s
-    # time constant of the acceleration actually achieved (tilting the frame); small, since a
-    # SITL copter tracks its setpoint closely: the shaper alone gives most of the measured errors
-    lag_s: float = 0.05
-    a: complex = 0j  # acceleration the frame produces now
+    vel_i: float = 1.0  # PSC_VELXY_I, 1/s^2
+    lag_s: float = 0.15  # ATC_INPUT_TC: how fast the frame's tilt follows the acceleration asked for
+    # linear drag, 1/s: SITL's copter needed 0.28 m/s^2 of tilt to fly on at 0.95 m/s (and
+    # 0.10 m/s^2 at 0.29 m/s); fitted to its logs with the loops above, 0.3 1/s
+    drag_per_s: float = 0.3
+    a: complex = 0j  # acceleration the frame's tilt produces now
+    integral: complex = 0j  # the velocity loop's I term, m/s^2
+
+    def reset(self) -> None:
+        self.a, self.integral = 0j, 0j
 
     def step(self, p: complex, v: complex, sp: Setpoint, dt: float, accel_max: float) -> tuple[complex, complex]:
         """The vehicle's next (position, velocity) after dt."""
-        p += v * dt + self.a * (dt * dt / 2.0)
-        v += self.a * dt
+        accel = self.a - self.drag_per_s * v
+        p += v * dt + accel * (dt * dt / 2.0)
+        v += accel * dt
         # steer from where it is now towards where the setpoint is now
-        v_cmd = sp.v + (sp.p - p) * self.pos_p
-        accel_cmd = limit_length(sp.a + (v_cmd - v) * self.vel_p, accel_max)
+        v_err = sp.v + (sp.p - p) * self.pos_p - v
+        accel_cmd = sp.a + v_err * self.vel_p + self.integral
+        if abs(accel_cmd) < accel_max:  # as ArduCopter, the integrator stops growing at the limit
+            self.integral += v_err * (self.vel_i * dt)
+        accel_cmd = limit_length(accel_cmd, accel_max)
         self.a += (accel_cmd - self.a) * (1.0 - math.exp(-dt / self.lag_s))
         return p, v

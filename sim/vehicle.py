@@ -396,7 +396,7 @@ class Vehicle:
             self._fall(dt)  # disarmed in the air
         if self.landed:
             self.state.vel[:] = 0.0
-            self.airframe.a = 0j
+            self.airframe.reset()
             self.sp.hold(self.here())
         if now - self.last_log_t >= 0.1 - 1e-9:
             self.last_log_t = now
@@ -414,7 +414,8 @@ class Vehicle:
     def _fly(self, dt: float) -> None:
         p = self.params
         accel = self.cfg.model.frame_accel_max_m_s2
-        self.airframe.pos_p, self.airframe.vel_p = p.si("PSC_POSXY_P"), p.si("PSC_VELXY_P")
+        af = self.airframe
+        af.pos_p, af.vel_p, af.vel_i = p.si("PSC_POSXY_P"), p.si("PSC_VELXY_P"), p.si("PSC_VELXY_I")
         pos, vel = self.airframe.step(self.here(), complex(self.state.vel[0], self.state.vel[1]), self.sp, dt, accel)
         self.state.pos[0], self.state.pos[1] = pos.real, pos.imag
         self.state.vel[0], self.state.vel[1] = vel.real, vel.imag

@@ -123,7 +123,8 @@ def test_nav_delay_after_a_waypoint_stops_there_and_counts_from_its_start(tmp_pa
     t_next = first_t(rows, lambda r: r["mission_seq"] == 5)
     assert abs((t_next - t_delay) - 1.5) <= 0.15  # fractional seconds honoured
     during = [r for r in rows if t_delay <= r["t_s"] < t_next]
-    assert max(abs(complex(r["x_m"], r["y_m"]) - 5) for r in during) < 0.05  # stopped at the waypoint
+    # stopped at the waypoint: ArduCopter held within 0.10 m of it (its hold counts from "reached")
+    assert max(abs(complex(r["x_m"], r["y_m"]) - 5) for r in during) < 0.10
 
 
 def test_do_change_speed_sets_the_cruise_speed(tmp_path):

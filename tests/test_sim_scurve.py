@@ -87,10 +87,15 @@ def test_brake_decays_with_a_time_constant_of_a_second_and_a_half():
     assert sp.p.imag == pytest.approx(1.1 * 1.5, abs=0.1)  # v0 * tau
 
 
-def test_the_airframe_follows_a_steady_setpoint_without_lag():
+def test_the_airframe_falls_behind_a_steady_setpoint_until_its_integrator_takes_over_the_drag():
+    # ArduCopter SITL flew 0.09-0.11 m behind its desired path at 1 m/s: the frame's drag is
+    # held by the P terms until the velocity integrator has grown
     af, sp = Airframe(), Setpoint(0j, 1 + 0j, 0j)
     p, v = 0j, 1 + 0j
-    for _ in range(200):
+    behind = []
+    for _ in range(750):
         sp.p += sp.v * 0.02
         p, v = af.step(p, v, sp, 0.02, 5.7)
-    assert abs(p - sp.p) < 1e-6
+        behind.append((sp.p - p).real)
+    assert 0.07 < max(behind) < 0.13
+    assert abs(behind[-1]) < 0.005 and abs(p.imag) < 1e-9  # caught up, and never off the line
