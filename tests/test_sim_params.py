@@ -91,7 +91,10 @@ def test_guid_timeout_sets_how_long_a_lost_stream_is_flown_on(tmp_path):
     finally:
         s.stop()
     at_last = min(rows, key=lambda r: abs(r["t_s"] - t_last))["y_m"]
-    assert 1.1 <= rows[-1]["y_m"] - at_last <= 1.8  # 1 s on at 1 m/s, then a stop of about 0.5 m
+    # 1 s on at 1 m/s, then a stop of about 0.5 m (ArduCopter), here up to 0.3 m longer: the
+    # vehicle first closes the 0.1 m it ran behind, and its velocity integrator carries it on
+    # (3 s on, the GUID_TIMEOUT default, would be 3.5-4 m)
+    assert 1.1 <= rows[-1]["y_m"] - at_last <= 1.95
 
 
 def test_wpnav_speed_is_the_cruise_speed_of_a_mission_without_change_speed(tmp_path):
