@@ -72,8 +72,8 @@ class PlannerConfig:
     # times) 126.16 / 128.87 s at first, 124.55 / 128.50 s after 32 rounds; the fleet-scale
     # family (16 instances, median cost/bound and time): 16 UAVs 1.129 / 0.24 s without rounds,
     # 1.051 / 0.41 s with 16, 1.048 / 0.51 s with 32; 32 UAVs 1.185 / 0.61 s without, 1.114 /
-    # 1.07 s with 32, 1.100 / 1.39 s with 64; 48 UAVs 1.241 / 1.67 s with 48, 1.218 / 2.33 s
-    # with 64. Rounds per UAV keep small tasks fast (32 rounds took the paper's 2-UAV swap from
+    # 1.07 s with 32, 1.100 / 1.34 s with up to 64 (``improve_stall_rounds``); 48 UAVs 1.241 /
+    # 1.67 s with 48, 1.223 / 2.10 s with up to 64. Rounds per UAV keep small tasks fast (32 rounds took the paper's 2-UAV swap from
     # 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s; stopping after 8 rounds without a better plan
     # instead cost the 8-UAV scenario2 task 2 %)
     improve_uavs: int = 8

@@ -251,3 +251,28 @@ def test_the_maze_bench_plans_on_moving_ai_maze_32_32_4(tmp_path, capsys):
     assert "|    4 |             1/1 |" in text
     rows = json.loads(out.read_text())["rows"]
     assert rows[0]["verified"] and rows[0]["uavs"] == 4
+
+
+def test_a_seed_prepared_once_gives_cdps_the_same_path_as_the_seed_against_any_obstacles(family):
+    from planner.search.cdps import LayerProblem, optimise_path
+    from planner.search.lowlevel import SearchLimits
+    from planner.search.spacetime import FOREVER_S, SegmentSet
+
+    grid, env, _ = family.get(1)
+    task = scale_task(env, 8, seed=8001)
+    sol = plan(grid, task, deadline_s=20.0, env=env)
+    config, limits = PlannerConfig(), SearchLimits()
+    seed = sol.paths[0]
+    args = (env.field, task.speed_m_s, config.cdps_layer_points, config.chord_margin)
+    prepared = LayerProblem(seed.name, seed.xy_m, *args)
+    found = 0
+    for others in (sol.paths[1:], sol.paths[2:], sol.paths[1:4]):  # the same problem, new obstacles each time
+        obstacles = SegmentSet.from_trajectories([(k, p.t_s, p.xy_m, 0.0, FOREVER_S) for k, p in enumerate(others)])
+        common = (env.field, obstacles, task.speed_m_s, task.d_min_m, config.cdps_layer_points, config.chord_margin,
+                  limits)
+        a, b = optimise_path(seed, *common), optimise_path(prepared, *common)
+        assert (a is None) == (b is None)
+        if a is not None:
+            found += 1
+            assert a.t_s.tolist() == b.t_s.tolist() and a.xy_m.tolist() == b.xy_m.tolist()
+    assert found > 0
