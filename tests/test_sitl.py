@@ -4,8 +4,13 @@ Runs only when ``ARDUCOPTER_SITL`` names an ``arducopter`` SITL binary (``shared
 says how one is built here); its defaults are found beside it in the ArduPilot tree, or named
 by ``ARDUCOPTER_DEFAULTS``. Two vehicles of the bundled fleet are spawned at their starts, the
 plan is uploaded, checked and flown on one fleet clock, and the true simulated positions in
-the vehicles' own dataflash logs (SIM messages, put on one time axis through each vehicle's GPS
-time) are judged by ``planner.verify``.
+the vehicles' own dataflash logs (SIM messages) are judged by ``planner.verify``.
+
+The logs are put on one time axis through the ground station's tlogs: each vehicle's boot time
+(``time_boot_ms``, the clock of the log's TimeUS) against the wall time a message arrived, the
+least delayed message giving the offset. Not through the logs' GPS time: each SITL instance
+counts GPS time from its own start, and two instances started in different seconds were 0.99 s
+apart, which put a 4-UAV flight's closest pass at 0.25 m where it was 0.90 m.
 """
 from __future__ import annotations
 
@@ -64,26 +69,31 @@ def _spawn(tmp: Path, instance: int, sysid: int, lat: float, lon: float, alt: fl
                             stderr=subprocess.STDOUT, start_new_session=True)
 
 
-def _true_track(directory: Path, geo) -> tuple[np.ndarray, np.ndarray]:
-    """(GPS time s, map-frame xy) of the SIM messages in a vehicle's newest dataflash log."""
+def _boot_offset_s(tlog: Path, sysid: int) -> float:
+    """Wall time at the vehicle's boot: the least of (arrival - time_boot_ms) over its messages."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tlog))
+    best = math.inf
+    while (msg := conn.recv_match()) is not None:
+        boot_ms = getattr(msg, "time_boot_ms", None)
+        if boot_ms and msg.get_srcSystem() == sysid:
+            best = min(best, msg._timestamp - boot_ms / 1000.0)
+    return best
+
+
+def _true_track(directory: Path, geo, boot_wall_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """(wall time s, map-frame xy) of the SIM messages in a vehicle's newest dataflash log."""
     from pymavlink import DFReader
 
-    log = sorted((directory / "logs").glob("*.BIN"))[-1]
+    log = max((directory / "logs").glob("*.BIN"))
     df = DFReader.DFReader_binary(str(log))
-    gps_t, gps_us, sim_us, sim_ll = [], [], [], []
-    while True:
-        m = df.recv_match(type=["GPS", "SIM"])
-        if m is None:
-            break
-        if m.get_type() == "GPS" and m.GWk > 0:
-            gps_us.append(m.TimeUS)
-            gps_t.append(m.GWk * 604800.0 + m.GMS / 1000.0)
-        elif m.get_type() == "SIM":
-            sim_us.append(m.TimeUS)
-            sim_ll.append((m.Lat, m.Lng))
-    t = np.interp(sim_us, gps_us, gps_t)
+    sim_us, sim_ll = [], []
+    while (m := df.recv_match(type=["SIM"])) is not None:
+        sim_us.append(m.TimeUS)
+        sim_ll.append((m.Lat, m.Lng))
     ll = np.array(sim_ll)
-    return t, geo.to_map(ll[:, 0], ll[:, 1])
+    return boot_wall_s + np.array(sim_us) / 1e6, geo.to_map(ll[:, 0], ll[:, 1])
 
 
 def test_two_arducopters_fly_the_plan_on_one_clock(tmp_path):
@@ -102,7 +112,7 @@ def test_two_arducopters_fly_the_plan_on_one_clock(tmp_path):
             procs.append(_spawn(tmp_path, i, v.sysid, float(lat), float(lon), fleet.geo.alt_amsl_m))
         time.sleep(2.0)
         plan = plan_fleet(fleet)
-        with FleetLinks(fleet) as fl:
+        with FleetLinks(fleet, tlog_dir=tmp_path / "tlogs") as fl:
             assert all(r.ok for r in fl.connect(30.0).values())
             deadline = time.monotonic() + 120.0 / SPEEDUP + 30
             while True:  # ArduCopter refuses missions until it is ready (NO_SPACE): upload retries
@@ -118,7 +128,8 @@ def test_two_arducopters_fly_the_plan_on_one_clock(tmp_path):
             p.terminate()
         for p in procs:
             p.wait(10)
-    tracks = [_true_track(tmp_path / f"sitl{i}", fleet.geo) for i in instances]
+    tracks = [_true_track(tmp_path / f"sitl{i}", fleet.geo, _boot_offset_s(tmp_path / "tlogs" / f"{v.name}.tlog", v.sysid))
+              for i, v in zip(instances, vehicles)]
     t0 = max(t[0] for t, _ in tracks)
     t1 = min(t[-1] for t, _ in tracks)
     grid_t = np.arange(t0, t1, 0.1)
