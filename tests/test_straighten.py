@@ -5,6 +5,8 @@ import dataclasses
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from planner.api import PlannerConfig, plan
 from planner.maps.field import ClearanceField
@@ -87,3 +89,25 @@ def test_an_anytime_plan_is_straightened_before_its_deadline():
     assert sol.status == "solved" and sol.planning_time_s <= 2.0 + 0.5
     assert sol.stats["anytime_rounds"] > 1  # it improved until near the deadline ...
     assert sol.stats["straightened_uavs"] == 32  # ... and then straightened every path
+
+
+@given(st.lists(st.tuples(st.floats(-5, 5), st.floats(-5, 5), st.floats(0.05, 3.0), st.integers(0, 3)),
+                min_size=1, max_size=8))
+def test_a_simplified_path_is_the_same_motion_without_its_needless_breakpoints(legs):
+    # legs: (x, y, duration, extra points spliced into the leg at constant velocity)
+    t, xy, spliced = [0.0], [(0.0, 0.0)], []
+    for x, y, dur, extra in legs:
+        (x0, y0), t0 = xy[-1], t[-1]
+        for k in range(1, extra + 1):
+            u = k / (extra + 1)
+            t.append(t0 + u * dur)
+            xy.append((x0 + u * (x - x0), y0 + u * (y - y0)))
+            spliced.append(t[-1])
+        t.append(t0 + dur)
+        xy.append((x, y))
+    p = TimedPath("uav1", np.array(t), np.array(xy))
+    out = p.simplified()
+    assert out.t_s[0] == 0.0 and out.arrival_s == p.arrival_s
+    assert set(out.t_s.tolist()) <= set(p.t_s.tolist())
+    assert np.allclose(out.position(p.t_s), p.xy_m, atol=1e-6)
+    assert not set(spliced) & set(out.t_s.tolist())  # points on a steady leg are dropped
