@@ -1,7 +1,6 @@
 """Small plane-geometry helpers: circle chords and segment tests."""
 from __future__ import annotations
 
-
 import numpy as np
 
 
@@ -33,7 +32,8 @@ def chords(centres: np.ndarray, radii: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def segments_cross_many(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.ndarray) -> np.ndarray:
-    """``segments_cross`` row by row of four (n, 2) arrays."""
+    """Row by row of four (n, 2) arrays: whether segments p1-p2 and q1-q2 properly intersect
+    (touching ends do not count)."""
     d1 = cross2(p2 - p1, q1 - p1)
     d2 = cross2(p2 - p1, q2 - p1)
     d3 = cross2(q2 - q1, p1 - q1)
@@ -42,12 +42,9 @@ def segments_cross_many(p1: np.ndarray, p2: np.ndarray, q1: np.ndarray, q2: np.n
 
 
 def segments_cross(p1, p2, q1, q2) -> bool:
-    """Whether segments p1-p2 and q1-q2 properly intersect (touching ends do not count)."""
-    d1 = cross2(np.subtract(p2, p1), np.subtract(q1, p1))
-    d2 = cross2(np.subtract(p2, p1), np.subtract(q2, p1))
-    d3 = cross2(np.subtract(q2, q1), np.subtract(p1, q1))
-    d4 = cross2(np.subtract(q2, q1), np.subtract(p2, q1))
-    return bool(d1 * d2 < 0 and d3 * d4 < 0)
+    """``segments_cross_many`` of one pair of segments."""
+    rows = [np.asarray(x, dtype=float).reshape(1, 2) for x in (p1, p2, q1, q2)]
+    return bool(segments_cross_many(*rows)[0])
 
 
 def polyline_length(points) -> float:

@@ -28,7 +28,17 @@ def test_each_common_chord_ends_on_both_circles_left_and_right_of_the_centre_lin
 
 
 @given(arrays(float, (8, 4, 2), elements=coords))
-def test_segments_cross_many_answers_segments_cross_row_by_row(pts):
+def test_segments_cross_exactly_where_both_segments_hold_the_crossing_of_their_lines(pts):
     p1, p2, q1, q2 = pts[:, 0], pts[:, 1], pts[:, 2], pts[:, 3]
     many = segments_cross_many(p1, p2, q1, q2)
-    assert many.tolist() == [segments_cross(p1[k], p2[k], q1[k], q2[k]) for k in range(8)]
+    for k in range(8):
+        u, w = p2[k] - p1[k], q2[k] - q1[k]
+        det = float(cross2(u, w))
+        if abs(det) < 1e-6 * (1 + np.hypot(*u) * np.hypot(*w)):
+            continue  # (nearly) parallel: no single crossing point to locate
+        r = q1[k] - p1[k]
+        s, t = float(cross2(r, w)) / det, float(cross2(r, u)) / det  # p1 + s u = q1 + t w
+        if min(abs(s), abs(1 - s), abs(t), abs(1 - t)) < 1e-6:
+            continue  # the crossing is at an end: too close to call
+        assert many[k] == (0 < s < 1 and 0 < t < 1)
+        assert segments_cross(p1[k], p2[k], q1[k], q2[k]) == many[k]

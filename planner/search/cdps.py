@@ -161,7 +161,7 @@ def optimise_path(path: TimedPath | LayerProblem, field_: ClearanceField, obstac
                                                                         margin)
     if problem.empty:
         return None
-    layers, eta, nxt = problem.layers, problem.eta, problem.nxt
+    layers, eta, nxt, speed = problem.layers, problem.eta, problem.nxt, problem.speed
     if COMPILED:
         return _optimise_compiled(problem, obstacles, d_min, limits, arrive_by)
     graph = LayerGraph(layers)
@@ -320,11 +320,6 @@ def shortcut_seeds(field_: ClearanceField, shortcut: np.ndarray | None, config,
     return seeds
 
 
-def seed_paths(name: str, seeds: list[np.ndarray]) -> list[TimedPath]:
-    """Seeds as timed paths (CDPS reads only their points)."""
-    return [TimedPath(name, np.arange(len(pts), dtype=float), pts) for pts in seeds]
-
-
 def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, free_s: list[float], seeds: list,
                  deadline: float) -> list[TimedPath]:
     """CDPS on every UAV's path in a seeded random order, the others as moving obstacles.
@@ -347,7 +342,9 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, f
         obstacles = SegmentSet.from_trajectories(items)
         if free_s[i] > 0 and paths[i].arrival_s <= free_s[i] + 1e-6:
             continue  # already flies its shortcut path without waiting: nothing to gain
-        for seed in [paths[i]] + seed_paths(paths[i].name, seeds[i]):
+        prepared = [LayerProblem(paths[i].name, pts, field_, task.speed_m_s, config.cdps_layer_points,
+                                 config.chord_margin) for pts in seeds[i]]
+        for seed in [paths[i]] + prepared:
             better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m,
                                    config.cdps_layer_points, config.chord_margin, limits)
             if better is not None and better.arrival_s < paths[i].arrival_s - 1e-9:

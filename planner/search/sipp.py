@@ -8,8 +8,9 @@ pieces) and one kernel runs the whole search: safe intervals of a vertex are com
 is first reached, states are (vertex, safe interval), a blocked departure is retried ``wait``
 apart (the first clear one found by one scan) while the arrival stays in the target's interval,
 and the goal must be safe for ever after. The rules are those of ``lowlevel`` (its docstring),
-kept in one place there; this is their compiled form, and the tests hold the two to the same arrival times. The kernels
-carry their signatures: compiled (or loaded from numba's cache) at import, not inside a plan.
+kept in one place there; this is their compiled form, and the tests hold the two to the same
+arrival times. The kernels carry their signatures: compiled (or loaded from numba's cache) at
+import, not inside a plan.
 """
 from __future__ import annotations
 
