@@ -40,28 +40,44 @@ from .lrcg import LRCG
 Vertex = int | tuple  # base vertices are ints; extended ones are ("x", edge, L, h, end)
 
 
-@dataclass(frozen=True, eq=False)
 class Move:
-    """One traversable edge of a view, read from its tail: polyline points and length."""
+    """One traversable edge of a view, read from its tail: polyline points and length.
 
-    to: Vertex
-    points: np.ndarray
-    length_m: float
-    base_edge: int | None  # the base channel it runs along, if it is one (refinable)
-    cum_m: np.ndarray = field(init=False, repr=False)  # distance along the polyline at each point
+    A plain class with slots, not a dataclass: a plan makes thousands (every refinement and
+    chain piece, every lattice step of a found path) and the dataclass's construction was 8 %
+    of an 8-UAV plan's time. ``cum_m`` (distance along the polyline at each point) is worked
+    out on first use. Compared by identity."""
 
-    def __post_init__(self) -> None:
-        p = self.points
-        if len(p) == 2:  # most moves (a few microseconds of numpy saved on each of thousands)
-            cum = np.array([0.0, math.hypot(p[1, 0] - p[0, 0], p[1, 1] - p[0, 1])])
-        else:
-            steps = np.hypot(*np.diff(p, axis=0).T) if len(p) > 1 else np.zeros(0)
-            cum = np.concatenate([[0.0], np.cumsum(steps)])
-        object.__setattr__(self, "cum_m", cum)
-        object.__setattr__(self, "_pieces", {})
+    __slots__ = ("to", "points", "length_m", "base_edge", "_cum", "_pieces")
+
+    def __init__(self, to: Vertex, points: np.ndarray, length_m: float, base_edge: int | None):
+        self.to = to
+        self.points = points
+        self.length_m = length_m
+        self.base_edge = base_edge  # the base channel it runs along, if it is one (refinable)
+        self._cum = None
+        self._pieces = None
+
+    def __repr__(self) -> str:
+        return f"Move(to={self.to!r}, {len(self.points)} points, {self.length_m:.3f} m, base_edge={self.base_edge})"
+
+    @property
+    def cum_m(self) -> np.ndarray:
+        cum = self._cum
+        if cum is None:
+            p = self.points
+            if len(p) == 2:  # most moves: a few microseconds of numpy saved on each
+                cum = np.array([0.0, math.hypot(p[1, 0] - p[0, 0], p[1, 1] - p[0, 1])])
+            else:
+                steps = np.hypot(*np.diff(p, axis=0).T) if len(p) > 1 else np.zeros(0)
+                cum = np.concatenate([[0.0], np.cumsum(steps)])
+            self._cum = cum
+        return cum
 
     def pieces(self, speed: float) -> Pieces:
         """This move at ``speed`` as linear pieces starting at t = 0 (cached)."""
+        if self._pieces is None:
+            self._pieces = {}
         p = self._pieces.get(speed)
         if p is None:
             p = Pieces.of(self.cum_m / speed, self.points)
@@ -148,7 +164,7 @@ class RefinementCache:
         n = math.ceil(m.length_m / self.split_m)
         cum, pts = m.cum_m, m.points
         cuts = [m.length_m * k / n for k in range(n + 1)]
-        at = [np.array([np.interp(c, cum, pts[:, 0]), np.interp(c, cum, pts[:, 1])]) for c in cuts]
+        at = np.column_stack([np.interp(cuts, cum, pts[:, 0]), np.interp(cuts, cum, pts[:, 1])])
         ways = [("w", cid, k) for k in range(1, n)]
         for k, w in enumerate(ways, start=1):
             self.waypoint_pos[w] = at[k]
@@ -156,8 +172,8 @@ class RefinementCache:
         fwd, bwd = [], []
         for k in range(n):
             inner = (cum > cuts[k] + 1e-9) & (cum < cuts[k + 1] - 1e-9)
-            piece = np.vstack([at[k], pts[inner], at[k + 1]])
-            length = polyline_length(piece)
+            piece = np.concatenate([at[k:k + 1], pts[inner], at[k + 1:k + 2]])
+            length = float(np.hypot(*np.diff(piece, axis=0).T).sum())  # polyline_length, less overhead
             fwd.append(Move(ends[k + 1], piece, length, m.base_edge))
             bwd.append(Move(ends[k], piece[::-1].copy(), length, m.base_edge))
         for k, w in enumerate(ways, start=1):

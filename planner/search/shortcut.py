@@ -23,6 +23,7 @@ import math
 import time
 
 import numpy as np
+from numba import njit
 
 from ..geometry import polyline_length
 from ..graph.lrcg import LRCG
@@ -137,62 +138,96 @@ def tighten(field_, pts: np.ndarray, rounds: int = 12) -> np.ndarray:
     return string_pull(field_, pts)
 
 
-_GRIDS: dict[int, tuple] = {}  # id(field) -> (field, graph, ids, cells): one grid graph per field
+# the 16 moves of the grid search (row, col): 8 neighbours and 8 knight moves
+GRID_MOVES = np.array([(dr, dc) for dr in range(-2, 3) for dc in range(-2, 3)
+                       if (abs(dr), abs(dc)) in ((0, 1), (1, 0), (1, 1), (1, 2), (2, 1))], dtype=np.int64)
 
 
-def _grid_graph(field_):
-    """The 8-connected graph of the field's certified cells (``ClearanceField.mask``: every
-    segment between two neighbouring mask cells is certified free), edge weights in metres."""
-    hit = _GRIDS.get(id(field_))
-    if hit is not None and hit[0] is field_:
-        return hit[1:]
-    from scipy.sparse import coo_matrix
+@njit("int64[:, :](boolean[:, :], int64, int64, int64, int64, float64, int64[:, :])", cache=True, nogil=True)
+def _grid_astar(mask, r0, c0, r1, c1, limit, moves):
+    """The shortest 16-connected path of mask cells from (r0, c0) to (r1, c1), lengths in cells,
+    as an array of (row, col) from start to goal; empty when it is longer than ``limit`` cells
+    or there is none. A* with the straight-line distance.
 
-    mask = field_.mask
+    The segment between two 8-neighbours of the mask is certified free (``ClearanceField``); a
+    knight move is too when the two cells it passes through are mask cells (each of its points
+    is within 0.56 of a cell side of one of the four centres). Knight moves make the grid metric
+    within 2.7 % of the true one (8-connected: 8.2 %), so that of two ways round a block the
+    search rarely picks the longer one by a tie: an 8-connected search found two of exactly one
+    length round a block, 10.85 m and 11.01 m once pulled tight. A Dijkstra over the whole map
+    (scipy, 60 000 cells) was 12 % of an 8-UAV plan's time; this takes about a fifth of that."""
     h, w = mask.shape
-    ids = -np.ones(mask.shape, dtype=np.int64)
-    rows, cols = np.nonzero(mask)
-    ids[rows, cols] = np.arange(len(rows))
-    src, dst, cost = [], [], []
-    for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        r2, c2 = rows + dr, cols + dc
-        ok = (r2 >= 0) & (r2 < h) & (c2 >= 0) & (c2 < w)
-        ok[ok] = mask[r2[ok], c2[ok]]
-        a, b = ids[rows[ok], cols[ok]], ids[r2[ok], c2[ok]]
-        length = math.hypot(dr, dc) * field_.cell_m
-        src += [a, b]
-        dst += [b, a]
-        cost += [np.full(len(a), length)] * 2
-    n = len(rows)
-    graph = coo_matrix((np.concatenate(cost), (np.concatenate(src), np.concatenate(dst))), shape=(n, n)).tocsr()
-    _GRIDS.clear()  # one map at a time is what a planning run needs
-    _GRIDS[id(field_)] = (field_, graph, ids, np.stack([rows, cols], axis=1))
-    return graph, ids, np.stack([rows, cols], axis=1)
+    n = h * w
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    closed = np.zeros(n, dtype=np.bool_)
+    start, goal = r0 * w + c0, r1 * w + c1
+    g[start] = 0.0
+    heap = [(math.hypot(r1 - r0, c1 - c0), start)]
+    found = False
+    while len(heap) > 0:
+        _f, v = heapq.heappop(heap)
+        if closed[v]:
+            continue
+        closed[v] = True
+        if v == goal:
+            found = True
+            break
+        r, c = v // w, v % w
+        for k in range(moves.shape[0]):
+            dr, dc = moves[k, 0], moves[k, 1]
+            rr, cc = r + dr, c + dc
+            if rr < 0 or rr >= h or cc < 0 or cc >= w or not mask[rr, cc]:
+                continue
+            if abs(dc) == 2 and not (mask[r, c + dc // 2] and mask[rr, c + dc // 2]):
+                continue
+            if abs(dr) == 2 and not (mask[r + dr // 2, c] and mask[r + dr // 2, cc]):
+                continue
+            u = rr * w + cc
+            if closed[u]:
+                continue
+            ng = g[v] + math.hypot(dr, dc)
+            if ng < g[u] - 1e-12:
+                f = ng + math.hypot(r1 - rr, c1 - cc)
+                if f <= limit:
+                    g[u] = ng
+                    parent[u] = v
+                    heapq.heappush(heap, (f, u))
+    if not found:
+        return np.zeros((0, 2), dtype=np.int64)
+    k, v = 1, goal
+    while v != start:
+        v = parent[v]
+        k += 1
+    out = np.empty((k, 2), dtype=np.int64)
+    v = goal
+    for j in range(k - 1, -1, -1):
+        out[j, 0], out[j, 1] = v // w, v % w
+        v = parent[v]
+    return out
 
 
 def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float) -> np.ndarray | None:
-    """A certified any-angle path from a to b no longer than ``limit_m``, or None: Dijkstra on
-    the field's certified cells (from the cell a sees to the one b sees), then certified string
-    pulling and the elastic band. It finds the way round the blocks that the LRCG's channels
-    may miss (a gap the GVD pruning left out), which the channel paths cannot offer."""
-    from scipy.sparse.csgraph import dijkstra
-
-    graph, ids, cells = _grid_graph(field_)
+    """A certified any-angle path from a to b no longer than ``limit_m``, or None: the shortest
+    8-connected path over the field's certified cells (from the cell a sees to the one b sees,
+    ``_grid_astar``, knight moves too), then certified string pulling and the elastic band. It finds the way round
+    the blocks that the LRCG's channels may miss (a gap the GVD pruning left out), which the
+    channel paths cannot offer."""
+    mask = field_.mask
     ends = []
     for p in (a, b):
-        r, c = field_.xy_to_pixel(np.asarray(p, dtype=float)[None, :])
-        node = ids[int(r[0]), int(c[0])] if 0 <= r[0] < ids.shape[0] and 0 <= c[0] < ids.shape[1] else -1
-        if node < 0 or not field_.certify_segments(p[None, :], field_.pixel_to_xy(*cells[node])[None, :])[0]:
+        p = np.asarray(p, dtype=float)
+        r, c = field_.xy_to_pixel(p[None, :])
+        r, c = int(r[0]), int(c[0])
+        inside = 0 <= r < mask.shape[0] and 0 <= c < mask.shape[1] and mask[r, c]
+        if not inside or not field_.certify_segments(p[None, :], field_.pixel_to_xy(r, c)[None, :])[0]:
             return None
-        ends.append(int(node))
-    # an 8-connected path is at most 1 / cos(22.5 deg) = 1.0824 times the any-angle one
-    dist, pred = dijkstra(graph, indices=ends[0], return_predecessors=True, limit=1.09 * limit_m + 2 * field_.cell_m)
-    if not np.isfinite(dist[ends[1]]):
+        ends.append((r, c))
+    # a 16-connected path is at most 1.0274 times the any-angle one (8-connected: 1.0824)
+    limit_cells = (1.04 * limit_m + 2 * field_.cell_m) / field_.cell_m if math.isfinite(limit_m) else np.inf
+    rc = _grid_astar(np.ascontiguousarray(mask, dtype=np.bool_), *ends[0], *ends[1], float(limit_cells), GRID_MOVES)
+    if len(rc) == 0:
         return None
-    nodes = [ends[1]]
-    while nodes[-1] != ends[0]:
-        nodes.append(int(pred[nodes[-1]]))
-    rc = cells[nodes[::-1]]
     pts = np.vstack([a, field_.pixel_to_xy(rc[:, 0], rc[:, 1]), b])
     pts = tighten(field_, string_pull(field_, pts, reach=len(pts)))
     return pts if polyline_length(pts) <= limit_m else None

@@ -288,6 +288,22 @@ class Stopped(Exception):
     """Building a ``CompiledView`` was stopped (at a deadline)."""
 
 
+@njit("float64[:](float64[:, :], int64[:])", cache=True, nogil=True)
+def _cum_along(pts, counts):
+    """Distance along each polyline at each of its points, for polylines stored one after the
+    other in ``pts`` (``counts`` points each); the same sums as ``Move.cum_m``, point after point."""
+    out = np.empty(pts.shape[0])
+    k = 0
+    for c in counts:
+        for j in range(c):
+            if j == 0:
+                out[k] = 0.0
+            else:
+                out[k] = out[k - 1] + math.hypot(pts[k, 0] - pts[k - 1, 0], pts[k, 1] - pts[k - 1, 1])
+            k += 1
+    return out
+
+
 def _move_pieces(moves, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every move's ``Move.pieces(speed)`` in one table (rows t0, t1, x, y, vx, vy, move after
     move), the row offsets of each move, and each move's box (lox, loy, hix, hiy); built in one
@@ -299,7 +315,7 @@ def _move_pieces(moves, speed: float) -> tuple[np.ndarray, np.ndarray, np.ndarra
         return np.zeros((0, 6)), np.zeros(1, dtype=np.int64), np.zeros((0, 4))
     counts = np.array([len(mv.points) for mv in moves], dtype=np.int64)
     pts = np.vstack([mv.points for mv in moves]).astype(float)
-    t = np.concatenate([mv.cum_m for mv in moves]) / speed
+    t = _cum_along(pts, counts) / speed  # not each Move's cum_m: 40 % of a view's build
     owner = np.repeat(np.arange(m), counts)
     first = np.concatenate([[0], np.cumsum(counts)[:-1]])
     k = np.arange(len(t) - 1)
@@ -393,7 +409,7 @@ class _RoadmapMoves:
         u = int(self.owner[m])
         w = int(self.to[m])
         pts = self.roadmap.points
-        return Move(w, np.stack([pts[u], pts[w]]), float(self.lengths[m]), None)
+        return Move(w, pts[[u, w]], float(self.lengths[m]), None)
 
 
 class CompiledRoadmap:
