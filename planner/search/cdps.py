@@ -64,17 +64,30 @@ def optional_point_set(centres: np.ndarray, radii: np.ndarray, L: int, margin: f
 
 
 def tail_costs(layers: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """eq. (37)-(38): eta_H per point (metres to the goal) and the argmin next point l*."""
+    """eq. (37)-(38): eta_H per point (metres to the goal) and the argmin next point l*
+    (the first of equal ones). Compiled (``_tail_costs``): the layer-by-layer numpy form spent
+    most of its time in call overhead, a few hundred small layers per path."""
+    counts = np.array([len(x) for x in layers], dtype=np.int64)
+    off = np.concatenate([[0], np.cumsum(counts)])
+    eta, nxt = _tail_costs(np.ascontiguousarray(np.concatenate(layers), dtype=float), off)
     n = len(layers)
-    eta = [None] * n
-    nxt = [None] * n
-    eta[-1] = np.zeros(len(layers[-1]))
-    for k in range(n - 2, -1, -1):
-        a, b = layers[k], layers[k + 1]
-        cm = np.hypot(a[:, None, 0] - b[None, :, 0], a[:, None, 1] - b[None, :, 1])  # CM_k
-        total = cm + eta[k + 1][None, :]
-        nxt[k] = np.argmin(total, axis=1)
-        eta[k] = total[np.arange(len(a)), nxt[k]]
+    return ([eta[off[k]:off[k + 1]] for k in range(n)],
+            [nxt[off[k]:off[k + 1]] for k in range(n - 1)] + [None])
+
+
+@njit("Tuple((float64[:], int64[:]))(float64[:, :], int64[:])", cache=True, nogil=True)
+def _tail_costs(pts, off):
+    """``tail_costs`` of layers stored one after the other (layer k: rows off[k]..off[k+1])."""
+    eta = np.zeros(pts.shape[0])
+    nxt = np.zeros(pts.shape[0], dtype=np.int64)
+    for k in range(len(off) - 3, -1, -1):
+        for a in range(off[k], off[k + 1]):
+            best, arg = np.inf, 0
+            for b in range(off[k + 1], off[k + 2]):
+                cost = math.hypot(pts[a, 0] - pts[b, 0], pts[a, 1] - pts[b, 1]) + eta[b]
+                if cost < best:
+                    best, arg = cost, b - off[k + 1]
+            eta[a], nxt[a] = best, arg
     return eta, nxt
 
 
