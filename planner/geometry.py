@@ -1,6 +1,8 @@
 """Small plane-geometry helpers: circle chords and segment tests."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -51,4 +53,6 @@ def polyline_length(points) -> float:
     pts = np.asarray(points, dtype=float)
     if len(pts) < 2:
         return 0.0
+    if len(pts) == 2:  # most calls (graph moves): numpy's overhead is most of their time
+        return math.hypot(pts[1, 0] - pts[0, 0], pts[1, 1] - pts[0, 1])
     return float(np.hypot(*np.diff(pts, axis=0).T).sum())

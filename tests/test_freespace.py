@@ -2,12 +2,14 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+import pytest
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from planner.maps.field import ClearanceField
 from planner.maps.freespace import FreeSpaceChecker
 from planner.maps.grid import OccupancyGrid
+from planner.search.shortcut import GRID_MOVES, _grid_astar
 
 from .conftest import random_blocks_grid
 
@@ -148,3 +150,55 @@ def test_distance_field_is_the_exact_transform(seed, h, w, res, radius):
     # the same distance but for OpenCV's rounding to float32 (a relative 2**-23 at most)
     exact_part = reference[free] + 1e-6 + radius
     assert np.all(np.abs(field.clearance[free] - reference[free]) <= 2.0**-22 * exact_part)
+
+
+def _sixteen_connected_lengths(mask: np.ndarray, start: int) -> np.ndarray:
+    """Cell-step distances from ``start`` over the mask, knight moves through mask cells: scipy's
+    Dijkstra, an independent reference for ``shortcut._grid_astar``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    h, w = mask.shape
+    src, dst, cost = [], [], []
+    for r, c in zip(*np.nonzero(mask)):
+        for dr, dc in GRID_MOVES:
+            rr, cc = r + dr, c + dc
+            if not (0 <= rr < h and 0 <= cc < w and mask[rr, cc]):
+                continue
+            if abs(dc) == 2 and not (mask[r, c + dc // 2] and mask[rr, c + dc // 2]):
+                continue
+            if abs(dr) == 2 and not (mask[r + dr // 2, c] and mask[r + dr // 2, cc]):
+                continue
+            src.append(r * w + c)
+            dst.append(rr * w + cc)
+            cost.append(float(np.hypot(dr, dc)))
+    graph = coo_matrix((cost, (src, dst)), shape=(h * w, h * w)).tocsr()
+    return dijkstra(graph, indices=start)
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.sampled_from(sorted(GRIDS)), a=points, b=points, radius=st.sampled_from([0.0, 0.15]))
+def test_the_grid_search_finds_a_shortest_free_cell_path(seed, a, b, radius):
+    """The shortcut's grid search (16-connected A* on the field's mask) returns a path exactly as
+    long as Dijkstra's over the same moves, and every step of it, knight moves included, is free
+    by the exact judge."""
+    field = ClearanceField(GRIDS[seed], radius, max_cell_m=0.05)
+    exact = FreeSpaceChecker(GRIDS[seed], radius)
+    mask = np.ascontiguousarray(field.mask)
+    (r0,), (c0,) = field.xy_to_pixel(np.array([a]))
+    (r1,), (c1,) = field.xy_to_pixel(np.array([b]))
+    assume(mask[r0, c0] and mask[r1, c1] and (r0, c0) != (r1, c1))
+    cells = _grid_astar(mask, r0, c0, r1, c1, np.inf, GRID_MOVES)
+    reference = _sixteen_connected_lengths(mask, r0 * mask.shape[1] + c0)[r1 * mask.shape[1] + c1]
+    if not np.isfinite(reference):
+        assert len(cells) == 0
+        return
+    assert tuple(cells[0]) == (r0, c0) and tuple(cells[-1]) == (r1, c1)
+    steps = np.diff(cells, axis=0)
+    assert np.abs(steps).max() <= 2 and (np.abs(steps).sum(axis=1) <= 3).all()
+    assert float(np.hypot(*steps.T).sum()) == pytest.approx(reference, abs=1e-9)
+    xy = field.pixel_to_xy(cells[:, 0], cells[:, 1])
+    for p, q in zip(xy[:-1], xy[1:]):
+        assert exact.segment_clearance(p, q) >= -1e-9, (p, q)
+    # a limit below the shortest length finds nothing
+    assert len(_grid_astar(mask, r0, c0, r1, c1, reference - 1e-6, GRID_MOVES)) == 0

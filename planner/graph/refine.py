@@ -164,7 +164,8 @@ class RefinementCache:
         n = math.ceil(m.length_m / self.split_m)
         cum, pts = m.cum_m, m.points
         cuts = [m.length_m * k / n for k in range(n + 1)]
-        at = np.column_stack([np.interp(cuts, cum, pts[:, 0]), np.interp(cuts, cum, pts[:, 1])])
+        at = np.empty((n + 1, 2))
+        at[:, 0], at[:, 1] = np.interp(cuts, cum, pts[:, 0]), np.interp(cuts, cum, pts[:, 1])
         ways = [("w", cid, k) for k in range(1, n)]
         for k, w in enumerate(ways, start=1):
             self.waypoint_pos[w] = at[k]
