@@ -1,6 +1,8 @@
 """The distance field is a lower bound of the exact clearance; the exact checker is exact."""
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -198,7 +200,7 @@ def test_the_grid_search_finds_a_shortest_free_cell_path(seed, a, b, radius):
     assert np.abs(steps).max() <= 2 and (np.abs(steps).sum(axis=1) <= 3).all()
     assert float(np.hypot(*steps.T).sum()) == pytest.approx(reference, abs=1e-9)
     xy = field.pixel_to_xy(cells[:, 0], cells[:, 1])
-    for p, q in zip(xy[:-1], xy[1:]):
+    for p, q in itertools.pairwise(xy):
         assert exact.segment_clearance(p, q) >= -1e-9, (p, q)
     # a limit below the shortest length finds nothing
     assert len(_grid_astar(mask, r0, c0, r1, c1, reference - 1e-6, GRID_MOVES)) == 0

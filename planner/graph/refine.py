@@ -48,7 +48,7 @@ class Move:
     of an 8-UAV plan's time. ``cum_m`` (distance along the polyline at each point) is worked
     out on first use. Compared by identity."""
 
-    __slots__ = ("to", "points", "length_m", "base_edge", "_cum", "_pieces")
+    __slots__ = ("_cum", "_pieces", "base_edge", "length_m", "points", "to")
 
     def __init__(self, to: Vertex, points: np.ndarray, length_m: float, base_edge: int | None):
         self.to = to

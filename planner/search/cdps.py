@@ -127,7 +127,7 @@ class LayerGraph:
 def shortest_through(centres: np.ndarray, radii: np.ndarray, L: int, margin: float) -> np.ndarray:
     """The unconstrained CDPS path: the DP optimum through the OPS (used by shortcut embedding)."""
     layers = optional_point_set(centres, radii, L, margin)
-    eta, nxt = tail_costs(layers)
+    _eta, nxt = tail_costs(layers)
     return dp_path(layers, nxt, 0, 0)
 
 
