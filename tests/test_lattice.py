@@ -7,6 +7,8 @@ planner goes on without it when it cannot be built.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
@@ -17,7 +19,7 @@ from planner.api import PlannerConfig, free_space_lattice, plan
 from planner.bench.scale import Family, scale_task
 from planner.errors import TaskError
 from planner.graph.roadmap import grid_roadmap
-from planner.search.lowlevel import LowLevel, SearchLimits
+from planner.search.lowlevel import LowLevel, SearchLimits, to_timed_path
 from planner.search.spacetime import SegmentSet
 from planner.verify import verify
 
@@ -65,6 +67,11 @@ def test_the_compiled_lattice_search_keeps_the_python_search_s_arrival_time(latt
             else:
                 assert roadmap.graph[u, w] > 0 and m.to == w
                 assert np.allclose(m.points, roadmap.points[[u, w]])
+        # its trajectory, worked out at once from the search's steps, is the one its moves give
+        assert compiled.trajectory is not None
+        by_moves = to_timed_path("uav", replace(compiled, trajectory=None), roadmap, task.speed_m_s)
+        at_once = to_timed_path("uav", compiled, roadmap, task.speed_m_s)
+        assert np.array_equal(at_once.t_s, by_moves.t_s) and np.array_equal(at_once.xy_m, by_moves.xy_m)
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

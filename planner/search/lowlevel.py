@@ -55,6 +55,8 @@ class GraphPath:
     vertices: list[Vertex]
     times: list[float]
     moves: list[Move | None]
+    #: (times, points) of ``to_timed_path`` when the search worked them out already (lattice paths)
+    trajectory: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def arrival_s(self) -> float:
@@ -73,6 +75,8 @@ def motion(m: Move, t0: float, speed: float) -> tuple[np.ndarray, np.ndarray]:
 
 def to_timed_path(name: str, gp: GraphPath, view: GraphView, speed: float) -> TimedPath:
     """The timed trajectory of a graph path (waits are repeated points)."""
+    if gp.trajectory is not None:
+        return TimedPath(name, *gp.trajectory).simplified()
     ts = [gp.times[0]]
     xy = [view.position(gp.vertices[0])]
     for k, m in enumerate(gp.moves):
@@ -318,8 +322,60 @@ class LowLevel:
         return None
 
 
+class _LazyMoves:
+    """The moves of a lattice path, made as ``Move`` objects only when asked for (-1: a wait)."""
+
+    def __init__(self, cv, index: np.ndarray):
+        self.cv, self.index = cv, index
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, k: int):
+        m = int(self.index[k])
+        return None if m < 0 else self.cv.moves[m]
+
+    def __iter__(self):
+        return (self[k] for k in range(len(self.index)))
+
+
+def _roadmap_steps_to_path(cv, steps) -> GraphPath:
+    """``_steps_to_path`` of a roadmap's search in a few array operations, with the trajectory
+    ``to_timed_path`` would make (the same numbers): a lattice path has a move per 0.2 m and
+    making each one an object, then a list of points again, was 8 % of an 8-UAV plan's time."""
+    rows = steps[1:]
+    v = rows[:, 0].astype(np.int64)
+    prev_v = np.concatenate([steps[:1, 0].astype(np.int64), v[:-1]])
+    prev_arrival = np.concatenate([steps[:1, 3], rows[:-1, 3]])
+    wait = rows[:, 2] > prev_arrival + 1e-9
+    pos = cv.pos
+    # a move starts where the path's time stood: the wait's end, else the last arrival
+    start = np.where(wait, rows[:, 2], prev_arrival)
+    d = pos[v] - pos[prev_v]
+    length = np.array([math.hypot(x, y) for x, y in d.tolist()])  # Move.cum_m's sums
+    at = 1 + np.cumsum(1 + wait)  # where each move's arrival goes (entry 0: the start)
+    n = int(at[-1]) if len(at) else 1
+    t = np.empty(n)
+    xy = np.empty((n, 2))
+    ts_graph = np.empty(n)
+    t[0] = ts_graph[0] = steps[0, 3]
+    xy[0] = pos[int(steps[0, 0])]
+    t[at - 1], xy[at - 1], ts_graph[at - 1] = start + length / cv.speed, pos[v], rows[:, 3]
+    w = at[wait] - 2
+    t[w], xy[w], ts_graph[w] = rows[wait, 2], pos[prev_v[wait]], rows[wait, 2]
+    vertex = np.empty(n, dtype=np.int64)
+    vertex[0] = int(steps[0, 0])
+    vertex[at - 1] = v
+    vertex[w] = prev_v[wait]
+    move = np.full(n - 1, -1, dtype=np.int64)
+    move[at - 2] = rows[:, 1].astype(np.int64)
+    return GraphPath(vertex.tolist(), ts_graph.tolist(), _LazyMoves(cv, move), (t, xy))
+
+
 def _steps_to_path(cv, steps) -> GraphPath:
     """A GraphPath from the compiled search's steps (vertex, move, t_depart, t_arrive)."""
+    if isinstance(cv, sipp.CompiledRoadmap):
+        return _roadmap_steps_to_path(cv, steps)
     vertices = [cv.vertices[int(steps[0, 0])]]
     times = [float(steps[0, 3])]
     moves: list = []
