@@ -209,10 +209,15 @@ def _grid_astar(mask, r0, c0, r1, c1, limit, moves):
 
 def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float) -> np.ndarray | None:
     """A certified any-angle path from a to b no longer than ``limit_m``, or None: the shortest
-    8-connected path over the field's certified cells (from the cell a sees to the one b sees,
-    ``_grid_astar``, knight moves too), then certified string pulling and the elastic band. It finds the way round
+    16-connected path over the field's certified cells (from the cell a sees to the one b sees,
+    ``_grid_astar``), then certified string pulling and the elastic band. It finds the way round
     the blocks that the LRCG's channels may miss (a gap the GVD pruning left out), which the
-    channel paths cannot offer."""
+    channel paths cannot offer. (The cell path searched on the mask at twice the cell size, a
+    quarter of the cells, was 3x faster but its paths pulled tight worse: the scale bench's
+    single-UAV task 10.93 m instead of 10.85 m, the paper's 8-UAV scenario1 task 125.36 s
+    instead of 124.55 s.)"""
+    if limit_m < float(np.hypot(*(np.asarray(b, dtype=float) - np.asarray(a, dtype=float)))):
+        return None  # no path is shorter than the straight line (the channel path may be it)
     mask = field_.mask
     ends = []
     for p in (a, b):
