@@ -154,8 +154,9 @@ def _grid_astar(mask, r0, c0, r1, c1, limit, moves):
     is within 0.56 of a cell side of one of the four centres). Knight moves make the grid metric
     within 2.7 % of the true one (8-connected: 8.2 %), so that of two ways round a block the
     search rarely picks the longer one by a tie: an 8-connected search found two of exactly one
-    length round a block, 10.85 m and 11.01 m once pulled tight. A Dijkstra over the whole map
-    (scipy, 60 000 cells) was 12 % of an 8-UAV plan's time; this takes about a fifth of that."""
+    length round a block, 10.85 m and 11.01 m once pulled tight. It replaces a scipy Dijkstra
+    over a graph of the whole mask: 5 -> 2.5 ms a UAV on the scale bench's maps, 6.5 -> 5 ms on
+    the paper's 300 x 300 maps (string pulling included)."""
     h, w = mask.shape
     n = h * w
     g = np.full(n, np.inf)
