@@ -154,44 +154,53 @@ def test_distance_field_is_the_exact_transform(seed, h, w, res, radius):
     assert np.all(np.abs(field.clearance[free] - reference[free]) <= 2.0**-22 * exact_part)
 
 
-def _sixteen_connected_lengths(mask: np.ndarray, start: int) -> np.ndarray:
-    """Cell-step distances from ``start`` over the mask, knight moves through mask cells: scipy's
-    Dijkstra, an independent reference for ``shortcut._grid_astar``."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
+_GRID_SEARCH_CASES: dict = {}
 
-    h, w = mask.shape
-    src, dst, cost = [], [], []
-    for r, c in zip(*np.nonzero(mask)):
+
+def _grid_search_case(seed: int, radius: float):
+    """The field, exact checker and scipy graph of 16-connected mask moves (knight moves through
+    mask cells) of one test grid: an independent reference for ``shortcut._grid_astar``."""
+    key = (seed, radius)
+    if key not in _GRID_SEARCH_CASES:
+        from scipy.sparse import coo_matrix
+
+        field = ClearanceField(GRIDS[seed], radius, max_cell_m=0.05)
+        mask = np.ascontiguousarray(field.mask)
+        h, w = mask.shape
+        rows, cols = np.nonzero(mask)
+        src, dst, cost = [], [], []
         for dr, dc in GRID_MOVES:
-            rr, cc = r + dr, c + dc
-            if not (0 <= rr < h and 0 <= cc < w and mask[rr, cc]):
-                continue
-            if abs(dc) == 2 and not (mask[r, c + dc // 2] and mask[rr, c + dc // 2]):
-                continue
-            if abs(dr) == 2 and not (mask[r + dr // 2, c] and mask[r + dr // 2, cc]):
-                continue
-            src.append(r * w + c)
-            dst.append(rr * w + cc)
-            cost.append(float(np.hypot(dr, dc)))
-    graph = coo_matrix((cost, (src, dst)), shape=(h * w, h * w)).tocsr()
-    return dijkstra(graph, indices=start)
+            rr, cc = rows + dr, cols + dc
+            ok = (rr >= 0) & (rr < h) & (cc >= 0) & (cc < w)
+            ok[ok] = mask[rr[ok], cc[ok]]
+            if abs(dc) == 2:  # the two cells a knight move passes through
+                ok[ok] = mask[rows[ok], cols[ok] + dc // 2] & mask[rr[ok], cols[ok] + dc // 2]
+            if abs(dr) == 2:
+                ok[ok] = mask[rows[ok] + dr // 2, cols[ok]] & mask[rows[ok] + dr // 2, cc[ok]]
+            src.append(rows[ok] * w + cols[ok])
+            dst.append(rr[ok] * w + cc[ok])
+            cost.append(np.full(int(ok.sum()), float(np.hypot(dr, dc))))
+        graph = coo_matrix((np.concatenate(cost), (np.concatenate(src), np.concatenate(dst))),
+                           shape=(h * w, h * w)).tocsr()
+        _GRID_SEARCH_CASES[key] = (field, FreeSpaceChecker(GRIDS[seed], radius), mask, graph, rows, cols)
+    return _GRID_SEARCH_CASES[key]
 
 
 @settings(max_examples=40, deadline=None)
-@given(seed=st.sampled_from(sorted(GRIDS)), a=points, b=points, radius=st.sampled_from([0.0, 0.15]))
-def test_the_grid_search_finds_a_shortest_free_cell_path(seed, a, b, radius):
-    """The shortcut's grid search (16-connected A* on the field's mask) returns a path exactly as
-    long as Dijkstra's over the same moves, and every step of it, knight moves included, is free
-    by the exact judge."""
-    field = ClearanceField(GRIDS[seed], radius, max_cell_m=0.05)
-    exact = FreeSpaceChecker(GRIDS[seed], radius)
-    mask = np.ascontiguousarray(field.mask)
-    (r0,), (c0,) = field.xy_to_pixel(np.array([a]))
-    (r1,), (c1,) = field.xy_to_pixel(np.array([b]))
-    assume(mask[r0, c0] and mask[r1, c1] and (r0, c0) != (r1, c1))
+@given(seed=st.sampled_from(sorted(GRIDS)), i=st.integers(0, 10**6), j=st.integers(0, 10**6),
+       radius=st.sampled_from([0.0, 0.15]))
+def test_the_grid_search_finds_a_shortest_free_cell_path(seed, i, j, radius):
+    """The shortcut's grid search (16-connected A* on the field's mask) between two mask cells
+    returns a path exactly as long as scipy's Dijkstra over the same moves, and every step of it,
+    knight moves included, is free by the exact judge."""
+    from scipy.sparse.csgraph import dijkstra
+
+    field, exact, mask, graph, rows, cols = _grid_search_case(seed, radius)
+    (r0, c0), (r1, c1) = (rows[i % len(rows)], cols[i % len(rows)]), (rows[j % len(rows)], cols[j % len(rows)])
+    assume((r0, c0) != (r1, c1))
+    w = mask.shape[1]
     cells = _grid_astar(mask, r0, c0, r1, c1, np.inf, GRID_MOVES)
-    reference = _sixteen_connected_lengths(mask, r0 * mask.shape[1] + c0)[r1 * mask.shape[1] + c1]
+    reference = dijkstra(graph, indices=r0 * w + c0)[r1 * w + c1]
     if not np.isfinite(reference):
         assert len(cells) == 0
         return
