@@ -11,6 +11,7 @@ from planner.api import PlannerConfig, improve_rounds, plan
 from planner.bench.scale import Family, run_one, scale_task
 from planner.graph.roadmap import Roadmap
 from planner.maps.grid import OccupancyGrid
+from planner.search import anytime
 from planner.task import Task
 from planner.verify import verify
 
@@ -146,6 +147,24 @@ def test_the_bounded_rounds_stop_once_a_run_of_them_found_nothing_better(family)
     # anytime mode has a deadline to use: it goes on past such a run
     anytime = plan(grid, task, config, deadline_s=1.5, env=env, anytime=True)
     assert anytime.stats["anytime_rounds"] > anytime.stats["anytime_last_improved_round"] + 2
+
+
+def test_a_round_that_failed_on_the_same_plan_is_skipped_and_the_plan_stays_the_same(family, monkeypatch):
+    grid, env, _ = family.get(1)
+    task = scale_task(env, 8, seed=8001)  # 5 of its 17 rounds repeat a failed one
+    replans = []
+    real_replan = anytime._replan
+    monkeypatch.setattr(anytime, "_replan", lambda *a: replans.append(a[2]) or real_replan(*a))
+    skipping = plan(grid, task, PlannerConfig(), deadline_s=20.0, env=env)
+    with_skips = len(replans)
+    monkeypatch.setattr(anytime, "SKIP_REPEATS", False)
+    replans.clear()
+    flying_all = plan(grid, task, PlannerConfig(), deadline_s=20.0, env=env)
+    assert skipping.stats["anytime_repeated_rounds"] > 0 == flying_all.stats["anytime_repeated_rounds"]
+    assert skipping.stats["anytime_rounds"] == flying_all.stats["anytime_rounds"]
+    assert with_skips < len(replans)
+    for a, b in zip(skipping.paths, flying_all.paths, strict=True):
+        assert np.array_equal(a.t_s, b.t_s) and np.array_equal(a.xy_m, b.xy_m)
 
 
 def test_a_bigger_fleet_never_gets_fewer_rounds_per_uav():

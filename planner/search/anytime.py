@@ -11,8 +11,11 @@ prioritised fallback), each against all the other UAVs' paths. A round is given 
 its new paths, with the others' own shortest times, can no longer beat the paths they replace.
 The new paths replace the old ones only when every UAV found one and the sum of arrival times
 went down, so the plan held is always conflict-free (and is judged again by the conflict check
-of the search before it is kept). Rounds go on until the deadline; ``stats`` gets the first
-and final sum and how many rounds improved it.
+of the search before it is kept). A round that would replan the same UAVs in the same order as a
+round that already failed on the plan held is counted but not run: the searches are
+deterministic, so it would fail the same way (small fleets draw few different neighbourhoods).
+Rounds go on until the deadline; ``stats`` gets the first and final sum, how many rounds improved
+it and how many were such repeats.
 
 Measured on the fleet-scale bench (32 UAVs, instances 0-3, 5 s): the neighbourhood of UAVs near
 the lead, in a random order, reached a mean 1.157 of the bound; with the blockers of its ideal
@@ -32,6 +35,7 @@ from .stkernels import trajectories_clear
 log = logging.getLogger(__name__)
 
 NEIGHBOURHOOD = 4  # UAVs replanned per round
+SKIP_REPEATS = True  # skip a round that failed already on the plan held (``improve``); tests turn it off
 MARGIN_S = 0.05  # a round is not started this close to the deadline
 
 
@@ -109,10 +113,15 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
     view = result.view if result.view is not None else search.root_view
     first = float(sum(p.arrival_s for p in paths))
     stats["anytime_first_cost_s"] = first
-    rounds = better = last_better = 0
+    rounds = better = last_better = skipped = 0
     free = [_free_time_s(p, f, task.speed_m_s) for p, f in zip(paths, search.free_s)]
     tabu: dict[int, int] = {}
     ideal = [_ideal_path(p, s, task.speed_m_s) for p, s in zip(paths, seeds)]
+    # the rounds that failed on the plan held now, as (lead, then the others in order): the same
+    # searches against the same paths fail the same way (they are deterministic), so such a round
+    # is counted and skipped, not flown again. It leaves every plan as it was and the rounds as
+    # many; it takes 6 of the 8 rounds of the paper's 2-UAV tasks, 5-9 of the 16 of its 4-UAV ones
+    failed: set[tuple[int, ...]] = set()
     while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
         if stall_rounds is not None and rounds - last_better >= stall_rounds:
             break
@@ -132,6 +141,10 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
             w = np.clip(delay, 0, None)
             lead = int(rng.choice(n, p=w / w.sum())) if w.sum() > 0 else int(np.argmax(delay))
         group = _neighbourhood(lead, paths, ideal[lead], task, rng)
+        if SKIP_REPEATS and tuple(group) in failed:
+            tabu[lead] = rounds + 3
+            skipped += 1
+            continue
         trial = list(paths)
         for i in group:
             trial[i] = None
@@ -156,11 +169,15 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
             paths = trial
             better += 1
             last_better = rounds
+            failed.clear()
         else:
             tabu[lead] = rounds + 3  # let others lead for a few rounds
+            if time.perf_counter() <= deadline:  # not cut short by the deadline: it would fail again
+                failed.add(tuple(group))
     stats["anytime_rounds"] = rounds
     stats["anytime_improved_rounds"] = better
     stats["anytime_last_improved_round"] = last_better
+    stats["anytime_repeated_rounds"] = skipped
     stats["anytime_final_cost_s"] = float(sum(p.arrival_s for p in paths))
     log.info("anytime: %d rounds, %d improved, sum of arrival times %.2f -> %.2f s", rounds, better, first,
              stats["anytime_final_cost_s"])
