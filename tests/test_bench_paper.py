@@ -35,6 +35,12 @@ def test_quick_report(tmp_path, capsys):
     # the LRCG rows of Table 2 are the solved runs' own numbers
     lrcg = next(r for r in rows if r["section"] == "table" and r["planner"] == "lrcg" and r["task"] == "2-UAV")
     assert f"{lrcg['planning_time_s']:.3f}" in report and f"{lrcg['total_path_time_s']:.2f}" in report
+    # a table run is the median of three runs, or fewer when one did not solve: the repeats stop there
+    for r in (r for r in rows if r["section"] == "table"):
+        times, statuses = r["planning_times_s"], r["statuses"]
+        assert len(times) == len(statuses) == (3 if set(statuses) == {"solved"} else statuses.index(
+            next(x for x in statuses if x != "solved")) + 1), (r["planner"], r["task"], statuses)
+        assert r["planning_time_s"] == sorted(times)[(len(times) - 1) // 2]
     # every picture the report shows exists and is a PNG
     images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", report)
     assert any("fig9" in i for i in images) and any("fig13" in i for i in images)

@@ -27,7 +27,10 @@ from .experiments import (
     public_maps,
     run_job,
 )
-from .report import write_report
+from .report import TABLE_REPEATS, write_report
+
+
+TABLE_SECTIONS = ("table", "table-coarse")
 
 
 @dataclass(frozen=True)
@@ -105,11 +108,25 @@ def build_jobs(s: Settings) -> list[Job]:
     return jobs
 
 
+def run_table_job(job: Job, maps: Maps) -> dict:
+    """A table's run, repeated ``TABLE_REPEATS`` times while it solves: the row of the median
+    planning time, with every run's time in ``planning_times_s``. One run of each table task
+    varied by 10-80 % from run to run and from the run before it (the first run of a process
+    also loads compiled kernels), which decided which planner looked faster on the 2-UAV tasks;
+    the plans themselves are the same every time (seeded)."""
+    runs = [run_job(job, maps)]
+    while len(runs) < TABLE_REPEATS and runs[-1]["status"] == "solved":
+        runs.append(run_job(job, maps))
+    times = [r["planning_time_s"] for r in runs]
+    row = sorted(runs, key=lambda r: r["planning_time_s"])[(len(runs) - 1) // 2]
+    return {**row, "planning_times_s": times, "statuses": [r["status"] for r in runs]}
+
+
 def run_all(jobs: list[Job], maps: Maps, log=print) -> list[dict]:
     rows = []
     t0 = time.perf_counter()
     for k, job in enumerate(jobs, 1):
-        row = run_job(job, maps)
+        row = run_table_job(job, maps) if job.section in TABLE_SECTIONS else run_job(job, maps)
         rows.append(row)
         cost = f"  total path time {row['total_path_time_s']:8.2f} s" if "total_path_time_s" in row else ""
         note = f"  ({row['message'][:80]})" if row["status"] != "solved" and row.get("message") else ""

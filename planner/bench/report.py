@@ -41,6 +41,7 @@ PAPER_TABLE3 = {"pbs": (712.26, 145.76), "lns": (104.30, 151.29), "cbs": (1310.5
 PAPER_RATIOS = {"pbs": "13.0-31.5 %", "lns": "3.5-14.5 %", "cbs": "9.3-30.0 %", "cbs-mp": "22.2-51.2 %"}
 NAMES = {"pbs": "PBS", "lns": "LNS", "cbs": "CBS", "cbs-mp": "CBS-MP", "lrcg": "LRCG"}
 OK = "solved"
+TABLE_REPEATS = 3  # runs of each table task (``paper.run_table_job``): the median time is shown
 
 
 def _ok(r: dict) -> bool:
@@ -116,7 +117,9 @@ class Report:
                  + f"; CBS-MP samples N_V = 500 per UAV. Raw rows: `{self.rel(self.out / 'results.json')}`.", "",
                  "Planning time is the time of the planning call. For LRCG it excludes building the map's distance "
                  "field, GVD and LRCG, which depend on the map only and are reused by every task (Table 1 gives that "
-                 "time); for the baselines it includes building their lattice or roadmaps.", "")
+                 "time); for the baselines it includes building their lattice or roadmaps. In Tables 2 and 3 "
+                 f"(and their 0.2 m lattice versions) each planner runs each task {TABLE_REPEATS} times and the "
+                 "median time is shown (a run that does not solve is not repeated); every other run is one run.", "")
         if not self.figures:
             self.add("*matplotlib is not installed (`pip install -e .[bench]`): the box plots are left out; their "
                      "tables are below.*", "")
