@@ -29,7 +29,6 @@ from .experiments import (
 )
 from .report import TABLE_REPEATS, write_report
 
-
 TABLE_SECTIONS = ("table", "table-coarse")
 
 
