@@ -167,6 +167,17 @@ def test_a_round_that_failed_on_the_same_plan_is_skipped_and_the_plan_stays_the_
         assert np.array_equal(a.t_s, b.t_s) and np.array_equal(a.xy_m, b.xy_m)
 
 
+def test_an_anytime_search_that_only_repeats_failed_rounds_ends_before_its_deadline():
+    # two UAVs swapping: every neighbourhood is the pair, in one of two orders
+    grid = empty_square(10.0)
+    task = Task.from_points([(2.0, 5.2), (8.0, 4.8)], [(8.0, 5.2), (2.0, 4.8)], d_min_m=0.5, uav_radius_m=0.25)
+    sol = plan(grid, task, PlannerConfig(), deadline_s=60.0, anytime=True)
+    assert verify(grid, task, sol).ok
+    s = sol.stats
+    assert s["anytime_repeated_rounds"] >= anytime.REPEATS_TO_STOP
+    assert sol.planning_time_s < 60.0  # ended by the repeats, not by the deadline
+
+
 def test_a_bigger_fleet_never_gets_fewer_rounds_per_uav():
     config = PlannerConfig()
     per_uav = [improve_rounds(config, n) / n for n in range(config.improve_uavs + 1, 129)]

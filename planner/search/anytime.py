@@ -13,7 +13,8 @@ The new paths replace the old ones only when every UAV found one and the sum of 
 went down, so the plan held is always conflict-free (and is judged again by the conflict check
 of the search before it is kept). A round that would replan the same UAVs in the same order as a
 round that already failed on the plan held is counted but not run: the searches are
-deterministic, so it would fail the same way (small fleets draw few different neighbourhoods).
+deterministic, so it would fail the same way (small fleets draw few different neighbourhoods);
+``REPEATS_TO_STOP`` such rounds in a row end the search, anytime mode included.
 Rounds go on until the deadline; ``stats`` gets the first and final sum, how many rounds improved
 it and how many were such repeats.
 
@@ -36,6 +37,9 @@ log = logging.getLogger(__name__)
 
 NEIGHBOURHOOD = 4  # UAVs replanned per round
 SKIP_REPEATS = True  # skip a round that failed already on the plan held (``improve``); tests turn it off
+#: this many skipped rounds in a row end the search: the draws keep giving neighbourhoods that
+#: failed on this plan (an anytime search of a small fleet would spin through them to its deadline)
+REPEATS_TO_STOP = 100
 MARGIN_S = 0.05  # a round is not started this close to the deadline
 
 
@@ -113,7 +117,7 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
     view = result.view if result.view is not None else search.root_view
     first = float(sum(p.arrival_s for p in paths))
     stats["anytime_first_cost_s"] = first
-    rounds = better = last_better = skipped = 0
+    rounds = better = last_better = skipped = in_a_row = 0
     free = [_free_time_s(p, f, task.speed_m_s) for p, f in zip(paths, search.free_s)]
     tabu: dict[int, int] = {}
     ideal = [_ideal_path(p, s, task.speed_m_s) for p, s in zip(paths, seeds)]
@@ -144,7 +148,11 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
         if SKIP_REPEATS and tuple(group) in failed:
             tabu[lead] = rounds + 3
             skipped += 1
+            in_a_row += 1
+            if in_a_row >= REPEATS_TO_STOP:
+                break
             continue
+        in_a_row = 0
         trial = list(paths)
         for i in group:
             trial[i] = None
