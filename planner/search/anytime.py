@@ -123,7 +123,7 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
     ideal = [_ideal_path(p, s, task.speed_m_s) for p, s in zip(paths, seeds)]
     # the rounds that failed on the plan held now, as (lead, then the others in order): the same
     # searches against the same paths fail the same way (they are deterministic), so such a round
-    # is counted and skipped, not flown again. It leaves every plan as it was and the rounds as
+    # is counted and skipped, not run again. It leaves every plan as it was and the rounds as
     # many; it takes 6 of the 8 rounds of the paper's 2-UAV tasks, 5-9 of the 16 of its 4-UAV ones
     failed: set[tuple[int, ...]] = set()
     while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
