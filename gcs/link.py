@@ -106,6 +106,38 @@ STREAMS = {"GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "SYS_STATUS"
            "SYSTEM_TIME": 2.0, "MISSION_CURRENT": 2.0}
 
 
+class SampleTimes:
+    """When a vehicle took the samples it stamps with ``time_boot_ms``, on this machine's
+    ``time.monotonic()`` clock.
+
+    A message arrives some time after the vehicle took its sample: the link's transport and
+    queues, and this process's own receive loop. Stamped with its arrival, a position flown at
+    1 m/s reads 0.1 m behind for every 0.1 s of that delay, which the supervisor would take for
+    tracking error (half its margin, where the fleet clock starts to slow). Over loopback SITL
+    the delay beyond the least delayed message was 7 ms at the median and 100-130 ms now and
+    then; over a telemetry radio such delays are the rule. So a sample's time is its
+    ``time_boot_ms`` (at the vehicle clock's rate, ``rate`` vehicle seconds per second) plus
+    the smallest (arrival - boot time) of the last ``WINDOW_S``: the least delayed message
+    stands for the link's own latency, which is left in, and the rest is taken out. The window
+    follows the two clocks' drift; a shift is never more than ``MAX_SHIFT_S``, and a reboot
+    (``reset``) starts over."""
+
+    WINDOW_S = 5.0
+    MAX_SHIFT_S = 0.5
+
+    def __init__(self) -> None:
+        self._samples: list[tuple[float, float]] = []  # (arrival, vehicle boot seconds)
+
+    def reset(self) -> None:
+        self._samples.clear()
+
+    def sampled_at(self, arrival: float, boot_s: float, rate: float = 1.0) -> float:
+        self._samples = [x for x in self._samples if arrival - x[0] <= self.WINDOW_S]
+        self._samples.append((arrival, boot_s))
+        base = min(a - b / rate for a, b in self._samples)
+        return min(arrival, max(arrival - self.MAX_SHIFT_S, base + boot_s / rate))
+
+
 @dataclass
 class Telemetry:
     """The latest of what the vehicle said about itself."""
@@ -117,8 +149,8 @@ class Telemetry:
     armed: bool = False
     vel_ne_m_s: tuple[float, float] | None = None  # north, east ground velocity
     heading_deg: float | None = None  # GLOBAL_POSITION_INT.hdg, 0 = north, clockwise (None: unknown)
-    position_at: float | None = None  # time.monotonic() the position arrived
-    #: (lat_deg, lon_deg, north m/s, east m/s, arrived) of one GLOBAL_POSITION_INT, replaced as a
+    position_at: float | None = None  # time.monotonic() the vehicle took the position (``SampleTimes``)
+    #: (lat_deg, lon_deg, north m/s, east m/s, taken) of one GLOBAL_POSITION_INT, replaced as a
     #: whole so that a reader in another thread never mixes two messages
     fix: tuple[float, float, float, float, float] | None = None
     #: where the vehicle's local NED frame (its EKF origin) is: pairs of one GLOBAL_POSITION_INT
@@ -184,6 +216,7 @@ class VehicleLink:
         self._wake = threading.Event()  # the heartbeat thread's: a vehicle (re)appeared, ask for streams now
         self.clock_rate = 1.0
         self._utc_samples: list[tuple[float, float]] = []
+        self._sample_times = SampleTimes()
         self._seen: dict[str, float] = {}  # message type -> time.monotonic() of the last one
         try:
             endpoint = parse_endpoint(url)
@@ -425,6 +458,7 @@ class VehicleLink:
             if t.time_boot_s is not None and boot_s < t.time_boot_s - 1.0:
                 t.reboots += 1  # its clock went back: the vehicle rebooted (and forgot our streams)
                 self._rebooted_at = time.monotonic()
+                self._sample_times.reset()
                 for stream in STREAMS:
                     self._seen.pop(stream, None)
             t.time_boot_s = boot_s
@@ -441,7 +475,7 @@ class VehicleLink:
             t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
             t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
             t.heading_deg = None if msg.hdg == 65535 else msg.hdg / 100.0
-            t.position_at = time.monotonic()
+            t.position_at = self._sample_times.sampled_at(time.monotonic(), msg.time_boot_ms / 1000.0, self.clock_rate)
             t.fix = (t.lat_deg, t.lon_deg, *t.vel_ne_m_s, t.position_at)
             t._global_for_pairing = (msg.time_boot_ms, t.lat_deg, t.lon_deg, t.alt_rel_m, *t.vel_ne_m_s)
         elif kind == "LOCAL_POSITION_NED":
