@@ -73,9 +73,9 @@ class PlannerConfig:
     # family (16 instances, median cost/bound and time): 16 UAVs 1.129 / 0.24 s without rounds,
     # 1.051 / 0.41 s with 16, 1.048 / 0.51 s with 32; 32 UAVs 1.185 / 0.61 s without, 1.114 /
     # 1.07 s with 32, 1.100 / 1.34 s with up to 64 (``improve_stall_rounds``); 48 UAVs 1.241 /
-    # 1.67 s with 48, 1.223 / 2.10 s with up to 64. Rounds per UAV keep small tasks fast (32 rounds took the paper's 2-UAV swap from
-    # 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s; stopping after 8 rounds without a better plan
-    # instead cost the 8-UAV scenario2 task 2 %)
+    # 1.67 s with 48, 1.223 / 2.10 s with up to 64. Rounds per UAV keep small tasks fast (32
+    # rounds took the paper's 2-UAV swap from 0.07 s to 0.5 s, 8 rounds take 0.1-0.2 s;
+    # stopping after 8 rounds without a better plan instead cost the 8-UAV scenario2 task 2 %)
     improve_uavs: int = 8
     improve_time_factor: float = 20.0
     improve_rounds_per_uav: int = 4
@@ -259,11 +259,12 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     search.free_s = [polyline_length(s) / task.speed_m_s if s is not None and len(s) > 1 else 0.0 for s in shortcuts]
     seeds: list = [[] for _ in shortcuts]
     if config.post_processing:
-        from .search.cdps import polisher, shortcut_seeds
+        from .search.cdps import PreparedSeeds, polisher, shortcut_seeds
 
         with_chain = len(task.uavs) <= config.chain_seed_uavs
         seeds = [shortcut_seeds(env.field, s, config, with_chain) for s in shortcuts]
-        search.polish = polisher(env.field, task, config, seeds, search.free_s, deadline)
+        prepared = PreparedSeeds(env.field, task, config, seeds)  # one set for CDPS and the polisher
+        search.polish = polisher(env.field, task, config, prepared, search.free_s, deadline)
     if config.lattice_m > 0 and len(task.uavs) > 1:
         search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats)
     result = search.run()
@@ -294,7 +295,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("cdps", hcbs_detail)
         t0 = time.perf_counter()
-        paths = post_process(paths, env.field, task, config, search.free_s, seeds, deadline)
+        paths = post_process(paths, env.field, task, config, search.free_s, prepared, deadline)
         stats["cdps_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     # anytime mode stops improving early enough for the straightening after it (about 3 ms per UAV)

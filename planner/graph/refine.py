@@ -174,7 +174,7 @@ class RefinementCache:
         for k in range(n):
             inner = (cum > cuts[k] + 1e-9) & (cum < cuts[k + 1] - 1e-9)
             piece = np.concatenate([at[k:k + 1], pts[inner], at[k + 1:k + 2]])
-            length = float(np.hypot(*np.diff(piece, axis=0).T).sum())  # polyline_length, less overhead
+            length = polyline_length(piece)
             fwd.append(Move(ends[k + 1], piece, length, m.base_edge))
             bwd.append(Move(ends[k], piece[::-1].copy(), length, m.base_edge))
         for k, w in enumerate(ways, start=1):

@@ -333,8 +333,25 @@ def shortcut_seeds(field_: ClearanceField, shortcut: np.ndarray | None, config,
     return seeds
 
 
-def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, free_s: list[float], seeds: list,
-                 deadline: float) -> list[TimedPath]:
+class PreparedSeeds:
+    """Each UAV's shortcut seeds (``shortcut_seeds``) as ``LayerProblem``s, built on first use:
+    one set for the plan, shared by ``post_process``, the prioritised fallback and the anytime
+    rounds (``polisher``), which polish the same seeds against new obstacles again and again."""
+
+    def __init__(self, field_: ClearanceField, task, config, seeds: list):
+        self._field, self._task, self._config, self._seeds = field_, task, config, seeds
+        self._problems: dict[int, list[LayerProblem]] = {}
+
+    def __getitem__(self, i: int) -> list[LayerProblem]:
+        if i not in self._problems:
+            c = self._config
+            self._problems[i] = [LayerProblem(self._task.uavs[i].name, pts, self._field, self._task.speed_m_s,
+                                              c.cdps_layer_points, c.chord_margin) for pts in self._seeds[i]]
+        return self._problems[i]
+
+
+def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, free_s: list[float],
+                 seeds: PreparedSeeds, deadline: float) -> list[TimedPath]:
     """CDPS on every UAV's path in a seeded random order, the others as moving obstacles.
 
     Besides the UAV's own path, its shortcut path (when there is one) seeds more CDPS runs
@@ -355,9 +372,7 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, f
         obstacles = SegmentSet.from_trajectories(items)
         if free_s[i] > 0 and paths[i].arrival_s <= free_s[i] + 1e-6:
             continue  # already flies its shortcut path without waiting: nothing to gain
-        prepared = [LayerProblem(paths[i].name, pts, field_, task.speed_m_s, config.cdps_layer_points,
-                                 config.chord_margin) for pts in seeds[i]]
-        for seed in [paths[i]] + prepared:
+        for seed in [paths[i], *seeds[i]]:
             better = optimise_path(seed, field_, obstacles, task.speed_m_s, task.d_min_m,
                                    config.cdps_layer_points, config.chord_margin, limits)
             if better is not None and better.arrival_s < paths[i].arrival_s - 1e-9:
@@ -365,7 +380,7 @@ def post_process(paths: list[TimedPath], field_: ClearanceField, task, config, f
     return paths
 
 
-def polisher(field_: ClearanceField, task, config, seeds: list, free_s: list[float], deadline: float):
+def polisher(field_: ClearanceField, task, config, seeds: PreparedSeeds, free_s: list[float], deadline: float):
     """``polish(i, path, obstacles, with_seeds=True, arrive_by=inf)`` for the prioritised
     fallback of HCBS and the anytime search: the best of CDPS on the path (none when ``path``
     is None) and (``with_seeds``) on UAV i's shortcut seeds (``shortcut_seeds``) against the
@@ -374,18 +389,11 @@ def polisher(field_: ClearanceField, task, config, seeds: list, free_s: list[flo
     to find, and the path's own CDPS (the costliest: a graph path has the most discs) is
     skipped. ``free_s[i]``: UAV i's own shortest flight time (``Hcbs.free_s``)."""
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)
-    problems: dict[int, list[LayerProblem]] = {}  # each UAV's seeds, prepared on first use
-
-    def seed_problems(i: int) -> list[LayerProblem]:
-        if i not in problems:
-            problems[i] = [LayerProblem(task.uavs[i].name, pts, field_, task.speed_m_s, config.cdps_layer_points,
-                                        config.chord_margin) for pts in seeds[i]]
-        return problems[i]
 
     def polish(i: int, path: TimedPath | None, obstacles: SegmentSet, with_seeds: bool = True,
                arrive_by: float = math.inf) -> TimedPath | None:
         best = None
-        for seed in (seed_problems(i) if with_seeds else []) + ([path] if path is not None else []):
+        for seed in (seeds[i] if with_seeds else []) + ([path] if path is not None else []):
             if time.perf_counter() > deadline or (best is not None and best.arrival_s <= free_s[i] * (1 + 1e-3)):
                 break
             held = best or path
