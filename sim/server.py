@@ -1,7 +1,7 @@
 """N simulated vehicles in one process, each on its own UDP port, on one clock.
 
-One thread does everything in order, so vehicles never race each other: read the sockets,
-step the physics up to the clock in fixed steps, send HEARTBEAT and the telemetry the GCS
+One thread does everything in order, so vehicles never race each other: step the physics up to
+the clock in fixed steps, read the sockets, send HEARTBEAT and the telemetry the GCS
 asked for (at their rates on the vehicle's clock, as an autopilot schedules them, but at most
 one message of a kind every 20 ms of real time), retry mission requests, flush the links.
 """
@@ -93,6 +93,18 @@ class SimServer:
     def poll(self) -> None:
         """One pass of the loop (the thread calls this; tests with a stepped clock may too)."""
         with self._lock:
+            # the physics first: messages that came in while this thread was held up are taken
+            # now, not at the start of the hold-up, where the targets they carry would be moved
+            # on by ArduCopter's forward integration for the whole hold-up and pull the vehicle ahead
+            now = self.clock.now()
+            while self._reboots and self._reboots[0][0] <= now:
+                _, sysid = self._reboots.pop(0)
+                log.info("vehicle %d: rebooting (scheduled)", sysid)
+                self.vehicle(sysid).boot()
+            while self._t_phys + PHYSICS_DT_S <= now:
+                self._t_phys += PHYSICS_DT_S
+                for v in self.vehicles:
+                    v.step(PHYSICS_DT_S, self._t_phys)  # on physics time: the log's times match its positions
             for v, link in zip(self.vehicles, self.links):
                 for data, addr in link.recv_from():
                     try:
@@ -105,15 +117,6 @@ class SimServer:
                             if v.cfg.signing_key is not None:  # it signed with our key: from now on
                                 link.peer, link.follow_sender = addr, False  # only who signs is answered
                             v.handle(m)
-            now = self.clock.now()
-            while self._reboots and self._reboots[0][0] <= now:
-                _, sysid = self._reboots.pop(0)
-                log.info("vehicle %d: rebooting (scheduled)", sysid)
-                self.vehicle(sysid).boot()
-            while self._t_phys + PHYSICS_DT_S <= now:
-                self._t_phys += PHYSICS_DT_S
-                for v in self.vehicles:
-                    v.step(PHYSICS_DT_S, self._t_phys)  # on physics time: the log's times match its positions
             real = time.monotonic()
             for v in self.vehicles:
                 v.send_due_telemetry(real)

@@ -14,6 +14,7 @@ from sim.link import Faults
 
 from .simtools import HOME as HOME_
 from .simtools import (
+    MODE_NUMBERS,
     client,
     download_with_retries,
     drain,
@@ -383,6 +384,58 @@ def test_stepped_clock_moves_only_when_advanced():
             time.sleep(0.01)
         assert 4.9 <= v.state.pos[2] <= 5.05
     finally:
+        s.stop()
+
+
+def test_targets_that_came_in_while_the_simulator_was_held_up_do_not_pull_the_vehicle_ahead():
+    """The simulator's thread can be held up (a busy machine); the GUIDED targets streamed in the
+    meantime wait in the socket. ArduCopter moves a target on by its velocity until the next one,
+    so a target taken at the start of the hold-up would be moved on for the whole hold-up, and the
+    vehicle pulled ahead of the stream (0.2 m after 0.6 s at 1 m/s): they are taken after it."""
+    from sim.clock import SimClock
+    from sim.server import SimServer
+    from sim.vehicle import VehicleConfig
+
+    clock = SimClock(stepped=True)
+    s = SimServer([VehicleConfig(1, 0, *HOME_, readiness_s=0.0, upload_grace_s=0.0)], clock)  # polled here
+    c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{s.ports[0]}", source_system=255, source_component=190)
+
+    def run(seconds, dt=0.02):
+        for _ in range(int(round(seconds / dt))):
+            clock.advance(dt)
+            time.sleep(0.0005)  # loopback delivery
+            s.poll()
+
+    def north_target(tau):  # 1 m/s north at 3 m, position + velocity
+        c.mav.set_position_target_local_ned_send(0, 1, 1, mav.MAV_FRAME_LOCAL_NED, 0x9C0, tau, 0, -3.0,
+                                                 1.0, 0, 0, 0, 0, 0, 0, 0)
+    try:
+        c.mav.heartbeat_send(6, 8, 0, 0, 0)
+        run(1.0)
+        c.mav.set_mode_send(1, 1, MODE_NUMBERS["GUIDED"])
+        run(0.2)
+        c.mav.command_long_send(1, 1, C.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        run(0.2)
+        c.mav.command_long_send(1, 1, C.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 3.0)
+        run(10.0)
+        v = s.vehicle(1)
+        assert abs(v.state.pos[2] - 3.0) < 0.05
+        t0, ahead = clock.now(), []
+        for tick in range(80):  # 10 Hz for 8 s; a 0.6 s hold-up at 4 s
+            north_target(tick / 10)
+            time.sleep(0.0005)
+            if 40 <= tick < 45:
+                continue  # sent while the simulator is held up
+            if tick == 45:
+                clock.advance(0.6)
+                s.poll()
+            else:
+                run(0.1)
+            if tick >= 30:  # past the start from rest, which lags (ArduCopter: 0.5 s)
+                ahead.append(v.state.pos[1] - (clock.now() - t0))
+        assert max(ahead) <= 0.05 and min(ahead) >= -0.1, (max(ahead), min(ahead))
+    finally:
+        c.close()
         s.stop()
 
 

@@ -117,18 +117,19 @@ def flights(tmp_path_factory):
             guided_takeoff(c, ALT_M, sysid=k + 1)
         homes = [(v.cfg.lat_deg, v.cfg.lon_deg, v.cfg.alt_amsl_m) for v in sim.vehicles]
         t0 = sim.clock.now()
-        tick = 0
+        tick, sender_late_s = 0, 0.0
         while True:
             tau = tick / RATE_HZ
             if tau > 26.0:
                 break
             while sim.clock.now() - t0 < tau:  # targets on the GCS's clock (here: the vehicles' own)
                 time.sleep(0.001)
+            sender_late_s = max(sender_late_s, sim.clock.now() - t0 - tau)  # this process held up
             for k, (path, mask, kind, stop_at) in enumerate(variants.values()):
                 if stop_at is None or tau < stop_at:
                     send_target(clients[k], k + 1, homes[k], kind, mask, *path(tau))
             tick += 1
-        out = {}
+        out = {"sender_late_s": sender_late_s}
         logs = sim.write_logs(tmp_path_factory.mktemp("guided"))
         for k, (name, path) in enumerate(zip(variants, logs)):
             rows = [r for r in read_log_rows(path) if r["t_s"] >= t0]
@@ -166,8 +167,9 @@ def test_ramped_targets_with_acceleration_feed_forward_are_tracked_within_a_deci
     planned = np.array([RAMPED(t)[0] for t in ts])
     err = abs(ps - planned)
     cross = dist_to_polyline(ps, np.array([RAMPED(t)[0] for t in np.arange(0, 23, 0.01)]))
-    print(f"ramped: max error {err.max():.3f} m, cross-track {cross.max():.3f} m")
-    assert err.max() <= 0.18  # ArduCopter: 0.14 m
+    print(f"ramped: max error {err.max():.3f} m, cross-track {cross.max():.3f} m "
+          f"(targets sent up to {flights['sender_late_s']:.2f} s late)")
+    assert err.max() <= 0.18, f"sent up to {flights['sender_late_s']:.2f} s late"  # ArduCopter: 0.14 m
     assert cross.max() <= 0.15  # ArduCopter: <= 0.10 m
 
 
