@@ -208,9 +208,18 @@ class Supervisor:
         return float(min(1.0, max(0.0, (hi - error_m) / (hi - lo))))
 
     def _tau_at(self, t_mono: float) -> float:
+        """The fleet clock's tau at a monotonic time: between steps as interpolated, after the last
+        step carried on at the clock's rate. Most positions are taken after the last step; held at
+        that step's tau they read as ahead of the trajectory by up to a step of flight (0.1 m at
+        1 m/s, half the margin), and a hold-up of this loop added its whole length to that."""
+        if not self._history:
+            return self.fleet_clock.tau_s
+        t_last, tau_last = self._history[-1]
+        if t_mono >= t_last:
+            return tau_last + (t_mono - t_last) * self.rate_of_vehicle_time * self.fleet_clock.rate
         ts = [h[0] for h in self._history]
         taus = [h[1] for h in self._history]
-        return float(np.interp(t_mono, ts, taus)) if ts else self.fleet_clock.tau_s
+        return float(np.interp(t_mono, ts, taus))
 
     def _observe(self, name: str, now: float):
         """(position, velocity, tau of the measurement) in the map frame, or None; sets the view."""

@@ -113,6 +113,24 @@ def test_one_late_vehicle_slows_the_whole_fleet():
     assert sup.report.slow_s > 0
 
 
+@pytest.mark.parametrize("since_step_s", [0.05, 0.3])  # within a step; a hold-up of the loop
+def test_a_position_taken_after_the_last_step_is_judged_against_the_trajectory_at_its_own_time(since_step_s):
+    """The vehicles fly on between the supervisor's steps (ArduCopter moves each target on by its
+    velocity): a position taken since the last step is where the trajectory is at that time, not
+    ahead of it by the flight since that step's tau (a false hold after a 0.3 s hold-up)."""
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    assert sup.fleet_clock.rate == 1.0
+    tau = sup.fleet_clock.tau_s
+    clock.t += since_step_s
+    for name, link in links.items():
+        p, v, _ = fly.paths[name].state(tau + since_step_s)
+        link.be_at(p[0], v[0])
+    snap = sup.step()
+    assert not snap.holds and snap.rate == 1.0
+    assert max(snap.errors_m.values()) < 0.01, snap.errors_m
+
+
 def test_a_lost_link_stops_the_fleet_and_it_goes_on_once_the_vehicle_is_back():
     clock, fly, links, sup = setup()
     fly_steps(clock, fly, links, sup, 30)
