@@ -464,7 +464,8 @@ def cmd_start(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     fmt = HelpFormatter
     p = argparse.ArgumentParser(prog="gcs", description="LRCG ground station", formatter_class=fmt)
-    p.add_argument("-v", "--verbose", action="store_true", help="log what the GCS does (planning stages, links)")
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="log what the GCS does (planning stages, links); -vv also every slowing of the fleet clock")
     sub = p.add_subparsers(dest="command", required=True)
     fleet_help = "fleet.toml: map, geodetic origin, planner parameters, vehicles and their endpoints"
     map_help = "use this map (ROS .yaml or Moving AI .map) instead of the fleet file's"
@@ -545,6 +546,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    if args.verbose >= 2:
+        logging.getLogger("gcs").setLevel(logging.DEBUG)  # the GCS's own detail, not its libraries'
+
     logging.getLogger("pymavlink").setLevel(logging.WARNING)  # its INFO is per packet ("new stream")
     return quiet_on_closed_pipe(lambda: _run(args))
 

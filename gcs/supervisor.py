@@ -4,10 +4,15 @@ Every step (``target_rate_hz`` times per second of vehicle time) it
 
 1. reads each vehicle's position and velocity (telemetry) and compares it with where its
    trajectory was at the fleet time tau of that measurement: the *tracking error*;
-2. chooses the clock's rate: 1 while every error is below half the tracking margin m, falling
-   linearly to 0 at m (a late vehicle makes the whole fleet wait; relative timing, hence
-   separation, is kept); 0 with an emergency deceleration when a link is lost, a position is
-   stale, a vehicle left GUIDED, an operator holds, or the separation monitor sees a risk;
+2. chooses the clock's rate: 1 while every vehicle's *lateness* is below half the tracking
+   margin m, falling linearly to 0 at m (a late vehicle makes the whole fleet wait; relative
+   timing, hence separation, is kept); 0 with an emergency deceleration when a link is lost, a
+   position is stale, a vehicle left GUIDED, an operator holds, a tracking error exceeds m, or
+   the separation monitor sees a risk. Lateness is the tracking error without its part ahead
+   along the path: a vehicle ahead is early, and a slower clock would leave it further ahead.
+   ArduCopter is ahead where it brakes (it overshoots a slowing target: 0.10-0.12 m ahead in
+   SITL at the fleet's stops, the largest errors of its flights), so a symmetric error slowed
+   the fleet at every stop;
 3. predicts each vehicle over the next second from telemetry (its trajectory ahead at the
    present rate, plus its present position and velocity errors carried on) and holds the fleet
    when any two predictions come closer than d_min or one comes closer than the UAV radius to an
@@ -57,6 +62,7 @@ VELOCITY_ERROR_DECAY_S = 0.4
 STALE_S = 1.0  # vehicle seconds without a position before the fleet holds
 RESUME_AFTER_STEPS = 5  # trouble must be gone this many steps in a row before tau runs again
 ARRIVED_M = 0.3
+ALONG_MIN_M = 0.02  # a path that moves less in a second round tau has no way along it (at rest)
 #: position + velocity + acceleration, yaw and yaw rate left to the vehicle
 TYPE_MASK = mav.POSITION_TARGET_TYPEMASK_YAW_IGNORE | mav.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
@@ -92,6 +98,8 @@ class VehicleView:
     """One vehicle as the supervisor saw it in the last step."""
 
     error_m: float = math.nan
+    late_m: float = math.nan  # the error without its part ahead along the path (what slows the clock)
+    ahead_m: float = 0.0  # the error's part along the path (negative: behind)
     max_error_m: float = 0.0
     trouble: HoldReason | None = None
     arrived_tau_s: float | None = None  # fleet time it was first within ARRIVED_M of its goal at rest
@@ -176,7 +184,13 @@ class Supervisor:
         risk = self._predicted_risk(seen, fc.rate)
         if risk:
             reasons.add(risk)
-        target = min([1.0] + [self._rate_for(v.error_m) for v in self.views.values() if not math.isnan(v.error_m)])
+        late = {n: v.late_m for n, v in self.views.items() if not math.isnan(v.late_m)}
+        target = min([1.0] + [self._rate_for(m) for m in late.values()])
+        if target < 1.0 and log.isEnabledFor(logging.DEBUG):
+            who = max(late, key=late.get)
+            v = self.views[who]
+            log.debug("tau %.2f s: rate heading for %.2f, %s %.3f m late (tracking error %.3f m, %+.3f m along "
+                      "the path)", fc.tau_s, target, who, late[who], v.error_m, v.ahead_m)
         if reasons:
             self._clear_steps = 0
         else:
@@ -234,14 +248,22 @@ class Supervisor:
         elif view.trouble is None and (tel.mode != GUIDED or not tel.armed):
             view.trouble = HoldReason.NOT_GUIDED
         if fix is None:
-            view.error_m = math.nan
+            view.error_m = view.late_m = math.nan
             return None
         lat, lon, vn, ve, at = fix
         xy = self.geo.to_map(lat, lon)
         vel = self.geo.enu_to_map(np.array([ve, vn]))
         tau_m = self._tau_at(at)
-        planned = self.flyable.paths[name].state(tau_m)[0][0]
-        view.error_m = float(np.hypot(*(xy - planned)))
+        path = self.flyable.paths[name]
+        planned = path.state(tau_m)[0][0]
+        off = xy - planned
+        view.error_m = float(np.hypot(*off))
+        # the way along the path here: over a second round tau, so that it is known at a stop too
+        around = path.state(np.array([tau_m - 0.5, tau_m + 0.5]))[0]
+        way = around[1] - around[0]
+        length = float(np.hypot(*way))
+        view.ahead_m = float(off @ way) / length if length > ALONG_MIN_M else 0.0
+        view.late_m = float(np.sqrt(max(0.0, view.error_m ** 2 - max(0.0, view.ahead_m) ** 2)))
         view.max_error_m = max(view.max_error_m, view.error_m)
         self.report.max_error_m[name] = view.max_error_m
         if view.error_m > self.margin and view.trouble is None:

@@ -113,6 +113,38 @@ def test_one_late_vehicle_slows_the_whole_fleet():
     assert sup.report.slow_s > 0
 
 
+def fly_steps_off(clock, fly, links, sup, n, name, offset_along_m, offset_across_m):
+    """n steps; every vehicle on its trajectory, ``name`` off it (along: + ahead; across: + left)."""
+    snap = None
+    for _ in range(n):
+        tau = sup.fleet_clock.tau_s
+        for other, link in links.items():
+            p, v, _ = fly.paths[other].state(tau)
+            p, v = p[0], v[0] * sup.fleet_clock.rate
+            if other == name:
+                way = (fly.paths[other].state(tau + 0.5)[0] - fly.paths[other].state(tau - 0.5)[0])[0]
+                way = way / np.hypot(*way)
+                p = p + offset_along_m * way + offset_across_m * np.array([-way[1], way[0]])
+            link.be_at(p, v)
+        clock.t += 0.1
+        snap = sup.step()
+    return snap
+
+
+@pytest.mark.parametrize("along_m,across_m,slows", [(0.15, 0.0, False), (-0.15, 0.0, True), (0.0, 0.15, True),
+                                                    (0.12, 0.12, True)])
+def test_only_a_late_or_off_path_vehicle_slows_the_fleet_not_an_early_one(along_m, across_m, slows):
+    """0.12-0.17 m off (between half the 0.2 m margin and the margin): behind or beside its path the
+    fleet waits for it; ahead on its path (ArduCopter braking for a stop) a slower clock would only
+    leave it further ahead, so the fleet flies on."""
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    snap = fly_steps_off(clock, fly, links, sup, 10, "uav2", along_m, across_m)
+    assert not snap.holds
+    assert (snap.rate < 0.9) == slows, snap.rate
+    assert snap.errors_m["uav2"] == pytest.approx(np.hypot(along_m, across_m), abs=0.01)  # reported in full
+
+
 @pytest.mark.parametrize("since_step_s", [0.05, 0.3])  # within a step; a hold-up of the loop
 def test_a_position_taken_after_the_last_step_is_judged_against_the_trajectory_at_its_own_time(since_step_s):
     """The vehicles fly on between the supervisor's steps (ArduCopter moves each target on by its
