@@ -548,7 +548,6 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
     if args.verbose >= 2:
         logging.getLogger("gcs").setLevel(logging.DEBUG)  # the GCS's own detail, not its libraries'
-
     logging.getLogger("pymavlink").setLevel(logging.WARNING)  # its INFO is per packet ("new stream")
     return quiet_on_closed_pipe(lambda: _run(args))
 

@@ -10,9 +10,8 @@ Every step (``target_rate_hz`` times per second of vehicle time) it
    position is stale, a vehicle left GUIDED, an operator holds, a tracking error exceeds m, or
    the separation monitor sees a risk. Lateness is the tracking error without its part ahead
    along the path: a vehicle ahead is early, and a slower clock would leave it further ahead.
-   ArduCopter is ahead where it brakes (it overshoots a slowing target: 0.10-0.12 m ahead in
-   SITL at the fleet's stops, the largest errors of its flights), so a symmetric error slowed
-   the fleet at every stop;
+   ArduCopter is ahead where it brakes (it overshoots a slowing target: up to 0.12 m ahead at
+   the fleet's stops in SITL's tlogs), so a symmetric error slowed the fleet at every stop;
 3. predicts each vehicle over the next second from telemetry (its trajectory ahead at the
    present rate, plus its present position and velocity errors carried on) and holds the fleet
    when any two predictions come closer than d_min or one comes closer than the UAV radius to an
