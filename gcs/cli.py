@@ -543,7 +543,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: how long a thread may hold the GIL before a waiting one gets it (Python's default: 5 ms). The
+#: supervisor shares the process with a link thread per vehicle, in `gcs demo` also with the
+#: simulator; at 5 ms they waited for each other in turn: the 8-UAV demo at 5x held the fleet off
+#: its trajectory in 5 of 5 flights (21.5-24.2 s for the 18.9 s plan), at 1 ms in none of 6
+#: (19.3-20.7 s)
+SWITCH_INTERVAL_S = 0.001
+
+
 def main(argv=None) -> int:
+    sys.setswitchinterval(SWITCH_INTERVAL_S)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
     if args.verbose >= 2:

@@ -149,7 +149,7 @@ class Supervisor:
         self._history: list[tuple[float, float]] = []  # (monotonic, tau) of recent steps
         self._last_now: float | None = None
         self._goal = {n: p.state(p.arrival_s)[0][0] for n, p in flyable.paths.items()}
-        self._origins: dict = {}
+        self._origins: dict = {}  # name: (the pairs it was found from, origin)
 
     # --- operator ---------------------------------------------------------------------------
     def hold(self) -> None:
@@ -235,7 +235,8 @@ class Supervisor:
         return float(np.interp(t_mono, ts, taus))
 
     def _observe(self, name: str, now: float):
-        """(position, velocity, tau of the measurement) in the map frame, or None; sets the view."""
+        """(position, velocity, tau of the measurement, the trajectory's position and velocity at
+        that tau) in the map frame, or None; sets the view."""
         link, view = self.links[name], self.views[name]
         tel = link.telemetry
         view.trouble = None
@@ -253,13 +254,12 @@ class Supervisor:
         xy = self.geo.to_map(lat, lon)
         vel = self.geo.enu_to_map(np.array([ve, vn]))
         tau_m = self._tau_at(at)
-        path = self.flyable.paths[name]
-        planned = path.state(tau_m)[0][0]
-        off = xy - planned
+        # the trajectory at tau_m, and the way along it: over a second round tau_m, so that it is
+        # known at a stop too
+        pos, vel_then, _ = self.flyable.paths[name].state(np.array([tau_m, tau_m - 0.5, tau_m + 0.5]))
+        off = xy - pos[0]
         view.error_m = float(np.hypot(*off))
-        # the way along the path here: over a second round tau, so that it is known at a stop too
-        around = path.state(np.array([tau_m - 0.5, tau_m + 0.5]))[0]
-        way = around[1] - around[0]
+        way = pos[2] - pos[1]
         length = float(np.hypot(*way))
         view.ahead_m = float(off @ way) / length if length > ALONG_MIN_M else 0.0
         view.late_m = float(np.sqrt(max(0.0, view.error_m ** 2 - max(0.0, view.ahead_m) ** 2)))
@@ -267,7 +267,7 @@ class Supervisor:
         self.report.max_error_m[name] = view.max_error_m
         if view.error_m > self.margin and view.trouble is None:
             view.trouble = HoldReason.TRACKING
-        return xy, vel, tau_m
+        return xy, vel, tau_m, pos[0], vel_then[0]
 
     def _predicted_risk(self, seen: dict, rate: float) -> HoldReason | None:
         """Where every vehicle will be over the next second if nothing changes; a risk if two
@@ -278,12 +278,10 @@ class Supervisor:
         for name, obs in seen.items():
             if obs is None:
                 continue
-            xy, vel, tau_m = obs
-            path = self.flyable.paths[name]
-            p_then, v_then, _ = path.state(tau_m)
-            ahead, _, _ = path.state(tau + rate * s)
+            xy, vel, _, p_then, v_then = obs
+            ahead, _, _ = self.flyable.paths[name].state(tau + rate * s)
             carried = VELOCITY_ERROR_DECAY_S * (1.0 - np.exp(-s / VELOCITY_ERROR_DECAY_S))
-            pred[name] = ahead + (xy - p_then[0]) + np.outer(carried, vel - v_then[0] * rate)
+            pred[name] = ahead + (xy - p_then) + np.outer(carried, vel - v_then * rate)
         names = list(pred)
         for i, a in enumerate(names):
             for b in names[i + 1:]:
@@ -294,24 +292,31 @@ class Supervisor:
                 d, *_ = min_separation(s, pred[a], s, pred[b])
                 if d < self.d_min:
                     return HoldReason.SEPARATION_RISK
-        for name in names:
-            p = pred[name]
-            if self.checker.segment_clearance(p[0], p[len(s) // 2]) < 0 or \
-                    self.checker.segment_clearance(p[len(s) // 2], p[-1]) < 0:
+        if not names:
+            return None
+        # each prediction as two segments; the exact clearance only where a cheap lower bound of it
+        # is below zero (most of a flight is further than that from any obstacle)
+        mid = len(s) // 2
+        a_pts = np.array([pred[n][0] for n in names] + [pred[n][mid] for n in names])
+        b_pts = np.array([pred[n][mid] for n in names] + [pred[n][-1] for n in names])
+        bounds = self.checker.segment_clearance_lower_bounds(a_pts, b_pts)
+        for k in np.nonzero(bounds < 0)[0]:
+            if self.checker.segment_clearance(a_pts[k], b_pts[k]) < 0:
                 return HoldReason.OBSTACLE_RISK
         return None
 
     def ned_origin(self, name: str):
         """(map-frame xy, down offset) of a vehicle's local NED origin, or None while unknown."""
         pairs = self.links[name].telemetry.local_pairs
-        if not pairs:
-            return self._origins.get(name)
+        known = self._origins.get(name)
+        if not pairs or (known is not None and known[0] is pairs):
+            return known[1] if known else None  # no pairs yet, or no new ones (the link replaces the list)
         p = np.array(pairs[-10:], dtype=float)
         xy = self.geo.to_map(p[:, 0], p[:, 1]) - self.geo.enu_to_map(np.column_stack([p[:, 4], p[:, 3]]))
         # relative altitude is up from home, local z down from the origin: their sum is the
         # origin's height below home (0 when the EKF origin is home, as on a fresh vehicle)
         origin = (np.median(xy, axis=0), float(np.median(p[:, 5] + p[:, 2])))
-        self._origins[name] = origin
+        self._origins[name] = (pairs, origin)
         return origin
 
     def _send_targets(self) -> None:
@@ -339,7 +344,7 @@ class Supervisor:
             view = self.views[name]
             if obs is None or view.arrived_tau_s is not None:
                 continue
-            xy, vel, tau_m = obs
+            xy, vel, tau_m, _, _ = obs
             path = self.flyable.paths[name]
             if tau_m >= path.arrival_s - 1e-6 and np.hypot(*(xy - self._goal[name])) < ARRIVED_M \
                     and np.hypot(*vel) < 0.2:

@@ -163,10 +163,19 @@ class SmoothPath:
         return bool(changed.any())
 
     # --- evaluation -----------------------------------------------------------------------
+    def _windows_at(self, t) -> np.ndarray:
+        """Indices of the windows that can reach any of the times ``t`` (a supervisor asks a
+        handful of times every step: the loop over the path's other windows was most of its cost)."""
+        if len(t) == 0 or len(self.t_k) == 0:
+            return np.zeros(0, dtype=np.int64)
+        reach = (self.A_k + self.B_k) / 2.0 + 1e-12
+        return np.nonzero((self.t_k - reach < t.max()) & (self.t_k + reach > t.min()))[0]
+
     def _sum(self, t, kernel):
         t = np.atleast_1d(np.asarray(t, dtype=float))
         out = np.zeros((len(t), 2))
-        for tk, dv, A, B in zip(self.t_k, self.dv_k, self.A_k, self.B_k):
+        for k in self._windows_at(t):
+            tk, dv, A, B = self.t_k[k], self.dv_k[k], self.A_k[k], self.B_k[k]
             s = t - tk
             near = np.abs(s) < (A + B) / 2.0 + 1e-12
             if near.any():
@@ -176,9 +185,17 @@ class SmoothPath:
     def state(self, tau):
         """(position, velocity, acceleration) at fleet time(s) ``tau``, each of shape (n, 2)."""
         t = np.atleast_1d(np.asarray(tau, dtype=float)) - self.delay_s
-        pos = self.planned.position(t).reshape(-1, 2) + self._sum(t, _kernel_pos)
-        vel = self._velocity_plan(t) + self._sum(t, _kernel_vel)
-        return pos, vel, self._sum(t, _kernel_acc)
+        d_pos, d_vel, acc = np.zeros((len(t), 2)), np.zeros((len(t), 2)), np.zeros((len(t), 2))
+        for k in self._windows_at(t):  # the kernels of each window in one pass (``_sum``, three at once)
+            tk, dv, A, B = self.t_k[k], self.dv_k[k], self.A_k[k], self.B_k[k]
+            s = t - tk
+            near = np.abs(s) < (A + B) / 2.0 + 1e-12
+            if near.any():
+                sn = s[near]
+                d_pos[near] += _kernel_pos(sn, A, B)[:, None] * dv
+                d_vel[near] += _kernel_vel(sn, A, B)[:, None] * dv
+                acc[near] += _kernel_acc(sn, A, B)[:, None] * dv
+        return self.planned.position(t).reshape(-1, 2) + d_pos, self._velocity_plan(t) + d_vel, acc
 
     def _velocity_plan(self, t):
         """The planned (piecewise-constant) velocity; the kernels replace its steps by ramps."""
