@@ -1,13 +1,12 @@
 """The supervisor and its fleet clock on a stepped clock with fake links (no sockets, no threads)."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 import pytest
 
+from gcs.bench.stepped import FakeLink, SteppedClock
 from gcs.fleet_clock import FleetClock
-from gcs.link import COPTER_MODES, Telemetry
+from gcs.link import COPTER_MODES
 from gcs.supervisor import HoldReason, Supervisor, SupervisorState
 from mission_io.geo import GeoFrame
 from planner.flyable import flyable_plan
@@ -16,52 +15,6 @@ from planner.solution import SOLVED, Solution, TimedPath
 
 GEO = GeoFrame(47.397742, 8.545594, 488.0, 20.0)
 GRID = OccupancyGrid(np.zeros((200, 200), dtype=bool), 0.05, (0.0, 0.0), "<empty 10 m>")
-
-
-class SteppedClock:
-    def __init__(self):
-        self.t = 100.0
-
-    def now(self):
-        return self.t
-
-    def sleep(self, seconds):
-        self.t += max(seconds, 0.0)
-
-
-@dataclass
-class FakeLink:
-    """A vehicle that is wherever the test puts it; records the targets it is sent."""
-
-    name: str
-    sysid: int
-    clock: SteppedClock
-    telemetry: Telemetry = field(default_factory=Telemetry)
-    lost: bool = False
-    clock_rate: float = 1.0
-    targets: list = field(default_factory=list)
-
-    def __post_init__(self):
-        self.telemetry.mode, self.telemetry.armed = COPTER_MODES["GUIDED"], True
-
-    def send(self, kind, *args):
-        if kind == "set_position_target_local_ned":
-            self.targets.append(args)
-
-    def be_at(self, xy, vel=(0.0, 0.0)):
-        lat, lon, _ = GEO.to_wgs84(np.asarray(xy, float))
-        self.telemetry.lat_deg, self.telemetry.lon_deg = float(lat), float(lon)
-        e, n = GEO.map_to_enu(np.asarray(vel, float))
-        self.telemetry.vel_ne_m_s = (float(n), float(e))
-        self.telemetry.position_at = self.clock.now()
-        self.telemetry.fix = (float(lat), float(lon), float(n), float(e), self.clock.now())
-        # the EKF origin is the map origin: local north/east are the map point's ENU coordinates
-        east, north = GEO.map_to_enu(np.asarray(xy, float))
-        self.telemetry.local_pairs = [(float(lat), float(lon), 3.0, float(north), float(east), -3.0)]
-
-    def target_speed(self) -> float:
-        vn, ve = self.targets[-1][8:10]
-        return float(np.hypot(vn, ve))
 
 
 def two_uav_plan():
@@ -73,7 +26,7 @@ def two_uav_plan():
 def setup(margin=0.2):
     clock = SteppedClock()
     fly = two_uav_plan()
-    links = {n: FakeLink(n, k + 1, clock) for k, n in enumerate(fly.paths)}
+    links = {n: FakeLink(n, k + 1, clock, GEO) for k, n in enumerate(fly.paths)}
     sup = Supervisor(links, fly, GEO, {n: 3.0 for n in links}, GRID, 0.5, 0.15, margin, 10.0, clock=clock)
     return clock, fly, links, sup
 
@@ -249,3 +202,14 @@ def test_targets_are_sent_in_each_vehicles_own_local_frame():
     e, n = GEO.map_to_enu(target - np.array([2.0, 1.0]))
     assert (x, y) == (float(n), float(e)) or np.allclose((x, y), (n, e), atol=1e-6)
     assert z == pytest.approx(0.5 - 3.0)
+
+
+def test_the_demo_fleet_flown_within_centimetres_of_its_trajectories_ends_without_a_hold():
+    """The supervisor benchmark's run (``gcs.bench.supervisor``): the 4-UAV demo fleet, planned as
+    plan-and-upload plans it, every vehicle up to 3 cm off its trajectory at every step: no
+    separation or obstacle risk is predicted, nobody is late, and the clock runs to the end."""
+    from gcs.bench.supervisor import FLEETS, step_times_ms
+
+    row = step_times_ms(FLEETS[0])
+    assert row["vehicles"] == 4 and row["done"] and row["holds"] == 0
+    assert row["steps"] < 200  # 16.8 s of plan at 10 steps a second, the clock at full rate throughout

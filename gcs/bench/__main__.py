@@ -1,7 +1,8 @@
 """``python -m gcs.bench upload``: upload + verify a 100-item mission to 1, 8 and 32 simulated
 vehicles at 0 % and 20 % packet loss, beside MAVSDK's ``MissionRaw.upload_mission`` on the same
 simulator in the same run; ``--signed`` signs both ends (MAVLink 2 signing; MAVSDK then sits out:
-it does not sign here)."""
+it does not sign here). ``python -m gcs.bench supervisor``: the time of one step of the flight
+supervisor on the demo's fleets (``supervisor``)."""
 from __future__ import annotations
 
 import argparse
@@ -114,7 +115,18 @@ def main(argv=None) -> int:
     u.add_argument("--loss", default="0,0.2", help="packet loss probabilities (each way), comma-separated")
     u.add_argument("--signed", action="store_true", help="MAVLink 2 signing on both ends (no MAVSDK column)")
     u.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
+    sv = sub.add_parser("supervisor", help="the time of one flight-supervisor step on the demo's fleets")
+    sv.add_argument("--fleet", type=Path, action="append", default=None,
+                    help="a fleet.toml to plan and fly (repeatable; default: the demo's 4- and 8-UAV fleets)")
+    sv.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     args = p.parse_args(argv)
+    if args.which == "supervisor":
+        from .supervisor import FLEETS, run
+
+        rows = run(args.fleet or FLEETS)
+        if args.json:
+            args.json.write_text(json.dumps({"benchmark": "supervisor", "rows": rows}, indent=1))
+        return 0
     items = hundred_items()
     key = BENCH_KEY if args.signed else None
     rows = []
