@@ -209,7 +209,7 @@ class Flight:
         task = self.plan.task
         self.supervisor = Supervisor(links, self.plan.flyable, self.fleet.geo, alts, self.plan.grid, task.d_min_m,
                                      task.uav_radius_m, self.plan.margin_m, self.settings.target_rate_hz,
-                                     clock=self._clock)
+                                     clock=self._clock, accel_lead_s=self.settings.accel_lead_s)
 
         def watch(snap):
             self.snapshot = snap

@@ -19,7 +19,7 @@ Every step (``target_rate_hz`` times per second of vehicle time) it
    ``planner.maps.freespace``);
 4. sends every vehicle its trajectory's state at tau as a SET_POSITION_TARGET_LOCAL_NED with
    position, velocity (x rate) and acceleration feed-forward (x rate^2, plus velocity x the
-   rate's change): ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md). Not
+   rate's change; the acceleration taken ``accel_lead_s`` ahead, for ArduCopter's attitude lag): ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md). Not
    SET_POSITION_TARGET_GLOBAL_INT: ArduCopter 4.7 drops its acceleration (it calls
    set_destination_posvel; seen in SITL's GUIDED target log: acceleration always 0, tracking
    errors of 0.3-0.46 m). The local frame is the vehicle's EKF origin, found from pairs of
@@ -130,8 +130,9 @@ class FlightReport:
 class Supervisor:
     def __init__(self, links: dict, flyable: FlyablePlan, geo: GeoFrame, alts_m: dict[str, float],
                  grid: OccupancyGrid, d_min_m: float, uav_radius_m: float, margin_m: float,
-                 target_rate_hz: float = 10.0, clock=None):
+                 target_rate_hz: float = 10.0, clock=None, accel_lead_s: float = 0.0):
         self.links, self.flyable, self.geo, self.alts = links, flyable, geo, alts_m
+        self.accel_lead_s = float(accel_lead_s)
         self.names = list(flyable.paths)
         self.d_min, self.margin = d_min_m, margin_m
         self.checker = FreeSpaceChecker(grid, uav_radius_m)
@@ -322,12 +323,13 @@ class Supervisor:
     def _send_targets(self) -> None:
         fc = self.fleet_clock
         for n in self.names:
-            pos, v, a = self.flyable.paths[n].state(fc.tau_s)
+            # the acceleration ``accel_lead_s`` of vehicle time ahead (FlightSettings.accel_lead_s)
+            pos, v, a = self.flyable.paths[n].state(np.array([fc.tau_s, fc.tau_s + self.accel_lead_s * fc.rate]))
             origin = self.ned_origin(n)
             if origin is None:
                 continue  # no local frame yet: the vehicle holds its last target (or its take-off)
             vel = v[0] * fc.rate
-            acc = a[0] * fc.rate ** 2 + v[0] * fc.rate_per_s
+            acc = a[1] * fc.rate ** 2 + v[0] * fc.rate_per_s
             e, nn = self.geo.map_to_enu(pos[0] - origin[0])
             ve, vn = self.geo.map_to_enu(vel)
             ae, an = self.geo.map_to_enu(acc)

@@ -166,14 +166,22 @@ class FlightSettings:
     min_battery_pct: float = field(default=30.0, metadata={"max": 100.0})  # nor one with less charge
     guid_timeout_s: float = 0.5  # GUID_TIMEOUT while flying: how long a vehicle flies on if targets stop
     target_rate_hz: float = 10.0  # GUIDED targets per second of vehicle time
+    #: each target's acceleration feed-forward is the trajectory's this far ahead (vehicle seconds;
+    #: 0: none): ArduCopter's attitude follows an acceleration with a lag (ATC_INPUT_TC 0.15 s), so
+    #: it fell 0.10-0.12 m behind wherever its trajectory sped up. SITL, 8 UAVs: 19.6-19.9 s for
+    #: the 18.9 s plan with 0, 19.0 s with 0.1 (0.081-0.107 m largest tracking errors, were
+    #: 0.104-0.139 m), 19.1 s with 0.15 (bends cut 0.05 m closer to an obstacle)
+    accel_lead_s: float = field(default=0.1, metadata={"max": 1.0, "zero_ok": True})
     takeoff_timeout_s: float = 40.0  # vehicle seconds to reach the altitude layer
     land_if_takeoff_fails: bool = True  # when one fails take-off, the others land in place (else they hover)
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.type == "float" and not (v > 0 and math.isfinite(v)):
-                raise MissionFormatError("flight settings", f.name, f"must be a finite number > 0, got {v!r}")
+            zero_ok = f.metadata.get("zero_ok", False)
+            if f.type == "float" and not ((v > 0 or (zero_ok and v == 0)) and math.isfinite(v)):
+                raise MissionFormatError("flight settings", f.name,
+                                         f"must be a finite number {'>=' if zero_ok else '>'} 0, got {v!r}")
             if f.type == "float" and v > f.metadata.get("max", math.inf):
                 raise MissionFormatError("flight settings", f.name, f"must be <= {f.metadata['max']}, got {v!r}")
 
@@ -363,7 +371,10 @@ def _flight_settings(table, src: str) -> FlightSettings:
                 raise MissionFormatError(src, f"flight.{key}", f"must be true or false, got {value!r}")
             values[key] = value
         else:
-            values[key] = _number(table, key, "flight.", src, positive=True, high=f.metadata.get("max", math.inf))
+            zero_ok = f.metadata.get("zero_ok", False)
+            values[key] = _number(table, key, "flight.", src, positive=not zero_ok, high=f.metadata.get("max", math.inf))
+            if zero_ok and values[key] < 0:
+                raise MissionFormatError(src, f"flight.{key}", f"must be >= 0, got {value!r}")
     return FlightSettings(**values)
 
 

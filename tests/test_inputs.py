@@ -62,6 +62,8 @@ def test_task_file_errors(tmp_path, text, msg):
     ("[geo]", "[planner]\nlam = 5.0\n[geo]", "planner.lam: must be > 0.0 and <= 1.0"),
     ("[geo]", "[flight]\naccel_m_s = 2.0\n[geo]", r"flight.accel_m_s: unknown key; did you mean 'accel_m_s2'\?"),
     ("[geo]", "[flight]\ntrajectory_share = 3.0\n[geo]", "flight.trajectory_share: must be > 0 and <= 1"),
+    ("[geo]", "[flight]\naccel_lead_s = -0.1\n[geo]", "flight.accel_lead_s: must be >= 0, got -0.1"),
+    ("[geo]", "[flight]\naccel_lead_s = 2.0\n[geo]", "flight.accel_lead_s: must be <= 1"),
     ("sysid = 1", "sysid = 1\nsysdi = 3", r"uav\[0\].sysdi: unknown key; did you mean 'sysid'\?"),
     ("alt_rel_m = 3.0\nstart = [1.0", "alt_rel_m = 1e9\nstart = [1.0", r"uav\[0\] 'a': alt_rel_m: must be > 0 and <= 120"),
     ('name = "a"', "name = 5", r"uav\[0\].name: required: a non-empty string, got 5"),

@@ -204,6 +204,27 @@ def test_targets_are_sent_in_each_vehicles_own_local_frame():
     assert z == pytest.approx(0.5 - 3.0)
 
 
+@pytest.mark.parametrize("lead_s", [0.0, 0.3])
+def test_each_targets_acceleration_is_the_trajectorys_accel_lead_ahead(lead_s):
+    """ArduCopter's attitude follows an acceleration with a lag: the feed-forward is taken
+    ``accel_lead_s`` ahead (FlightSettings), position and velocity at tau itself."""
+    clock, fly, links, _ = setup()
+    sup = Supervisor(links, fly, GEO, {n: 3.0 for n in links}, GRID, 0.5, 0.15, 0.2, 10.0, clock=clock,
+                     accel_lead_s=lead_s)
+    fly_steps(clock, fly, links, sup, 5)  # speeding up from rest: the acceleration changes
+    tau = sup.fleet_clock.tau_s
+    assert sup.fleet_clock.rate == 1.0 and sup.fleet_clock.rate_per_s == 0.0
+    (pos, vel, _), (_, _, acc) = fly.paths["uav1"].state(tau), fly.paths["uav1"].state(tau + lead_s)
+    sent = links["uav1"].targets[-1]
+    e, n = GEO.map_to_enu(pos[0])
+    assert sent[5:7] == pytest.approx((n, e), abs=1e-6)
+    ve, vn = GEO.map_to_enu(vel[0])
+    assert sent[8:10] == pytest.approx((vn, ve), abs=1e-6)
+    ae, an = GEO.map_to_enu(acc[0])
+    assert sent[11:13] == pytest.approx((an, ae), abs=1e-6)
+    assert abs(an) + abs(ae) > 0.05  # where the lead makes a difference
+
+
 def test_the_demo_fleet_flown_within_centimetres_of_its_trajectories_ends_without_a_hold():
     """The supervisor benchmark's run (``gcs.bench.supervisor``): the 4-UAV demo fleet, planned as
     plan-and-upload plans it, every vehicle up to 3 cm off its trajectory at every step: no
