@@ -19,7 +19,8 @@ Every step (``target_rate_hz`` times per second of vehicle time) it
    ``planner.maps.freespace``);
 4. sends every vehicle its trajectory's state at tau as a SET_POSITION_TARGET_LOCAL_NED with
    position, velocity (x rate) and acceleration feed-forward (x rate^2, plus velocity x the
-   rate's change; the acceleration taken ``accel_lead_s`` ahead, for ArduCopter's attitude lag): ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md). Not
+   rate's change; the acceleration taken ``accel_lead_s`` ahead, for ArduCopter's attitude lag):
+   ArduCopter tracked such targets within 0.14 m (shared/ARDUCOPTER.md). Not
    SET_POSITION_TARGET_GLOBAL_INT: ArduCopter 4.7 drops its acceleration (it calls
    set_destination_posvel; seen in SITL's GUIDED target log: acceleration always 0, tracking
    errors of 0.3-0.46 m). The local frame is the vehicle's EKF origin, found from pairs of
