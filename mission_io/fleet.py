@@ -169,7 +169,7 @@ class FlightSettings:
     #: each target's acceleration feed-forward is the trajectory's this far ahead (vehicle seconds;
     #: 0: none): ArduCopter's attitude follows an acceleration with a lag (ATC_INPUT_TC 0.15 s), so
     #: it fell 0.10-0.12 m behind wherever its trajectory sped up. SITL, 8 UAVs: 19.6-19.9 s for
-    #: the 18.9 s plan with 0, 19.0 s with 0.1 (0.081-0.107 m largest tracking errors, were
+    #: the 18.9 s plan with 0, 19.0-19.1 s with 0.1 (0.080-0.112 m largest tracking errors, were
     #: 0.104-0.139 m), 19.1 s with 0.15 (bends cut 0.05 m closer to an obstacle)
     accel_lead_s: float = field(default=0.1, metadata={"max": 1.0, "zero_ok": True})
     takeoff_timeout_s: float = 40.0  # vehicle seconds to reach the altitude layer

@@ -172,29 +172,25 @@ class SmoothPath:
         return np.nonzero((self.t_k - reach < t.max()) & (self.t_k + reach > t.min()))[0]
 
     def _sum(self, t, kernel):
-        t = np.atleast_1d(np.asarray(t, dtype=float))
-        out = np.zeros((len(t), 2))
+        return self._sums(np.atleast_1d(np.asarray(t, dtype=float)), (kernel,))[0]
+
+    def _sums(self, t: np.ndarray, kernels) -> list[np.ndarray]:
+        """Each kernel's sum over the windows at times ``t``, all in one pass over the windows."""
+        outs = [np.zeros((len(t), 2)) for _ in kernels]
         for k in self._windows_at(t):
             tk, dv, A, B = self.t_k[k], self.dv_k[k], self.A_k[k], self.B_k[k]
             s = t - tk
             near = np.abs(s) < (A + B) / 2.0 + 1e-12
             if near.any():
-                out[near] += kernel(s[near], A, B)[:, None] * dv
-        return out
+                sn = s[near]
+                for out, kernel in zip(outs, kernels):
+                    out[near] += kernel(sn, A, B)[:, None] * dv
+        return outs
 
     def state(self, tau):
         """(position, velocity, acceleration) at fleet time(s) ``tau``, each of shape (n, 2)."""
         t = np.atleast_1d(np.asarray(tau, dtype=float)) - self.delay_s
-        d_pos, d_vel, acc = np.zeros((len(t), 2)), np.zeros((len(t), 2)), np.zeros((len(t), 2))
-        for k in self._windows_at(t):  # the kernels of each window in one pass (``_sum``, three at once)
-            tk, dv, A, B = self.t_k[k], self.dv_k[k], self.A_k[k], self.B_k[k]
-            s = t - tk
-            near = np.abs(s) < (A + B) / 2.0 + 1e-12
-            if near.any():
-                sn = s[near]
-                d_pos[near] += _kernel_pos(sn, A, B)[:, None] * dv
-                d_vel[near] += _kernel_vel(sn, A, B)[:, None] * dv
-                acc[near] += _kernel_acc(sn, A, B)[:, None] * dv
+        d_pos, d_vel, acc = self._sums(t, (_kernel_pos, _kernel_vel, _kernel_acc))
         return self.planned.position(t).reshape(-1, 2) + d_pos, self._velocity_plan(t) + d_vel, acc
 
     def _velocity_plan(self, t):
