@@ -26,6 +26,7 @@ from planner.solution import SOLVED, Solution, TimedPath
 from planner.verify import VerifyReport, verify
 from sim.clock import SimClock
 from sim.flightlog import FlightLog, read_log
+from sim.process import SimProcess
 from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
@@ -36,12 +37,10 @@ from .planning import FleetPlan, plan_fleet
 DEMO_FLEET = DATA_DIR / "scenario1_fleet.toml"
 
 
-def sim_for_fleet(fleet: Fleet, speedup: float, readiness_s: float = 3.0, faults=None, request_int=False,
-                  options: dict[str, dict] | None = None, offsets_m: dict[str, tuple[float, float]] | None = None,
-                  ) -> SimServer:
+def sim_configs(fleet: Fleet, readiness_s: float = 3.0, request_int=False, options: dict[str, dict] | None = None,
+                offsets_m: dict[str, tuple[float, float]] | None = None) -> list[VehicleConfig]:
     """Simulated vehicles standing at the fleet's starts (moved by ``offsets_m``, with per-vehicle
-    ``options`` of ``VehicleConfig``), on free ports; the returned server's ``fleet`` has its
-    urls pointed at them."""
+    ``options`` of ``VehicleConfig``), on free ports."""
     configs = []
     for v in fleet.vehicles:
         at = np.array(v.start) + np.array((offsets_m or {}).get(v.name, (0.0, 0.0)))
@@ -50,11 +49,28 @@ def sim_for_fleet(fleet: Fleet, speedup: float, readiness_s: float = 3.0, faults
                                      readiness_s=readiness_s, upload_grace_s=min(1.0, readiness_s),
                                      request_int=request_int, signing_key=v.signing_key,
                                      **(options or {}).get(v.name, {})))
+    return configs
+
+
+def _log_origin(fleet: Fleet) -> tuple[float, float, float, float]:
     geo = fleet.geo
-    server = SimServer(configs, SimClock(speedup), faults, log_origin=(geo.lat_deg, geo.lon_deg, geo.alt_amsl_m,
-                                                                        geo.yaw_deg))
-    server.fleet = dataclasses.replace(fleet, vehicles=[
-        dataclasses.replace(v, url=f"udpout:127.0.0.1:{port}") for v, port in zip(fleet.vehicles, server.ports)])
+    return geo.lat_deg, geo.lon_deg, geo.alt_amsl_m, geo.yaw_deg
+
+
+def pointed_at(fleet: Fleet, ports: list[int]) -> Fleet:
+    """The fleet with each vehicle's url on its simulated vehicle's port."""
+    return dataclasses.replace(fleet, vehicles=[
+        dataclasses.replace(v, url=f"udpout:127.0.0.1:{port}") for v, port in zip(fleet.vehicles, ports)])
+
+
+def sim_for_fleet(fleet: Fleet, speedup: float, readiness_s: float = 3.0, faults=None, request_int=False,
+                  options: dict[str, dict] | None = None, offsets_m: dict[str, tuple[float, float]] | None = None,
+                  ) -> SimServer:
+    """The fleet's simulated vehicles (``sim_configs``) in this process; the returned server's
+    ``fleet`` has its urls pointed at them."""
+    configs = sim_configs(fleet, readiness_s, request_int, options, offsets_m)
+    server = SimServer(configs, SimClock(speedup), faults, log_origin=_log_origin(fleet))
+    server.fleet = pointed_at(fleet, server.ports)
     return server
 
 
@@ -90,10 +106,11 @@ def print_report(flight: Flight, plan: FleetPlan, flown: VerifyReport | None = N
 def run(args) -> int:
     out = Path(args.out)
     fleet = load_fleet(getattr(args, "fleet", None) or DEMO_FLEET)
-    server = sim_for_fleet(fleet, args.speedup).start()
+    # in a process of its own, as real vehicles are (``sim.process``)
+    server = SimProcess(sim_configs(fleet), args.speedup, log_origin=_log_origin(fleet))
     view = None
     try:
-        fleet = server.fleet
+        fleet = pointed_at(fleet, server.ports)
         with FleetLinks(fleet, out / "tlogs") as fl:
             print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
                   f"{server.ports[-1]}, speed-up {args.speedup:g}x")

@@ -463,3 +463,30 @@ def test_an_outage_silences_the_link_both_ways_and_it_comes_back():
         assert recv(c, "HEARTBEAT", 0.5) is None
     finally:
         s.stop()
+
+
+def test_the_simulator_in_a_process_of_its_own_answers_writes_its_logs_and_refuses_a_port_in_use(tmp_path):
+    """``gcs demo`` runs the simulator in its own process (``sim.process``): its vehicle answers
+    over loopback UDP, its flight log is written by the child on request, and a port that is
+    taken is an error in the parent, naming the vehicle."""
+    import socket
+
+    from sim.process import SimProcess
+    from sim.vehicle import VehicleConfig
+
+    proc = SimProcess([VehicleConfig(7, 0, *HOME_, readiness_s=0.0)], speedup=5.0, log_origin=(*HOME_, 0.0))
+    try:
+        c = client(proc.ports[0], streams_hz=None)
+        assert recv(c, "HEARTBEAT", cond=lambda m: c.target_system == 7) is not None
+        logs = proc.write_logs(tmp_path / "logs")
+        assert [p.name for p in logs] == ["vehicle7.jsonl"] and logs[0].stat().st_size > 0
+        c.close()
+    finally:
+        proc.stop()
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 0))
+    try:
+        with pytest.raises(OSError, match=f"vehicle 3: cannot bind UDP 127.0.0.1:{taken.getsockname()[1]}"):
+            SimProcess([VehicleConfig(3, taken.getsockname()[1], *HOME_)], speedup=1.0)
+    finally:
+        taken.close()
