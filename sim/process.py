@@ -10,6 +10,7 @@ process of its own the simulated one does not either.
 from __future__ import annotations
 
 import multiprocessing as mp
+import signal
 from pathlib import Path
 
 from .clock import SimClock
@@ -21,6 +22,9 @@ START_TIMEOUT_S = 60.0  # a fresh interpreter imports numpy, pymavlink and the s
 
 
 def _serve(configs, speedup, faults, seed, log_origin, conn) -> None:
+    # Ctrl-C at the terminal reaches the whole process group: it is the ground station's (hold the
+    # fleet, then land it), and the vehicles must fly on through it; the parent stops this process
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
         server = SimServer(configs, SimClock(speedup), faults, seed=seed, log_origin=log_origin).start()
     except Exception as exc:  # a port in use, a bad configuration: said to the parent, which raises it
