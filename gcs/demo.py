@@ -1,6 +1,7 @@
 """``gcs demo``: the whole loop on the bundled defaults against the built-in simulator.
 
-Eight simulated ArduCopters stand at the starts of the bundled 8-UAV task; the GCS plans, makes
+Eight simulated ArduCopters (in a process of their own, ``sim.process``) stand at the starts of
+the bundled 8-UAV task; the GCS plans, makes
 the plan flyable, judges plan, trajectories and missions with the verifier, uploads and verifies
 the missions, checks every vehicle, arms, takes off and flies the fleet on one clock, and
 reports planning and upload times, the separation and obstacle clearance actually flown (the
