@@ -3,10 +3,10 @@
 Eight simulated ArduCopters (in a process of their own, ``sim.process``) stand at the starts of
 the bundled 8-UAV task; the GCS plans, makes the plan flyable, judges plan, trajectories and
 missions with the verifier, uploads and verifies the missions, checks every vehicle, arms, takes
-off and flies the fleet on one clock, and
-reports planning and upload times, the separation and obstacle clearance actually flown (the
-flight logs judged by ``planner.verify``), each vehicle's arrival error, how long the fleet clock
-ran slow or stood still, and the whole flight time against the plan's. It writes the .plan
+off and flies the fleet on one clock, and reports planning and upload times, the separation and
+obstacle clearance actually flown (the flight logs judged by ``planner.verify``), each vehicle's
+arrival error, how long the fleet clock ran slow or stood still, and the whole flight time
+against the plan's. It writes the .plan
 files, the flight logs, a .tlog per vehicle (OUT/tlogs) and a PNG of planned and flown paths.
 With ``--view`` the live map of ``gcs.web`` is served on a free loopback port while it flies.
 """
