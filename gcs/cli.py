@@ -544,10 +544,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: how long a thread may hold the GIL before a waiting one gets it (Python's default: 5 ms). The
-#: supervisor shares the process with a link thread per vehicle, in `gcs demo` also with the
-#: simulator; at 5 ms they waited for each other in turn: the 8-UAV demo at 5x held the fleet off
-#: its trajectory in 5 of 5 flights (21.5-27.6 s for the 18.9 s plan), at 1 ms in 1 of 13
-#: (19.1-21.2 s)
+#: supervisor shares the process with a link thread per vehicle; at 5 ms they waited for each
+#: other in turn. Measured with `gcs demo`'s simulator still in the same process (8 UAVs, 5x): the
+#: fleet held off its trajectory in 5 of 5 flights at 5 ms (21.5-27.6 s for the 18.9 s plan), in 1
+#: of 13 at 1 ms (19.1-21.2 s)
 SWITCH_INTERVAL_S = 0.001
 
 

@@ -477,7 +477,7 @@ def test_the_simulator_in_a_process_of_its_own_answers_writes_its_logs_and_refus
     proc = SimProcess([VehicleConfig(7, 0, *HOME_, readiness_s=0.0)], speedup=5.0, log_origin=(*HOME_, 0.0))
     try:
         c = client(proc.ports[0], streams_hz=None)
-        assert recv(c, "HEARTBEAT", cond=lambda m: c.target_system == 7) is not None
+        assert recv(c, "HEARTBEAT", cond=lambda m: m.get_srcSystem() == 7) is not None
         logs = proc.write_logs(tmp_path / "logs")
         assert [p.name for p in logs] == ["vehicle7.jsonl"] and logs[0].stat().st_size > 0
         c.close()

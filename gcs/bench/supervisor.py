@@ -5,8 +5,7 @@ flyable trajectories judged against the margins), then flown to the end on a ste
 fake links (``stepped``) that put every vehicle a few centimetres off its trajectory. A step
 reads every position, chooses the clock's rate, predicts the next second for separation and
 obstacles and sends every target. The GCS steps 10 times per vehicle second, so at a speed-up K
-a step has 100 / K ms of real time, shared with the links and (in ``gcs demo``) the simulator in
-one process.
+a step has 100 / K ms of real time, shared with the link threads of the same process.
 """
 from __future__ import annotations
 
@@ -17,12 +16,12 @@ import numpy as np
 
 from mission_io.fleet import load_fleet
 
+from ..demo import DEMO_FLEET
 from ..planning import plan_fleet
 from ..supervisor import Supervisor, SupervisorState
 from .stepped import FakeLink, SteppedClock
 
-DATA = Path(__file__).resolve().parents[2] / "planner" / "data"
-FLEETS = [DATA / "scenario1_4uav_fleet.toml", DATA / "scenario1_fleet.toml"]  # the demo's
+FLEETS = [DEMO_FLEET.with_name("scenario1_4uav_fleet.toml"), DEMO_FLEET]  # the demo's two
 OFF_M = 0.03  # how far each vehicle is put off its trajectory (seeded, every step)
 
 
