@@ -152,6 +152,10 @@ class Supervisor:
         self._last_now: float | None = None
         self._goal = {n: p.state(p.arrival_s)[0][0] for n, p in flyable.paths.items()}
         self._origins: dict = {}  # name: (the pairs it was found from, origin)
+        #: every vehicle's positions as telemetry gave them: (monotonic time it was taken, x, y) in
+        #: the map frame, one row per GLOBAL_POSITION_INT (what the flight's verdict judges)
+        self.tracks: dict[str, list[tuple[float, float, float]]] = {n: [] for n in self.names}
+        self._last_fix: dict = {}
 
     # --- operator ---------------------------------------------------------------------------
     def hold(self) -> None:
@@ -254,6 +258,9 @@ class Supervisor:
             return None
         lat, lon, vn, ve, at = fix
         xy = self.geo.to_map(lat, lon)
+        if self._last_fix.get(name) is not fix:
+            self._last_fix[name] = fix
+            self.tracks[name].append((at, float(xy[0]), float(xy[1])))
         vel = self.geo.enu_to_map(np.array([ve, vn]))
         tau_m = self._tau_at(at)
         # the trajectory at tau_m, and the way along it: over a second round tau_m, so that it is
@@ -354,6 +361,24 @@ class Supervisor:
                 view.arrived_tau_s = tau_m
                 # arrival error in vehicle time: the clock's slow-downs are part of it
                 self.report.arrival_error_s[name] = self.report.vehicle_seconds - path.arrival_s
+
+    def telemetry_paths(self):
+        """Every vehicle's track as telemetry reported it, as ``TimedPath``s on one time axis
+        (vehicle seconds from the first sample of any vehicle), for ``planner.verify``."""
+        from planner.solution import TimedPath
+
+        rows = {n: np.array(r, dtype=float).reshape(-1, 3) for n, r in self.tracks.items()}
+        starts = [r[0, 0] for r in rows.values() if len(r)]
+        t0 = min(starts) if starts else 0.0
+        rate = self.rate_of_vehicle_time
+        paths = []
+        for n, r in rows.items():
+            if len(r) == 0:
+                continue
+            keep = np.concatenate([[True], np.diff(r[:, 0]) > 1e-6])  # strictly increasing times
+            r = r[keep]
+            paths.append(TimedPath(n, (r[:, 0] - t0) * rate, r[:, 1:]))
+        return paths
 
     # --- the loop ---------------------------------------------------------------------------
     def run(self, cancel=None, progress=None, progress_every_s: float = 1.0, timeout_s: float | None = None) -> FlightReport:
