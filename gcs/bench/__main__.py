@@ -119,7 +119,14 @@ def main(argv=None) -> int:
     sv.add_argument("--fleet", type=Path, action="append", default=None,
                     help="a fleet.toml to plan and fly (repeatable; default: the demo's 4- and 8-UAV fleets)")
     sv.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
+    st = sub.add_parser("startup", help="CPU and wall time of a process start, and whether numba compiled")
+    st.add_argument("--repeats", type=int, default=3, help="fresh processes per command")
+    st.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     args = p.parse_args(argv)
+    if args.which == "startup":
+        from .startup import main as startup
+
+        return startup(args)
     if args.which == "supervisor":
         from .supervisor import FLEETS, run
 
