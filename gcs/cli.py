@@ -179,11 +179,26 @@ def _via_daemon(args, steps) -> int:
             if job["state"] == "failed":
                 err = job["error"]
                 print(f"{label} FAILED ({err['status_code']}): {err['detail']}")
-                return 2 if err["status_code"] in (400, 404, 409, 422) else _DAEMON_FAILED.get(label, 4)
+                code = 2 if err["status_code"] in (400, 404, 409, 422) else _DAEMON_FAILED.get(label, 4)
+                if label == "start":  # the daemon's verdict of its flight (``GroundStation.do_start``)
+                    return _daemon_verdict(err["detail"], code)
+                return code
             result = job["result"]
         print(f"{label}:")
         _print_result(result)
+        if label == "start":
+            return _daemon_verdict(None, 0)
     return 0
+
+
+def _daemon_verdict(detail: str | None, code: int) -> int:
+    """The verdict line of a flight the daemon flew: its start job's error (the daemon's verdict
+    line, or why the flight failed), or FLIGHT OK."""
+    from .verdict import exit_code_of, say_line
+
+    line = "FLIGHT OK" if detail is None else "FLIGHT FAILED: " + detail.removeprefix("FLIGHT FAILED: ")
+    say_line(line)
+    return exit_code_of(line) if detail is None or detail.startswith("FLIGHT FAILED: ") else code
 
 
 def cmd_plan_and_upload(args) -> int:
@@ -252,9 +267,24 @@ def _fly(fl, fp) -> int:
                     print(ABORT_SAID, flush=True)
     if "error" in outcome:
         print(f"flight {flight.state.value}: {outcome['error']}")
-        return 5
     print_report(flight, fp)
-    return 0
+    return _telemetry_verdict(flight, fp)
+
+
+def _telemetry_verdict(flight, fp) -> int:
+    """What every vehicle's telemetry showed of the flight, judged by ``planner.verify``, and the
+    verdict line, last (``gcs.verdict``); returns its exit code (0, 5 not finished, 6 a violation)."""
+    from .verdict import describe_judged, judge_telemetry, print_verdict
+
+    verdict = judge_telemetry(flight, fp)
+    if verdict.report is not None:
+        print(describe_judged(verdict.report, "seen in telemetry (judged by planner.verify)"))
+    print_verdict(verdict, lambda text: print(text, flush=True))
+    return verdict.exit_code
+
+
+def _flies(args) -> bool:
+    return args.command in ("start", "demo") or (args.command == "plan-and-upload" and getattr(args, "start", False))
 
 
 def _telemetry_starts(fl: FleetLinks) -> dict:
@@ -440,9 +470,14 @@ def cmd_abort(args) -> int:
     fleet = load_fleet(args.fleet)
     with FleetLinks(fleet) as fl:
         fl.connect(args.heartbeat_timeout)
-        time.sleep(1.0)
-        ok = _print_results(fl.abort(), "stopped, landing in place")
-        return 0 if ok else 5
+        time.sleep(1.0)  # the streams the links asked for (altitude, velocity)
+        results = fl.abort(landed_timeout_s=args.land_timeout)
+        for name, r in results.items():  # each confirmed by the vehicle's own HEARTBEAT, or why not
+            print(f"  {name}: {r.detail if r.ok else r.error}", flush=True)
+        bad = [n for n, r in results.items() if not r.ok]
+        print(f"abort: {len(results) - len(bad)}/{len(results)} confirmed"
+              + (f"; NOT CONFIRMED: {', '.join(bad)}" if bad else ""))
+        return 5 if bad else 0
 
 
 def cmd_start(args) -> int:
@@ -511,7 +546,10 @@ def build_parser() -> argparse.ArgumentParser:
     c = fleet_cmd("start", "fly vehicles that hold the fleet's missions, on one fleet clock (Ctrl-C holds)", cmd_start)
     c.add_argument("--map", type=Path, default=None, help=map_help)
     c.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR", help=tlog_help)
-    fleet_cmd("abort", "every vehicle stops where it is and lands in place", cmd_abort)
+    c = fleet_cmd("abort", "every vehicle stops where it is and lands in place, each confirmed from its own "
+                           "HEARTBEAT (LAND, then disarmed)", cmd_abort)
+    c.add_argument("--land-timeout", type=float, default=60.0, metavar="S",
+                   help="vehicle seconds to wait for each vehicle to land and disarm after its LAND was seen")
     c = fleet_cmd("daemon", "keep the links and serve the JSON HTTP API", cmd_daemon)
     c.add_argument("--host", default="127.0.0.1", help="address to listen on")
     c.add_argument("--port", type=int, default=8765, help="TCP port to listen on")
@@ -562,16 +600,39 @@ def main(argv=None) -> int:
 
 
 def _run(args) -> int:
+    why = None
+    if _flies(args):
+        _verdict_said(clear=True)
     try:
-        return args.func(args)
+        code = args.func(args)
     except BrokenPipeError:
         raise
     except (GcsError, MissionFormatError, PlannerError, OSError, KeyError) as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return 2
+        code, why = 2, str(exc)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
-        return 130
+        code, why = 130, "interrupted"
+    if _flies(args) and not _verdict_said():
+        # a flying command that ended before its flight: its verdict all the same, last
+        sys.stderr.flush()
+        why = why or _NOTHING_FLEW.get(code, f"exit code {code}")
+        print(f"FLIGHT FAILED: nothing flew: {why}" if code else "FLIGHT FAILED: nothing flew", flush=True)
+        code = code or 5
+    return code
+
+
+def _verdict_said(clear: bool = False) -> bool:
+    """Whether this command printed its verdict line (``clear``: forget an earlier command's)."""
+    from . import verdict
+
+    if clear:
+        verdict.said.clear()
+    return verdict.said.is_set()
+
+
+#: why a flying command ended before its flight, by its exit code (the lines above say which vehicle)
+_NOTHING_FLEW = {3: "a vehicle did not answer", 4: "the missions were not all uploaded and verified"}
 
 
 if __name__ == "__main__":

@@ -21,19 +21,19 @@ import numpy as np
 
 from mission_io.convert import map_fence, write_files
 from mission_io.fleet import Fleet, load_fleet
-from planner.draw import draw_plan
 from planner.maps.mapgen import DATA_DIR
-from planner.solution import SOLVED, Solution, TimedPath
-from planner.verify import VerifyReport, verify
+from planner.solution import TimedPath
+from planner.verify import VerifyReport
 from sim.clock import SimClock
 from sim.flightlog import FlightLog, read_log
 from sim.process import SimProcess
 from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
-from .flight import Flight
+from .flight import Flight, FlightFailed
 from .operations import FleetLinks
 from .planning import FleetPlan, plan_fleet
+from .verdict import describe_judged, flight_verdict, hold_positions, judge_tracks, picture, print_verdict
 
 DEMO_FLEET = DATA_DIR / "scenario1_fleet.toml"
 
@@ -75,33 +75,36 @@ def sim_for_fleet(fleet: Fleet, speedup: float, readiness_s: float = 3.0, faults
     return server
 
 
+def log_paths(logs: list[FlightLog], names: list[str]) -> list[TimedPath]:
+    """The logged true positions as timed paths on the logs' one time axis (seconds from the
+    first sample of any log)."""
+    t0 = min(float(lg.t_s[0]) for lg in logs) if logs else 0.0
+    return [TimedPath(n, lg.t_s - t0, lg.xy_m) for n, lg in zip(names, logs)]
+
+
 def judge_flight(plan: FleetPlan, logs: list[FlightLog], names: list[str]) -> VerifyReport:
     """``planner.verify`` on what was flown: separation (d_min) and obstacle clearance (the UAV
-    radius) of the logged true positions, exact between the simulator's common samples."""
-    paths = [TimedPath(n, lg.t_s - lg.t_s[0], lg.xy_m) for n, lg in zip(names, logs)]
-    task = dataclasses.replace(plan.task, speed_m_s=100.0)  # the flown speed is not the question here
-    return verify(plan.grid, task, Solution(SOLVED, paths, planner="flown"), endpoint_tol_m=math.inf)
+    radius) of the logged true positions, exact between the simulator's common samples
+    (``gcs.verdict.judge_tracks``)."""
+    return judge_tracks(plan.grid, plan.task, log_paths(logs, names))
 
 
 def print_report(flight: Flight, plan: FleetPlan, flown: VerifyReport | None = None, say=print) -> None:
     rep = flight.report
-    if rep is None:
-        return
-    say(f"fleet clock: flight {rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan; below full rate "
-        f"{rep.slow_s:.1f} s, stood still {rep.stopped_s:.1f} s, "
-        f"{rep.lost_s:.1f} s behind the plan")
-    for when, why in rep.holds:
-        say(f"  hold at tau {when:.1f} s: {why}")
-    say(f"minimum separation seen in telemetry: {rep.min_separation_m:.3f} m (d_min {plan.task.d_min_m} m)")
-    for n in flight.names:
-        arr = rep.arrival_error_s.get(n)
-        say(f"  {n}: arrival error {arr:+.2f} s, largest tracking error {rep.max_error_m.get(n, 0):.3f} m"
-            if arr is not None else f"  {n}: did not arrive (largest tracking error {rep.max_error_m.get(n, 0):.3f} m)")
+    if rep is not None:
+        say(f"fleet clock: flight {rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan; below full rate "
+            f"{rep.slow_s:.1f} s, stood still {rep.stopped_s:.1f} s, "
+            f"{rep.lost_s:.1f} s behind the plan")
+        for when, why in rep.holds:
+            say(f"  hold at tau {when:.1f} s: {why}")
+        say(f"minimum separation seen in telemetry: {rep.min_separation_m:.3f} m (d_min {plan.task.d_min_m} m)")
+        for n in flight.names:
+            arr = rep.arrival_error_s.get(n)
+            say(f"  {n}: arrival error {arr:+.2f} s, largest tracking error {rep.max_error_m.get(n, 0):.3f} m"
+                if arr is not None else
+                f"  {n}: did not arrive (largest tracking error {rep.max_error_m.get(n, 0):.3f} m)")
     if flown is not None:
-        say(f"flown (flight logs, judged by planner.verify): minimum separation {flown.min_separation_m:.3f} m "
-            f"between {' and '.join(flown.min_separation_pair or ('-', '-'))}; obstacle clearance beyond the UAV "
-            f"radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}); "
-            f"{'no violation' if flown.ok else flown.summary()}")
+        say(describe_judged(flown, "flown (flight logs, judged by planner.verify)"))
 
 
 def run(args) -> int:
@@ -149,20 +152,36 @@ def run(args) -> int:
                 view.source.flight = flight
                 if not view.wait_for_browser(args.view_wait):
                     print(f"live view: no browser within {args.view_wait:g} s, flying anyway")
-            flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
+            try:
+                flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
+            except FlightFailed as exc:
+                print(f"flight {flight.state.value}: {exc}")
         names = [v.name for v in fleet.vehicles]
         logs = [read_log(p) for p in server.write_logs(out / "logs")]
     finally:
         if view is not None:
             view.stop()
         server.stop()
-    flown = judge_flight(fp, logs, names)
-    print_report(flight, fp, flown)
     files = write_files(fp.missions, out, "plan", map_fence(fleet))
-    picture = out / "paths.png"
-    draw_plan(fp.grid, fp.solution.paths, fp.task, [lg.xy_m[lg.alt_rel_m > 0.3] for lg in logs]).save(picture)
-    print(f"wrote {len(files)} .plan files, flight logs, tlogs and {picture} to {out}/")
-    return 0 if flown.ok and len(flight.report.arrival_error_s) == len(names) else 6
+    return finish(flight, fp, logs, names, out, f"wrote {len(files)} .plan files, flight logs, tlogs and "
+                                                 f"{out / 'paths.png'} to {out}/")
+
+
+def finish(flight: Flight, fp: FleetPlan, logs: list[FlightLog], names: list[str], out: Path, wrote: str = "") -> int:
+    """The end of the demo: the flight logs judged by ``planner.verify``, the report, paths.png
+    (planned and flown, the violations and holds marked, the verdict as its title), and the
+    verdict line last; returns its exit code (``gcs.verdict``)."""
+    paths = log_paths(logs, names)
+    flown = judge_tracks(fp.grid, fp.task, paths)
+    print_report(flight, fp, flown)
+    verdict = flight_verdict(flight, fp.task, flown, paths, "flight logs")
+    out.mkdir(parents=True, exist_ok=True)
+    tracks = [lg.xy_m[lg.alt_rel_m > 0.3] for lg in logs]
+    picture(fp, verdict, tracks, hold_positions(flight, fp)).save(out / "paths.png")
+    if wrote:
+        print(wrote)
+    print_verdict(verdict)
+    return verdict.exit_code
 
 
 def progress_line(snap) -> str:

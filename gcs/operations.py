@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import logging
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,17 @@ from .link import COPTER_MODES, VehicleLink
 
 log = logging.getLogger(__name__)
 MODES = COPTER_MODES
+MODE_NAMES = {number: name for name, number in COPTER_MODES.items()}
+#: real seconds for a vehicle's HEARTBEAT to show a mode or arming state after the command
+#: (ArduCopter sends one a second)
+MODE_CONFIRM_S = 5.0
+#: vehicle seconds a landing in place may take until the vehicle disarms (ArduCopter descends at
+#: LAND_SPEED, 0.5 m/s, below LAND_ALT_LOW: about 6 s from the fleet's 3 m, then it detects the
+#: landing and disarms)
+LANDED_CONFIRM_S = 60.0
+ON_THE_GROUND_M = 0.3  # an armed vehicle this low is disarmed, not landed
+STOPPED_M_S = 0.15
+BRAKE_S = 4.0  # real seconds LOITER may take to stop it before LAND
 
 
 @dataclass
@@ -29,6 +41,7 @@ class VehicleResult:
     ok: bool
     error: str | None = None
     seconds: float = 0.0
+    detail: str | None = None  # what fn returned (e.g. what an abort confirmed)
 
 
 def parallel(fn, names: list[str], max_workers: int = 32) -> dict[str, VehicleResult]:
@@ -38,8 +51,8 @@ def parallel(fn, names: list[str], max_workers: int = 32) -> dict[str, VehicleRe
     def run(name):
         t0 = time.monotonic()
         try:
-            fn(name)
-            return VehicleResult(name, True, None, time.monotonic() - t0)
+            out = fn(name)
+            return VehicleResult(name, True, None, time.monotonic() - t0, out if isinstance(out, str) else None)
         except GcsError as exc:
             return VehicleResult(name, False, str(exc), time.monotonic() - t0)
 
@@ -106,22 +119,129 @@ class FleetLinks:
         except GcsError as exc:
             return str(exc)
 
-    def abort(self) -> dict[str, VehicleResult]:
+    def abort(self, mode_timeout_s: float = MODE_CONFIRM_S, landed_timeout_s: float | None = LANDED_CONFIRM_S
+              ) -> dict[str, VehicleResult]:
         """Without a flight in this process: every vehicle stops where it is (LOITER, which
-        brakes within a metre) and lands in place; vehicles on the ground are disarmed."""
+        brakes within a metre) and lands in place; vehicles on the ground are disarmed. Each is
+        confirmed from its own telemetry (``confirm_abort``): a HEARTBEAT after the command in
+        LAND (and, unless ``landed_timeout_s`` is None, a later one disarmed: landed), or
+        disarmed; a vehicle not heard from is NOT CONFIRMED (no heartbeat). Every vehicle of the
+        fleet has a result, those whose link could not be opened too."""
         def one(name):
-            link = self.links[name]
-            if not link.telemetry.armed:
-                return
-            if (link.telemetry.alt_rel_m or 0.0) <= 0.3:
-                protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, name="disarm")
-                return
-            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["LOITER"], name="set mode LOITER")
-            deadline = time.monotonic() + 4.0
-            while time.monotonic() < deadline:
-                vn, ve = link.telemetry.vel_ne_m_s or (0.0, 0.0)
-                if (vn * vn + ve * ve) ** 0.5 < 0.15:
-                    break
-                time.sleep(0.05)
-            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["LAND"], name="set mode LAND")
-        return parallel(one, list(self.links))
+            link = self.links.get(name)
+            if link is None:
+                raise NotConfirmed(name, "no heartbeat", "its link could not be opened")
+            return confirm_abort(link, mode_timeout_s, landed_timeout_s)
+        return parallel(one, list(self.specs))
+
+
+class NotConfirmed(GcsError):
+    """An abort that the vehicle's own telemetry did not confirm: ``NOT CONFIRMED (why)``."""
+
+    def __init__(self, name: str, why: str, detail: str = ""):
+        self.name, self.why, self.detail = name, why, detail
+        super().__init__(f"NOT CONFIRMED ({why})" + (f": {detail}" if detail else ""))
+
+
+def _heartbeat_after(link: VehicleLink, since: float, ok, timeout_s: float) -> bool:
+    """Wait (at most ``timeout_s`` real seconds) for a HEARTBEAT that arrived after ``since`` and
+    whose telemetry satisfies ``ok(telemetry)``; False on the timeout, or once the link is lost
+    (nothing more will come)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        tel = link.telemetry
+        beat = tel.last_heartbeat
+        if beat is not None and beat > since:
+            # the link sets the beat's time before its mode and arming: read them a moment later,
+            # and only if no newer beat came meanwhile
+            time.sleep(0.005)
+            if ok(tel) and tel.last_heartbeat == beat:
+                return True
+        if time.monotonic() >= deadline or (link.lost and time.monotonic() > since + link.lost_after_s):
+            return False
+        time.sleep(0.05)
+
+
+def _mode_name(mode) -> str:
+    return MODE_NAMES.get(mode, f"mode {mode}")
+
+
+def _blind_land(link: VehicleLink) -> None:
+    """LAND sent once, unanswered: a vehicle we cannot hear may still hear us."""
+    try:
+        link.send("command_long", link.sysid, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, MODES["LAND"], 0, 0, 0, 0, 0)
+    except (GcsError, OSError) as exc:
+        log.debug("%s: blind LAND not sent: %s", link.name, exc)
+
+
+def confirm_abort(link: VehicleLink, mode_timeout_s: float = MODE_CONFIRM_S,
+                  landed_timeout_s: float | None = LANDED_CONFIRM_S) -> str:
+    """Stop one vehicle and land it in place (on the ground: disarm it), and confirm it from its
+    own HEARTBEAT: the mode (LAND) and later the disarmed state, each seen in a HEARTBEAT that
+    came after the command. Returns what was confirmed; raises NotConfirmed saying why not."""
+    name = link.name
+    if link.lost:  # never heard, or not for lost_after_s: nothing it says can confirm anything
+        _blind_land(link)
+        age = link.age_s("HEARTBEAT")
+        heard = "never heard from" if math.isinf(age) else f"none for {age:.1f} s"
+        raise NotConfirmed(name, "no heartbeat", f"{heard}; LAND was sent without an answer")
+    t0 = time.monotonic()
+    rate = max(getattr(link, "clock_rate", 1.0) or 1.0, 1e-3)
+    if not link.telemetry.armed:
+        # disarmed, as of a HEARTBEAT that may be seconds old: a newer one must say so
+        if not _heartbeat_after(link, t0, lambda t: True, mode_timeout_s):
+            raise NotConfirmed(name, "no heartbeat", f"none within {mode_timeout_s:g} s")
+        if not link.telemetry.armed:
+            return "on the ground, disarmed (its HEARTBEAT)"
+    alt = link.telemetry.alt_rel_m  # unknown: taken as airborne (LAND on the ground disarms too)
+    if alt is not None and alt <= ON_THE_GROUND_M:
+        try:
+            protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, name="disarm")
+        except GcsError as exc:
+            log.warning("%s", exc)  # its HEARTBEAT says whether it took it
+        if _heartbeat_after(link, time.monotonic(), lambda t: not t.armed, mode_timeout_s):
+            return f"on the ground, disarmed (its HEARTBEAT, {time.monotonic() - t0:.1f} s)"
+        # it would not disarm (climbing?): land it
+    return _land(link, t0, rate, mode_timeout_s, landed_timeout_s)
+
+
+def _land(link: VehicleLink, t0: float, rate: float, mode_timeout_s: float, landed_timeout_s: float | None) -> str:
+    name = link.name
+    try:
+        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["LOITER"], name="set mode LOITER")
+        deadline = time.monotonic() + BRAKE_S
+        while time.monotonic() < deadline:
+            vn, ve = link.telemetry.vel_ne_m_s or (0.0, 0.0)
+            if (vn * vn + ve * ve) ** 0.5 < STOPPED_M_S:
+                break
+            time.sleep(0.05)
+    except GcsError as exc:
+        log.warning("%s (landing at once)", exc)
+    refused = None
+    try:
+        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["LAND"], name="set mode LAND")
+    except GcsError as exc:
+        refused = str(exc)  # its HEARTBEAT may still show LAND (an answer lost): look
+    sent = time.monotonic()
+    if not _heartbeat_after(link, sent, lambda t: t.mode == MODES["LAND"] or not t.armed, mode_timeout_s):
+        tel = link.telemetry
+        if link.lost:
+            raise NotConfirmed(name, "no heartbeat", f"none for {link.age_s('HEARTBEAT'):.1f} s after LAND"
+                               + (f" ({refused})" if refused else ""))
+        raise NotConfirmed(name, f"its HEARTBEAT says {_mode_name(tel.mode)}, not LAND",
+                           refused or f"LAND was accepted, but not taken within {mode_timeout_s:g} s")
+    in_land = time.monotonic() - t0
+    if not link.telemetry.armed:
+        return f"landed in place, disarmed (its HEARTBEAT, {in_land:.1f} s)"
+    if landed_timeout_s is None:
+        return f"landing in place: LAND seen in its HEARTBEAT after {in_land:.1f} s"
+    if _heartbeat_after(link, sent, lambda t: not t.armed, landed_timeout_s / rate):
+        return (f"landed in place: LAND seen in its HEARTBEAT after {in_land:.1f} s, disarmed after "
+                f"{time.monotonic() - t0:.1f} s")
+    tel = link.telemetry
+    alt = "unknown" if tel.alt_rel_m is None else f"{tel.alt_rel_m:.2f} m"
+    if link.lost:
+        raise NotConfirmed(name, "no heartbeat", f"LAND seen after {in_land:.1f} s, then none for "
+                                                 f"{link.age_s('HEARTBEAT'):.1f} s (last at {alt})")
+    raise NotConfirmed(name, "not landed", f"in {_mode_name(tel.mode)}, still armed at {alt} after "
+                                           f"{landed_timeout_s:g} s of vehicle time")

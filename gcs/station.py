@@ -29,6 +29,7 @@ from .jobs import Busy, Failure, Job, JobBoard, JobKind
 from .link import COPTER_MODES, VehicleLink
 from .operations import FleetLinks, VehicleResult
 from .planning import plan_fleet
+from .verdict import judge_telemetry
 
 REOPEN_EVERY_S = 2.0  # a link that could not be opened is tried again this often (when asked about)
 ABORT_ACK_S = 3.0  # POST /abort waits this long for the flight to take the abort
@@ -287,6 +288,10 @@ class GroundStation:
                 if flight.state is FlightState.ABORTED:
                     raise Conflict(str(exc)) from None  # the operator's abort ended it
                 raise VehicleFailed(str(exc)) from None
+            verdict = judge_telemetry(flight, flight.plan)  # what the telemetry showed of it
+            said.append(verdict.line)
+            if not verdict.ok:
+                raise VehicleFailed(verdict.line)
             return self.flight_status(flight)
         return self._submit(JobKind.START, work, check)
 
@@ -337,7 +342,7 @@ class GroundStation:
             while f.state not in FINISHED_FLIGHT and time.monotonic() < deadline:
                 time.sleep(0.05)
             return M.AbortOut(flight=self.flight_status(f), vehicles={})
-        res = self.links.abort()
+        res = self.links.abort(landed_timeout_s=None)  # LAND confirmed; the landing is not waited for
         bad = {n: r.error for n, r in res.items() if not r.ok}
         if bad:
             raise VehicleFailed("abort failed: " + "; ".join(bad.values()), bad)

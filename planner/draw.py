@@ -60,13 +60,16 @@ class Canvas:
     """A scaled picture of a grid inside a frame with metre axes; draws map-frame geometry onto it."""
 
     MARGIN = (58, 16, 16, 44)  # left, top, right, bottom (px)
+    TITLE_PX = 26  # room above the map for a title
 
-    def __init__(self, grid: OccupancyGrid, max_side_px: int = 1200):
+    def __init__(self, grid: OccupancyGrid, max_side_px: int = 1200, title: str | None = None,
+                 title_colour=INK):
         self.grid = grid
         self.scale = max(1.0, min(8.0, max_side_px / max(grid.width, grid.height)))
         base = np.where(grid.occupied, 60, 245).astype(np.uint8)
         w, h = int(grid.width * self.scale), int(grid.height * self.scale)
         left, top, right, bottom = self.MARGIN
+        top += self.TITLE_PX if title else 0
         self.offset = np.array([left, top], dtype=float)
         self.map_size_px = (w, h)
         self.image = np.full((h + top + bottom, w + left + right, 3), 255, np.uint8)
@@ -74,6 +77,19 @@ class Canvas:
             cv2.resize(base, (w, h), interpolation=cv2.INTER_NEAREST), cv2.COLOR_GRAY2BGR)
         self._taken: list[tuple[int, int, int, int]] = []  # boxes labels must not cover (x0, y0, x1, y1)
         self._axes()
+        if title:
+            self._title(title, title_colour)
+
+    def _title(self, text: str, colour) -> None:
+        """One line above the map, bold, shrunk to fit the picture's width."""
+        width = self.image.shape[1] - 8
+        size = 0.6
+        while size > 0.3 and cv2.getTextSize(text, FONT, size, 2)[0][0] > width:
+            size -= 0.05
+        (tw, th), _ = cv2.getTextSize(text, FONT, size, 2)
+        left = int(self.offset[0])
+        x = max(4, min(left, self.image.shape[1] - tw - 4))
+        cv2.putText(self.image, text, (x, 6 + th + 4), FONT, size, colour[::-1], 2, cv2.LINE_AA)
 
     @property
     def px_per_m(self) -> float:
@@ -212,6 +228,10 @@ class Canvas:
             elif kind == "flown":
                 for a in range(6, 30, sum(FLOWN_DASH_PX)):
                     cv2.line(self.image, (x + a, cy), (x + min(30, a + FLOWN_DASH_PX[0]), cy), c, 1, cv2.LINE_AA)
+            elif kind == "violation":
+                _violation_marker(self.image, (x + 18, cy), c)
+            elif kind == "hold":
+                _hold_marker(self.image, (x + 18, cy), c)
             else:
                 cv2.circle(self.image, (x + 18, cy), 3, c, -1, cv2.LINE_AA)
             cv2.putText(self.image, label, (x + 38, cy + 4), FONT, 0.4, INK, 1, cv2.LINE_AA)
@@ -222,6 +242,24 @@ class Canvas:
         if not ok:
             raise OSError(f"could not encode {path}")
         atomic_write_bytes(Path(path), data.tobytes())
+
+
+VIOLATION = (220, 0, 0)  # RGB
+HOLD = (235, 140, 0)
+
+
+def _violation_marker(image, at, bgr, r: int = 7) -> None:
+    """A red ring with a cross: a vehicle where a violation happened."""
+    cv2.circle(image, at, r, bgr, 2, cv2.LINE_AA)
+    d = int(round(r * 0.7))
+    cv2.line(image, (at[0] - d, at[1] - d), (at[0] + d, at[1] + d), bgr, 2, cv2.LINE_AA)
+    cv2.line(image, (at[0] - d, at[1] + d), (at[0] + d, at[1] - d), bgr, 2, cv2.LINE_AA)
+
+
+def _hold_marker(image, at, bgr, r: int = 3) -> None:
+    """A small filled diamond: a vehicle where the fleet began to hold."""
+    pts = np.array([[at[0], at[1] - r], [at[0] + r, at[1]], [at[0], at[1] + r], [at[0] - r, at[1]]], np.int32)
+    cv2.fillConvexPoly(image, pts, bgr, cv2.LINE_AA)
 
 
 def draw_environment(env, view=None, max_side_px: int = 1200) -> Canvas:
@@ -252,11 +290,16 @@ def draw_environment(env, view=None, max_side_px: int = 1200) -> Canvas:
     return cv
 
 
-def draw_plan(grid: OccupancyGrid, paths, task=None, flown=None, max_side_px: int = 1200) -> Canvas:
+def draw_plan(grid: OccupancyGrid, paths, task=None, flown=None, max_side_px: int = 1200, title: str | None = None,
+              title_ok: bool | None = None, violations=(), holds=()) -> Canvas:
     """Planned paths, one colour per vehicle (start: ring, goal: dot, name beside the start);
     given ``flown`` (one xy track per path, or None), the flown tracks dashed in the same colour.
-    ``task`` gives the UAV radius the start rings are drawn with."""
-    cv = Canvas(grid, max_side_px)
+    ``task`` gives the UAV radius the start rings are drawn with. ``title``: a line above the
+    map (green when ``title_ok``, red when it is False); ``violations``: (label, positions) of each
+    violation, a red marker at every position and the label beside the first; ``holds``: positions
+    of vehicles where a hold began, small markers."""
+    colour = INK if title_ok is None else ((0, 140, 0) if title_ok else VIOLATION)
+    cv = Canvas(grid, max_side_px, title, colour)
     colours = palette(len(paths))
     ring_m = getattr(task, "uav_radius_m", None) or 0.12
     tracks = [None] * len(paths) if flown is None else list(flown) + [None] * max(0, len(paths) - len(flown))
@@ -270,10 +313,25 @@ def draw_plan(grid: OccupancyGrid, paths, task=None, flown=None, max_side_px: in
         cv.dot(p.xy_m[-1], colour, 4)
         cv.keep_clear(p.xy_m[0], ring_px + 2)
         cv.keep_clear(p.xy_m[-1], 5)
+    holds = [h for h in holds if h is not None]
+    for xy in holds:
+        _hold_marker(cv.image, cv._ipx(xy), HOLD[::-1])
+    violations = [(label, [q for q in pts if q is not None]) for label, pts in violations]
+    for _, pts in violations:
+        for xy in pts:
+            _violation_marker(cv.image, cv._ipx(xy), VIOLATION[::-1])
+            cv.keep_clear(xy, 9)
     key = [("start", "start", INK), ("goal", "goal", INK), ("planned", "planned path", INK)]
     if flown is not None:
         key.append(("flown", "flown track", INK))
+    if violations:
+        key.append(("violation", f"violation ({len(violations)})", VIOLATION))
+    if holds:
+        key.append(("hold", "where a hold began", HOLD))
     cv.legend(key)
     for p, colour in zip(paths, colours):
         cv.label(p.xy_m[0], p.name, colour, clear_px=ring_px + 2)
+    for label, pts in violations:
+        if pts:
+            cv.label(pts[0], label, VIOLATION, clear_px=9)
     return cv
