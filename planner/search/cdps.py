@@ -28,6 +28,7 @@ from ..solution import TimedPath
 from . import sipp
 from .lowlevel import MAX_DEPARTURE_TRIES, GraphPath, LowLevel, SearchLimits
 from .spacetime import FOREVER_S, Pieces, SegmentSet
+from .stop import stop_flag
 
 log = logging.getLogger(__name__)
 
@@ -216,7 +217,7 @@ def _optimise_compiled(problem: LayerProblem, obstacles: SegmentSet, d_min: floa
                                    boxes, pos, obstacles.table, float(d_min),
                                    float(limits.wait_s), float(t_max), int(limits.max_expansions),
                                    int(MAX_DEPARTURE_TRIES), float(FOREVER_S), tail_next, float(speed),
-                                   float(limits.deadline), float(arrive_by))
+                                   stop_flag(limits.deadline), float(arrive_by))
     if status != sipp.FOUND:
         return None
     ts, xy = [float(steps[0, 3])], [pos[int(steps[0, 0])]]

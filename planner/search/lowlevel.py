@@ -30,6 +30,7 @@ from ..graph.roadmap import Roadmap
 from ..solution import TimedPath
 from . import sipp
 from .spacetime import FOREVER_S, SegmentSet, safe_intervals
+from .stop import stop_flag
 
 NO_TAIL = np.zeros(0, dtype=np.int64)  # the compiled search's plain goal test
 
@@ -159,7 +160,7 @@ class LowLevel:
         status, n, steps = sipp.search(s, g, float(t_start), h, cv.ptr, cv.mv_to, cv.mv_dur, cv.pptr, cv.pieces,
                                        cv.box, cv.pos, obstacles.table, float(self.d_min), float(self.limits.wait_s),
                                        float(t_max), int(budget), int(MAX_DEPARTURE_TRIES), float(FOREVER_S),
-                                       NO_TAIL, float(self.speed), float(self.limits.deadline), float(arrive_by))
+                                       NO_TAIL, float(self.speed), stop_flag(self.limits.deadline), float(arrive_by))
         self.expansions += int(n)
         if status == sipp.FOUND:
             self.last_reason = None

@@ -10,23 +10,26 @@ apart (the first clear one found by one scan) while the arrival stays in the tar
 and the goal must be safe for ever after. The rules are those of ``lowlevel`` (its docstring),
 kept in one place there; this is their compiled form, and the tests hold the two to the same
 arrival times. The kernels carry their signatures: compiled (or loaded from numba's cache) at
-import, not inside a plan.
+import, not inside a plan. The deadline is a stop flag set by a watchdog thread (``stop``), not a
+clock read through ``objmode``: a cached kernel with an ``objmode`` block compiled the kernels it
+calls again at every load (issue 24).
 """
 from __future__ import annotations
 
 import heapq
 import math
-import time
 
 import numpy as np
-from numba import njit, objmode
+from numba import njit
 
 from . import stkernels as K
+from .stop import flag_set
 
 FOUND, EXHAUSTED, EXPANSIONS, HORIZON, TIME = 0, 1, 2, 3, 4
 LO, HI, BEST, CLOSED, PAR_STATE, PAR_MOVE, PAR_TD, PAR_TA, VERT = range(9)
 COLS = 9
 CELL_M = 1.0  # side of the cells the other UAVs' segments are binned by for safe intervals
+STOP_EVERY = 16  # expansions between two reads of the stop flag (an expansion is tens of microseconds)
 
 
 @njit("Tuple((float64[:, :], int64))(int64, float64[:, :], int64, int64[:], int64[:], float64[:, :], float64[:, :], float64, float64, int64[:], int64[:], float64[:])",
@@ -107,13 +110,15 @@ def _tail_clear(v, t, tail_next, pos, seg, d_min, speed, goal, st, used, beg, cn
     return (j >= 0 and st[beg[goal] + j, HI] >= forever), st, used
 
 
-@njit("Tuple((int64, int64, float64[:, :]))(int64, int64, float64, float64[:], int64[:], int64[:], float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :], float64[:, :], float64, float64, float64, int64, int64, float64, int64[:], float64, float64, float64)",
-      cache=True)
+@njit("Tuple((int64, int64, float64[:, :]))(int64, int64, float64, float64[:], int64[:], int64[:], float64[:], int64[:], float64[:, :], float64[:, :], float64[:, :], float64[:, :], float64, float64, float64, int64, int64, float64, int64[:], float64, int64[:], float64)",
+      cache=True, nogil=True)
 def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box, pos, seg, d_min, wait,
-           t_max, budget, max_tries, forever, tail_next, speed, deadline, arrive_by):
+           t_max, budget, max_tries, forever, tail_next, speed, stop, arrive_by):
     """The SIPP search; returns (status, expansions, steps) with steps rows (vertex, move,
     t_depart, t_arrive) from the start (move -1 on the first row). ``arrive_by`` (inf: none):
-    the search ends (HORIZON) once every state left would arrive later.
+    the search ends (HORIZON) once every state left would arrive later. ``stop`` (int64[1],
+    ``stop.stop_flag(deadline)``): the search ends (TIME) within ``STOP_EVERY`` expansions of it
+    becoming non-zero.
 
     With a non-empty ``tail_next`` (CDPS: each vertex's next point on its DP tail, -1 at the
     goal) the goal test is CDPS's arrival criterion instead: the tail flown at ``speed`` from
@@ -154,11 +159,8 @@ def search(start, goal, t_start, h, ptr, mv_to, mv_dur, mv_pptr, pieces, mv_box,
         expansions += 1
         if expansions > budget:
             return EXPANSIONS, expansions, empty
-        if expansions % 128 == 0:
-            with objmode(now="float64"):
-                now = time.perf_counter()
-            if now > deadline:
-                return TIME, expansions, empty
+        if expansions % STOP_EVERY == 0 and flag_set(stop) != 0:
+            return TIME, expansions, empty
         b = beg[v]
         sv = b + i
         real_end = st[sv, HI]
