@@ -163,3 +163,32 @@ def test_a_flying_command_that_never_flew_ends_with_flight_failed(tmp_path, caps
     assert code == 3
     assert out[-1] == "FLIGHT FAILED: nothing flew: a vehicle did not answer"
     assert re.match(r"  uav1: FAILED: vehicle 'uav1' .*no HEARTBEAT", out[0])
+
+
+@pytest.mark.slow
+@pytest.mark.flight
+def test_a_good_flight_ends_with_flight_ok_and_exit_0(tmp_path, capsys):
+    """``plan-and-upload --start`` against two simulated vehicles: the telemetry's verdict is the
+    last line, and what the simulator flew (its logs, judged by the same judge) agrees."""
+    from gcs.cli import main
+    from gcs.demo import DEMO_FLEET, judge_flight, sim_for_fleet
+    from mission_io.fleet import load_fleet
+    from sim.flightlog import read_log
+
+    from .test_abort_confirm import fleet_file
+
+    fleet = load_fleet(DEMO_FLEET)
+    fleet = dataclasses.replace(fleet, vehicles=fleet.vehicles[:2])
+    server = sim_for_fleet(fleet, speedup=5.0).start()
+    try:
+        code = main(["plan-and-upload", "--fleet", fleet_file(tmp_path, server.ports), "--start"])
+        logs = [read_log(p) for p in server.write_logs(tmp_path / "logs")]
+    finally:
+        server.stop()
+    lines = capsys.readouterr().out.splitlines()
+    assert (lines[-1], code) == ("FLIGHT OK", 0), "\n".join(lines[-30:])
+    seen = next(x for x in lines if x.startswith("seen in telemetry (judged by planner.verify)"))
+    assert seen.endswith("no violation")
+    from gcs.planning import plan_fleet
+
+    assert judge_flight(plan_fleet(fleet), logs, ["uav1", "uav2"]).ok
