@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import importlib
 import logging
 import math
 import signal
@@ -16,15 +17,28 @@ import threading
 import time
 from pathlib import Path
 
-from mission_io.convert import map_fence, write_files
-from mission_io.errors import MissionFormatError
-from mission_io.fleet import load_fleet
-from mission_io.start import describe_start, parse_start_at
 from planner.cli import HelpFormatter, quiet_on_closed_pipe
 from planner.errors import PlannerError
 
 from .errors import GcsError
-from .operations import FleetLinks
+
+
+def _lazy(module: str, name: str):
+    """``module.name`` (a function or class), imported at its first call: ``gcs --help``, a typo
+    and a bad input file import no numba, scipy, OpenCV or MAVLink links (issue 24)."""
+    def call(*args, **kwargs):
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    call.__name__ = call.__qualname__ = name
+    return call
+
+
+map_fence = _lazy("mission_io.convert", "map_fence")
+write_files = _lazy("mission_io.convert", "write_files")
+load_fleet = _lazy("mission_io.fleet", "load_fleet")
+describe_start = _lazy("mission_io.start", "describe_start")
+parse_start_at = _lazy("mission_io.start", "parse_start_at")
+FleetLinks = _lazy("gcs.operations", "FleetLinks")  # made by a call (annotations only name it)
 
 
 def _print_results(results, what: str) -> bool:
@@ -599,11 +613,32 @@ def main(argv=None) -> int:
     return quiet_on_closed_pipe(lambda: _run(args))
 
 
+#: commands that read the fleet's map (--map, else the fleet file's), with the Moving AI resolution
+#: they read it with (``plan_fleet``'s default; ``upload`` gives none)
+_MAP_COMMANDS = {"plan-and-upload": 0.5, "export": 0.5, "upload": None, "start": 0.5, "demo": 0.5}
+
+
+def _check_inputs(args) -> None:
+    """The fleet file and the map it plans on, read and checked before anything heavy is
+    imported or any vehicle is connected to: a missing or malformed file is one line at once.
+    (Through a daemon the daemon's own fleet counts: nothing to check here.)"""
+    if getattr(args, "fleet", None) is None or getattr(args, "daemon", None):
+        return
+    from planner.maps.mapio import check_map_file
+
+    fleet = load_fleet(args.fleet)
+    if args.command in _MAP_COMMANDS:
+        check_map_file(getattr(args, "map", None) or fleet.map_path, _MAP_COMMANDS[args.command])
+
+
 def _run(args) -> int:
+    from mission_io.errors import MissionFormatError
+
     why = None
     if _flies(args):
         _verdict_said(clear=True)
     try:
+        _check_inputs(args)
         code = args.func(args)
     except BrokenPipeError:
         raise

@@ -33,7 +33,7 @@ from mission_io.build import trajectory_of
 from mission_io.convert import fleet_missions
 from mission_io.fleet import Fleet, fleet_task
 from mission_io.items import Mission
-from planner.api import PlannerConfig, plan
+from planner.api import PlannerConfig, compile_line, plan, warm_up
 from planner.flyable import FlyablePlan, MotionLimits, flyable_plan
 from planner.maps.grid import OccupancyGrid
 from planner.maps.mapio import load_map
@@ -96,6 +96,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     is False: then the missions have no start NAV_DELAY; ``FleetPlan.start_utc_s`` says which it
     wrote). ``progress`` goes to every ``plan()``."""
     grid = load_map(map_path or fleet.map_path, map_resolution_m)
+    warm_up(compile_line())  # the planner's kernels (compiled once on a first run, said on stderr): before any deadline
     required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
     m, m_o = margin_of(fleet), obstacle_margin_of(fleet)
     share = min(1.0, fleet.flight.trajectory_share)

@@ -7,33 +7,143 @@ naming the UAV and the coordinate; running out of time or nodes gives status ``t
 an exhausted search ``no_solution``: never a hang.
 
 Deadlines (issue 12): every stage looks at the deadline (between UAVs in the per-UAV stages,
-every 64 expansions in the searches), so a call returns within about half a second of it
-whatever the number of UAVs; a timeout names what ran out in ``stats['ran_out']`` (``time``,
-``ct_nodes``, ``expansions``, ``horizon``) and the stage in ``stats['timeout_stage']``.
+every 64 expansions in the Python searches, every 16 in the compiled ones through a stop flag a
+watchdog thread sets at the deadline: ``search.stop``), so a call returns within about half a
+second of it whatever the number of UAVs; a timeout names what ran out in ``stats['ran_out']``
+(``time``, ``ct_nodes``, ``expansions``, ``horizon``) and the stage in ``stats['timeout_stage']``.
+
+Start-up (issue 24): ``import planner.api`` imports no numba, scipy or OpenCV; ``warm_up`` imports
+the planner and loads its compiled kernels (compiles them on the first run after an install,
+saying so), and ``plan`` calls it before its deadline starts: a deadline counts planning only.
 """
 from __future__ import annotations
 
+import importlib
 import logging
 import math
+import sys
+import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .errors import PlannerError, PreparationStopped, TaskError
-from .geometry import polyline_length
-from .graph.attach import CentreIndex, attach_point
-from .graph.environment import Environment
-from .graph.refine import GraphView, RefinementCache
-from .maps.field import ClearanceField
-from .maps.freespace import FreeSpaceChecker
-from .maps.grid import OccupancyGrid
-from .search.hcbs import Hcbs
-from .search.lowlevel import LowLevel, SearchLimits
-from .solution import SOLVED, TIMEOUT, Solution
-from .task import Task
+
+if TYPE_CHECKING:  # imported by ``warm_up`` (numba, scipy, the kernels): not for ``import planner.api``
+    from .graph.environment import Environment
+    from .maps.field import ClearanceField
+    from .maps.freespace import FreeSpaceChecker
+    from .maps.grid import OccupancyGrid
+    from .solution import Solution
+    from .task import Task
 
 log = logging.getLogger(__name__)
+
+#: every module ``plan`` uses, imported by ``warm_up``: importing one loads its numba kernels
+#: (their signatures are given), on the first run after an install it compiles them
+PLAN_MODULES = ("planner.pathkernels", "planner.solution", "planner.task", "planner.geometry", "planner.maps.grid",
+                "planner.maps.field", "planner.maps.freespace", "planner.graph.thinning", "planner.graph.gvdtrace",
+                "planner.graph.gvd", "planner.graph.lrcg", "planner.graph.environment", "planner.graph.refine",
+                "planner.graph.attach", "planner.graph.roadmap", "planner.search.stkernels", "planner.search.spacetime",
+                "planner.search.sipp", "planner.search.lowlevel", "planner.search.hcbs", "planner.search.prioritised",
+                "planner.search.shortcut", "planner.search.cdps", "planner.search.anytime", "planner.search.straighten")
+
+#: what the first run after an install spends compiling (measured on 2 shared cores, see ``warm_up``)
+COMPILE_ESTIMATE = "about 2 minutes"
+
+_warm_lock = threading.Lock()
+_warm_s: float | None = None
+
+
+def _compile_listener(say: Callable[[str], None] | None):
+    """A numba ``numba:compile`` listener that tells ``say`` (or the log) what is compiled."""
+    from numba.core import event
+
+    class Notice(event.Listener):
+        def __init__(self) -> None:
+            self.compiled = 0
+            self.t0 = time.perf_counter()
+            self.last = ""
+
+        def on_start(self, ev) -> None:
+            func = getattr(ev.data.get("dispatcher"), "py_func", None)
+            module = getattr(func, "__module__", "") or ""
+            name = f"{module.rsplit('.', 1)[-1]}.{func.__qualname__}" if module.startswith("planner") else ""
+            first = self.compiled == 0
+            self.compiled += 1
+            if not (first or name) or (name and name == self.last):
+                return
+            self.last = name or self.last
+            text = (f"compiling the planner's kernels once (first run after install, {COMPILE_ESTIMATE}): "
+                    f"{self.last or 'numba'}")
+            if say is not None:
+                say(text)
+            elif first:
+                log.warning("%s ...", text)
+
+        def on_end(self, ev) -> None:
+            pass
+
+    return Notice()
+
+
+def warm_up(say: Callable[[str], None] | None = None) -> float:
+    """Import every module ``plan`` uses and load their numba kernels from numba's cache (about a
+    second of CPU), or on the first run after an install compile them (``COMPILE_ESTIMATE``; the
+    cache keeps them for every later process); returns the seconds it took (0 when done before
+    in this process).
+
+    ``plan`` calls it before its deadline starts, so a deadline counts planning only; a command
+    calls it itself, after checking its input files and before it plans. While numba compiles,
+    ``say(text)`` is told what ("compiling the planner's kernels once (...): sipp.search"), and
+    once more when it is done; without ``say`` the first line and the end go to the log
+    (warning). Nothing is said when everything came from the cache.
+    """
+    global _warm_s
+    with _warm_lock:
+        if _warm_s is not None:
+            return 0.0
+        t0 = time.perf_counter()
+        from numba.core import event
+
+        notice = _compile_listener(say)
+        with event.install_listener("numba:compile", notice):
+            for name in PLAN_MODULES:
+                importlib.import_module(name)
+            from .graph.environment import warm_up as prepare_maps  # kernels typed at their first call
+
+            prepare_maps()
+        _warm_s = time.perf_counter() - t0
+        if notice.compiled:
+            done = (f"compiled the planner's kernels in {_warm_s:.0f} s ({notice.compiled} functions); numba's cache "
+                    f"keeps them for the next runs")
+            if say is not None:
+                say(done)
+            else:
+                log.warning("%s", done)
+        return _warm_s
+
+
+def compile_line(stream=None) -> Callable[[str], None]:
+    """A ``say`` for ``warm_up``: on a terminal one line rewritten in place, off a terminal only
+    the first line and the last."""
+    stream = stream if stream is not None else sys.stderr
+    tty = stream.isatty()
+    state = {"width": 0, "lines": 0}
+
+    def say(text: str) -> None:
+        done = text.startswith("compiled ")
+        if tty:
+            pad = max(0, state["width"] - len(text))
+            state["width"] = len(text)
+            stream.write("\r" + text + " " * pad + ("\n" if done else ""))
+        elif done or state["lines"] == 0:
+            stream.write(text + "\n")
+        state["lines"] += 1
+        stream.flush()
+
+    return say
 
 
 @dataclass(frozen=True)
@@ -108,6 +218,8 @@ class PlannerConfig:
 
 def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, checker: FreeSpaceChecker) -> None:
     """Every start and goal inside the map, free after inflation, certifiably clear."""
+    import numpy as np
+
     for u in task.uavs:
         for what in ("start", "goal"):
             p = np.array(getattr(u, what), dtype=float)
@@ -143,6 +255,8 @@ def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stat
     and goal joined to it, for the prioritised fallback and the anytime search; None (logged, and
     said in ``stats['lattice']``) when a start or goal sees no lattice point. Its spacing grows on
     a large map so that the map holds at most ``LATTICE_MAX_POINTS`` lattice cells."""
+    import numpy as np
+
     from .graph.roadmap import grid_roadmap
 
     x0, y0, x1, y1 = field.grid.bounds_m
@@ -165,6 +279,8 @@ RAN_OUT_TEXT = {"time": "the time limit ran out", "ct_nodes": "the constraint-tr
 
 
 def _timeout(stats: dict, stage: str, what: str, t_begin: float, detail: str = "") -> Solution:
+    from .solution import TIMEOUT, Solution
+
     stats["ran_out"], stats["timeout_stage"] = what, stage
     text = ", ".join(RAN_OUT_TEXT.get(w, w) for w in what.split(","))
     msg = f"{text} during {stage}" + (f" ({detail})" if detail else "")
@@ -186,6 +302,16 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     ``anytime``, ``improve_rounds``; capped by ``config.improve_time_factor`` times the time its
     first plan took)."""
     config = config or PlannerConfig()
+    warm_up()  # imports and numba's kernels (a compile on a first run): before the deadline starts
+    from .geometry import polyline_length
+    from .graph.attach import CentreIndex, attach_point
+    from .graph.environment import Environment
+    from .graph.refine import GraphView, RefinementCache
+    from .maps.freespace import FreeSpaceChecker
+    from .search.hcbs import Hcbs
+    from .search.lowlevel import LowLevel, SearchLimits
+    from .solution import SOLVED, TIMEOUT, Solution
+
     t_begin = time.perf_counter()
     deadline = t_begin + deadline_s
     stats: dict = {}

@@ -8,9 +8,6 @@ import sys
 from pathlib import Path
 
 from .errors import PlannerError
-from .graph.environment import Environment
-from .graph.refine import GraphView, RefinementCache
-from .maps.mapio import load_map
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -24,7 +21,14 @@ class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def _cmd_show(args) -> int:
-    grid = load_map(args.map, args.resolution)
+    from .maps.mapio import load_map
+
+    grid = load_map(args.map, args.resolution)  # a bad map file is said before the planner is imported
+    from .api import compile_line, warm_up
+    from .graph.environment import Environment
+    from .graph.refine import GraphView, RefinementCache
+
+    warm_up(compile_line())
     env = Environment.build(grid, args.uav_radius, args.lam)
     view = None
     if args.refine_all:

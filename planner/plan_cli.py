@@ -6,11 +6,10 @@ import threading
 import time
 from pathlib import Path
 
-from .api import PlannerConfig, plan
+from .api import PlannerConfig, compile_line, plan, warm_up
 from .cli import HelpFormatter
 from .maps.mapio import load_map
 from .task import load_task
-from .verify import verify
 
 STAGE_NAMES = {"environment": "distance field, GVD and LRCG", "attach": "joining starts and goals",
                "shortcuts": "shortcut-path embedding", "hcbs": "LRCG-HCBS search", "cdps": "CDPS post-processing",
@@ -119,10 +118,14 @@ def timeout_reason(sol, time_limit_s: float, max_ct_nodes: int) -> str:
 
 
 def run_plan(args) -> int:
+    # the input files first (numpy, YAML, OpenCV: a bad file is said in well under a second), then
+    # the planner: its imports and compiled kernels, compiled once on a first run, outside the deadline
     grid = load_map(args.map, args.resolution)
     task = load_task(args.task)
     config = PlannerConfig(lam=args.lam, seed=args.seed, shortcut_embedding=not args.no_shortcuts,
                            post_processing=not args.no_post, max_ct_nodes=args.max_ct_nodes)
+    warm_up(compile_line())
+    from .verify import verify
     mode = getattr(args, "progress", "auto")
     if mode == "auto":  # -v logs every stage on its own line; a status line rewritten in place would garble them
         enabled = None if not getattr(args, "verbose", False) else False

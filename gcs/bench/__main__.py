@@ -2,7 +2,8 @@
 vehicles at 0 % and 20 % packet loss, beside MAVSDK's ``MissionRaw.upload_mission`` on the same
 simulator in the same run; ``--signed`` signs both ends (MAVLink 2 signing; MAVSDK then sits out:
 it does not sign here). ``python -m gcs.bench supervisor``: the time of one step of the flight
-supervisor on the demo's fleets (``supervisor``)."""
+supervisor on the demo's fleets (``supervisor``). ``python -m gcs.bench startup``: CPU and wall time
+of process starts and whether numba compiled (``startup``)."""
 from __future__ import annotations
 
 import argparse

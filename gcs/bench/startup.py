@@ -7,9 +7,10 @@ listener on numba's ``numba:compile`` event (installed only if the command impor
 itself), says whether numba was imported at all, how many functions it compiled (a load from
 its cache is not a compilation) and how many cache files it saved.
 
-Commands: ``import planner.api``; ``gcs --help``; ``python -m planner plan`` with a map file
-that does not exist (how fast a bad input is reported); ``gcs export`` with a fleet file that
-does not exist.
+Commands: ``import planner.api``; the planner's warm-up (``planner.api.warm_up``: every module a
+plan uses and every kernel, what a planning process pays once before its first plan); ``gcs
+--help``; ``python -m planner plan`` with a map file that does not exist (how fast a bad input is
+reported); ``gcs export`` with a fleet file that does not exist.
 """
 from __future__ import annotations
 
@@ -58,6 +59,11 @@ def _report():
 '''
 
 
+#: what a process that plans pays before its first plan: the planner's imports and every kernel
+#: loaded from numba's cache (before issue 24's fix ``import planner.api`` did all of it)
+WARM_UP = "import planner.api as a; getattr(a, 'warm_up', lambda: None)()"
+
+
 def _gcs_command() -> list[str]:
     """The installed ``gcs`` script beside this interpreter, else ``python -m gcs``."""
     script = Path(sys.executable).with_name("gcs")
@@ -74,8 +80,13 @@ def commands(tmp: Path) -> list[tuple[str, list[str], list[str]]]:
     task = DATA / "scenario1_8uav.toml"
     plan_args = ["plan", "--map", str(missing_map), "--task", str(task)]
     gcs_export = ["export", "--fleet", str(missing_fleet), "--out", str(tmp / "out")]
+    fleet = tmp / "fleet-with-no-map.toml"  # the bundled fleet, its map file missing
+    fleet.write_text((DATA / "scenario1_fleet.toml").read_text().replace('map = "scenario1.yaml"',
+                                                                         f'map = "{missing_map}"'))
+    gcs_no_map = ["export", "--fleet", str(fleet), "--out", str(tmp / "out")]
     return [
         ("import planner.api", [sys.executable, "-c", "import planner.api"], ["-c", "import planner.api"]),
+        ("planner warm-up (every kernel)", [sys.executable, "-c", WARM_UP], ["-c", WARM_UP]),
         ("gcs --help", _gcs_command() + ["--help"],
          ["-c", "import sys; sys.argv = ['gcs', '--help']; from gcs.cli import main; sys.exit(main())"]),
         ("planner plan, missing map", [sys.executable, "-m", "planner"] + plan_args,
@@ -83,6 +94,8 @@ def commands(tmp: Path) -> list[tuple[str, list[str], list[str]]]:
          + plan_args),
         ("gcs export, missing fleet", _gcs_command() + gcs_export,
          ["-c", "import sys; from gcs.cli import main; sys.exit(main(sys.argv[1:]))"] + gcs_export),
+        ("gcs export, missing map", _gcs_command() + gcs_no_map,
+         ["-c", "import sys; from gcs.cli import main; sys.exit(main(sys.argv[1:]))"] + gcs_no_map),
     ]
 
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .grid import OccupancyGrid
 
@@ -19,6 +18,8 @@ class FreeSpaceChecker:
     """Answers 'is this point / segment at least ``uav_radius_m`` from every obstacle?'."""
 
     def __init__(self, grid: OccupancyGrid, uav_radius_m: float):
+        from scipy.spatial import cKDTree  # scipy only when a checker is made (not to read a file)
+
         self.grid = grid
         self.radius = float(uav_radius_m)
         occ = np.pad(grid.occupied, 1, constant_values=True)

@@ -4,9 +4,9 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
-import cv2
 import numpy as np
 import yaml
 
@@ -42,6 +42,49 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
     transparent pixels of an image with an alpha channel.
     """
     yaml_path = Path(yaml_path)
+    h = _ros_header(yaml_path)
+    import cv2  # OpenCV only to decode the image (``check_map_file`` reads no image)
+
+    level = cv2.utils.logging.getLogLevel()
+    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # a broken image is our one-line error
+    try:
+        image = cv2.imread(str(h.image_path), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        image = None
+    finally:
+        cv2.utils.logging.setLogLevel(level)
+    if image is None or image.ndim not in (2, 3) or image.size == 0:
+        raise MapError(yaml_path, f"{h.image_path} is not an image OpenCV can read", "image")
+    occupied = _occupancy_from_image(image, h.mode, h.negate, h.occ_th, h.free_th)
+    return OccupancyGrid(occupied, h.resolution, (h.origin[0], h.origin[1]), str(yaml_path))
+
+
+def check_map_file(path, resolution_m: float | None = None) -> None:
+    """Raise the ``MapError`` that ``load_map`` would raise for a missing or malformed map file,
+    as far as it can be told without decoding a ROS map's image (its YAML, and its image's
+    header and size; a Moving AI map is read whole): a command checks its inputs with this at
+    once, before it imports the planner."""
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix in (".yaml", ".yml"):
+        _ros_header(path)
+    else:
+        load_map(path, resolution_m)
+
+
+@dataclass(frozen=True)
+class _RosHeader:
+    image_path: Path
+    resolution: float
+    origin: list
+    mode: str
+    negate: int
+    occ_th: float
+    free_th: float
+
+
+def _ros_header(yaml_path: Path) -> _RosHeader:
+    """A ROS map YAML read and checked, and its image's header (not its pixels)."""
     try:
         text = yaml_path.read_text()
     except OSError as exc:
@@ -103,18 +146,7 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
     if width * height > MAX_MAP_PIXELS:
         raise MapError(yaml_path, f"{image_path} claims {width} x {height} pixels, more than the "
                                   f"{MAX_MAP_PIXELS} a map may have", "image")
-    level = cv2.utils.logging.getLogLevel()
-    cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # a broken image is our one-line error
-    try:
-        image = cv2.imread(str(image_path), cv2.IMREAD_UNCHANGED)
-    except cv2.error:
-        image = None
-    finally:
-        cv2.utils.logging.setLogLevel(level)
-    if image is None or image.ndim not in (2, 3) or image.size == 0:
-        raise MapError(yaml_path, f"{image_path} is not an image OpenCV can read", "image")
-    occupied = _occupancy_from_image(image, mode, negate, occ_th, free_th)
-    return OccupancyGrid(occupied, resolution, (origin[0], origin[1]), str(yaml_path))
+    return _RosHeader(image_path, resolution, origin, mode, negate, occ_th, free_th)
 
 
 def _image_size(image_path: Path, yaml_path: Path) -> tuple[int, int]:
@@ -255,6 +287,8 @@ def save_ros_map(grid: OccupancyGrid, yaml_path, image_format: str = ".png") -> 
     """Write a grid as a ROS map_server trinary map: ``NAME.yaml`` beside ``NAME.png`` (or .pgm)."""
     yaml_path = Path(yaml_path)
     pgm_path = yaml_path.with_suffix(image_format)
+    import cv2
+
     image = np.where(grid.occupied, 0, 254).astype(np.uint8)
     ok, encoded = cv2.imencode(image_format, image)
     if not ok:
