@@ -97,3 +97,24 @@ def test_bad_arguments_are_refused():
         CpuLoad(-1, 5)
     with pytest.raises(ValueError):
         CpuLoad(1, 0)
+
+
+@pytest.mark.slow
+def test_a_planning_deadline_is_kept_beside_two_burners():
+    """Two CPU-bound processes beside a 1 s anytime plan of 16 UAVs: the plan comes back by the
+    deadline (plus the step it cannot interrupt) with a verified plan or a timeout that says so."""
+    from planner.api import plan, warm_up
+    from planner.bench.scale import Family, scale_task
+
+    from .deadlines import kept
+
+    warm_up()  # the kernels' load (or first compile) is not planning
+    grid, env, _ = Family().get(1)
+    task = scale_task(env, 16, seed=16001)
+    with cpu_load(procs=2, seconds=60) as load:
+        time.sleep(0.2)
+        assert load.running == 2
+        t0 = time.perf_counter()
+        sol = plan(grid, task, deadline_s=1.0, env=env, anytime=True)
+        wall = time.perf_counter() - t0
+    kept(sol, 1.0, grid, task, wall_s=wall)

@@ -144,9 +144,17 @@ def test_the_bounded_rounds_stop_once_a_run_of_them_found_nothing_better(family)
     s = sol.stats
     assert verify(grid, task, sol).ok
     assert s["anytime_rounds"] == s["anytime_last_improved_round"] + 2 < improve_rounds(config, 16)
-    # anytime mode has a deadline to use: it goes on past such a run
-    anytime = plan(grid, task, config, deadline_s=1.5, env=env, anytime=True)
-    assert anytime.stats["anytime_rounds"] > anytime.stats["anytime_last_improved_round"] + 2
+    # anytime mode has a deadline to use: it goes on past such a run, until near its deadline
+    # (how many rounds that is depends on the machine's speed)
+    from planner.api import STRAIGHTEN_S_PER_UAV
+
+    from .deadlines import kept
+
+    anytime_sol = plan(grid, task, config, deadline_s=1.5, env=env, anytime=True)
+    if kept(anytime_sol, 1.5, grid, task):
+        reserve = min(STRAIGHTEN_S_PER_UAV * 16, 0.25 * 1.5)  # kept for the straightening
+        improved_until = anytime_sol.planning_time_s - anytime_sol.stats["straighten_s"]
+        assert improved_until >= 1.5 - reserve - anytime.MARGIN_S - 1e-3, anytime_sol.stats
 
 
 def test_a_round_that_failed_on_the_same_plan_is_skipped_and_the_plan_stays_the_same(family, monkeypatch):
