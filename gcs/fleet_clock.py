@@ -45,8 +45,23 @@ class FleetClock:
         """How far the fleet is behind the plan: elapsed time minus tau (the integral of 1 - rate)."""
         return self.elapsed_s - self.tau_s
 
-    def advance(self, dt_s: float, target_rate: float, emergency: bool = False) -> float:
-        """Move tau on by ``dt_s`` vehicle seconds, the rate heading for ``target_rate``."""
+    def _freeze(self, tau_s: float, dt_s: float) -> None:
+        self.tau_s, self.rate, self.rate_per_s = tau_s, 0.0, 0.0
+        dt = max(0.0, dt_s)
+        self.elapsed_s += dt
+        self.slow_s += dt
+        self.stopped_s += dt
+
+    def advance(self, dt_s: float, target_rate: float, emergency: bool = False, stop_at: float | None = None,
+                lead_s: float = 0.0) -> float:
+        """Move tau on by ``dt_s`` vehicle seconds, the rate heading for ``target_rate``.
+
+        With ``stop_at``: once tau + ``lead_s`` x rate (the tau the vehicles are sent) reaches it,
+        tau stops there at once (rate 0), never going back: the stop of a vehicle that gets no
+        more targets, which the whole fleet must share."""
+        if stop_at is not None and self.rate > 0.0 and self.tau_s + lead_s * self.rate >= stop_at:
+            self._freeze(max(self.tau_s, stop_at - lead_s * self.rate), dt_s)
+            return self.tau_s
         if dt_s <= 0:
             return self.tau_s
         target = min(1.0, max(0.0, target_rate))
@@ -60,7 +75,11 @@ class FleetClock:
             new_rate, d_rate = target, 0.0
         if new_rate in (0.0, 1.0):
             d_rate = 0.0 if new_rate == self.rate else d_rate
-        self.tau_s += 0.5 * (self.rate + new_rate) * dt_s
+        new_tau = self.tau_s + 0.5 * (self.rate + new_rate) * dt_s
+        if stop_at is not None and new_tau >= stop_at:
+            self._freeze(max(self.tau_s, stop_at), dt_s)
+            return self.tau_s
+        self.tau_s = new_tau
         self.rate_per_s = d_rate
         self.rate = new_rate
         self.elapsed_s += dt_s

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import enum
 import logging
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -25,7 +26,7 @@ from .errors import GcsError
 from .link import COPTER_MODES
 from .operations import FleetLinks, parallel
 from .planning import FleetPlan
-from .supervisor import FlightReport, Supervisor, SupervisorState
+from .supervisor import SILENT_AFTER_S, FlightReport, Supervisor, SupervisorState
 
 log = logging.getLogger(__name__)
 MODES = COPTER_MODES
@@ -78,6 +79,7 @@ class Flight:
         self._say = say or (lambda text: log.info(text))
         self._armed: set[str] = set()  # vehicles whose arming this flight saw acknowledged
         self._clock = clock
+        self.guid_timeout_s = self.settings.guid_timeout_s  # as set for this flight (``fly_on_s``)
 
     def say(self, text: str) -> None:
         self._say(text)
@@ -144,11 +146,27 @@ class Flight:
                 raise FlightFailed("preflight failed, nobody armed: " + "; ".join(str(r) for r in bad))
             time.sleep(0.5)
 
+    def fly_on_s(self) -> float:
+        """GUID_TIMEOUT for this flight (vehicle seconds): ``[flight] guid_timeout_s``, or longer
+        where the links are slow. A silent vehicle stops by itself GUID_TIMEOUT after its last
+        target; the fleet must learn of the silence (a position that does not come: one-way
+        delay + ``SILENT_AFTER_S``) and its stop must reach the others (one-way delay again) within
+        that time, with a step of this loop to spare, or the others stop later than it does."""
+        rate = max(link.clock_rate for link in self.links.links.values())
+        rtt = max((self.links.links[n].round_trips.least_s or 0.0) for n in self.names) * rate
+        needed = rtt + SILENT_AFTER_S + 1.0 / self.settings.target_rate_hz
+        return max(self.settings.guid_timeout_s, math.ceil(needed * 10.0 - 1e-9) / 10.0)
+
     def _set_params(self) -> None:
+        self.guid_timeout_s = self.fly_on_s()
+        if self.guid_timeout_s > self.settings.guid_timeout_s:
+            self.say(f"GUID_TIMEOUT {self.guid_timeout_s:g} s for this flight (links' round trip too long for "
+                     f"{self.settings.guid_timeout_s:g} s)")
+
         def one(name):
             link, _ = self._vehicle(name)
             old = protocol.get_param(link, "GUID_TIMEOUT")
-            new = self.settings.guid_timeout_s
+            new = self.guid_timeout_s
             if abs(old - new) > 1e-3:
                 protocol.set_param(link, "GUID_TIMEOUT", new)
                 self.params.append(ParamChange(name, "GUID_TIMEOUT", old, new))
@@ -209,7 +227,8 @@ class Flight:
         task = self.plan.task
         self.supervisor = Supervisor(links, self.plan.flyable, self.fleet.geo, alts, self.plan.grid, task.d_min_m,
                                      task.uav_radius_m, self.plan.margin_m, self.settings.target_rate_hz,
-                                     clock=self._clock, accel_lead_s=self.settings.accel_lead_s)
+                                     clock=self._clock, accel_lead_s=self.settings.accel_lead_s,
+                                     fly_on_s=self.guid_timeout_s)
 
         def watch(snap):
             self.snapshot = snap
@@ -217,6 +236,12 @@ class Flight:
             if progress:
                 progress(snap)
         self.report = self.supervisor.run(self.cancel, watch)
+        if self.report.stalled_s is not None:
+            self._set_mode(self.names, "LAND")
+            self.say(f"the ground station stalled for {self.report.stalled_s:.1f} s (limit "
+                     f"{self.supervisor.stall_land_s:g} s): every vehicle lands in place")
+            raise FlightFailed(f"the ground station stalled for {self.report.stalled_s:.1f} s of vehicle time "
+                               f"(limit {self.supervisor.stall_land_s:g} s): every vehicle landed in place")
 
     def _end(self) -> None:
         self.state = FlightState.ENDING

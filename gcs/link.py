@@ -1,8 +1,12 @@
 """One link per vehicle (pymavlink, MAVLink 2, GCS system 255 / component 190).
 
 A reader thread parses everything the vehicle sends, keeps a telemetry cache and hands
-messages to whoever waits for them; sends go out under a lock; a heartbeat goes out every
-second; a watchdog marks the vehicle lost when its heartbeats stop.
+messages to whoever waits for them; sends go out under the link's own lock; a heartbeat (and a
+TIMESYNC, whose answer measures the round trip: ``RoundTrips``) goes out every second; a
+watchdog marks the vehicle lost when its heartbeats stop. GUIDED targets go through a mailbox
+(``offer_target``) that the link's own sender thread empties: the supervisor never waits on a
+socket, so a dead, blocked or reconnecting link (pymavlink's TCP auto-reconnect sleeps under
+the send lock, seen on SITL) delays no other vehicle's targets. Nothing is shared across links.
 
 ArduCopter sends nothing but HEARTBEAT (and TIMESYNC, PARAM_VALUE) on a GCS link until asked
 (shared/ARDUCOPTER.md). So every second the link asks, with MAV_CMD_SET_MESSAGE_INTERVAL, for
@@ -124,6 +128,8 @@ class SampleTimes:
 
     WINDOW_S = 5.0
     MAX_SHIFT_S = 0.5
+    #: the one-way latency (from TIMESYNC) taken out on top, at most this (a stalled link is not latency)
+    MAX_ONE_WAY_S = 1.0
 
     def __init__(self) -> None:
         self._samples: list[tuple[float, float]] = []  # (arrival, vehicle boot seconds)
@@ -131,11 +137,39 @@ class SampleTimes:
     def reset(self) -> None:
         self._samples.clear()
 
-    def sampled_at(self, arrival: float, boot_s: float, rate: float = 1.0) -> float:
+    def sampled_at(self, arrival: float, boot_s: float, rate: float = 1.0, one_way_s: float = 0.0) -> float:
+        """The time the sample was taken; ``one_way_s`` is the link's least one-way delay (half
+        the least TIMESYNC round trip), which the least delayed message still carried."""
         self._samples = [x for x in self._samples if arrival - x[0] <= self.WINDOW_S]
         self._samples.append((arrival, boot_s))
         base = min(a - b / rate for a, b in self._samples)
-        return min(arrival, max(arrival - self.MAX_SHIFT_S, base + boot_s / rate))
+        one_way = min(max(0.0, one_way_s), self.MAX_ONE_WAY_S)
+        return min(arrival, max(arrival - self.MAX_SHIFT_S - one_way, base + boot_s / rate - one_way))
+
+
+class RoundTrips:
+    """The link's round trip from TIMESYNC: the vehicle answers a TIMESYNC with tc1 = 0 at once,
+    echoing our ts1 (ArduPilot's GCS_MAVLINK::handle_timesync; the simulator does the same). The
+    least round trip of the last ``WINDOW_S`` stands for the link's own latency (queueing is
+    left out); half of it is the one-way delay, assumed the same both ways."""
+
+    WINDOW_S = 30.0
+
+    def __init__(self) -> None:
+        self._samples: list[tuple[float, float]] = []  # (arrival, round trip s)
+
+    def add(self, arrival: float, rtt_s: float) -> None:
+        if 0.0 <= rtt_s < 5.0:
+            self._samples = [x for x in self._samples if arrival - x[0] <= self.WINDOW_S] + [(arrival, rtt_s)]
+
+    @property
+    def least_s(self) -> float | None:
+        return min(r for _, r in self._samples) if self._samples else None
+
+    @property
+    def one_way_s(self) -> float:
+        least = self.least_s
+        return 0.0 if least is None else least / 2.0
 
 
 @dataclass
@@ -217,6 +251,15 @@ class VehicleLink:
         self.clock_rate = 1.0
         self._utc_samples: list[tuple[float, float]] = []
         self._sample_times = SampleTimes()
+        self.round_trips = RoundTrips()
+        # the GUIDED target mailbox: the supervisor leaves the newest target here and never waits;
+        # this link's own sender thread sends it (a blocked or reconnecting link delays no other)
+        self._target: tuple | None = None
+        self._target_lock = threading.Lock()
+        self._target_ready = threading.Event()
+        self.targets_sent = self.targets_replaced = 0
+        #: (time.monotonic() it went out, its tag) of the last target sent, or None
+        self.last_target_sent: tuple[float, object] | None = None
         self._seen: dict[str, float] = {}  # message type -> time.monotonic() of the last one
         try:
             endpoint = parse_endpoint(url)
@@ -257,7 +300,8 @@ class VehicleLink:
         self.conn.mav.set_send_callback(self._record_sent)
         self._threads = [threading.Thread(target=self._guarded(self._read_udp if self._udp else self._read),
                                           name=f"link-{name}", daemon=True),
-                         threading.Thread(target=self._guarded(self._beat), name=f"hb-{name}", daemon=True)]
+                         threading.Thread(target=self._guarded(self._beat), name=f"hb-{name}", daemon=True),
+                         threading.Thread(target=self._guarded(self._send_targets), name=f"tx-{name}", daemon=True)]
         for t in self._threads:
             t.start()
 
@@ -324,10 +368,39 @@ class VehicleLink:
                 signing.timestamp = max(signing.timestamp, signing_timestamp_now())
             getattr(self.conn.mav, builder + "_send")(*args)
 
+    def offer_target(self, tag, builder, *args) -> None:
+        """Leave a message for this link's sender thread and return at once; a newer one replaces
+        one not yet sent (only the newest target matters). ``tag`` comes back in
+        ``last_target_sent`` once it went out."""
+        with self._target_lock:
+            if self._target is not None:
+                self.targets_replaced += 1
+            self._target = (tag, builder, args)
+        self._target_ready.set()
+
+    def _send_targets(self) -> None:
+        while not self._stop.is_set():
+            if not self._target_ready.wait(0.2):
+                continue
+            with self._target_lock:
+                item, self._target = self._target, None
+                self._target_ready.clear()
+            if item is None:
+                continue
+            tag, builder, args = item
+            try:
+                self.send(builder, *args)
+            except (OSError, ValueError, AttributeError) as exc:  # a closed or reconnecting link
+                log.debug("%s: target not sent: %s", self.name, exc)
+                continue
+            self.targets_sent += 1
+            self.last_target_sent = (time.monotonic(), tag)
+
     def _beat(self) -> None:
         while not self._stop.is_set():
             try:
                 self.send("heartbeat", mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, mav.MAV_STATE_ACTIVE)
+                self.send("timesync", 0, time.monotonic_ns())  # the vehicle echoes it: the round trip
                 if not self.lost:
                     self.request_missing_streams()
             except (OSError, ValueError) as exc:  # a closed socket or port
@@ -475,7 +548,8 @@ class VehicleLink:
             t.lat_deg, t.lon_deg, t.alt_rel_m = msg.lat / 1e7, msg.lon / 1e7, msg.relative_alt / 1000.0
             t.vel_ne_m_s = (msg.vx / 100.0, msg.vy / 100.0)
             t.heading_deg = None if msg.hdg == 65535 else msg.hdg / 100.0
-            t.position_at = self._sample_times.sampled_at(time.monotonic(), msg.time_boot_ms / 1000.0, self.clock_rate)
+            t.position_at = self._sample_times.sampled_at(time.monotonic(), msg.time_boot_ms / 1000.0, self.clock_rate,
+                                                          self.round_trips.one_way_s)
             t.fix = (t.lat_deg, t.lon_deg, *t.vel_ne_m_s, t.position_at)
             t._global_for_pairing = (msg.time_boot_ms, t.lat_deg, t.lon_deg, t.alt_rel_m, *t.vel_ne_m_s)
         elif kind == "LOCAL_POSITION_NED":
@@ -486,6 +560,8 @@ class VehicleLink:
                 t.local_pairs = (t.local_pairs + [pair])[-20:]
             if t.boot_utc_s is not None:
                 t.position_utc_s = t.boot_utc_s + msg.time_boot_ms / 1000.0
+        elif kind == "TIMESYNC" and msg.tc1 != 0:  # the answer to one of ours (tc1 = 0 is the vehicle asking)
+            self.round_trips.add(time.monotonic(), (time.monotonic_ns() - msg.ts1) / 1e9)
         elif kind == "MISSION_CURRENT":
             t.mission_seq = msg.seq
         elif kind == "MISSION_ITEM_REACHED":
@@ -576,11 +652,12 @@ class VehicleLink:
     def close(self) -> None:
         self._stop.set()
         self._wake.set()
+        self._target_ready.set()
         for t in self._threads:
             t.join(1.0)
         try:
             self.conn.close()
-        except OSError:
+        except (OSError, AttributeError):  # pymavlink's TCP link, closed while reconnecting: AttributeError
             pass
         with self._tlog_lock:
             if self._tlog is not None:

@@ -50,7 +50,7 @@ from planner.maps.grid import OccupancyGrid
 from planner.verify.separation import min_separation
 
 from .fleet_clock import FleetClock
-from .link import COPTER_MODES
+from .link import COPTER_MODES, STREAMS
 
 log = logging.getLogger(__name__)
 GUIDED = COPTER_MODES["GUIDED"]
@@ -59,8 +59,22 @@ PREDICT_STEPS = 4
 #: a vehicle's velocity error is its controller's transient, gone in a few tenths of a second
 #: (a vehicle that keeps flying on is a lost link, held for by its own reason)
 VELOCITY_ERROR_DECAY_S = 0.4
-STALE_S = 1.0  # vehicle seconds without a position before the fleet holds
 RESUME_AFTER_STEPS = 5  # trouble must be gone this many steps in a row before tau runs again
+#: the period of the position telemetry the links ask for (vehicle seconds)
+TELEMETRY_PERIOD_S = 1.0 / STREAMS["GLOBAL_POSITION_INT"]
+#: a vehicle is *silent* when no position newer than its link's one-way delay plus this has come,
+#: or no target has gone out to it for this long (vehicle seconds); see ``_coast_tau``
+SILENT_AFTER_S = 1.5 * TELEMETRY_PERIOD_S
+#: a step this late (vehicle seconds since the one before) holds the fleet on its paths
+LATE_STEP_S = 0.25
+#: a step this late in *real* seconds lands every vehicle in place: whatever the stall, each vehicle
+#: has stopped by its GUID_TIMEOUT and hovers (``_coast_tau``), so this is not about the vehicles
+#: but about a ground station that cannot be trusted to fly them (judged on its own clock, as a
+#: sped-up simulation must not make a busy machine's every hiccup a landing)
+STALL_LAND_S = 2.5
+#: the error a position's age stands for: what an acceleration of this size (the trajectories'
+#: own, 40 % of WPNAV_ACCEL) makes of the prediction from position and velocity over that age
+AGE_ACCEL_M_S2 = 1.0
 ARRIVED_M = 0.3
 ALONG_MIN_M = 0.02  # a path that moves less in a second round tau has no way along it (at rest)
 #: position + velocity + acceleration, yaw and yaw rate left to the vehicle
@@ -75,12 +89,17 @@ class HoldReason(enum.Enum):
     SEPARATION_RISK = "separation at risk"
     OBSTACLE_RISK = "obstacle clearance at risk"
     TRACKING = "off its trajectory by more than the margin"
+    SILENT = "silent: it stops by its GUID_TIMEOUT, the fleet stops where it does"
+    CUT_OFF = "no target reaches it: it stops by its GUID_TIMEOUT, the fleet stops where it does"
+    GCS_LATE = "ground station late"
+    GCS_STALLED = "ground station stalled: every vehicle stopped by its GUID_TIMEOUT, the fleet stops there"
 
 
 class SupervisorState(enum.Enum):
     RUNNING = "running"
     HOLDING = "holding"
     DONE = "done"
+    STALLED = "stalled"  # the ground station stalled past STALL_LAND_S: land everyone in place
 
 
 class MonotonicClock:
@@ -103,6 +122,7 @@ class VehicleView:
     max_error_m: float = 0.0
     trouble: HoldReason | None = None
     arrived_tau_s: float | None = None  # fleet time it was first within ARRIVED_M of its goal at rest
+    age_s: float = math.nan  # of its newest position (vehicle seconds)
 
 
 @dataclass
@@ -126,13 +146,23 @@ class FlightReport:
     max_error_m: dict[str, float] = field(default_factory=dict)
     arrival_error_s: dict[str, float] = field(default_factory=dict)  # flown arrival (vehicle time) - planned
     holds: list[tuple[float, str]] = field(default_factory=list)  # (tau, why) each time a hold began
+    #: the ground station's own steps: the longest gap between two (vehicle seconds), how many
+    #: were later than LATE_STEP_S, and the gap that landed the fleet (None: it did not)
+    max_step_gap_s: float = 0.0
+    late_steps: int = 0
+    stalled_s: float | None = None
 
 
 class Supervisor:
     def __init__(self, links: dict, flyable: FlyablePlan, geo: GeoFrame, alts_m: dict[str, float],
                  grid: OccupancyGrid, d_min_m: float, uav_radius_m: float, margin_m: float,
-                 target_rate_hz: float = 10.0, clock=None, accel_lead_s: float = 0.0):
+                 target_rate_hz: float = 10.0, clock=None, accel_lead_s: float = 0.0, fly_on_s: float = 0.5,
+                 stall_land_s: float = STALL_LAND_S):
         self.links, self.flyable, self.geo, self.alts = links, flyable, geo, alts_m
+        #: GUID_TIMEOUT as set on the vehicles: how long one flies on at its last target's
+        #: velocity when targets stop reaching it, before it stops (vehicle seconds)
+        self.fly_on_s = float(fly_on_s)
+        self.stall_land_s = float(stall_land_s)
         self.accel_lead_s = float(accel_lead_s)
         self.names = list(flyable.paths)
         self.d_min, self.margin = d_min_m, margin_m
@@ -148,7 +178,7 @@ class Supervisor:
         self._operator_hold = False
         self._clear_steps = 0
         self._holds: set[HoldReason] = set()
-        self._history: list[tuple[float, float]] = []  # (monotonic, tau) of recent steps
+        self._history: list[tuple[float, float, float]] = []  # (monotonic, tau, rate) of recent steps
         self._last_now: float | None = None
         self._goal = {n: p.state(p.arrival_s)[0][0] for n, p in flyable.paths.items()}
         self._origins: dict = {}  # name: (the pairs it was found from, origin)
@@ -179,13 +209,41 @@ class Supervisor:
     # --- one step ---------------------------------------------------------------------------
     def step(self) -> Snapshot:
         now = self.clock.now()
-        dt = 0.0 if self._last_now is None else (now - self._last_now) * self.rate_of_vehicle_time
+        gap_real = 0.0 if self._last_now is None else now - self._last_now
+        dt = gap_real * self.rate_of_vehicle_time
         self._last_now = now
         fc = self.fleet_clock
-        seen = {n: self._observe(n, now) for n in self.names}
+        rep = self.report
+        rep.max_step_gap_s = max(rep.max_step_gap_s, dt)
+        if gap_real > self.stall_land_s:
+            # this loop (or its whole process) stood still: every vehicle stopped by its own
+            # GUID_TIMEOUT long ago; a ground station that stalls this long lands the fleet
+            rep.stalled_s = gap_real
+            self.state = SupervisorState.STALLED
+            log.error("the ground station stalled for %.1f s (limit %.1f s): landing every vehicle in place",
+                      gap_real, self.stall_land_s)
+            return Snapshot(fc.tau_s, fc.rate, self.state, [HoldReason.GCS_STALLED.value],
+                            {n: v.error_m for n, v in self.views.items()}, rep.min_separation_m)
+        # where the fleet must stop for the vehicles that get no targets (or say nothing): each of
+        # those stops by itself where its last target has moved on to after GUID_TIMEOUT
+        coast = {n: c for n in self.names if (c := self._coast_tau(n, now)) is not None}
+        stop_at = min(c[0] for c in coast.values()) if coast else None
+        lead = self._lead_s()
+        late = dt > LATE_STEP_S
+        if late:
+            # the vehicles flew on along their targets meanwhile (as far as GUID_TIMEOUT let them):
+            # the clock carries on over the gap at its rate, and only then begins to hold
+            rep.late_steps += 1
+            log.warning("ground station late: %.2f s of vehicle time since its last step (period %.2f s)",
+                        dt, self.period_s)
+            fc.advance(dt - self.period_s, fc.rate, stop_at=stop_at, lead_s=lead)
+            dt = self.period_s
+        seen = {n: self._observe(n, now, stop_at) for n in self.names}
         reasons = {v.trouble for v in self.views.values() if v.trouble is not None}
         if self._operator_hold:
             reasons.add(HoldReason.OPERATOR)
+        if late:
+            reasons.add(HoldReason.GCS_LATE)
         risk = self._predicted_risk(seen, fc.rate)
         if risk:
             reasons.add(risk)
@@ -196,21 +254,34 @@ class Supervisor:
             v = self.views[who]
             log.debug("tau %.2f s: rate heading for %.2f, %s %.3f m late (tracking error %.3f m, %+.3f m along "
                       "the path)", fc.tau_s, target, who, late[who], v.error_m, v.ahead_m)
+        stopped_for = []  # the vehicles the clock stops (or stands) for, this step
+        if stop_at is not None and stop_at <= fc.tau_s + (lead + dt) * fc.rate + 1e-9:
+            stopped_for = sorted(n for n, c in coast.items() if c[0] <= fc.tau_s + (lead + dt) * fc.rate + 1e-9)
+            kinds = {coast[n][1] for n in stopped_for}
+            if HoldReason.CUT_OFF in kinds and len(stopped_for) == len(self.names):
+                reasons.add(HoldReason.GCS_STALLED)
+            reasons |= kinds
         if reasons:
             self._clear_steps = 0
         else:
             self._clear_steps += 1
         held = bool(reasons) or (self._holds and self._clear_steps < RESUME_AFTER_STEPS)
         for r in reasons - self._holds:
-            self.report.holds.append((fc.tau_s, r.value))
+            rep.holds.append((fc.tau_s, r.value))
             who = [n for n, v in self.views.items() if v.trouble is r]
+            if r in (HoldReason.SILENT, HoldReason.CUT_OFF, HoldReason.GCS_STALLED):
+                who = stopped_for
             log.warning("fleet hold at tau %.2f s: %s%s", fc.tau_s, r.value, f" ({', '.join(who)})" if who else "")
         self._holds = reasons if reasons else (self._holds if held else set())
         # a vehicle off by the margin already has the clock stopping; only the other reasons
-        # (lost links, risks, an operator) brake harder
-        urgent = bool(self._holds - {HoldReason.TRACKING})
-        fc.advance(dt, 0.0 if held else target, emergency=urgent)
-        self._history = (self._history + [(now, fc.tau_s)])[-50:]
+        # (lost links, risks, an operator) brake harder. A silent vehicle stops the clock where
+        # it stops itself (``stop_at``): until then the clock keeps its rate, as that vehicle does
+        coasting = {HoldReason.SILENT, HoldReason.CUT_OFF, HoldReason.GCS_STALLED}
+        slowing = (reasons or (self._holds if held else set())) - coasting
+        urgent = bool(slowing - {HoldReason.TRACKING})
+        want = 0.0 if held else target
+        fc.advance(dt, want, emergency=urgent, stop_at=stop_at, lead_s=lead)
+        self._history = (self._history + [(now, fc.tau_s, fc.rate)])[-50:]
         self._send_targets()
         self._track_arrivals(seen)
         done = fc.tau_s >= self.flyable.end_s and all(v.arrived_tau_s is not None for v in self.views.values())
@@ -233,14 +304,22 @@ class Supervisor:
         1 m/s, half the margin), and a hold-up of this loop added its whole length to that."""
         if not self._history:
             return self.fleet_clock.tau_s
-        t_last, tau_last = self._history[-1]
+        t_last, tau_last, _ = self._history[-1]
         if t_mono >= t_last:
             return tau_last + (t_mono - t_last) * self.rate_of_vehicle_time * self.fleet_clock.rate
         ts = [h[0] for h in self._history]
         taus = [h[1] for h in self._history]
         return float(np.interp(t_mono, ts, taus))
 
-    def _observe(self, name: str, now: float):
+    def _rate_at(self, t_mono: float) -> float:
+        """The clock's rate at the last step at or before a monotonic time (the present rate after)."""
+        rate = self.fleet_clock.rate
+        for t, _, r in reversed(self._history):
+            if t <= t_mono:
+                return r
+        return rate
+
+    def _observe(self, name: str, now: float, stop_at: float | None = None):
         """(position, velocity, tau of the measurement, the trajectory's position and velocity at
         that tau) in the map frame, or None; sets the view."""
         link, view = self.links[name], self.views[name]
@@ -249,7 +328,7 @@ class Supervisor:
         if link.lost:
             view.trouble = HoldReason.LINK_LOST
         fix = tel.fix
-        if view.trouble is None and (fix is None or (now - fix[4]) * self.rate_of_vehicle_time > STALE_S):
+        if view.trouble is None and fix is None:
             view.trouble = HoldReason.STALE_POSITION
         elif view.trouble is None and (tel.mode != GUIDED or not tel.armed):
             view.trouble = HoldReason.NOT_GUIDED
@@ -263,6 +342,8 @@ class Supervisor:
             self.tracks[name].append((at, float(xy[0]), float(xy[1])))
         vel = self.geo.enu_to_map(np.array([ve, vn]))
         tau_m = self._tau_at(at)
+        if stop_at is not None:
+            tau_m = min(tau_m, max(stop_at, self.fleet_clock.tau_s))  # nobody flies past where they all stop
         # the trajectory at tau_m, and the way along it: over a second round tau_m, so that it is
         # known at a stop too
         pos, vel_then, _ = self.flyable.paths[name].state(np.array([tau_m, tau_m - 0.5, tau_m + 0.5]))
@@ -274,7 +355,12 @@ class Supervisor:
         view.late_m = float(np.sqrt(max(0.0, view.error_m ** 2 - max(0.0, view.ahead_m) ** 2)))
         view.max_error_m = max(view.max_error_m, view.error_m)
         self.report.max_error_m[name] = view.max_error_m
-        if view.error_m > self.margin and view.trouble is None:
+        # an old position is uncertain too: the vehicle may have accelerated since it was taken
+        age = max(0.0, (now - at) * self.rate_of_vehicle_time)
+        view.age_s = age
+        # (a silent vehicle's age is the coast's business: ``_coast_tau``)
+        aged = 0.5 * AGE_ACCEL_M_S2 * age * age if age <= self._one_way_s(name) + SILENT_AFTER_S else 0.0
+        if view.error_m + aged > self.margin and view.trouble is None:
             view.trouble = HoldReason.TRACKING
         return xy, vel, tau_m, pos[0], vel_then[0]
 
@@ -328,11 +414,49 @@ class Supervisor:
         self._origins[name] = (pairs, origin)
         return origin
 
+    def _one_way_s(self, name: str) -> float:
+        """The link's one-way delay in vehicle seconds (half its least TIMESYNC round trip)."""
+        return self.links[name].round_trips.one_way_s * self.rate_of_vehicle_time
+
+    def _lead_s(self) -> float:
+        """The largest one-way delay of the fleet's links (vehicle seconds)."""
+        return max(self._one_way_s(n) for n in self.names)
+
+    def _coast_tau(self, name: str, now: float) -> float | None:
+        """(the fleet time at which a vehicle that gets no more targets stops by itself, why), or
+        None while it is neither silent nor cut off.
+
+        Cut off: no target has gone out to it for SILENT_AFTER_S (this loop late, its process
+        stopped, its link blocked). It flies on at its last target's velocity for GUID_TIMEOUT
+        and then stops where that target has moved on to: at the last target's tau plus
+        GUID_TIMEOUT at the last target's rate. Silent: its newest position is older than the
+        link's one-way delay plus SILENT_AFTER_S; its uplink is taken to have gone when its
+        downlink did (a radio out of range), so its last target is the one it had when it took
+        that position, half a telemetry period on. Both stop as an instant freeze of tau does
+        (ArduCopter zeroes the target's velocity and acceleration, shared/ARDUCOPTER.md), so the
+        fleet freezes its clock at that tau: everyone overshoots and settles the same way, on
+        their paths, as at one instant of the plan."""
+        rate_v = self.rate_of_vehicle_time
+        stops = []
+        sent = self.links[name].last_target_sent
+        if sent is not None and (now - sent[0]) * rate_v > SILENT_AFTER_S:
+            tau_sent, rate_sent = sent[1]
+            stops.append((tau_sent + self.fly_on_s * rate_sent, HoldReason.CUT_OFF))
+        fix = self.links[name].telemetry.fix
+        if fix is not None and (now - fix[4]) * rate_v > self._one_way_s(name) + SILENT_AFTER_S:
+            stops.append((self._tau_at(fix[4]) + (self.fly_on_s + 0.5 * TELEMETRY_PERIOD_S) * self._rate_at(fix[4]),
+                          HoldReason.SILENT))
+        return min(stops, key=lambda x: x[0]) if stops else None
+
     def _send_targets(self) -> None:
         fc = self.fleet_clock
         for n in self.names:
+            # a target reaches the vehicle one link delay after it leaves: it is for the tau of
+            # then, so that the vehicle is where the plan has it at the fleet time of the moment
+            # (latency is not lateness)
+            tau = fc.tau_s + self._one_way_s(n) * fc.rate
             # the acceleration ``accel_lead_s`` of vehicle time ahead (FlightSettings.accel_lead_s)
-            pos, v, a = self.flyable.paths[n].state(np.array([fc.tau_s, fc.tau_s + self.accel_lead_s * fc.rate]))
+            pos, v, a = self.flyable.paths[n].state(np.array([tau, tau + self.accel_lead_s * fc.rate]))
             origin = self.ned_origin(n)
             if origin is None:
                 continue  # no local frame yet: the vehicle holds its last target (or its take-off)
@@ -342,12 +466,10 @@ class Supervisor:
             ve, vn = self.geo.map_to_enu(vel)
             ae, an = self.geo.map_to_enu(acc)
             link = self.links[n]
-            try:
-                link.send("set_position_target_local_ned", 0, link.sysid, 1, mav.MAV_FRAME_LOCAL_NED, TYPE_MASK,
-                          float(nn), float(e), float(origin[1] - self.alts[n]), float(vn), float(ve), 0.0,
-                          float(an), float(ae), 0.0, 0.0, 0.0)
-            except OSError as exc:
-                log.debug("%s: target not sent: %s", n, exc)
+            # never waits: the link's own thread sends it (a blocked link holds up no other)
+            link.offer_target((tau, fc.rate), "set_position_target_local_ned", 0, link.sysid, 1,
+                              mav.MAV_FRAME_LOCAL_NED, TYPE_MASK, float(nn), float(e), float(origin[1] - self.alts[n]),
+                              float(vn), float(ve), 0.0, float(an), float(ae), 0.0, 0.0, 0.0)
 
     def _track_arrivals(self, seen: dict) -> None:
         for name, obs in seen.items():
@@ -392,7 +514,7 @@ class Supervisor:
                              self.report.vehicle_seconds - last_progress >= progress_every_s):
                 last_progress = self.report.vehicle_seconds
                 progress(snap)
-            if snap.state is SupervisorState.DONE or (cancel is not None and cancel.is_set()):
+            if snap.state in (SupervisorState.DONE, SupervisorState.STALLED) or (cancel is not None and cancel.is_set()):
                 break
             if timeout_s is not None and t0 - started > timeout_s:
                 log.warning("supervisor gave up after %.0f s", timeout_s)

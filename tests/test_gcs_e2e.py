@@ -62,10 +62,10 @@ def plan2(fleet2):
     return plan_fleet(fleet2)
 
 
-def fly_in_sim(fleet, plan, tmp_path, during=None, **sim_kw):
+def fly_in_sim(fleet, plan, tmp_path, during=None, speedup=SPEEDUP, **sim_kw):
     """Simulate the fleet, upload, fly; ``during(flight, server)`` runs beside the flight.
     Returns (flight, error or None, logs, the verifier's report on the logs, the server)."""
-    server = sim_for_fleet(fleet, speedup=SPEEDUP, **sim_kw).start()
+    server = sim_for_fleet(fleet, speedup=speedup, **sim_kw).start()
     error = None
     try:
         with FleetLinks(server.fleet) as fl:

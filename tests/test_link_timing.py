@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from gcs import link as link_module
-from gcs.link import SampleTimes, Telemetry, VehicleLink
+from gcs.link import RoundTrips, SampleTimes, Telemetry, VehicleLink
 
 
 @settings(max_examples=50, deadline=None)
@@ -44,7 +44,7 @@ def test_a_shift_is_at_most_half_a_second_and_a_reboot_starts_over():
 def test_the_link_stamps_a_position_with_when_the_vehicle_took_it(monkeypatch):
     link = VehicleLink.__new__(VehicleLink)
     link.telemetry, link._seen, link._rebooted_at = Telemetry(), {}, None
-    link._sample_times, link.clock_rate = SampleTimes(), 1.0
+    link._sample_times, link.clock_rate, link.round_trips = SampleTimes(), 1.0, RoundTrips()
     now = {"t": 1000.0}
     monkeypatch.setattr(link_module.time, "monotonic", lambda: now["t"])
 
@@ -60,3 +60,27 @@ def test_the_link_stamps_a_position_with_when_the_vehicle_took_it(monkeypatch):
     arrive(500, 0.2, booted_at=1010.0)
     assert link.telemetry.reboots == 1
     assert link.telemetry.position_at == pytest.approx(now["t"])
+
+
+def test_a_constant_latency_measured_by_timesync_is_not_read_as_lateness(monkeypatch):
+    """A radio link with 0.3 s each way: every position arrives 0.3 s after the vehicle took it.
+    The least delayed message alone cannot tell latency from a clock offset; the TIMESYNC round
+    trip can, and the position is stamped with when it was taken (not 0.3 s late: 0.3 m behind
+    at 1 m/s, more than the supervisor's half-margin)."""
+    link = VehicleLink.__new__(VehicleLink)
+    link.telemetry, link._seen, link._rebooted_at = Telemetry(), {}, None
+    link._sample_times, link.clock_rate, link.round_trips = SampleTimes(), 1.0, RoundTrips()
+    now = {"t": 1000.0}
+    monkeypatch.setattr(link_module.time, "monotonic", lambda: now["t"])
+    monkeypatch.setattr(link_module.time, "monotonic_ns", lambda: int(now["t"] * 1e9))
+    sent_ns = int(now["t"] * 1e9)
+    now["t"] += 0.6 + 0.04  # the answer: 0.6 s round trip, once 0.04 s of queueing on top
+    link._cache(mav.MAVLink_timesync_message(123456789, sent_ns))
+    sent_ns = int(now["t"] * 1e9)
+    now["t"] += 0.6
+    link._cache(mav.MAVLink_timesync_message(123456789, sent_ns))
+    assert link.round_trips.one_way_s == pytest.approx(0.3)
+    for boot_ms in (5000, 5100, 5200):
+        now["t"] = 1000.0 + boot_ms / 1000.0 + 0.3
+        link._cache(mav.MAVLink_global_position_int_message(boot_ms, 473977420, 85455940, 488000, 0, 0, 0, 0, 65535))
+    assert link.telemetry.position_at == pytest.approx(1000.0 + 5.2)

@@ -7,7 +7,7 @@ import pytest
 from gcs.bench.stepped import FakeLink, SteppedClock
 from gcs.fleet_clock import FleetClock
 from gcs.link import COPTER_MODES
-from gcs.supervisor import HoldReason, Supervisor, SupervisorState
+from gcs.supervisor import LATE_STEP_S, HoldReason, Supervisor, SupervisorState
 from mission_io.geo import GeoFrame
 from planner.flyable import flyable_plan
 from planner.maps.grid import OccupancyGrid
@@ -112,7 +112,8 @@ def test_a_position_taken_after_the_last_step_is_judged_against_the_trajectory_a
         p, v, _ = fly.paths[name].state(tau + since_step_s)
         link.be_at(p[0], v[0])
     snap = sup.step()
-    assert not snap.holds and snap.rate == 1.0
+    # a step 0.3 s late holds the fleet for being late (its own reason), never as tracking error
+    assert snap.holds == ([] if since_step_s < LATE_STEP_S else [HoldReason.GCS_LATE.value])
     assert max(snap.errors_m.values()) < 0.01, snap.errors_m
 
 
@@ -234,3 +235,108 @@ def test_the_demo_fleet_flown_within_centimetres_of_its_trajectories_ends_withou
     row = step_times_ms(FLEETS[0])
     assert row["vehicles"] == 4 and row["done"] and row["holds"] == 0
     assert row["steps"] < 200  # 16.8 s of plan at 10 steps a second, the clock at full rate throughout
+
+
+def fly_steps_except(clock, fly, links, sup, n, silent=(), dt=0.1):
+    """n steps; the vehicles in ``silent`` say nothing and get nothing (their link is dead both
+    ways), the others track the fleet clock perfectly."""
+    for name in silent:
+        links[name].blocked = True
+    snap = None
+    for _ in range(n):
+        tau = sup.fleet_clock.tau_s
+        for name, link in links.items():
+            if name not in silent:
+                p, v, _ = fly.paths[name].state(tau)
+                link.be_at(p[0], v[0] * sup.fleet_clock.rate)
+        clock.t += dt
+        snap = sup.step()
+    return snap
+
+
+@pytest.mark.parametrize("fly_on_s", [0.5, 0.8])
+def test_a_silent_vehicle_stops_the_fleet_where_its_own_guid_timeout_stops_it(fly_on_s):
+    """A vehicle whose link dies both ways flies on at its last target's velocity for GUID_TIMEOUT
+    and stops there (ArduCopter). The others must stop at the same fleet time, not later (a 3 s
+    outage broke d_min: the fleet used to hold 1.3 s after the silent vehicle had stopped) and
+    not sooner: the clock keeps its rate until that tau, then stands still."""
+    clock, fly, links, sup = setup()
+    sup.fly_on_s = fly_on_s
+    fly_steps(clock, fly, links, sup, 30)
+    snap = fly_steps_except(clock, fly, links, sup, 20, silent=("uav2",))
+    tau_last_position = sup._tau_at(links["uav2"].telemetry.fix[4])  # the fleet time of its last position
+    assert snap.rate == 0.0 and HoldReason.SILENT.value in snap.holds
+    expected = tau_last_position + fly_on_s + 0.05  # its last target: half a telemetry period later
+    assert snap.tau_s == pytest.approx(expected, abs=0.06)
+    assert any(why == HoldReason.SILENT.value for _, why in sup.report.holds)
+    # it stays stopped while the vehicle is silent, and goes on once it is back where it stopped
+    assert fly_steps_except(clock, fly, links, sup, 10, silent=("uav2",)).tau_s == snap.tau_s
+    links["uav2"].blocked = False
+    back = fly_steps(clock, fly, links, sup, 30)
+    assert back.tau_s > snap.tau_s and not back.holds
+
+
+def test_a_short_telemetry_gap_costs_nothing():
+    """Two positions missed (0.2 s) while targets still go out: the vehicle is followed, not held."""
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    snap = fly_steps_except(clock, fly, links, sup, 2, silent=("uav2",))
+    links["uav2"].blocked = False
+    snap = fly_steps(clock, fly, links, sup, 5)
+    assert snap.rate == 1.0 and not sup.report.holds
+
+
+@pytest.mark.parametrize("stall_s", [0.3, 1.0])
+def test_a_stalled_ground_station_stops_the_fleet_where_the_vehicles_stopped_themselves(stall_s):
+    """The whole ground station stands still (SIGSTOP, a swapped-out process): no target goes out.
+    Shorter than GUID_TIMEOUT, every vehicle flew on along its path and the clock carries on
+    (then holds, for being late); longer, every vehicle stopped at its last target's tau +
+    GUID_TIMEOUT, and that is where the clock stands: not at the tau the stall would give."""
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    tau_sent = sup.fleet_clock.tau_s
+    clock.t += stall_s  # nothing happens in the stall: the next step comes late
+    for name, link in links.items():
+        p, v, _ = fly.paths[name].state(tau_sent + min(stall_s, sup.fly_on_s))
+        link.be_at(p[0], v[0] if stall_s < sup.fly_on_s else (0.0, 0.0))
+    snap = sup.step()
+    assert HoldReason.GCS_LATE.value in snap.holds
+    if stall_s < sup.fly_on_s:
+        assert snap.tau_s == pytest.approx(tau_sent + stall_s, abs=0.01)  # and it begins to slow
+    else:
+        assert snap.rate == 0.0 and snap.tau_s == pytest.approx(tau_sent + sup.fly_on_s, abs=1e-6)
+        assert HoldReason.GCS_STALLED.value in snap.holds
+    assert sup.report.late_steps == 1 and sup.report.max_step_gap_s == pytest.approx(stall_s + 0.1, abs=0.11)
+
+
+def test_a_ground_station_stalled_past_its_limit_ends_the_flight_to_land_everyone():
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    clock.t += sup.stall_land_s + 0.5  # real seconds: the ground station's own clock judges it
+    snap = sup.step()
+    assert snap.state is SupervisorState.STALLED and sup.report.stalled_s > sup.stall_land_s
+
+
+def test_a_constant_latency_is_not_lateness():
+    """0.3 s each way: positions come stamped with when they were taken (the link's TIMESYNC), and
+    the targets are for the fleet time at which they arrive. A vehicle that follows what it gets
+    is where the plan has it at every fleet time: the clock runs at full rate, no hold."""
+    clock, fly, links, sup = setup()
+    for link in links.values():
+        link.one_way_s = 0.3
+    sent = []  # (arrival time at the vehicle, the tau it was sent for)
+    for _ in range(60):
+        tau = sup.fleet_clock.tau_s
+        for name, link in links.items():
+            # what the vehicle flies now is the target that left one delay ago: tau now
+            p, v, _ = fly.paths[name].state(tau)
+            link.be_at(p[0], v[0] * sup.fleet_clock.rate)
+        clock.t += 0.1
+        snap = sup.step()
+        sent.append((clock.t + 0.3, links["uav1"].last_target_sent[1][0]))
+    assert snap.rate == 1.0 and not sup.report.holds
+    # the target sent at t is for the tau the clock will have at t + 0.3
+    ts, taus, _ = zip(*sup._history)
+    arrivals = [(t_arr, tau) for t_arr, tau in sent if ts[0] <= t_arr <= ts[-1]]
+    assert len(arrivals) > 20
+    assert all(abs(np.interp(t, ts, taus) - tau) < 1e-6 for t, tau in arrivals)

@@ -3,6 +3,7 @@ links whose vehicles are wherever the caller puts them (the supervisor's tests a
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -36,13 +37,27 @@ class FakeLink:
     lost: bool = False
     clock_rate: float = 1.0
     targets: list = field(default_factory=list)
+    one_way_s: float = 0.0  # the link's latency each way (what ``RoundTrips`` would measure)
+    #: targets offered while this is set are never sent (a dead or blocked link)
+    blocked: bool = False
+    last_target_sent: tuple | None = None
 
     def __post_init__(self):
         self.telemetry.mode, self.telemetry.armed = COPTER_MODES["GUIDED"], True
 
+    @property
+    def round_trips(self):
+        return SimpleNamespace(one_way_s=self.one_way_s)
+
     def send(self, kind, *args):
         if kind == "set_position_target_local_ned":
             self.targets.append(args)
+
+    def offer_target(self, tag, kind, *args):
+        if self.blocked:
+            return
+        self.send(kind, *args)
+        self.last_target_sent = (self.clock.now(), tag)
 
     def be_at(self, xy, vel=(0.0, 0.0)):
         """A position (and velocity) in the map frame, taken now."""
