@@ -1,6 +1,7 @@
 """A planning task: the UAVs, their starts and goals, separation and speed (``task.toml``)."""
 from __future__ import annotations
 
+import collections
 import difflib
 import math
 import numbers
@@ -14,6 +15,7 @@ from .errors import TaskError
 
 # sane bounds of a task's numbers (speed is > its lower bound, the others >=)
 TASK_RANGES = {"d_min_m": (0.0, 100.0), "speed_m_s": (0.0, 100.0), "uav_radius_m": (0.0, 10.0)}
+SPACING_ROWS = 256  # rows of the pairwise distance matrix checked at a time (memory: 256 x M)
 
 
 @dataclass(frozen=True)
@@ -46,8 +48,8 @@ class Task:
                 raise TaskError(f"{self.source}: {key}: must be {bounds}, got {value!r}")
         if not self.uavs:
             raise TaskError(f"{self.source}: the task has no UAVs (M = 0)")
-        names = [u.name for u in self.uavs]
-        dup = {n for n in names if names.count(n) > 1}
+        counts = collections.Counter(u.name for u in self.uavs)
+        dup = {n for n, c in counts.items() if c > 1}
         if dup:
             raise TaskError(f"{self.source}: uav.name: UAV names must be unique, repeated: {sorted(dup)}")
         for u in self.uavs:
@@ -59,14 +61,19 @@ class Task:
         self._check_spacing("goal")
 
     def _check_spacing(self, what: str) -> None:
-        pts = np.array([getattr(u, what) for u in self.uavs], dtype=float)
-        for i in range(len(pts)):
-            for j in range(i + 1, len(pts)):
-                d = float(np.hypot(*(pts[i] - pts[j])))
-                if d < self.d_min_m:
-                    a, b = self.uavs[i].name, self.uavs[j].name
-                    raise TaskError(f"{self.source}: {what}s of UAV {a!r} and UAV {b!r} are {d:.3f} m apart, "
-                                    f"closer than d_min_m = {self.d_min_m}")
+        """The first pair (i < j, in that order) of starts (or goals) closer than d_min; the
+        distances of a block of rows at a time (a Python loop over the pairs took 3 s for 500 UAVs)."""
+        pts = np.array([getattr(u, what) for u in self.uavs], dtype=float).reshape(-1, 2)
+        n = len(pts)
+        for i0 in range(0, n, SPACING_ROWS):
+            rows = pts[i0:i0 + SPACING_ROWS]
+            d = np.hypot(rows[:, None, 0] - pts[None, :, 0], rows[:, None, 1] - pts[None, :, 1])
+            close = (d < self.d_min_m) & (np.arange(n)[None, :] > np.arange(i0, i0 + len(rows))[:, None])
+            if close.any():
+                r, j = np.unravel_index(int(np.argmax(close)), close.shape)  # row-major: the loop's order
+                a, b = self.uavs[i0 + r].name, self.uavs[j].name
+                raise TaskError(f"{self.source}: {what}s of UAV {a!r} and UAV {b!r} are {float(d[r, j]):.3f} m "
+                                f"apart, closer than d_min_m = {self.d_min_m}")
 
     @property
     def starts(self) -> np.ndarray:

@@ -289,7 +289,7 @@ def embed(g: LRCG, s: int, t: int, pts: np.ndarray, orig_ids: list[int], origina
 def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, deadline: float = math.inf) -> tuple[int, list]:
     """Shortcut-path embedding for every UAV; returns the number of vertices added and the
     shortcut path (points, or None) of every UAV. Past the deadline the remaining UAVs get
-    none (the caller reports the timeout)."""
+    none and nothing more is embedded (the caller reports the timeout)."""
     orig = [v for v, k in enumerate(g.kinds) if k in ("joint", "terminal", "loop")]
     originals = np.array([g.points[v] for v in orig]) if orig else np.zeros((0, 2))
     radii = np.array([g.radii[v] for v in orig]) if orig else np.zeros(0)
@@ -305,6 +305,8 @@ def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, deadli
     # a channel path that a grid path replaced is embedded too: another way round, for when the
     # shorter one runs past a UAV parked at its goal
     for s, t, pts, other in zip(starts, goals, paths, replaced):
+        if time.perf_counter() > deadline:  # the plan ends in a timeout: embedding the rest is time lost
+            break
         for p in (pts, other):
             if p is not None and len(p) >= 2:
                 added += embed(g, s, t, p, orig, originals, radii)
