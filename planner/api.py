@@ -49,8 +49,9 @@ PLAN_MODULES = ("planner.pathkernels", "planner.solution", "planner.task", "plan
                 "planner.search.sipp", "planner.search.lowlevel", "planner.search.hcbs", "planner.search.prioritised",
                 "planner.search.shortcut", "planner.search.cdps", "planner.search.anytime", "planner.search.straighten")
 
-#: what the first run after an install spends compiling (measured on 2 shared cores, see ``warm_up``)
-COMPILE_ESTIMATE = "about 2 minutes"
+#: what the first run after an install spends compiling: 70 s of CPU (one core), 129 s wall on 2
+#: cores shared at load 10 (``NUMBA_CACHE_DIR`` empty, ``python -m planner plan`` of the 8-UAV task)
+COMPILE_ESTIMATE = "about 1-2 minutes"
 
 _warm_lock = threading.Lock()
 _warm_s: float | None = None
