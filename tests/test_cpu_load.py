@@ -36,8 +36,11 @@ def test_burners_use_the_cpu_in_a_group_of_their_own_and_are_gone_after_the_bloc
         pids = [c.pid for c in load.children]
         assert len(pids) == 2 and load.running == 2
         assert {os.getpgid(p) for p in pids} == {load.pgid} != os.getpgrp()
-        time.sleep(1.0)
-        assert all(_cpu_seconds(p) > 0.1 for p in pids)  # busy, not sleeping
+        # busy, not sleeping: each has used CPU time (how fast depends on what else runs)
+        deadline = time.monotonic() + 30.0
+        while not all(_cpu_seconds(p) >= 0.1 for p in pids) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert all(_cpu_seconds(p) >= 0.1 for p in pids)
     assert not any(_alive(p) for p in pids)
 
 

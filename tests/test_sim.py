@@ -226,21 +226,34 @@ def test_flies_a_mission_like_arducopter(sim):
     c = client(sim.ports[0])
     time.sleep(0.1)
     upload_raw(c, mission_items())
-    t_start = sim.clock.now()
+    # when the vehicle sent each MISSION_ITEM_REACHED, in its own physics time: the physics runs
+    # in fixed steps whatever the load, while the time a message is read here is late by this
+    # process's own delays (times 20 at the simulator's 20x)
+    vehicle, now, sent_at = sim.vehicles[0], [0.0], {}
+    real_step, real_send = vehicle.step, vehicle.send
+
+    def step(dt, now_s=None):
+        now[0] = now_s if now_s is not None else sim.clock.now()
+        real_step(dt, now_s)
+
+    def send(msg):
+        if msg.get_type() == "MISSION_ITEM_REACHED":
+            sent_at.setdefault(msg.seq, now[0])
+        real_send(msg)
+    vehicle.step, vehicle.send = step, send
     fly(c, sim)
     reached = []
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 30
     while time.monotonic() < deadline:
         m = recv(c, ["MISSION_ITEM_REACHED", "HEARTBEAT"], 1.0)
         if m is None:
             continue
         if m.get_type() == "MISSION_ITEM_REACHED":
-            reached.append((m.seq, sim.clock.now() - t_start))
+            reached.append(m.seq)
         elif reached and not m.base_mode & C.MAV_MODE_FLAG_SAFETY_ARMED:
             break
-    seqs = [s for s, _ in reached]
-    assert seqs == [2, 3, 4]  # TAKEOFF + DO_CHANGE_SPEED coalesced into 2; LAND never reported
-    t = dict(reached)
+    assert reached == [2, 3, 4]  # TAKEOFF + DO_CHANGE_SPEED coalesced into 2; LAND never reported
+    t = sent_at
     # ideal: 10 m at 2 m/s = 5 s per leg. On S-curves (WPNAV_JERK 1 m/s^3) starting from rest
     # costs sqrt(v / j) = 1.41 s and so does stopping; waypoint 3 (no hold) is blended into the
     # 90 deg corner as far as the 2 m WPNAV_RADIUS allows (the 0.5 m acceptance radius is
