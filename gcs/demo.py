@@ -30,6 +30,7 @@ from sim.process import SimProcess
 from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
+from . import pace
 from .flight import Flight, FlightFailed
 from .operations import FleetLinks
 from .planning import FleetPlan, plan_fleet
@@ -111,13 +112,18 @@ def run(args) -> int:
     out = Path(args.out)
     fleet = load_fleet(getattr(args, "fleet", None) or DEMO_FLEET)
     # in a process of its own, as real vehicles are (``sim.process``)
-    server = SimProcess(sim_configs(fleet), args.speedup, log_origin=_log_origin(fleet))
+    # a busy machine flies the simulation slower rather than late (``gcs.pace``); say so
+    speedup, late = pace.affordable(args.speedup, 1.0 / fleet.flight.target_rate_hz)
+    if speedup < args.speedup:
+        print(f"busy machine: this process wakes up to {late * 1e3:.0f} ms late (95th percentile), too late for "
+              f"{args.speedup:g}x: the simulation runs at {speedup:g}x", flush=True)
+    server = SimProcess(sim_configs(fleet), speedup, log_origin=_log_origin(fleet))
     view = None
     try:
         fleet = pointed_at(fleet, server.ports)
         with FleetLinks(fleet, out / "tlogs") as fl:
             print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
-                  f"{server.ports[-1]}, speed-up {args.speedup:g}x")
+                  f"{server.ports[-1]}, speed-up {speedup:g}x")
             if getattr(args, "view", False):
                 from .web import LiveView, ViewSource
 

@@ -33,6 +33,9 @@ MODES = COPTER_MODES
 PREFLIGHT_WAIT_S = 60.0  # real seconds to wait for checks that settle (a fresh ArduCopter needs ~40 s)
 ALT_TOL_M = 0.15
 STOPPED_M_S = 0.15
+#: how much later than the link's least round trip a position or target may be before a slow link
+#: is taken for a silent one (vehicle seconds): what a busy machine adds to the queues
+JITTER_ALLOWANCE_S = 0.25
 
 
 class FlightState(enum.Enum):
@@ -154,7 +157,7 @@ class Flight:
         that time, with a step of this loop to spare, or the others stop later than it does."""
         rate = max(link.clock_rate for link in self.links.links.values())
         rtt = max((self.links.links[n].round_trips.least_s or 0.0) for n in self.names) * rate
-        needed = rtt + SILENT_AFTER_S + 1.0 / self.settings.target_rate_hz
+        needed = rtt + SILENT_AFTER_S + 1.0 / self.settings.target_rate_hz + JITTER_ALLOWANCE_S
         return max(self.settings.guid_timeout_s, math.ceil(needed * 10.0 - 1e-9) / 10.0)
 
     def _set_params(self) -> None:

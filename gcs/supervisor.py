@@ -186,6 +186,7 @@ class Supervisor:
         #: the map frame, one row per GLOBAL_POSITION_INT (what the flight's verdict judges)
         self.tracks: dict[str, list[tuple[float, float, float]]] = {n: [] for n in self.names}
         self._last_fix: dict = {}
+        self._sent: dict[str, list[tuple[float, float]]] = {n: [] for n in self.names}  # (monotonic, target tau)
 
     # --- operator ---------------------------------------------------------------------------
     def hold(self) -> None:
@@ -209,6 +210,10 @@ class Supervisor:
     # --- one step ---------------------------------------------------------------------------
     def step(self) -> Snapshot:
         now = self.clock.now()
+        if self._last_now is None:
+            # the first targets reach the vehicles a link delay from now: they are for tau 0 (a
+            # vehicle at rest that gets a target already moving starts late and lags)
+            self.fleet_clock.tau_s = -self._lead_s()
         gap_real = 0.0 if self._last_now is None else now - self._last_now
         dt = gap_real * self.rate_of_vehicle_time
         self._last_now = now
@@ -311,6 +316,23 @@ class Supervisor:
         taus = [h[1] for h in self._history]
         return float(np.interp(t_mono, ts, taus))
 
+    def _target_tau_at(self, name: str, t_mono: float) -> float:
+        """The tau of the target a vehicle was flying to at a monotonic time: the one sent a link
+        delay before (carried on at the clock's rate after the last one). A position is judged
+        against what its vehicle had been told, not against the clock: over a slow link the
+        clock's own changes of rate reach the vehicle a round trip after they are measured, and
+        judged against the clock they came back as lateness, slowed the clock again and made it
+        swing (0.3 s each way: +-0.2 m, holds every second; ``tests/test_stalls.py``)."""
+        sent = self._sent[name]
+        if not sent:
+            return self._tau_at(t_mono)
+        t = t_mono - self.links[name].round_trips.one_way_s
+        t_last, tau_last = sent[-1]
+        if t >= t_last:
+            return tau_last + (t - t_last) * self.rate_of_vehicle_time * self.fleet_clock.rate
+        ts, taus = zip(*sent)
+        return float(np.interp(t, ts, taus))
+
     def _rate_at(self, t_mono: float) -> float:
         """The clock's rate at the last step at or before a monotonic time (the present rate after)."""
         rate = self.fleet_clock.rate
@@ -341,7 +363,7 @@ class Supervisor:
             self._last_fix[name] = fix
             self.tracks[name].append((at, float(xy[0]), float(xy[1])))
         vel = self.geo.enu_to_map(np.array([ve, vn]))
-        tau_m = self._tau_at(at)
+        tau_m = self._target_tau_at(name, at)
         if stop_at is not None:
             tau_m = min(tau_m, max(stop_at, self.fleet_clock.tau_s))  # nobody flies past where they all stop
         # the trajectory at tau_m, and the way along it: over a second round tau_m, so that it is
@@ -355,11 +377,15 @@ class Supervisor:
         view.late_m = float(np.sqrt(max(0.0, view.error_m ** 2 - max(0.0, view.ahead_m) ** 2)))
         view.max_error_m = max(view.max_error_m, view.error_m)
         self.report.max_error_m[name] = view.max_error_m
-        # an old position is uncertain too: the vehicle may have accelerated since it was taken
+        # a position older than the link makes it is uncertain too: its error may have grown since,
+        # by the velocity error and an acceleration, for the age beyond the link's own latency and
+        # one telemetry period (that much age every position has, and it is judged at its own
+        # time: latency is not lateness; a silent vehicle's age is ``_coast_tau``'s business)
         age = max(0.0, (now - at) * self.rate_of_vehicle_time)
         view.age_s = age
-        # (a silent vehicle's age is the coast's business: ``_coast_tau``)
-        aged = 0.5 * AGE_ACCEL_M_S2 * age * age if age <= self._one_way_s(name) + SILENT_AFTER_S else 0.0
+        excess = min(max(0.0, age - self._one_way_s(name) - TELEMETRY_PERIOD_S), SILENT_AFTER_S)
+        dv = float(np.hypot(*(vel - vel_then[0] * self._rate_at(at))))
+        aged = dv * excess + 0.5 * AGE_ACCEL_M_S2 * excess * excess
         if view.error_m + aged > self.margin and view.trouble is None:
             view.trouble = HoldReason.TRACKING
         return xy, vel, tau_m, pos[0], vel_then[0]
@@ -455,6 +481,7 @@ class Supervisor:
             # then, so that the vehicle is where the plan has it at the fleet time of the moment
             # (latency is not lateness)
             tau = fc.tau_s + self._one_way_s(n) * fc.rate
+            self._sent[n] = (self._sent[n] + [(self.clock.now(), tau)])[-50:]
             # the acceleration ``accel_lead_s`` of vehicle time ahead (FlightSettings.accel_lead_s)
             pos, v, a = self.flyable.paths[n].state(np.array([tau, tau + self.accel_lead_s * fc.rate]))
             origin = self.ned_origin(n)

@@ -10,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from gcs import pace
 from gcs.demo import DEMO_FLEET, judge_flight, sim_for_fleet
 from gcs.errors import GcsError
 from gcs.flight import Flight, FlightFailed, FlightState
@@ -62,9 +63,24 @@ def plan2(fleet2):
     return plan_fleet(fleet2)
 
 
-def fly_in_sim(fleet, plan, tmp_path, during=None, speedup=SPEEDUP, **sim_kw):
+def affordable_speedup(fleet, requested: float = SPEEDUP) -> float:
+    """The speed-up this machine keeps now (``gcs.pace``), measured beside the fleet's simulator
+    running in this process as the flight's will: a busy machine flies slower, not late."""
+    probe = sim_for_fleet(fleet, speedup=requested).start()
+    try:
+        speedup, late = pace.affordable(requested, lateness_s=None)
+    finally:
+        probe.stop()
+    if speedup < requested:
+        print(f"busy machine (the loop wakes {late * 1e3:.0f} ms late): flying at {speedup:g}x, not {requested:g}x")
+    return speedup
+
+
+def fly_in_sim(fleet, plan, tmp_path, during=None, speedup=SPEEDUP, pace_it=True, **sim_kw):
     """Simulate the fleet, upload, fly; ``during(flight, server)`` runs beside the flight.
-    Returns (flight, error or None, logs, the verifier's report on the logs, the server)."""
+    Returns (flight, error or None, logs, the verifier's report on the logs, the server). The
+    flight is at ``speedup`` or at what the machine keeps now, if less (``affordable_speedup``)."""
+    speedup = affordable_speedup(fleet, speedup) if pace_it else speedup
     server = sim_for_fleet(fleet, speedup=speedup, **sim_kw).start()
     error = None
     try:
