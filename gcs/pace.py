@@ -6,7 +6,7 @@ after which every vehicle stops by itself (gcs/supervisor.py, the margin budget)
 still safe (the fleet clock stops where the vehicles stop), but it holds again and again instead
 of flying. So before a simulated flight the ground station measures how late a sleeping loop of
 its own wakes up (``wake_lateness_s``) and flies at the largest speed-up at which that lateness,
-doubled for the heavier real loop, stays within ``LATE_STEP_S`` less one step (``affordable``), and
+tripled for the heavier real loop, stays within ``LATE_STEP_S`` less one step (``affordable``), and
 says so when it is less than asked. Real vehicles fly at 1x whatever this says: a late step there
 holds the fleet (the supervisor's own watch), and a stall lands it.
 """
@@ -22,7 +22,7 @@ from .supervisor import LATE_STEP_S
 
 PROBE_PERIOD_S = 0.02  # the supervisor's period at 5x
 #: the real loop (links, supervisor, in tests the simulator too) wakes later than a bare sleep
-REAL_LOOP_FACTOR = 2.0
+REAL_LOOP_FACTOR = 3.0
 
 
 def wake_lateness_s(seconds: float = 0.4, period_s: float = PROBE_PERIOD_S) -> float:

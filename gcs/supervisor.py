@@ -26,11 +26,53 @@ Every step (``target_rate_hz`` times per second of vehicle time) it
    errors of 0.3-0.46 m). The local frame is the vehicle's EKF origin, found from pairs of
    GLOBAL_POSITION_INT and LOCAL_POSITION_NED of the same instant (``ned_origin``).
 
-A vehicle whose link goes silent flies on at its last velocity for GUID_TIMEOUT (which the
-flight sets short) and stops; the others stop on their paths. Holds caused by trouble end by
-themselves when the trouble is gone (every vehicle back, in GUIDED, within its margin);
-operator holds need ``resume()``. The clock and the links are injected, so the supervisor runs
-on a stepped clock with fake links in tests.
+Holds caused by trouble end by themselves when the trouble is gone (every vehicle back, in
+GUIDED, within its margin); operator holds need ``resume()``. The clock and the links are
+injected, so the supervisor runs on a stepped clock with fake links in tests.
+
+The margin budget: what a hold costs when targets stop
+------------------------------------------------------
+"A hold is always safe" only if every way a vehicle can leave its trajectory fits in the margins
+the plans keep: a tracking margin m (0.2 m) from every other vehicle's trajectory (d_min + 2 m
+between any two) and an obstacle margin m_o (0.1 m) beyond the UAV radius.
+
+1. Tracking. ArduCopter follows these targets within 0.08-0.11 m (SITL, 8 UAVs), the simulator
+   within 0.09 m. The clock slows from m/2 of lateness and stops at m.
+2. Latency is not lateness. A position is dated by the vehicle's ``time_boot_ms`` and the
+   link's least one-way delay (TIMESYNC: ``gcs.link.RoundTrips``); a target is for the fleet
+   time at which it arrives, and a position is judged against the target its vehicle had then
+   (``_target_tau_at``). 0.3 s each way: 18.9 s for an 18.1 s plan, no hold (was 68-95 s).
+3. Targets stop (this loop late, its process stopped, a link cut off or silent). ArduCopter
+   flies its last target on, velocity and acceleration, for GUID_TIMEOUT T, then zeroes them:
+   the vehicle overshoots the target's end point by b and comes back to it (ArduCopter SITL from
+   1 m/s: full speed for T + 0.13 s, b = 0.59-0.60 m whatever T, back at 0.36 m/s to 0.04 m past
+   the end point; in a bend it keeps the last acceleration and ends 0.05 m from the arc; the
+   simulator: b = 0.54 m). So every vehicle
+   cut off at one instant (a stalled ground station) stops at its last target's tau + T, and the
+   supervisor, when it runs again, stops the clock at that tau (``_coast_tau``); a vehicle that
+   falls silent alone stops at the tau of its last position + T + half a telemetry period, and
+   the clock runs on at its rate to that tau and freezes there, so that the others overshoot and
+   come back as it does, at the same fleet time (the clock used to hold a second after it,
+   1.3 s of the others' flight: 0.32 m apart with d_min 0.5). T is chosen per flight
+   (``gcs.flight.Flight.fly_on_s``): at least ``[flight] guid_timeout_s`` (0.5 s) and at least
+   the links' round trip + SILENT_AFTER_S + a target period + 0.25 s of queueing, so that the
+   fleet learns of a silence and its stop reaches the others before the silent vehicle stops.
+   On straight legs this keeps the configuration at one fleet time up to how b differs with
+   speed (at most b's part v^2/2a between a vehicle at full speed and one at rest: 0.2 s of
+   plan, about 0.15 m of the slower one's start) -- inside m with the tracking error.
+4. In a bend the stop's overshoot runs along the tangent and leaves the path by about b^2/2R
+   (0.12-0.15 m for the trajectories' tightest bends, R about 1 m at 1 m/s): with the tracking
+   error that is more than m_o. **This part of the budget does not fit**: a stall where a
+   vehicle turns close to an obstacle took it 0.05-0.06 m inside its radius in the simulator
+   (tests/test_stalls.py reports it as an expected failure). Separation held in every stall and
+   outage flown (0.76-0.90 m, d_min 0.5). Closing the gap needs a larger obstacle margin where
+   bends are tight (0.15 m still plans the demo's fleets, 0.2 m does not), gentler bends, or a
+   harder stop (PSC_JERK_XY) -- measured on SITL first.
+5. The ground station's own lateness: a step later than LATE_STEP_S slows the clock to half
+   rate for a second (the vehicles flew on meanwhile, so the clock first carries on over the gap);
+   one later than GUID_TIMEOUT stops it where the vehicles stopped (3.); a stall of more than
+   STALL_LAND_S real seconds lands every vehicle in place; a sped-up simulation flies only as
+   fast as the machine keeps up with (``gcs.pace``).
 """
 from __future__ import annotations
 
@@ -65,8 +107,10 @@ TELEMETRY_PERIOD_S = 1.0 / STREAMS["GLOBAL_POSITION_INT"]
 #: a vehicle is *silent* when no position newer than its link's one-way delay plus this has come,
 #: or no target has gone out to it for this long (vehicle seconds); see ``_coast_tau``
 SILENT_AFTER_S = 1.5 * TELEMETRY_PERIOD_S
-#: a step this late (vehicle seconds since the one before) holds the fleet on its paths
+#: a step this late (vehicle seconds since the one before) slows the fleet clock to LATE_RATE for
+#: a second of vehicle time
 LATE_STEP_S = 0.25
+LATE_RATE = 0.5
 #: a step this late in *real* seconds lands every vehicle in place: whatever the stall, each vehicle
 #: has stopped by its GUID_TIMEOUT and hovers (``_coast_tau``), so this is not about the vehicles
 #: but about a ground station that cannot be trusted to fly them (judged on its own clock, as a
@@ -91,7 +135,6 @@ class HoldReason(enum.Enum):
     TRACKING = "off its trajectory by more than the margin"
     SILENT = "silent: it stops by its GUID_TIMEOUT, the fleet stops where it does"
     CUT_OFF = "no target reaches it: it stops by its GUID_TIMEOUT, the fleet stops where it does"
-    GCS_LATE = "ground station late"
     GCS_STALLED = "ground station stalled: every vehicle stopped by its GUID_TIMEOUT, the fleet stops there"
 
 
@@ -177,6 +220,7 @@ class Supervisor:
         self.report = FlightReport(max_error_m={n: 0.0 for n in self.names})
         self._operator_hold = False
         self._clear_steps = 0
+        self._slow_until = -math.inf  # monotonic time until which a late step slows the clock
         self._holds: set[HoldReason] = set()
         self._history: list[tuple[float, float, float]] = []  # (monotonic, tau, rate) of recent steps
         self._last_now: float | None = None
@@ -237,8 +281,13 @@ class Supervisor:
         late = dt > LATE_STEP_S
         if late:
             # the vehicles flew on along their targets meanwhile (as far as GUID_TIMEOUT let them):
-            # the clock carries on over the gap at its rate, and only then begins to hold
+            # the clock carries on over the gap at its rate, and only then slows (LATE_RATE for a
+            # second): a loop that runs late but still in time is a slower fleet, not a stopped one
+            # (a stop and restart costs 4 s of flight, and under load late steps came every few
+            # seconds: the 8-UAV flight stood still); one that missed GUID_TIMEOUT has every vehicle
+            # stopped by itself, and ``stop_at`` stops the clock exactly there
             rep.late_steps += 1
+            self._slow_until = now + 1.0 / self.rate_of_vehicle_time
             log.warning("ground station late: %.2f s of vehicle time since its last step (period %.2f s)",
                         dt, self.period_s)
             fc.advance(dt - self.period_s, fc.rate, stop_at=stop_at, lead_s=lead)
@@ -247,13 +296,13 @@ class Supervisor:
         reasons = {v.trouble for v in self.views.values() if v.trouble is not None}
         if self._operator_hold:
             reasons.add(HoldReason.OPERATOR)
-        if late:
-            reasons.add(HoldReason.GCS_LATE)
         risk = self._predicted_risk(seen, fc.rate)
         if risk:
             reasons.add(risk)
         late = {n: v.late_m for n, v in self.views.items() if not math.isnan(v.late_m)}
         target = min([1.0] + [self._rate_for(m) for m in late.values()])
+        if now < self._slow_until:
+            target = min(target, LATE_RATE)
         if target < 1.0 and log.isEnabledFor(logging.DEBUG):
             who = max(late, key=late.get)
             v = self.views[who]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+import sys
 import threading
 import time
 
@@ -11,6 +12,7 @@ import numpy as np
 import pytest
 
 from gcs import pace
+from gcs.cli import SWITCH_INTERVAL_S
 from gcs.demo import DEMO_FLEET, judge_flight, sim_for_fleet
 from gcs.errors import GcsError
 from gcs.flight import Flight, FlightFailed, FlightState
@@ -26,6 +28,9 @@ from .test_mavsdk_crosscheck import free_udp_port as free_port
 pytestmark = [pytest.mark.slow, pytest.mark.flight, pytest.mark.xdist_group("flights")]
 
 SPEEDUP = 5.0  # the supervisor closes its loop over real sockets and threads on 2 cores
+# threads take turns as often as in the `gcs` command itself (the supervisor shares the process
+# with the links and, here, the simulator)
+sys.setswitchinterval(SWITCH_INTERVAL_S)
 
 
 @pytest.fixture(scope="module")

@@ -356,11 +356,11 @@ def test_a_port_out_of_range_is_one_line_from_the_cli_and_no_thread_traceback(tm
 
 def test_a_position_at_0_north_0_east_is_no_position():
     """ArduPilot sends GLOBAL_POSITION_INT with lat = lon = 0 until its EKF has a position."""
-    from gcs.link import SampleTimes, Telemetry
+    from gcs.link import RoundTrips, SampleTimes, Telemetry
 
     link = VehicleLink.__new__(VehicleLink)
     link.telemetry, link._seen, link._rebooted_at = Telemetry(), {}, None
-    link._sample_times, link.clock_rate = SampleTimes(), 1.0
+    link._sample_times, link.clock_rate, link.round_trips = SampleTimes(), 1.0, RoundTrips()
     link._cache(mav.MAVLink_global_position_int_message(1000, 0, 0, 0, 0, 0, 0, 0, 65535))
     assert (link.telemetry.lat_deg, link.telemetry.fix) == (None, None)
     link._cache(mav.MAVLink_global_position_int_message(1100, 473977420, 85455940, 488000, 0, 0, 0, 0, 65535))

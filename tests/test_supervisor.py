@@ -7,7 +7,7 @@ import pytest
 from gcs.bench.stepped import FakeLink, SteppedClock
 from gcs.fleet_clock import FleetClock
 from gcs.link import COPTER_MODES
-from gcs.supervisor import LATE_STEP_S, HoldReason, Supervisor, SupervisorState
+from gcs.supervisor import LATE_RATE, LATE_STEP_S, HoldReason, Supervisor, SupervisorState
 from mission_io.geo import GeoFrame
 from planner.flyable import flyable_plan
 from planner.maps.grid import OccupancyGrid
@@ -112,8 +112,9 @@ def test_a_position_taken_after_the_last_step_is_judged_against_the_trajectory_a
         p, v, _ = fly.paths[name].state(tau + since_step_s)
         link.be_at(p[0], v[0])
     snap = sup.step()
-    # a step 0.3 s late holds the fleet for being late (its own reason), never as tracking error
-    assert snap.holds == ([] if since_step_s < LATE_STEP_S else [HoldReason.GCS_LATE.value])
+    # never a hold for tracking error; a step 0.3 s late slows the clock for being late (its own count)
+    assert not snap.holds
+    assert sup.report.late_steps == (0 if since_step_s < LATE_STEP_S else 1)
     assert max(snap.errors_m.values()) < 0.01, snap.errors_m
 
 
@@ -300,9 +301,10 @@ def test_a_stalled_ground_station_stops_the_fleet_where_the_vehicles_stopped_the
         p, v, _ = fly.paths[name].state(tau_sent + min(stall_s, sup.fly_on_s))
         link.be_at(p[0], v[0] if stall_s < sup.fly_on_s else (0.0, 0.0))
     snap = sup.step()
-    assert HoldReason.GCS_LATE.value in snap.holds
     if stall_s < sup.fly_on_s:
         assert snap.tau_s == pytest.approx(tau_sent + stall_s, abs=0.01)  # and it begins to slow
+        later = fly_steps(clock, fly, links, sup, 5)
+        assert not later.holds and LATE_RATE - 0.05 <= later.rate < 0.95  # slower, not stopped
     else:
         assert snap.rate == 0.0 and snap.tau_s == pytest.approx(tau_sent + sup.fly_on_s, abs=1e-6)
         assert HoldReason.GCS_STALLED.value in snap.holds
