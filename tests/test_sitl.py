@@ -17,8 +17,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
+import signal
 import socket
 import subprocess
+import sys
+import threading
 import time
 from pathlib import Path
 
@@ -144,3 +148,459 @@ def test_two_arducopters_fly_the_plan_on_one_clock(tmp_path):
           f"max errors {flight.report.max_error_m}")
     assert flown.ok, flown.summary()
     assert math.isfinite(flight.report.min_separation_m)
+
+
+
+# --- stalls and a dead autopilot on ArduCopter SITL (issue 24, requirements 3 and 5) ----------
+
+REPO = Path(__file__).resolve().parents[1]
+FLEET4 = REPO / "planner" / "data" / "scenario1_4uav_fleet.toml"  # the paper's 4-UAV swap
+
+
+def _fleet4():
+    if FLEET4.exists():
+        return load_fleet(FLEET4)
+    full = load_fleet(DEMO_FLEET)
+    return dataclasses.replace(full, vehicles=full.vehicles[:4])
+
+
+class _Sitl:
+    """One ArduCopter SITL instance at each start of a fleet (instances >= 30), the fleet pointed
+    at their TCP ports (system ids as in the fleet). Every instance is ended on exit."""
+
+    def __init__(self, tmp: Path, fleet):
+        self.tmp = tmp
+        self.instances: dict[str, int] = {}
+        self.procs: dict[str, subprocess.Popen] = {}
+        vehicles = []
+        nxt = 30
+        for v in fleet.vehicles:
+            i = _free_instance(nxt)
+            nxt = i + 1
+            self.instances[v.name] = i
+            vehicles.append(dataclasses.replace(v, url=f"tcp:127.0.0.1:{5760 + 10 * i}"))
+        self.fleet = dataclasses.replace(fleet, vehicles=vehicles)
+
+    def __enter__(self):
+        for v in self.fleet.vehicles:
+            lat, lon, _ = self.fleet.geo.to_wgs84(np.array(v.start))
+            self.procs[v.name] = _spawn(self.tmp, self.instances[v.name], v.sysid, float(lat), float(lon),
+                                        self.fleet.geo.alt_amsl_m)
+        time.sleep(2.0)
+        return self
+
+    def kill(self, name: str) -> None:
+        """kill -9 of one autopilot (by its process id)."""
+        os.kill(self.procs[name].pid, signal.SIGKILL)
+
+    def port(self, name: str) -> int:
+        return 5760 + 10 * self.instances[name]
+
+    def wait_disarmed(self, names, timeout_s: float = 90.0) -> dict[str, bool]:
+        """Connect anew (SITL takes a new TCP client once the last one has gone) and wait until
+        each vehicle's HEARTBEAT says disarmed; {name: disarmed}."""
+        from pymavlink import mavutil
+
+        out = {}
+        deadline = time.monotonic() + timeout_s
+        for n in names:
+            out[n] = False
+            try:
+                conn = mavutil.mavlink_connection(f"tcp:127.0.0.1:{self.port(n)}", source_system=254)
+            except Exception:
+                continue
+            try:
+                while time.monotonic() < deadline:
+                    hb = conn.recv_match(type="HEARTBEAT", blocking=True, timeout=1.0)
+                    if hb is not None and hb.get_srcComponent() == 1 and \
+                            not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED:
+                        out[n] = True
+                        break
+            finally:
+                conn.close()
+        return out
+
+    def __exit__(self, *exc):
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.terminate()
+        for p in self.procs.values():
+            try:
+                p.wait(10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait(5)
+
+
+def _fleet_file(tmp: Path, fleet, source: Path = FLEET4) -> Path:
+    """The fleet file with its map named absolutely and each vehicle's url pointed at its SITL
+    instance (as tests/test_stalls.py points the demo fleet at the simulator)."""
+    text = source.read_text()
+    text = re.sub(r'^map = "([^"]+)"', lambda m: f'map = "{(source.parent / m.group(1)).resolve()}"', text,
+                  flags=re.M)
+    head, *uavs = text.split("[[uav]]")
+    by_sysid = {v.sysid: v.url for v in fleet.vehicles}
+    blocks = []
+    for block in uavs:
+        sysid = int(re.search(r"^sysid = (\d+)", block, flags=re.M).group(1))
+        if sysid not in by_sysid:
+            continue
+        blocks.append(re.sub(r'^url = "[^"]*"', f'url = "{by_sysid[sysid]}"', block, flags=re.M))
+    path = tmp / "fleet.toml"
+    path.write_text("[[uav]]".join([head, *blocks]))
+    return path
+
+
+def _sitl_tracks(tmp: Path, sitl: _Sitl, tlog_dir: Path) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{name: (wall time s, map xy)} of every vehicle's true (SIM) positions."""
+    out = {}
+    for v in sitl.fleet.vehicles:
+        off = _boot_offset_s(tlog_dir / f"{v.name}.tlog", v.sysid)
+        out[v.name] = _true_track(tmp / f"sitl{sitl.instances[v.name]}", sitl.fleet.geo, off)
+    return out
+
+
+def _judge_tracks(plan, tracks):
+    """``planner.verify`` (gcs.verdict.judge_tracks) on the true tracks: each vehicle's clearance
+    over its whole log, each pair's separation over the time both logs cover (a killed vehicle's
+    log ends where it died)."""
+    from gcs.verdict import judge_tracks
+    from planner.solution import TimedPath
+
+    t0 = min(float(t[0]) for t, _ in tracks.values())
+    paths = []
+    for n, (t, xy) in tracks.items():
+        keep = np.concatenate([[True], np.diff(t) > 1e-6])
+        paths.append(TimedPath(n, t[keep] - t0, xy[keep]))
+    return judge_tracks(plan.grid, plan.task, paths), t0
+
+
+def _sent_targets(tlog: Path) -> np.ndarray:
+    """Wall times at which the ground station sent SET_POSITION_TARGET_LOCAL_NED (from its tlog)."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tlog))
+    out = []
+    while (msg := conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        out.append(msg._timestamp)
+    return np.array(out)
+
+
+def _read_until_tau(proc, lines: list[str], at_tau: float) -> float:
+    """Read the CLI's output until a progress line shows tau >= at_tau; that tau."""
+    while True:
+        line = proc.stdout.readline()
+        assert line, "gcs ended before tau %.1f s:\n%s" % (at_tau, "".join(lines))
+        lines.append(line)
+        m = re.search(r"tau +(-?[\d.]+) s rate", line)
+        if m and float(m.group(1)) >= at_tau:
+            return float(m.group(1))
+
+
+def test_a_stopped_ground_station_never_costs_separation_on_arducopter(tmp_path):
+    """`gcs plan-and-upload --start` flies the 4-UAV swap on four ArduCopter SITL instances; the
+    `gcs` process is stopped (SIGSTOP ... SIGCONT) for 0.3 s at full speed, 1 s three fleet seconds
+    later and 3 s three more on. The short stalls: the flight goes on; the 3 s one lands everyone in
+    place and the command fails, saying the ground station stalled. The true positions (dataflash
+    logs) judged by planner.verify: separation >= d_min, clearance >= 0."""
+    from tests.test_stalls import moments
+
+    fleet = _fleet4()
+    plan = plan_fleet(fleet)  # the CLI's plan (seeded): for the moments and the judge's map and task
+    full, _ = moments(plan)
+    stalls = [(full, 0.3), (full + 3.0, 1.0), (full + 6.0, 3.0)]
+    tlogs = tmp_path / "tlogs"
+    lines: list[str] = []
+    stopped_at = []
+    with _Sitl(tmp_path, fleet) as sitl:
+        path = _fleet_file(tmp_path, sitl.fleet)
+        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", str(path), "--start",
+                                 "--tlog-dir", str(tlogs), "--heartbeat-timeout", "30"], cwd=REPO,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            for at_tau, seconds in stalls:
+                tau = _read_until_tau(proc, lines, at_tau)
+                proc.send_signal(signal.SIGSTOP)
+                time.sleep(seconds)
+                proc.send_signal(signal.SIGCONT)
+                stopped_at.append((tau, seconds))
+            out, _ = proc.communicate(timeout=300)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+        lines.append(out)
+        landed = sitl.wait_disarmed([v.name for v in fleet.vehicles])
+    text = "".join(lines)
+    (tmp_path / "gcs.out").write_text(text)
+    tracks = _sitl_tracks(tmp_path, sitl, tlogs)
+    flown, _ = _judge_tracks(plan, tracks)
+    verdict = text.strip().splitlines()[-1]
+    summary = [ln.strip() for ln in text.splitlines() if re.match(r"\s*(fleet clock:|hold at tau|minimum separation"
+                                                                   r"|uav\d: (arrival|did not)|the ground station "
+                                                                   r"stalled|flight (failed|aborted))", ln)]
+    print(f"\nSITL stalls {stopped_at} (tau s, s stopped), speed-up {SPEEDUP:g}: exit {proc.returncode}, flown "
+          f"separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), obstacle clearance beyond the "
+          f"radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}, landed {landed}\n  "
+          + "\n  ".join(summary) + f"\n  verdict: {verdict}")
+    assert proc.returncode != 0 and re.search(r"ground station stalled for 3\.\d s", text), text
+    assert verdict.startswith("FLIGHT FAILED"), text
+    assert all(landed.values()), landed
+    assert not [v for v in flown.violations if v.kind == "separation"], flown.summary() + "\n" + text
+    assert flown.ok, flown.summary()
+
+
+KILL_TAU_S = 5.0
+HOLD_WATCH_S = 8.0  # real seconds the fleet is watched after the kill before the operator aborts
+
+
+def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
+    """kill -9 of one ArduCopter instance at fleet time 5 s while the ground station flies the
+    4-UAV swap (in-process Flight). The survivors' targets keep flowing at the target rate (their
+    tlogs: no gap), the fleet clock freezes where the dead vehicle stopped (a SILENT hold) and does
+    not run on; the operator then aborts and the survivors land in place. The true positions
+    judged by planner.verify; each survivor's distance from its commanded position at the end."""
+    from gcs.flight import FlightFailed
+    from gcs.supervisor import HoldReason
+
+    fleet = _fleet4()
+    victim = os.environ.get("ARDUCOPTER_KILL", "uav3")
+    survivors = [v.name for v in fleet.vehicles if v.name != victim]
+    plan = plan_fleet(fleet)
+    tlogs = tmp_path / "tlogs"
+    samples = []  # (wall, tau, rate, holds, {name: targets_sent}, {name: map xy seen})
+    outcome: dict = {}
+    with _Sitl(tmp_path, fleet) as sitl, FleetLinks(sitl.fleet, tlog_dir=tlogs) as fl:
+        assert all(r.ok for r in fl.connect(30.0).values())
+        deadline = time.monotonic() + 120.0 / SPEEDUP + 30
+        while True:
+            up = fl.upload_plan(plan)
+            if all(r.ok for r in up.values()) or time.monotonic() > deadline:
+                break
+            time.sleep(2.0)
+        assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+        flight = Flight(fl, plan, say=lambda t: print(f"  [flight] {t}", flush=True))
+
+        def work():
+            try:
+                outcome["report"] = flight.run()
+            except FlightFailed as exc:
+                outcome["error"] = str(exc)
+        runner = threading.Thread(target=work, daemon=True)
+        runner.start()
+        limit = time.monotonic() + 200.0
+        while (flight.snapshot is None or flight.snapshot.tau_s < KILL_TAU_S) and runner.is_alive():
+            assert time.monotonic() < limit, "the fleet clock never reached the kill"
+            time.sleep(0.01)
+        assert runner.is_alive(), outcome
+        tau_kill = flight.snapshot.tau_s
+        t_kill = time.time()
+        sitl.kill(victim)
+        sup = flight.supervisor
+
+        def sample():
+            fixes = {}
+            for n in fl.links:
+                fix = fl.links[n].telemetry.fix
+                if fix is not None:
+                    fixes[n] = fleet.geo.to_map(fix[0], fix[1])
+            samples.append((time.time(), sup.fleet_clock.tau_s, sup.fleet_clock.rate, list(sup.holds),
+                            {n: fl.links[n].targets_sent for n in fl.links}, fixes))
+        while time.time() < t_kill + HOLD_WATCH_S:
+            sample()
+            time.sleep(0.05)
+        state_before_abort = flight.state.value
+        t_abort = time.time()
+        flight.abort()
+        runner.join(120)
+        t_land = time.monotonic() + 60
+        while time.monotonic() < t_land and any(fl.links[n].telemetry.armed for n in survivors):
+            time.sleep(0.2)
+        landed = {n: not fl.links[n].telemetry.armed for n in survivors}
+        time.sleep(1.0)
+    tracks = _sitl_tracks(tmp_path, sitl, tlogs)
+    flown, t0 = _judge_tracks(plan, tracks)
+    rep = flight.report
+    tau_end = samples[-1][1]
+    # the clock after the kill: when it stopped, and whether it ran on later
+    moving = [s for s in samples if s[2] > 0]
+    stop_wall = moving[-1][0] - t_kill if moving else 0.0
+    later = [s[1] for s in samples if s[0] >= t_kill + 4.0]
+    # every survivor's targets (its tlog, wall times) from 2 s before the kill to the abort
+    gaps, rates = {}, {}
+    for n in [v.name for v in fleet.vehicles]:
+        sent = _sent_targets(tlogs / f"{n}.tlog")
+        w = sent[(sent >= t_kill - 2.0) & (sent <= t_abort)]
+        gaps[n] = float(np.max(np.diff(w))) if len(w) > 1 else math.inf
+        rates[n] = (len(w) - 1) / (w[-1] - w[0]) if len(w) > 1 else 0.0
+    first_sent = {n: samples[0][4][n] for n in fl.links}
+    last_sent = {n: samples[-1][4][n] for n in fl.links}
+    # where each survivor ended against its commanded position (its trajectory at the frozen tau)
+    ended = {}
+    for n in survivors:
+        t, xy = tracks[n]
+        k = np.searchsorted(t, t_abort - 0.2)
+        cmd = plan.flyable.paths[n].state(np.array([tau_end]))[0][0]
+        seen = samples[-1][5].get(n)
+        after = (t >= t_kill + 3.0) & (t <= t_abort)
+        worst = float(np.max(np.hypot(*(xy[after] - cmd).T))) if after.any() else math.nan
+        ended[n] = (float(np.hypot(*(xy[min(k, len(t) - 1)] - cmd))),
+                    math.nan if seen is None else float(np.hypot(*(seen - cmd))), worst)
+    holds = [(round(tau, 2), why) for tau, why in rep.holds]
+    # a dead autopilot does not fly on: how close each survivor came to where the victim's log ended
+    t_dead, xy_dead = tracks[victim]
+    to_dead = {}
+    for n in survivors:
+        t, xy = tracks[n]
+        after = t >= t_dead[-1]
+        to_dead[n] = float(np.min(np.hypot(*(xy[after] - xy_dead[-1]).T))) if after.any() else math.nan
+    print(f"\nSITL kill -9 {victim} at tau {tau_kill:.2f} s, speed-up {SPEEDUP:g}: fleet clock stopped {stop_wall:.2f} s "
+          f"after the kill at tau {tau_end:.2f} s ({tau_end - tau_kill:+.2f} s of plan; GUID_TIMEOUT "
+          f"{flight.guid_timeout_s:g} s); tau from 4 s after the kill: {min(later):.2f}-{max(later):.2f} s; state "
+          f"before the abort {state_before_abort!r}; holds {holds}\n"
+          f"  targets, 2 s before the kill to the abort: largest gap "
+          + ", ".join(f"{n} {g:.3f} s" for n, g in gaps.items()) + "; rate "
+          + ", ".join(f"{n} {r:.1f}/s" for n, r in rates.items())
+          + f"; targets_sent during the watch {({n: last_sent[n] - first_sent[n] for n in last_sent})}\n"
+          f"  survivors vs their commanded position at the frozen tau (true at the abort / seen in telemetry / "
+          f"worst true from 3 s after the kill): "
+          + ", ".join(f"{n} {a:.3f}/{b:.3f}/{c:.3f} m" for n, (a, b, c) in ended.items())
+          + f"; closest to where {victim}'s log ended ({t_dead[-1] - t_kill:+.2f} s from the kill): "
+          + ", ".join(f"{n} {d:.3f} m" for n, d in to_dead.items())
+          + f"\n  supervisor: longest step gap {rep.max_step_gap_s:.3f} s, late steps {rep.late_steps}"
+          + f"\n  flown separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), obstacle clearance "
+          f"beyond the radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}; flight "
+          f"{rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan (slow {rep.slow_s:.1f} s, stopped "
+          f"{rep.stopped_s:.1f} s), max errors { {n: round(e, 3) for n, e in rep.max_error_m.items()} }, "
+          f"telemetry separation {rep.min_separation_m:.3f} m; outcome {outcome}; survivors landed {landed}")
+    reasons = {why for _, why in rep.holds}
+    assert HoldReason.SILENT.value in reasons or HoldReason.LINK_LOST.value in reasons, rep.holds
+    assert state_before_abort == "holding", state_before_abort
+    assert max(later) - min(later) < 0.05, "the fleet clock ran on after the kill"
+    assert tau_end - tau_kill < flight.guid_timeout_s + 1.0, (tau_kill, tau_end)
+    for n in survivors:  # no link stalls another: targets every period, no gap
+        assert gaps[n] < 0.35, gaps
+    assert rep.max_step_gap_s < 0.35, rep.max_step_gap_s  # nor the supervisor
+    assert all(landed.values()), landed
+    assert not [v for v in flown.violations if v.kind == "separation"], flown.summary()
+    assert flown.ok, flown.summary()
+
+
+class _DelayProxy:
+    """A TCP proxy in front of one SITL port that delays every byte by ``delay_s`` each way (a
+    constant link latency; no loss, order kept)."""
+
+    def __init__(self, target_port: int, delay_s: float):
+        import queue
+
+        self._queue = queue.Queue
+        self.target_port, self.delay_s = target_port, delay_s
+        self.listener = socket.socket()
+        self.listener.bind(("127.0.0.1", 0))
+        self.listener.listen(1)
+        self.listener.settimeout(0.5)
+        self.port = self.listener.getsockname()[1]
+        self._stop = threading.Event()
+        self._socks: list[socket.socket] = []
+        threading.Thread(target=self._serve, name=f"proxy-{target_port}", daemon=True).start()
+
+    def _serve(self) -> None:
+        while not self._stop.is_set():
+            try:
+                client, _ = self.listener.accept()
+            except (socket.timeout, OSError):
+                continue
+            upstream = socket.create_connection(("127.0.0.1", self.target_port))
+            for s in (client, upstream):
+                s.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._socks.append(s)
+            for a, b in ((client, upstream), (upstream, client)):
+                q = self._queue()
+                threading.Thread(target=self._read, args=(a, q), daemon=True).start()
+                threading.Thread(target=self._write, args=(b, q), daemon=True).start()
+
+    def _read(self, s: socket.socket, q) -> None:
+        while True:
+            try:
+                data = s.recv(65536)
+            except OSError:
+                data = b""
+            q.put((time.monotonic() + self.delay_s, data))
+            if not data:
+                return
+
+    def _write(self, s: socket.socket, q) -> None:
+        while True:
+            due, data = q.get()
+            wait = due - time.monotonic()
+            if wait > 0:
+                time.sleep(wait)
+            if not data:
+                try:
+                    s.shutdown(socket.SHUT_WR)
+                except OSError:
+                    pass
+                return
+            try:
+                s.sendall(data)
+            except OSError:
+                return
+
+    def close(self) -> None:
+        self._stop.set()
+        self.listener.close()
+        for s in self._socks:
+            try:
+                s.close()
+            except OSError:
+                pass
+
+
+LATENCY_S = float(os.environ.get("ARDUCOPTER_LATENCY", "0.3"))  # each way; 0: the proxy alone (a control)
+
+
+def test_a_constant_latency_is_not_lateness_on_arducopter(tmp_path):
+    """Every link 0.3 s late each way (a TCP proxy per vehicle): positions are dated by TIMESYNC,
+    targets sent for when they arrive, GUID_TIMEOUT grows with the round trip. The flight keeps its
+    rate (no 'off its trajectory' hold) and the true positions pass planner.verify."""
+    from gcs.supervisor import HoldReason
+
+    fleet = _fleet4()
+    plan = plan_fleet(fleet)
+    tlogs = tmp_path / "tlogs"
+    with _Sitl(tmp_path, fleet) as sitl:
+        proxies = {v.name: _DelayProxy(sitl.port(v.name), LATENCY_S) for v in sitl.fleet.vehicles}
+        try:
+            slow = dataclasses.replace(sitl.fleet, vehicles=[dataclasses.replace(v, url=f"tcp:127.0.0.1:{proxies[v.name].port}")
+                                                             for v in sitl.fleet.vehicles])
+            with FleetLinks(slow, tlog_dir=tlogs) as fl:
+                assert all(r.ok for r in fl.connect(30.0).values())
+                deadline = time.monotonic() + 120.0 / SPEEDUP + 30
+                while True:
+                    up = fl.upload_plan(plan)
+                    if all(r.ok for r in up.values()) or time.monotonic() > deadline:
+                        break
+                    time.sleep(2.0)
+                assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+                flight = Flight(fl, plan, say=lambda t: print(f"  [flight] {t}", flush=True))
+                flight.run()
+                rtts = {n: fl.links[n].round_trips.least_s for n in fl.links}
+        finally:
+            for p in proxies.values():
+                p.close()
+    tracks = _sitl_tracks(tmp_path, sitl, tlogs)
+    flown, _ = _judge_tracks(plan, tracks)
+    rep = flight.report
+    arrivals = ", ".join(f"{n} {e:+.2f} s" for n, e in sorted(rep.arrival_error_s.items()))
+    print(f"\nSITL latency {LATENCY_S:g} s each way, speed-up {SPEEDUP:g}: least round trips "
+          f"{ {n: round(r, 3) for n, r in rtts.items()} }, GUID_TIMEOUT {flight.guid_timeout_s:g} s; flight "
+          f"{rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan (slow {rep.slow_s:.1f} s, stopped "
+          f"{rep.stopped_s:.1f} s), holds {[(round(t, 2), w) for t, w in rep.holds]}, arrival errors {arrivals}, "
+          f"max errors { {n: round(e, 3) for n, e in rep.max_error_m.items()} }, longest step gap "
+          f"{rep.max_step_gap_s:.3f} s; flown separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), "
+          f"obstacle clearance beyond the radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), "
+          f"{flown.summary()}")
+    assert LATENCY_S < 0.1 or flight.guid_timeout_s > fleet.flight.guid_timeout_s
+    assert set(rep.arrival_error_s) == {v.name for v in fleet.vehicles}
+    assert HoldReason.TRACKING.value not in {why for _, why in rep.holds}, rep.holds
+    assert flown.ok, flown.summary()
