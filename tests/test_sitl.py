@@ -286,6 +286,32 @@ def _sent_targets(tlog: Path) -> np.ndarray:
     return np.array(out)
 
 
+def _clock_rates(tlog: Path) -> tuple[float, float]:
+    """(least, largest) vehicle clock rate a link computes (gcs/link.py: SYSTEM_TIME's UTC over
+    its arrival times, CLOCK_RATE_WINDOW_S) between the first and the last target, recomputed
+    from the tlog: at speed-up 1 it should stay near 1; a burst of queued SYSTEM_TIME after a stall
+    of this process throws it off (and the supervisor scales every age and step by it)."""
+    from pymavlink import mavutil
+
+    from gcs.link import CLOCK_RATE_WINDOW_S
+
+    conn = mavutil.mavlink_connection(str(tlog))
+    samples, rates, first, last = [], [], None, None
+    while (m := conn.recv_match(type=["SYSTEM_TIME", "SET_POSITION_TARGET_LOCAL_NED"])) is not None:
+        if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            first, last = first or m._timestamp, m._timestamp
+            continue
+        if not m.time_unix_usec:
+            continue
+        now = m._timestamp
+        samples = [x for x in samples if now - x[0] <= CLOCK_RATE_WINDOW_S][-400:] + [(now, m.time_unix_usec / 1e6)]
+        (a0, u0), (a1, u1) = samples[0], samples[-1]
+        if a1 - a0 > 1.0:
+            rates.append((now, (u1 - u0) / (a1 - a0)))
+    inside = [r for t, r in rates if first is not None and first <= t <= last]
+    return (min(inside), max(inside)) if inside else (math.nan, math.nan)
+
+
 def _read_until_tau(proc, lines: list[str], at_tau: float) -> float:
     """Read the CLI's output until a progress line shows tau >= at_tau; that tau."""
     while True:
@@ -336,12 +362,19 @@ def test_a_stopped_ground_station_never_costs_separation_on_arducopter(tmp_path)
     tracks = _sitl_tracks(tmp_path, sitl, tlogs)
     flown, _ = _judge_tracks(plan, tracks)
     verdict = text.strip().splitlines()[-1]
+    # where each vehicle landed: how far from its trajectory at the fleet time the long stall began
+    # (it flies on for GUID_TIMEOUT, overshoots, and lands in place)
+    tau_stall = stopped_at[-1][0]
+    rates = {v.name: tuple(round(r, 2) for r in _clock_rates(tlogs / f"{v.name}.tlog")) for v in fleet.vehicles}
+    landed_off = {n: round(float(np.hypot(*(xy[-1] - plan.flyable.paths[n].state(np.array([tau_stall]))[0][0]))), 3)
+                  for n, (_, xy) in tracks.items()}
     summary = [ln.strip() for ln in text.splitlines() if re.match(r"\s*(fleet clock:|hold at tau|minimum separation"
                                                                    r"|uav\d: (arrival|did not)|the ground station "
                                                                    r"stalled|flight (failed|aborted))", ln)]
     print(f"\nSITL stalls {stopped_at} (tau s, s stopped), speed-up {SPEEDUP:g}: exit {proc.returncode}, flown "
           f"separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), obstacle clearance beyond the "
-          f"radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}, landed {landed}\n  "
+          f"radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}, landed {landed}, this far from their "
+          f"trajectories at tau {tau_stall:.1f} s: {landed_off} m; links' clock rate (least, largest) {rates}\n  "
           + "\n  ".join(summary) + f"\n  verdict: {verdict}")
     assert proc.returncode != 0 and re.search(r"ground station stalled for 3\.\d s", text), text
     assert verdict.startswith("FLIGHT FAILED"), text
@@ -431,8 +464,9 @@ def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
     for n in [v.name for v in fleet.vehicles]:
         sent = _sent_targets(tlogs / f"{n}.tlog")
         w = sent[(sent >= t_kill - 2.0) & (sent <= t_abort)]
-        gaps[n] = float(np.max(np.diff(w))) if len(w) > 1 else math.inf
-        rates[n] = (len(w) - 1) / (w[-1] - w[0]) if len(w) > 1 else 0.0
+        gaps[n] = float(np.max(np.diff(np.concatenate([[t_kill - 2.0], w, [t_abort]]))))  # up to the abort
+        after = sent[(sent > t_kill) & (sent <= t_abort)]
+        rates[n] = len(after) / (t_abort - t_kill)
     first_sent = {n: samples[0][4][n] for n in fl.links}
     last_sent = {n: samples[-1][4][n] for n in fl.links}
     # where each survivor ended against its commanded position (its trajectory at the frozen tau)
@@ -454,12 +488,12 @@ def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
         t, xy = tracks[n]
         after = t >= t_dead[-1]
         to_dead[n] = float(np.min(np.hypot(*(xy[after] - xy_dead[-1]).T))) if after.any() else math.nan
-    print(f"\nSITL kill -9 {victim} at tau {tau_kill:.2f} s, speed-up {SPEEDUP:g}: fleet clock stopped {stop_wall:.2f} s "
-          f"after the kill at tau {tau_end:.2f} s ({tau_end - tau_kill:+.2f} s of plan; GUID_TIMEOUT "
+    print(f"\nSITL kill -9 {victim} at tau {tau_kill:.2f} s, speed-up {SPEEDUP:g}: fleet clock stopped "
+          f"{stop_wall:.2f} s after the kill at tau {tau_end:.2f} s ({tau_end - tau_kill:+.2f} s of plan; GUID_TIMEOUT "
           f"{flight.guid_timeout_s:g} s); tau from 4 s after the kill: {min(later):.2f}-{max(later):.2f} s; state "
           f"before the abort {state_before_abort!r}; holds {holds}\n"
-          f"  targets, 2 s before the kill to the abort: largest gap "
-          + ", ".join(f"{n} {g:.3f} s" for n, g in gaps.items()) + "; rate "
+          f"  targets (tlogs), 2 s before the kill to the abort: largest gap "
+          + ", ".join(f"{n} {g:.3f} s" for n, g in gaps.items()) + "; sent per second after the kill "
           + ", ".join(f"{n} {r:.1f}/s" for n, r in rates.items())
           + f"; targets_sent during the watch {({n: last_sent[n] - first_sent[n] for n in last_sent})}\n"
           f"  survivors vs their commanded position at the frozen tau (true at the abort / seen in telemetry / "
@@ -556,6 +590,29 @@ class _DelayProxy:
                 pass
 
 
+def _targets_outrun(tlog: Path) -> float:
+    """How much faster a target's velocity said it moved than its positions did (m/s, largest
+    over the flight; a finite difference over 4 target periods, so about 0.1 m/s on a clean
+    flight in the bends): a target whose position falls behind its own velocity makes the vehicle
+    overshoot it."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tlog))
+    rows = []
+    while (m := conn.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        rows.append((m._timestamp, m.x, m.y, m.vx, m.vy))
+    tg = np.array(rows)
+    worst = 0.0
+    for k in range(2, len(tg) - 2):
+        v = tg[k, 3:5]
+        speed = float(np.hypot(*v))
+        if speed < 0.02:
+            continue
+        moved = (tg[k + 2, 1:3] - tg[k - 2, 1:3]) @ (v / speed) / (tg[k + 2, 0] - tg[k - 2, 0])
+        worst = max(worst, speed - float(moved))
+    return worst
+
+
 LATENCY_S = float(os.environ.get("ARDUCOPTER_LATENCY", "0.3"))  # each way; 0: the proxy alone (a control)
 
 
@@ -571,8 +628,8 @@ def test_a_constant_latency_is_not_lateness_on_arducopter(tmp_path):
     with _Sitl(tmp_path, fleet) as sitl:
         proxies = {v.name: _DelayProxy(sitl.port(v.name), LATENCY_S) for v in sitl.fleet.vehicles}
         try:
-            slow = dataclasses.replace(sitl.fleet, vehicles=[dataclasses.replace(v, url=f"tcp:127.0.0.1:{proxies[v.name].port}")
-                                                             for v in sitl.fleet.vehicles])
+            slow = dataclasses.replace(sitl.fleet, vehicles=[
+                dataclasses.replace(v, url=f"tcp:127.0.0.1:{proxies[v.name].port}") for v in sitl.fleet.vehicles])
             with FleetLinks(slow, tlog_dir=tlogs) as fl:
                 assert all(r.ok for r in fl.connect(30.0).values())
                 deadline = time.monotonic() + 120.0 / SPEEDUP + 30
@@ -590,6 +647,7 @@ def test_a_constant_latency_is_not_lateness_on_arducopter(tmp_path):
                 p.close()
     tracks = _sitl_tracks(tmp_path, sitl, tlogs)
     flown, _ = _judge_tracks(plan, tracks)
+    outrun = {v.name: round(_targets_outrun(tlogs / f"{v.name}.tlog"), 3) for v in fleet.vehicles}
     rep = flight.report
     arrivals = ", ".join(f"{n} {e:+.2f} s" for n, e in sorted(rep.arrival_error_s.items()))
     print(f"\nSITL latency {LATENCY_S:g} s each way, speed-up {SPEEDUP:g}: least round trips "
@@ -597,7 +655,8 @@ def test_a_constant_latency_is_not_lateness_on_arducopter(tmp_path):
           f"{rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan (slow {rep.slow_s:.1f} s, stopped "
           f"{rep.stopped_s:.1f} s), holds {[(round(t, 2), w) for t, w in rep.holds]}, arrival errors {arrivals}, "
           f"max errors { {n: round(e, 3) for n, e in rep.max_error_m.items()} }, longest step gap "
-          f"{rep.max_step_gap_s:.3f} s; flown separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), "
+          f"{rep.max_step_gap_s:.3f} s, targets' velocity beyond their positions' rate {outrun} m/s; flown separation "
+          f"{flown.min_separation_m:.3f} m ({flown.min_separation_pair}), "
           f"obstacle clearance beyond the radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), "
           f"{flown.summary()}")
     assert LATENCY_S < 0.1 or flight.guid_timeout_s > fleet.flight.guid_timeout_s
