@@ -105,7 +105,9 @@ def test_two_arducopters_fly_the_plan_on_one_clock(tmp_path):
     instances = []
     vehicles = []
     for v in full.vehicles[:2]:
-        i = _free_instance(30 + 2 * len(instances))
+        # after the one before (nothing is spawned yet: a port still in TIME_WAIT from an earlier
+        # flight made both searches skip to the same instance)
+        i = _free_instance(instances[-1] + 1 if instances else 30)
         instances.append(i)
         vehicles.append(dataclasses.replace(v, url=f"tcp:127.0.0.1:{5760 + 10 * i}", sysid=len(instances)))
     fleet = dataclasses.replace(full, vehicles=vehicles)
