@@ -157,7 +157,7 @@ class Flight:
         that time, with a step of this loop to spare, or the others stop later than it does."""
         rate = max(link.clock_rate for link in self.links.links.values())
         rtt = max((self.links.links[n].round_trips.least_s or 0.0) for n in self.names) * rate
-        needed = rtt + SILENT_AFTER_S + 1.0 / self.settings.target_rate_hz + JITTER_ALLOWANCE_S
+        needed = rtt + SILENT_AFTER_S + 2.0 / self.settings.target_rate_hz + JITTER_ALLOWANCE_S
         return max(self.settings.guid_timeout_s, math.ceil(needed * 10.0 - 1e-9) / 10.0)
 
     def _set_params(self) -> None:

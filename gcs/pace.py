@@ -6,7 +6,7 @@ after which every vehicle stops by itself (gcs/supervisor.py, the margin budget)
 still safe (the fleet clock stops where the vehicles stop), but it holds again and again instead
 of flying. So before a simulated flight the ground station measures how late a sleeping loop of
 its own wakes up (``wake_lateness_s``) and flies at the largest speed-up at which that lateness,
-tripled for the heavier real loop, stays within ``LATE_STEP_S`` less one step (``affordable``), and
+doubled for the heavier real loop, stays within ``LATE_STEP_S`` less one step (``affordable``), and
 says so when it is less than asked. Real vehicles fly at 1x whatever this says: a late step there
 holds the fleet (the supervisor's own watch), and a stall lands it.
 """
@@ -22,19 +22,31 @@ from .supervisor import LATE_STEP_S
 
 PROBE_PERIOD_S = 0.02  # the supervisor's period at 5x
 #: the real loop (links, supervisor, in tests the simulator too) wakes later than a bare sleep
-REAL_LOOP_FACTOR = 3.0
+REAL_LOOP_FACTOR = 2.0
 
 
-def wake_lateness_s(seconds: float = 0.4, period_s: float = PROBE_PERIOD_S) -> float:
-    """The 95th percentile of how late a thread sleeping ``period_s`` at a time wakes (real s)."""
+#: what a supervisor step of an 8-UAV fleet costs (python -m gcs.bench supervisor: 5.2 ms median)
+PROBE_WORK_S = 0.005
+
+
+def wake_lateness_s(seconds: float = 0.6, period_s: float = PROBE_PERIOD_S, work_s: float = PROBE_WORK_S) -> float:
+    """The 95th percentile of how late a thread that works ``work_s`` and then sleeps to the next
+    multiple of ``period_s`` wakes (real s), as the supervisor's loop does: under load, and beside
+    the other threads of this process, it wakes late."""
     late: list[float] = []
 
     def probe():
-        end = time.monotonic() + seconds
+        start = time.monotonic()
+        end = start + seconds
+        due = start
         while time.monotonic() < end:
-            t0 = time.monotonic()
-            time.sleep(period_s)
-            late.append(time.monotonic() - t0 - period_s)
+            spin = time.monotonic() + work_s
+            while time.monotonic() < spin:  # holds the interpreter, as a step's Python does
+                pass
+            due += period_s
+            time.sleep(max(0.0, due - time.monotonic()))
+            late.append(max(0.0, time.monotonic() - due))
+            due = max(due, time.monotonic())
 
     t = threading.Thread(target=probe, name="pace-probe", daemon=True)
     t.start()

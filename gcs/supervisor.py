@@ -221,6 +221,7 @@ class Supervisor:
         self._operator_hold = False
         self._clear_steps = 0
         self._slow_until = -math.inf  # monotonic time until which a late step slows the clock
+        self._rate_v: float | None = None  # ``rate_of_vehicle_time``, fixed at the first use
         self._holds: set[HoldReason] = set()
         self._history: list[tuple[float, float, float]] = []  # (monotonic, tau, rate) of recent steps
         self._last_now: float | None = None
@@ -247,9 +248,15 @@ class Supervisor:
 
     @property
     def rate_of_vehicle_time(self) -> float:
-        """Vehicle seconds per real second (a sped-up simulation runs faster than 1)."""
-        rates = [getattr(link, "clock_rate", 1.0) for link in self.links.values()]
-        return max(rates) if rates else 1.0
+        """Vehicle seconds per real second (a sped-up simulation runs faster than 1), as the links
+        measured it when the flight began and kept for the flight: after a stall of this process
+        the SYSTEM_TIME messages that waited in its sockets arrive together and the links' own
+        estimate swings (0.25-0.8, then 1.2-3.9 for 1.5 s, on SITL), which read a flight at full
+        speed as every vehicle silent."""
+        if self._rate_v is None:
+            rates = [getattr(link, "clock_rate", 1.0) for link in self.links.values()]
+            self._rate_v = max(rates) if rates else 1.0
+        return self._rate_v
 
     # --- one step ---------------------------------------------------------------------------
     def step(self) -> Snapshot:
@@ -501,11 +508,11 @@ class Supervisor:
         """(the fleet time at which a vehicle that gets no more targets stops by itself, why), or
         None while it is neither silent nor cut off.
 
-        Cut off: no target has gone out to it for SILENT_AFTER_S (this loop late, its process
+        Cut off: no target has gone out to it for a step and SILENT_AFTER_S (this loop late, its process
         stopped, its link blocked). It flies on at its last target's velocity for GUID_TIMEOUT
         and then stops where that target has moved on to: at the last target's tau plus
         GUID_TIMEOUT at the last target's rate. Silent: its newest position is older than the
-        link's one-way delay plus SILENT_AFTER_S; its uplink is taken to have gone when its
+        link's one-way delay, a telemetry period and SILENT_AFTER_S; its uplink is taken to have gone when its
         downlink did (a radio out of range), so its last target is the one it had when it took
         that position, half a telemetry period on. Both stop as an instant freeze of tau does
         (ArduCopter zeroes the target's velocity and acceleration, shared/ARDUCOPTER.md), so the
@@ -514,11 +521,13 @@ class Supervisor:
         rate_v = self.rate_of_vehicle_time
         stops = []
         sent = self.links[name].last_target_sent
-        if sent is not None and (now - sent[0]) * rate_v > SILENT_AFTER_S:
+        # (a target goes out every step: older than a step and SILENT_AFTER_S, it did not)
+        if sent is not None and (now - sent[0]) * rate_v > self.period_s + SILENT_AFTER_S:
             tau_sent, rate_sent = sent[1]
             stops.append((tau_sent + self.fly_on_s * rate_sent, HoldReason.CUT_OFF))
         fix = self.links[name].telemetry.fix
-        if fix is not None and (now - fix[4]) * rate_v > self._one_way_s(name) + SILENT_AFTER_S:
+        # (a position comes every telemetry period, a link delay after it was taken)
+        if fix is not None and (now - fix[4]) * rate_v > self._one_way_s(name) + TELEMETRY_PERIOD_S + SILENT_AFTER_S:
             stops.append((self._tau_at(fix[4]) + (self.fly_on_s + 0.5 * TELEMETRY_PERIOD_S) * self._rate_at(fix[4]),
                           HoldReason.SILENT))
         return min(stops, key=lambda x: x[0]) if stops else None
@@ -536,8 +545,12 @@ class Supervisor:
             origin = self.ned_origin(n)
             if origin is None:
                 continue  # no local frame yet: the vehicle holds its last target (or its take-off)
-            vel = v[0] * fc.rate
-            acc = a[1] * fc.rate ** 2 + v[0] * fc.rate_per_s
+            # the target's tau moves at rate + lead x d(rate)/dt: its velocity must match its
+            # positions, or a vehicle over a slow link overshoots wherever the clock changes rate
+            lead = self._one_way_s(n)
+            tau_rate = fc.rate + lead * fc.rate_per_s
+            vel = v[0] * tau_rate
+            acc = a[1] * tau_rate ** 2 + v[0] * fc.rate_per_s
             e, nn = self.geo.map_to_enu(pos[0] - origin[0])
             ve, vn = self.geo.map_to_enu(vel)
             ae, an = self.geo.map_to_enu(acc)
