@@ -165,6 +165,16 @@ def test_a_flying_command_that_never_flew_ends_with_flight_failed(tmp_path, caps
     assert re.match(r"  uav1: FAILED: vehicle 'uav1' .*no HEARTBEAT", out[0])
 
 
+def test_a_flight_through_the_daemon_ends_with_its_verdict_line(capsys):
+    from gcs.cli import _daemon_verdict
+
+    seen = "FLIGHT FAILED: uav1 and uav2 0.412 m apart at t 12.3 s, d_min is 0.5 m (telemetry)"
+    assert _daemon_verdict(seen, 5) == 6  # the start job failed with the daemon's verdict
+    assert _daemon_verdict("preflight failed, nobody armed: uav1: GPS", 5) == 5
+    assert _daemon_verdict(None, 0) == 0
+    assert capsys.readouterr().out.splitlines() == [
+        seen, "FLIGHT FAILED: preflight failed, nobody armed: uav1: GPS", "FLIGHT OK"]
+
 @pytest.mark.slow
 @pytest.mark.flight
 def test_a_good_flight_ends_with_flight_ok_and_exit_0(tmp_path, capsys):
