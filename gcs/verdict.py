@@ -76,6 +76,15 @@ def judge_tracks(grid, task, paths: list[TimedPath], checker: FreeSpaceChecker |
         sub = dataclasses.replace(task, uavs=tuple(uavs[n] for n in names))
         return verify(grid, sub, Solution(SOLVED, cut, planner="flown"), checker, endpoint_tol_m=math.inf)
 
+    spans = {(float(p.t_s[0]), float(p.t_s[-1])) for p in by_name.values()}
+    if len(spans) == 1:  # every track covers the same time (the simulator's logs): one judgement
+        (t_from, t_to), = spans
+        rep = judge(list(by_name), [_window(p, t_from, t_to) for p in by_name.values()])
+        rep.violations = sorted((_shifted(v, t_from) for v in rep.violations if v.kind in JUDGED_KINDS),
+                                key=lambda v: (math.inf if v.t_s is None else v.t_s))
+        if rep.min_separation_t_s is not None:
+            rep.min_separation_t_s += t_from
+        return rep
     for n, p in by_name.items():
         rep = judge([n], [_window(p, float(p.t_s[0]), float(p.t_s[-1]))])
         out.violations += [_shifted(v, float(p.t_s[0])) for v in rep.violations if v.kind == "obstacle"]
