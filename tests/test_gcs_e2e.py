@@ -18,6 +18,7 @@ from gcs.errors import GcsError
 from gcs.flight import Flight, FlightFailed, FlightState
 from gcs.operations import FleetLinks
 from gcs.planning import plan_fleet
+from gcs.supervisor import HoldReason
 from mission_io.fleet import load_fleet
 from sim.flightlog import read_log
 from sim.link import Faults
@@ -186,7 +187,8 @@ def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet2, plan2, tmp_p
     flight, error, logs, flown, _ = fly_in_sim(fleet2, plan2, tmp_path, during=silence_uav2)
     assert error is None, error
     reasons = {why for _, why in flight.report.holds}
-    assert reasons & {"link lost", "no position"}, flight.report.holds
+    # it stops by its GUID_TIMEOUT, and the fleet stops where it does (gcs/supervisor.py)
+    assert reasons & {"link lost", "no position", HoldReason.SILENT.value}, flight.report.holds
     assert flight.report.stopped_s > 0
     assert flown.ok, flown.summary()
 
