@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import dataclasses
 import re
-import socket
 import time
 
 import pytest
@@ -19,13 +18,9 @@ from gcs.operations import FleetLinks
 from mission_io.fleet import load_fleet
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from .test_mavsdk_crosscheck import free_udp_port
 
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+
 
 
 def fleet_file(tmp_path, ports: list[int]) -> str:
