@@ -163,8 +163,8 @@ class Flight:
     def _set_params(self) -> None:
         self.guid_timeout_s = self.fly_on_s()
         if self.guid_timeout_s > self.settings.guid_timeout_s:
-            self.say(f"GUID_TIMEOUT {self.guid_timeout_s:g} s for this flight (links' round trip too long for "
-                     f"{self.settings.guid_timeout_s:g} s)")
+            self.say(f"GUID_TIMEOUT {self.guid_timeout_s:g} s for this flight, not {self.settings.guid_timeout_s:g} s: "
+                     "the links' round trip, a silence's detection and queueing need that long")
 
         def one(name):
             link, _ = self._vehicle(name)
