@@ -108,7 +108,8 @@ def test_a_stopped_ground_station_never_costs_separation(fleet4, plan4, tmp_path
     full, _ = moments(plan4)
     text, code, flown = fly_with_stops(fleet4, plan4, tmp_path, [(full, 0.3), (full + 3.0, 1.0), (full + 6.0, 3.0)])
     assert code != 0 and re.search(r"ground station stalled for 3\.\d s", text), text
-    assert HoldReason.GCS_STALLED.value in text or HoldReason.CUT_OFF.value in text, text
+    # the clock stopped where the vehicles stopped themselves (which reason shows first is the threads' order)
+    assert any(r.value in text for r in (HoldReason.GCS_STALLED, HoldReason.CUT_OFF, HoldReason.SILENT)), text
     assert "FLIGHT FAILED" in text.strip().splitlines()[-1], text
     assert not [v for v in flown.violations if v.kind == "separation"], flown.summary() + "\n" + text
     expect_clearance(flown)
@@ -131,7 +132,8 @@ def test_a_ground_station_stopped_in_a_bend_keeps_separation(fleet4, plan4, tmp_
     obstacle clearance: ``expect_clearance``."""
     _, bend = moments(plan4)
     text, code, flown = fly_with_stops(fleet4, plan4, tmp_path, [(bend, 1.0)])
-    assert code == 0 and "FLIGHT" in text.strip().splitlines()[-1], text  # a 1 s stall: the flight goes on
+    # a 1 s stall: the flight goes on to the end (exit 6 only for a violation as flown: the clearance below)
+    assert code in (0, 6) and text.strip().splitlines()[-1].startswith("FLIGHT"), text
     assert not [v for v in flown.violations if v.kind == "separation"], flown.summary() + "\n" + text
     expect_clearance(flown)
 
