@@ -652,7 +652,10 @@ def _run(args) -> int:
         # a flying command that ended before its flight: its verdict all the same, last
         sys.stderr.flush()
         why = why or _NOTHING_FLEW.get(code, f"exit code {code}")
-        print(f"FLIGHT FAILED: nothing flew: {why}" if code else "FLIGHT FAILED: nothing flew", flush=True)
+        if code == 130:  # it may have flown: a Ctrl-C holds, a second lands in place; not judged
+            print("FLIGHT FAILED: interrupted (not judged)", flush=True)
+        else:
+            print(f"FLIGHT FAILED: nothing flew: {why}" if code else "FLIGHT FAILED: nothing flew", flush=True)
         code = code or 5
     return code
 
