@@ -258,6 +258,8 @@ class VehicleLink:
         self._target_lock = threading.Lock()
         self._target_ready = threading.Event()
         self.targets_sent = self.targets_replaced = 0
+        #: time.monotonic() since which a target waits in the mailbox unsent (None: none waits)
+        self.pending_since: float | None = None
         #: (time.monotonic() it went out, its tag) of the last target sent, or None
         self.last_target_sent: tuple[float, object] | None = None
         self._seen: dict[str, float] = {}  # message type -> time.monotonic() of the last one
@@ -375,6 +377,8 @@ class VehicleLink:
         with self._target_lock:
             if self._target is not None:
                 self.targets_replaced += 1
+            else:
+                self.pending_since = time.monotonic()
             self._target = (tag, builder, args)
         self._target_ready.set()
 
@@ -385,6 +389,7 @@ class VehicleLink:
             with self._target_lock:
                 item, self._target = self._target, None
                 self._target_ready.clear()
+                self.pending_since = None
             if item is None:
                 continue
             tag, builder, args = item

@@ -106,7 +106,7 @@ RESUME_AFTER_STEPS = 5  # trouble must be gone this many steps in a row before t
 TELEMETRY_PERIOD_S = 1.0 / STREAMS["GLOBAL_POSITION_INT"]
 #: a vehicle is *silent* when no position newer than its link's one-way delay plus this has come,
 #: or no target has gone out to it for this long (vehicle seconds); see ``_coast_tau``
-SILENT_AFTER_S = 1.5 * TELEMETRY_PERIOD_S
+SILENT_AFTER_S = 3.0 * TELEMETRY_PERIOD_S
 #: a step this late (vehicle seconds since the one before) slows the fleet clock to LATE_RATE for
 #: a second of vehicle time
 LATE_STEP_S = 0.25
@@ -508,8 +508,8 @@ class Supervisor:
         """(the fleet time at which a vehicle that gets no more targets stops by itself, why), or
         None while it is neither silent nor cut off.
 
-        Cut off: no target has gone out to it for a step and SILENT_AFTER_S (this loop late, its process
-        stopped, its link blocked). It flies on at its last target's velocity for GUID_TIMEOUT
+        Cut off: its link has held a target unsent for SILENT_AFTER_S (a blocked link), or no
+        target has gone out to it for GUID_TIMEOUT (this loop or its process stood still). It flies on at its last target's velocity for GUID_TIMEOUT
         and then stops where that target has moved on to: at the last target's tau plus
         GUID_TIMEOUT at the last target's rate. Silent: its newest position is older than the
         link's one-way delay, a telemetry period and SILENT_AFTER_S; its uplink is taken to have gone when its
@@ -520,9 +520,15 @@ class Supervisor:
         their paths, as at one instant of the plan."""
         rate_v = self.rate_of_vehicle_time
         stops = []
-        sent = self.links[name].last_target_sent
-        # (a target goes out every step: older than a step and SILENT_AFTER_S, it did not)
-        if sent is not None and (now - sent[0]) * rate_v > self.period_s + SILENT_AFTER_S:
+        link = self.links[name]
+        sent = link.last_target_sent
+        # cut off: a target has waited unsent in its link's mailbox (a blocked link), or none went
+        # out for GUID_TIMEOUT (this loop stood still: the vehicle has stopped by now). Not
+        # merely a late step: while the clock stands, the last target's tau *is* the stop, and
+        # a late step read as a stop would hold the clock there for ever
+        pending = link.pending_since
+        blocked = pending is not None and (now - pending) * rate_v > SILENT_AFTER_S
+        if sent is not None and (blocked or (now - sent[0]) * rate_v > self.fly_on_s):
             tau_sent, rate_sent = sent[1]
             stops.append((tau_sent + self.fly_on_s * rate_sent, HoldReason.CUT_OFF))
         fix = self.links[name].telemetry.fix

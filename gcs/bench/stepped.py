@@ -53,9 +53,14 @@ class FakeLink:
         if kind == "set_position_target_local_ned":
             self.targets.append(args)
 
+    pending_since: float | None = None
+
     def offer_target(self, tag, kind, *args):
         if self.blocked:
+            if self.pending_since is None:
+                self.pending_since = self.clock.now()
             return
+        self.pending_since = None
         self.send(kind, *args)
         self.last_target_sent = (self.clock.now(), tag)
 
