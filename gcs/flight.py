@@ -21,11 +21,15 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from planner.flyable import MotionLimits
+
 from . import preflight, protocol
 from .errors import GcsError
 from .link import COPTER_MODES
 from .operations import FleetLinks, parallel
-from .planning import FleetPlan
+from .planning import FleetPlan, obstacle_margin_of
+from .stop_safe import describe as describe_stop_safe
+from .stop_safe import stop_safe_rates
 from .supervisor import SILENT_AFTER_S, FlightReport, Supervisor, SupervisorState
 
 log = logging.getLogger(__name__)
@@ -231,7 +235,7 @@ class Flight:
         self.supervisor = Supervisor(links, self.plan.flyable, self.fleet.geo, alts, self.plan.grid, task.d_min_m,
                                      task.uav_radius_m, self.plan.margin_m, self.settings.target_rate_hz,
                                      clock=self._clock, accel_lead_s=self.settings.accel_lead_s,
-                                     fly_on_s=self.guid_timeout_s)
+                                     fly_on_s=self.guid_timeout_s, rate_cap=self._stop_safe_rates())
 
         def watch(snap):
             self.snapshot = snap
@@ -245,6 +249,19 @@ class Flight:
                      f"{self.supervisor.stall_land_s:g} s): every vehicle lands in place")
             raise FlightFailed(f"the ground station stalled for {self.report.stalled_s:.1f} s of vehicle time "
                                f"(limit {self.supervisor.stall_land_s:g} s): every vehicle landed in place")
+
+    def _stop_safe_rates(self):
+        """The clock's stop-safe cap for this flight's GUID_TIMEOUT (``gcs.stop_safe``), or None
+        where ``[flight] stop_safe`` is off."""
+        if not self.settings.stop_safe:
+            self.say("stop-safe speeds OFF ([flight] stop_safe = false): a vehicle whose targets stop "
+                     "near an obstacle may fly into it")
+            return None
+        rates = stop_safe_rates(self.plan.flyable, self.plan.grid, self.plan.task.uav_radius_m,
+                                obstacle_margin_of(self.fleet), self.plan.task.d_min_m, self.plan.margin_m,
+                                self.guid_timeout_s, MotionLimits(self.settings.accel_m_s2, self.settings.jerk_m_s3))
+        self.say(describe_stop_safe(rates, self.plan.flyable.end_s))
+        return rates
 
     def _end(self) -> None:
         self.state = FlightState.ENDING

@@ -60,14 +60,13 @@ between any two) and an obstacle margin m_o (0.1 m) beyond the UAV radius.
    On straight legs this keeps the configuration at one fleet time up to how b differs with
    speed (at most b's part v^2/2a between a vehicle at full speed and one at rest: 0.2 s of
    plan, about 0.15 m of the slower one's start) -- inside m with the tracking error.
-4. In a bend the stop's overshoot runs along the tangent and leaves the path by about b^2/2R
-   (0.12-0.15 m for the trajectories' tightest bends, R about 1 m at 1 m/s): with the tracking
-   error that is more than m_o. **This part of the budget does not fit**: a stall where a
-   vehicle turns close to an obstacle took it 0.05-0.06 m inside its radius in the simulator
-   (tests/test_stalls.py reports it as an expected failure). Separation held in every stall and
-   outage flown (0.76-0.90 m, d_min 0.5). Closing the gap needs a larger obstacle margin where
-   bends are tight (0.15 m still plans the demo's fleets, 0.2 m does not), gentler bends, or a
-   harder stop (PSC_JERK_XY) -- measured on SITL first.
+4. Wherever the path turns or ends within the stop's reach the straight fly-on and braking run
+   leave it: at 1 m/s with T = 0.8 s, 1.4 m straight on (a 3 s stall before a corner took a
+   simulated vehicle 0.15 m into the wall; in bends the tangent alone is b^2/2R, 0.12-0.15 m).
+   No obstacle margin a plan can keep covers that, so the clock's rate is capped where a stop
+   would not keep the margins (``gcs.stop_safe``: every vehicle's stop path at the clock's rate
+   keeps the obstacle margin, every two d_min + m): stalls and silences cost no clearance at
+   the price of a slower flight (18.9 s -> about 23 s for the demo's 8 UAVs).
 5. The ground station's own lateness: a step later than LATE_STEP_S slows the clock to half
    rate for a second (the vehicles flew on meanwhile, so the clock first carries on over the gap);
    one later than GUID_TIMEOUT stops it where the vehicles stopped (3.); a stall of more than
@@ -188,6 +187,9 @@ class FlightReport:
     min_separation_m: float = math.inf
     max_error_m: dict[str, float] = field(default_factory=dict)
     arrival_error_s: dict[str, float] = field(default_factory=dict)  # flown arrival (vehicle time) - planned
+    #: fleet time of each arrival seen in telemetry minus its trajectory's end: on one clock every
+    #: vehicle arrives at its own end, however slowly the clock ran (a few tenths: its settling)
+    arrival_tau_late_s: dict[str, float] = field(default_factory=dict)
     holds: list[tuple[float, str]] = field(default_factory=list)  # (tau, why) each time a hold began
     #: the ground station's own steps: the longest gap between two (vehicle seconds), how many
     #: were later than LATE_STEP_S, and the gap that landed the fleet (None: it did not)
@@ -200,12 +202,15 @@ class Supervisor:
     def __init__(self, links: dict, flyable: FlyablePlan, geo: GeoFrame, alts_m: dict[str, float],
                  grid: OccupancyGrid, d_min_m: float, uav_radius_m: float, margin_m: float,
                  target_rate_hz: float = 10.0, clock=None, accel_lead_s: float = 0.0, fly_on_s: float = 0.5,
-                 stall_land_s: float = STALL_LAND_S):
+                 stall_land_s: float = STALL_LAND_S, rate_cap=None):
         self.links, self.flyable, self.geo, self.alts = links, flyable, geo, alts_m
         #: GUID_TIMEOUT as set on the vehicles: how long one flies on at its last target's
         #: velocity when targets stop reaching it, before it stops (vehicle seconds)
         self.fly_on_s = float(fly_on_s)
         self.stall_land_s = float(stall_land_s)
+        #: ``gcs.stop_safe.StopSafeRates`` (or None: full rate everywhere): the clock runs only as
+        #: fast as lets every vehicle whose targets stop stop in free space
+        self.rate_cap = rate_cap
         self.accel_lead_s = float(accel_lead_s)
         self.names = list(flyable.paths)
         self.d_min, self.margin = d_min_m, margin_m
@@ -310,6 +315,8 @@ class Supervisor:
         target = min([1.0] + [self._rate_for(m) for m in late.values()])
         if now < self._slow_until:
             target = min(target, LATE_RATE)
+        if self.rate_cap is not None:
+            target = min(target, self.rate_cap.cap_at(fc.tau_s))
         if target < 1.0 and log.isEnabledFor(logging.DEBUG):
             who = max(late, key=late.get)
             v = self.views[who]
@@ -578,6 +585,7 @@ class Supervisor:
                 view.arrived_tau_s = tau_m
                 # arrival error in vehicle time: the clock's slow-downs are part of it
                 self.report.arrival_error_s[name] = self.report.vehicle_seconds - path.arrival_s
+                self.report.arrival_tau_late_s[name] = tau_m - path.arrival_s
 
     def telemetry_paths(self):
         """Every vehicle's track as telemetry reported it, as ``TimedPath``s on one time axis

@@ -174,6 +174,9 @@ class FlightSettings:
     accel_lead_s: float = field(default=0.1, metadata={"max": 1.0, "zero_ok": True})
     takeoff_timeout_s: float = 40.0  # vehicle seconds to reach the altitude layer
     land_if_takeoff_fails: bool = True  # when one fails take-off, the others land in place (else they hover)
+    #: the fleet clock runs only as fast as lets a vehicle whose targets stop (a stalled ground
+    #: station, a silent link) stop clear of obstacles and of the others (gcs/stop_safe.py)
+    stop_safe: bool = True
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -133,9 +133,9 @@ def test_eight_vehicles_fly_the_plan_on_one_clock(fleet, plan, tmp_path):
     rep = flight.report
     assert set(rep.arrival_error_s) == {v.name for v in fleet.vehicles}
     assert all(not lg.armed[-1] for lg in logs), "every vehicle landed and disarmed"
-    # one clock: the whole fleet is late together, not one vehicle after another
-    arrivals = list(rep.arrival_error_s.values())
-    assert max(arrivals) - min(arrivals) <= 2.0, rep.arrival_error_s
+    # one clock: every vehicle arrives when the fleet clock reaches its trajectory's end, however
+    # the clock was slowed (stop-safe speeds, holds): nobody is late on its own
+    assert max(rep.arrival_tau_late_s.values()) <= 1.0, rep.arrival_tau_late_s
     # GUID_TIMEOUT was shortened for the flight and is back afterwards
     assert [p.name for p in flight.params] == ["GUID_TIMEOUT"] * len(fleet.vehicles)
     assert all(server.vehicle(v.sysid).params["GUID_TIMEOUT"] == pytest.approx(p.old)

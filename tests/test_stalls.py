@@ -116,24 +116,20 @@ def test_a_stopped_ground_station_never_costs_separation(fleet4, plan4, tmp_path
 
 
 def expect_clearance(flown) -> None:
-    """Obstacle clearance after a stall: the known gap of the margin budget (gcs/supervisor.py).
-    A vehicle that stops by GUID_TIMEOUT in a bend overshoots about 0.5 m at 1 m/s along the
-    *tangent* (ArduCopter's stop, modelled by the simulator) and leaves its path by about b^2/2R
-    (0.12 m at R = 1 m) on top of its tracking error: more than the plans' 0.1 m obstacle margin
-    (seen: 0.05-0.06 m inside the radius). Reported as an expected failure, not hidden."""
-    if flown.min_clearance_m < 0:
-        pytest.xfail(f"a stall cut {-flown.min_clearance_m:.3f} m into the radius ({flown.min_clearance_uav}): "
-                     "the obstacle part of the budget does not fit yet")
+    """Obstacle clearance after a stall: a vehicle that stops by GUID_TIMEOUT flies straight on
+    and brakes (1.4 m from 1 m/s), so the clock runs only as fast as lets it stop clear
+    (``gcs.stop_safe``; without it the 3 s stall ended 0.15 m inside the radius)."""
+    assert flown.min_clearance_m >= 0.0, flown.summary()
     assert flown.ok, flown.summary()
 
 
 def test_a_ground_station_stopped_in_a_bend_keeps_separation(fleet4, plan4, tmp_path):
-    """1 s of SIGSTOP where a vehicle turns hardest: separation holds and the flight goes on;
-    obstacle clearance: ``expect_clearance``."""
+    """1 s of SIGSTOP where a vehicle turns hardest: separation and clearance hold and the
+    flight goes on to FLIGHT OK."""
     _, bend = moments(plan4)
     text, code, flown = fly_with_stops(fleet4, plan4, tmp_path, [(bend, 1.0)])
-    # a 1 s stall: the flight goes on to the end (exit 6 only for a violation as flown: the clearance below)
-    assert code in (0, 6) and text.strip().splitlines()[-1].startswith("FLIGHT"), text
+    # a 1 s stall: the flight goes on to the end and is judged good
+    assert code == 0 and text.strip().splitlines()[-1].startswith("FLIGHT OK"), text
     assert not [v for v in flown.violations if v.kind == "separation"], flown.summary() + "\n" + text
     expect_clearance(flown)
 
