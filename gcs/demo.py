@@ -193,6 +193,7 @@ def finish(flight: Flight, fp: FleetPlan, logs: list[FlightLog], names: list[str
 def progress_line(snap) -> str:
     """tau, the clock's rate, every vehicle's tracking error, the closest two vehicles so far."""
     errors = " ".join(f"{n} {'-' if math.isnan(e) else f'{e:.2f}'}" for n, e in snap.errors_m.items())
-    holds = f" | HOLD: {', '.join(snap.holds)}" if snap.holds else ""
+    held = f" for {snap.held_s:.0f} s" if snap.held_s >= 1.0 else ""
+    holds = f" | HOLD{held}: {', '.join(snap.holds)}" if snap.holds else ""
     return (f"  tau {snap.tau_s:6.1f} s rate {snap.rate:4.2f} | error (m) {errors} | "
             f"min separation so far {snap.min_separation_m:.2f} m{holds}")

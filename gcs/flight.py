@@ -235,7 +235,8 @@ class Flight:
         self.supervisor = Supervisor(links, self.plan.flyable, self.fleet.geo, alts, self.plan.grid, task.d_min_m,
                                      task.uav_radius_m, self.plan.margin_m, self.settings.target_rate_hz,
                                      clock=self._clock, accel_lead_s=self.settings.accel_lead_s,
-                                     fly_on_s=self.guid_timeout_s, rate_cap=self._stop_safe_rates())
+                                     fly_on_s=self.guid_timeout_s, rate_cap=self._stop_safe_rates(),
+                                     hold_limit_s=self.settings.hold_limit_s)
 
         def watch(snap):
             self.snapshot = snap
@@ -243,6 +244,11 @@ class Flight:
             if progress:
                 progress(snap)
         self.report = self.supervisor.run(self.cancel, watch)
+        if self.report.hold_expired is not None:
+            held_s, why = self.report.hold_expired
+            # ``run`` lands everyone in place (``_safe_end``): the fleet is held already
+            raise FlightFailed(f"the fleet held for {held_s:.0f} s without the trouble clearing ({why}; "
+                               f"[flight] hold_limit_s = {self.settings.hold_limit_s:g} s): every vehicle lands in place")
         if self.report.stalled_s is not None:
             self._set_mode(self.names, "LAND")
             self.say(f"the ground station stalled for {self.report.stalled_s:.1f} s (limit "

@@ -84,6 +84,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mission_io.fleet import FlightSettings
 from mission_io.geo import GeoFrame
 from planner.flyable import FlyablePlan
 from planner.maps.freespace import FreeSpaceChecker
@@ -115,6 +116,11 @@ LATE_RATE = 0.5
 #: but about a ground station that cannot be trusted to fly them (judged on its own clock, as a
 #: sped-up simulation must not make a busy machine's every hiccup a landing)
 STALL_LAND_S = 2.5
+#: a hold for trouble (not the operator's) that has not cleared after this many vehicle seconds
+#: lands every vehicle in place: a fleet must not hover until its batteries are flat
+HOLD_LIMIT_S = FlightSettings.hold_limit_s
+#: while held, the progress line comes this often (vehicle seconds), not every second
+HOLD_PROGRESS_EVERY_S = 5.0
 #: the error a position's age stands for: what an acceleration of this size (the trajectories'
 #: own, 40 % of WPNAV_ACCEL) makes of the prediction from position and velocity over that age
 AGE_ACCEL_M_S2 = 1.0
@@ -142,6 +148,11 @@ class SupervisorState(enum.Enum):
     HOLDING = "holding"
     DONE = "done"
     STALLED = "stalled"  # the ground station stalled past STALL_LAND_S: land everyone in place
+    HOLD_EXPIRED = "hold expired"  # trouble held the fleet past its hold limit: land everyone in place
+
+
+#: the states that end ``Supervisor.run``
+ENDS = (SupervisorState.DONE, SupervisorState.STALLED, SupervisorState.HOLD_EXPIRED)
 
 
 class MonotonicClock:
@@ -175,6 +186,7 @@ class Snapshot:
     holds: list[str]
     errors_m: dict[str, float]
     min_separation_m: float  # between measured positions, so far
+    held_s: float = 0.0  # vehicle seconds the fleet has been held for trouble (0: not held for trouble)
 
 
 @dataclass
@@ -196,18 +208,22 @@ class FlightReport:
     max_step_gap_s: float = 0.0
     late_steps: int = 0
     stalled_s: float | None = None
+    #: (vehicle seconds held, why) when trouble held the fleet past the supervisor's hold limit
+    hold_expired: tuple[float, str] | None = None
 
 
 class Supervisor:
     def __init__(self, links: dict, flyable: FlyablePlan, geo: GeoFrame, alts_m: dict[str, float],
                  grid: OccupancyGrid, d_min_m: float, uav_radius_m: float, margin_m: float,
                  target_rate_hz: float = 10.0, clock=None, accel_lead_s: float = 0.0, fly_on_s: float = 0.5,
-                 stall_land_s: float = STALL_LAND_S, rate_cap=None):
+                 stall_land_s: float = STALL_LAND_S, rate_cap=None, hold_limit_s: float = HOLD_LIMIT_S):
         self.links, self.flyable, self.geo, self.alts = links, flyable, geo, alts_m
         #: GUID_TIMEOUT as set on the vehicles: how long one flies on at its last target's
         #: velocity when targets stop reaching it, before it stops (vehicle seconds)
         self.fly_on_s = float(fly_on_s)
         self.stall_land_s = float(stall_land_s)
+        self.hold_limit_s = float(hold_limit_s)
+        self._trouble_since: float | None = None  # vehicle seconds at which a hold for trouble began
         #: ``gcs.stop_safe.StopSafeRates`` (or None: full rate everywhere): the clock runs only as
         #: fast as lets every vehicle whose targets stop stop in free space
         self.rate_cap = rate_cap
@@ -357,8 +373,29 @@ class Supervisor:
         self.report.end_tau_s = fc.tau_s
         self.report.slow_s, self.report.stopped_s, self.report.lost_s = fc.slow_s, fc.stopped_s, fc.lost_s
         self.report.vehicle_seconds += dt
+        held_s = self._hold_for_trouble(held)
         return Snapshot(fc.tau_s, fc.rate, self.state, self.holds,
-                        {n: v.error_m for n, v in self.views.items()}, self.report.min_separation_m)
+                        {n: v.error_m for n, v in self.views.items()}, self.report.min_separation_m, held_s)
+
+    def _hold_for_trouble(self, held: bool) -> float:
+        """How long (vehicle seconds) the fleet has been held for trouble; past ``hold_limit_s`` the
+        state becomes HOLD_EXPIRED (the flight lands everyone). An operator's hold has no limit."""
+        trouble = self._holds - {HoldReason.OPERATOR}
+        if not (held and trouble):
+            self._trouble_since = None
+            return 0.0
+        now = self.report.vehicle_seconds
+        if self._trouble_since is None:
+            self._trouble_since = now
+        held_s = now - self._trouble_since
+        if held_s > self.hold_limit_s:
+            who = sorted({n for n, v in self.views.items() if v.trouble in trouble})
+            why = ", ".join(sorted(r.value for r in trouble)) + (f" ({', '.join(who)})" if who else "")
+            self.report.hold_expired = (held_s, why)
+            self.state = SupervisorState.HOLD_EXPIRED
+            log.error("the fleet has held for %.0f s (limit %.0f s): %s; landing every vehicle in place",
+                      held_s, self.hold_limit_s, why)
+        return held_s
 
     def _rate_for(self, error_m: float) -> float:
         """1 below half the margin, 0 at the margin."""
@@ -609,15 +646,20 @@ class Supervisor:
     def run(self, cancel=None, progress=None, progress_every_s: float = 1.0, timeout_s: float | None = None) -> FlightReport:
         """Step until every vehicle has arrived (or ``cancel`` is set); returns the report."""
         last_progress = -math.inf
+        was_holding = False
         started = self.clock.now()
         while True:
             t0 = self.clock.now()
             snap = self.step()
-            if progress and (snap.state is SupervisorState.DONE or
-                             self.report.vehicle_seconds - last_progress >= progress_every_s):
+            # a hold is said when it begins and then every HOLD_PROGRESS_EVERY_S, not every second
+            holding = snap.state is SupervisorState.HOLDING
+            every = HOLD_PROGRESS_EVERY_S if holding else progress_every_s
+            if progress and (snap.state in ENDS or (holding and not was_holding)
+                             or self.report.vehicle_seconds - last_progress >= every):
                 last_progress = self.report.vehicle_seconds
                 progress(snap)
-            if snap.state in (SupervisorState.DONE, SupervisorState.STALLED) or (cancel is not None and cancel.is_set()):
+            was_holding = holding
+            if snap.state in ENDS or (cancel is not None and cancel.is_set()):
                 break
             if timeout_s is not None and t0 - started > timeout_s:
                 log.warning("supervisor gave up after %.0f s", timeout_s)

@@ -177,6 +177,9 @@ class FlightSettings:
     #: the fleet clock runs only as fast as lets a vehicle whose targets stop (a stalled ground
     #: station, a silent link) stop clear of obstacles and of the others (gcs/stop_safe.py)
     stop_safe: bool = True
+    #: a hold for trouble (a vehicle lost, out of GUIDED, off its path...) that has not cleared after
+    #: this many vehicle seconds lands every vehicle in place (an operator's hold has no limit)
+    hold_limit_s: float = 30.0
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

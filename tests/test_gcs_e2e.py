@@ -16,6 +16,7 @@ from gcs.cli import SWITCH_INTERVAL_S
 from gcs.demo import DEMO_FLEET, judge_flight, sim_for_fleet
 from gcs.errors import GcsError
 from gcs.flight import Flight, FlightFailed, FlightState
+from gcs.link import COPTER_MODES
 from gcs.operations import FleetLinks
 from gcs.planning import plan_fleet
 from gcs.supervisor import HoldReason
@@ -190,6 +191,26 @@ def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet2, plan2, tmp_p
     # it stops by its GUID_TIMEOUT, and the fleet stops where it does (gcs/supervisor.py)
     assert reasons & {"link lost", "no position", HoldReason.SILENT.value}, flight.report.holds
     assert flight.report.stopped_s > 0
+    assert flown.ok, flown.summary()
+
+
+def test_a_hold_that_does_not_clear_lands_everyone_in_place_and_says_why(fleet2, plan2, tmp_path):
+    """uav2 switched to LOITER mid-flight (a pilot took it, a failsafe): the fleet holds, and when
+    it has not come back by ``[flight] hold_limit_s`` every vehicle lands in place and the flight
+    fails naming it (before, the others hovered until someone pressed Ctrl-C: 7 minutes)."""
+    patient = dataclasses.replace(fleet2, flight=dataclasses.replace(fleet2.flight, hold_limit_s=6.0))
+
+    def take_uav2(flight, server):
+        wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
+        server.vehicle(2).set_mode(COPTER_MODES["LOITER"])
+        wait_for(lambda: flight.error is not None, 60, "the flight to fail")
+        wait_for(lambda: all(not v.armed for v in server.vehicles), 25, "everyone landed")
+
+    flight, error, logs, flown, _ = fly_in_sim(patient, plan2, tmp_path, during=take_uav2)
+    assert error is not None and re.search(r"the fleet held for \d+ s without the trouble clearing", error), error
+    assert HoldReason.NOT_GUIDED.value in error and "uav2" in error
+    assert flight.report.hold_expired is not None and flight.report.hold_expired[0] >= 6.0
+    assert all(not lg.armed[-1] for lg in logs), "every vehicle landed and disarmed"
     assert flown.ok, flown.summary()
 
 

@@ -142,6 +142,44 @@ def test_a_vehicle_that_leaves_guided_holds_the_fleet_and_the_log_names_it(caplo
     assert f"{HoldReason.NOT_GUIDED.value} (uav2)" in caplog.text
 
 
+def test_a_hold_for_trouble_that_does_not_clear_ends_in_hold_expired_naming_the_vehicle():
+    clock, fly, links, sup = setup()
+    sup.hold_limit_s = 10.0
+    fly_steps(clock, fly, links, sup, 30)
+    links["uav2"].telemetry.mode = COPTER_MODES["LOITER"]
+    snap = fly_steps(clock, fly, links, sup, 95)  # 9.5 s of hold
+    assert snap.state is SupervisorState.HOLDING and 9.0 <= snap.held_s <= 10.0
+    snap = fly_steps(clock, fly, links, sup, 10)
+    assert snap.state is SupervisorState.HOLD_EXPIRED
+    held_s, why = sup.report.hold_expired
+    assert held_s > 10.0 and HoldReason.NOT_GUIDED.value in why and "uav2" in why
+
+
+def test_an_operator_hold_has_no_limit():
+    clock, fly, links, sup = setup()
+    sup.hold_limit_s = 5.0
+    fly_steps(clock, fly, links, sup, 30)
+    sup.hold()
+    snap = fly_steps(clock, fly, links, sup, 200)  # 20 s
+    assert snap.state is SupervisorState.HOLDING and snap.held_s == 0.0 and sup.report.hold_expired is None
+
+
+def test_a_long_hold_is_said_when_it_begins_and_then_every_few_seconds_not_every_second():
+    """``run`` on the stepped clock: nobody moves (the vehicles hover at their starts) and uav2 is
+    in LOITER, so the fleet holds from the start and the hold expires at its limit."""
+    clock, fly, links, sup = setup()
+    sup.hold_limit_s = 20.0
+    for name, link in links.items():
+        link.be_at(fly.paths[name].state(0.0)[0][0], np.zeros(2))
+    links["uav2"].telemetry.mode = COPTER_MODES["LOITER"]
+    said = []
+    sup.run(progress=said.append)
+    assert said[-1].state is SupervisorState.HOLD_EXPIRED
+    held = [s for s in said if s.state is SupervisorState.HOLDING]
+    assert held and held[0].held_s < 0.5, "said when it began"
+    assert len(held) <= 1 + 20.0 / 5.0 + 1, [round(s.held_s, 1) for s in held]
+
+
 def test_the_separation_monitor_holds_before_two_vehicles_meet():
     """uav2 reports a velocity straight at uav1 (as a vehicle flying on after its targets
     stopped would): predicted within a second to come closer than d_min."""
