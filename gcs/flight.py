@@ -30,7 +30,8 @@ from .operations import FleetLinks, parallel
 from .planning import FleetPlan, obstacle_margin_of
 from .stop_safe import describe as describe_stop_safe
 from .stop_safe import stop_safe_rates
-from .supervisor import SILENT_AFTER_S, FlightReport, Supervisor, SupervisorState
+from .link import HEARTBEAT_PERIOD_S
+from .supervisor import SILENT_AFTER_S, STALL_LAND_S, FlightReport, Supervisor, SupervisorState
 
 log = logging.getLogger(__name__)
 MODES = COPTER_MODES
@@ -40,6 +41,12 @@ STOPPED_M_S = 0.15
 #: how much later than the link's least round trip a position or target may be before a slow link
 #: is taken for a silent one (vehicle seconds): what a busy machine adds to the queues
 JITTER_ALLOWANCE_S = 0.25
+#: FS_GCS_ENABLE's action "Land" (ArduCopter: 1 RTL, 3 SmartRTL or RTL, 4 SmartRTL or Land, 5 Land,
+#: 6 Auto DO_LAND_START or RTL, 7 Brake or Land): in place, where the vehicle stopped, the only
+#: action that flies nowhere the plan has not proved free
+FS_GCS_LAND = 5
+#: the shortest FS_GCS_TIMEOUT set (vehicle seconds)
+GCS_TIMEOUT_MIN_S = 3.0
 
 
 class FlightState(enum.Enum):
@@ -164,19 +171,39 @@ class Flight:
         needed = rtt + SILENT_AFTER_S + 2.0 / self.settings.target_rate_hz + JITTER_ALLOWANCE_S
         return max(self.settings.guid_timeout_s, math.ceil(needed * 10.0 - 1e-9) / 10.0)
 
+    def gcs_timeout_s(self) -> float:
+        """FS_GCS_TIMEOUT for this flight (vehicle seconds): a vehicle that has heard no heartbeat
+        of this ground station for that long lands by itself (it died, or its link did). Longer
+        than the stall after which the ground station lands everyone itself (STALL_LAND_S, real
+        seconds) and than two heartbeat periods, in vehicle time: a shorter stall is ridden out."""
+        rate = max(link.clock_rate for link in self.links.links.values())
+        real_s = max(STALL_LAND_S, 2.0 * HEARTBEAT_PERIOD_S) + 0.5
+        return float(max(GCS_TIMEOUT_MIN_S, math.ceil(real_s * rate)))
+
+    def flight_params(self) -> dict[str, float]:
+        """The parameters this flight sets on every vehicle (each restored afterwards)."""
+        params = {"GUID_TIMEOUT": self.guid_timeout_s}
+        if self.settings.gcs_failsafe_land:
+            params.update(FS_GCS_ENABLE=FS_GCS_LAND, FS_GCS_TIMEOUT=self.gcs_timeout_s())
+        return params
+
     def _set_params(self) -> None:
         self.guid_timeout_s = self.fly_on_s()
         if self.guid_timeout_s > self.settings.guid_timeout_s:
             self.say(f"GUID_TIMEOUT {self.guid_timeout_s:g} s for this flight, not {self.settings.guid_timeout_s:g} s: "
                      "the links' round trip, a silence's detection and queueing need that long")
+        wanted = self.flight_params()
+        if "FS_GCS_TIMEOUT" in wanted:
+            self.say(f"ground-station-loss failsafe: a vehicle that hears no heartbeat of this ground station "
+                     f"for {wanted['FS_GCS_TIMEOUT']:g} s lands in place (FS_GCS_ENABLE {FS_GCS_LAND})")
 
         def one(name):
             link, _ = self._vehicle(name)
-            old = protocol.get_param(link, "GUID_TIMEOUT")
-            new = self.guid_timeout_s
-            if abs(old - new) > 1e-3:
-                protocol.set_param(link, "GUID_TIMEOUT", new)
-                self.params.append(ParamChange(name, "GUID_TIMEOUT", old, new))
+            for param, new in wanted.items():
+                old = protocol.get_param(link, param)
+                if abs(old - new) > 1e-3:
+                    protocol.set_param(link, param, new)
+                    self.params.append(ParamChange(name, param, old, new))
         res = parallel(one, self.names)
         for p in self.params:
             self.say(f"parameter {p.name} on {p.vehicle}: {p.old:g} -> {p.new:g} (restored after the flight)")

@@ -66,6 +66,7 @@ from .errors import LinkError  # noqa: E402
 
 log = logging.getLogger(__name__)
 GCS_SYSID, GCS_COMPID = 255, 190
+HEARTBEAT_PERIOD_S = 1.0  # this ground station's heartbeat (real seconds), as MAVLink asks of a GCS
 #: ArduCopter's custom mode numbers by name, from pymavlink (GUIDED 4, LOITER 5, LAND 9, BRAKE 17, ...)
 COPTER_MODES = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 LOST_AFTER_S = 3.0
@@ -410,7 +411,7 @@ class VehicleLink:
                     self.request_missing_streams()
             except (OSError, ValueError) as exc:  # a closed socket or port
                 log.debug("%s: heartbeat not sent: %s", self.name, exc)
-            self._wake.wait(1.0)
+            self._wake.wait(HEARTBEAT_PERIOD_S)
             self._wake.clear()
 
     def request_missing_streams(self) -> None:

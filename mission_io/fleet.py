@@ -180,6 +180,9 @@ class FlightSettings:
     #: a hold for trouble (a vehicle lost, out of GUIDED, off its path...) that has not cleared after
     #: this many vehicle seconds lands every vehicle in place (an operator's hold has no limit)
     hold_limit_s: float = 30.0
+    #: a vehicle that hears no heartbeat of this ground station for FS_GCS_TIMEOUT (set per flight:
+    #: longer than the stalls the ground station rides out) lands in place (FS_GCS_ENABLE 5)
+    gcs_failsafe_land: bool = True
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -46,6 +46,9 @@ SPECS = (
     ParamSpec("LAND_SPEED", 50.0, "cm/s", 30.0),
     ParamSpec("LAND_ALT_LOW", 1000.0, "cm", 100.0),  # below it LAND_SPEED, above WPNAV_SPEED_DN
     ParamSpec("MAV_SYSID", 1.0, "", 1.0),  # stored; a new id would take effect on a reboot
+    ParamSpec("MAV_GCS_SYSID", 255.0, "", 1.0),  # whose heartbeats keep the GCS failsafe off
+    ParamSpec("FS_GCS_ENABLE", 0.0, ""),  # ground-station-loss failsafe: 0 off, 1 RTL, 5 LAND (others: LAND)
+    ParamSpec("FS_GCS_TIMEOUT", 5.0, "s", 1.0),  # ... after this long without its heartbeat
 )
 
 

@@ -124,6 +124,8 @@ class Vehicle:
         self.modes = {**flight_modes(), Mode.AUTO: MissionRunner(self)}
         self.streams.reset()
         self.last_log_t = -1.0
+        self.gcs_heartbeat_s: float | None = None  # vehicle time of the GCS's last heartbeat
+        self.gcs_failsafe = False
 
     def ready(self) -> bool:
         """The readiness time has passed (GPS and EKF would be up on a healthy vehicle)."""
@@ -183,6 +185,9 @@ class Vehicle:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
             self.gcs = (msg.get_srcSystem(), msg.get_srcComponent())
+            if msg.get_srcSystem() == int(self.params["MAV_GCS_SYSID"]):
+                self.gcs_heartbeat_s = self.clock.now()
+                self.gcs_failsafe = False  # as ArduCopter: cleared when the GCS is back (the mode stays)
         elif kind.startswith("MISSION_"):
             self.store.handle(msg)
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
@@ -385,6 +390,7 @@ class Vehicle:
         """Advance the vehicle by dt simulated seconds, to now_s (default: the clock's time)."""
         now = self.clock.now() if now_s is None else now_s
         self.battery.step(dt, self.armed)
+        self._gcs_failsafe_check(now)
         if self.armed and not self.landed:
             self.modes[self.mode].step(self, now, dt)
             self._fly(dt)
@@ -403,6 +409,18 @@ class Vehicle:
             # latitude and longitude (None here) are converted exactly when the log is written
             self.log.append((round(now, 4), None, None, float(self.state.pos[2]), float(self.state.pos[0]),
                              float(self.state.pos[1]), self.mode.name, self.seq, self.armed))
+
+    def _gcs_failsafe_check(self, now: float) -> None:
+        """ArduCopter's ground-station-loss failsafe: armed and flying, FS_GCS_ENABLE set, a GCS
+        heard once and silent for FS_GCS_TIMEOUT: 'GCS Failsafe' and RTL (1) or LAND (5; every
+        other action is modelled as LAND). In GUIDED too (FS_OPTIONS 0)."""
+        action = int(self.params["FS_GCS_ENABLE"])
+        if (action == 0 or self.gcs_failsafe or self.gcs_heartbeat_s is None or not self.armed or self.landed
+                or now - self.gcs_heartbeat_s <= self.params.si("FS_GCS_TIMEOUT")):
+            return
+        self.gcs_failsafe = True
+        self.statustext("GCS Failsafe", mav.MAV_SEVERITY_CRITICAL)
+        self.set_mode(RTL if action == 1 else LAND)
 
     def _fall(self, dt: float) -> None:
         self.state.vel[0] = self.state.vel[1] = 0.0

@@ -137,10 +137,12 @@ def test_eight_vehicles_fly_the_plan_on_one_clock(fleet, plan, tmp_path):
     # one clock: every vehicle arrives when the fleet clock reaches its trajectory's end, however
     # the clock was slowed (stop-safe speeds, holds): nobody is late on its own
     assert max(rep.arrival_tau_late_s.values()) <= 1.0, rep.arrival_tau_late_s
-    # GUID_TIMEOUT was shortened for the flight and is back afterwards
-    assert [p.name for p in flight.params] == ["GUID_TIMEOUT"] * len(fleet.vehicles)
-    assert all(server.vehicle(v.sysid).params["GUID_TIMEOUT"] == pytest.approx(p.old)
-               for v, p in zip(fleet.vehicles, flight.params))
+    # GUID_TIMEOUT shortened and the ground-station-loss failsafe set to land, for the flight only
+    changed = sorted((p.vehicle, p.name) for p in flight.params)
+    assert changed == sorted((v.name, k) for v in fleet.vehicles for k in ("GUID_TIMEOUT", "FS_GCS_ENABLE",
+                                                                           "FS_GCS_TIMEOUT"))
+    sysid = {v.name: v.sysid for v in fleet.vehicles}
+    assert all(server.vehicle(sysid[p.vehicle]).params[p.name] == pytest.approx(p.old) for p in flight.params)
 
 
 def test_a_vehicle_off_its_start_is_refused_and_nobody_arms(fleet4, plan4, tmp_path):

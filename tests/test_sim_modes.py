@@ -151,3 +151,46 @@ def test_rtl_climbs_to_rtl_alt_first_then_flies_home_and_lands(tmp_path):
     landed = [r for r in rtl if r["alt_rel_m"] < 0.05]
     assert landed and abs(complex(landed[0]["x_m"], landed[0]["y_m"])) < 0.3  # at home
     assert not rtl[-1]["armed"]
+
+
+def test_the_ground_station_loss_failsafe_lands_a_vehicle_whose_gcs_falls_silent():
+    """FS_GCS_ENABLE 5 (Land), FS_GCS_TIMEOUT 2 s on vehicle 1, FS_GCS_ENABLE 0 (ArduCopter's
+    default) on vehicle 2; both in GUIDED at 3 m, the GCS heard once and then silent: vehicle 1
+    says 'GCS Failsafe' and lands after 2 s, vehicle 2 hovers on. A heartbeat clears the failsafe."""
+    sim = start_sim(2, speedup=10.0, readiness_s=0.5, spacing_m=20.0)
+    try:
+        clients = [client(port, streams_hz=None) for port in sim.ports]
+        for k, c in enumerate(clients):
+            guided_takeoff(c, 3.0, sysid=k + 1)
+        c1 = clients[0]
+        for name, value in (("FS_GCS_ENABLE", 5), ("FS_GCS_TIMEOUT", 2)):
+            c1.mav.param_set_send(1, 1, name.encode(), value, mav.MAV_PARAM_TYPE_REAL32)
+        for c in clients:
+            c.mav.heartbeat_send(6, 8, 0, 0, 0)
+        last = sim.clock.now()
+        time.sleep(1.5 / sim.clock.speedup)
+        assert sim.vehicle(1).mode.name == "GUIDED", "not before FS_GCS_TIMEOUT"
+        deadline = time.monotonic() + 5.0
+        while sim.vehicle(1).mode.name != "LAND" and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert sim.vehicle(1).mode.name == "LAND"
+        assert 2.0 <= sim.clock.now() - last <= 2.5
+        assert "GCS Failsafe" in " ".join(recv_texts(c1))
+        assert sim.vehicle(2).mode.name == "GUIDED" and sim.vehicle(2).armed
+        c1.mav.heartbeat_send(6, 8, 0, 0, 0)
+        time.sleep(0.5 / sim.clock.speedup)
+        assert not sim.vehicle(1).gcs_failsafe and sim.vehicle(1).mode.name == "LAND"  # the mode stays
+        assert wait_disarmed(c1, timeout=20.0)
+    finally:
+        sim.stop()
+
+
+def recv_texts(c, timeout_s: float = 1.0) -> list[str]:
+    """The STATUSTEXTs queued on a connection."""
+    out = []
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        msg = c.recv_match(type="STATUSTEXT", blocking=True, timeout=0.1)
+        if msg is not None:
+            out.append(msg.text)
+    return out

@@ -385,6 +385,49 @@ def test_a_stopped_ground_station_never_costs_separation_on_arducopter(tmp_path)
     assert flown.ok, flown.summary()
 
 
+def test_a_killed_ground_station_leaves_every_arducopter_landing_in_place(tmp_path):
+    """kill -9 of the `gcs` process flying the 4-UAV swap on four ArduCopter SITL instances, at
+    full speed: every vehicle flies on for GUID_TIMEOUT and brakes (inside the stop-safe speeds),
+    then its ground-station-loss failsafe (FS_GCS_ENABLE 5, FS_GCS_TIMEOUT as the flight set it)
+    lands it in place. The true positions judged by planner.verify: separation >= d_min,
+    clearance >= 0; every vehicle disarmed on the ground."""
+    from tests.test_stalls import moments
+
+    fleet = _fleet4()
+    plan = plan_fleet(fleet)
+    full, _ = moments(plan)
+    tlogs = tmp_path / "tlogs"
+    lines: list[str] = []
+    with _Sitl(tmp_path, fleet) as sitl:
+        path = _fleet_file(tmp_path, sitl.fleet)
+        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", str(path), "--start",
+                                 "--tlog-dir", str(tlogs), "--heartbeat-timeout", "30"], cwd=REPO,
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        try:
+            tau = _read_until_tau(proc, lines, full + 2.0)
+            proc.kill()
+            killed = time.monotonic()
+            proc.wait(10)
+            landed = sitl.wait_disarmed([v.name for v in fleet.vehicles], timeout_s=120.0)
+            landed_after_s = time.monotonic() - killed
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+    text = "".join(lines)
+    (tmp_path / "gcs.out").write_text(text)
+    m = re.search(r"heartbeat of this ground station for ([\d.]+) s lands in place", text)
+    tracks = _sitl_tracks(tmp_path, sitl, tlogs)
+    flown, _ = _judge_tracks(plan, tracks)
+    print(f"\nSITL ground station killed at tau {tau:.1f} s, speed-up {SPEEDUP:g}: FS_GCS_TIMEOUT "
+          f"{m.group(1) if m else '?'} s, every vehicle disarmed {landed_after_s:.1f} s (real) after the kill "
+          f"{landed}; flown separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), obstacle "
+          f"clearance beyond the radius {flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}")
+    assert m, text
+    assert all(landed.values()), landed
+    assert flown.ok, flown.summary()
+
+
 KILL_TAU_S = 5.0
 HOLD_WATCH_S = 8.0  # real seconds the fleet is watched after the kill before the operator aborts
 

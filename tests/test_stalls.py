@@ -63,28 +63,41 @@ def moments(plan) -> tuple[float, float]:
     return full, bend
 
 
-def fly_with_stops(fleet4, plan4, tmp_path, stalls):
+def fly_with_stops(fleet4, plan4, tmp_path, stalls, kill_at_tau: float | None = None):
     """The `gcs` CLI flies the fleet in a process of its own; at each (fleet time, seconds) of
-    ``stalls`` it is stopped with SIGSTOP for that many real seconds. Returns (its output, its
-    exit code, the verifier's report on the simulator's true positions)."""
+    ``stalls`` it is stopped with SIGSTOP for that many real seconds; at ``kill_at_tau`` it is
+    killed (SIGKILL: the ground station dies). Returns (its output, its exit code, the verifier's
+    report on the simulator's true positions, vehicle seconds from the kill until every vehicle
+    had landed and disarmed)."""
     server = sim_for_fleet(fleet4, speedup=affordable_speedup(fleet4, SPEEDUP)).start()
     lines: list[str] = []
+    landed_after_s = None
+
+    def wait_for_tau(at_tau):
+        while True:
+            line = proc.stdout.readline()
+            assert line, "gcs ended before tau %.1f s:\n%s" % (at_tau, "".join(lines))
+            lines.append(line)
+            m = re.search(r"tau +(-?[\d.]+) s rate", line)
+            if m and float(m.group(1)) >= at_tau:
+                return
     try:
         path = _fleet_file(tmp_path, server, keep=4)
         proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", path, "--start"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             for at_tau, seconds in sorted(stalls):
-                while True:
-                    line = proc.stdout.readline()
-                    assert line, "gcs ended before the stall at tau %.1f s:\n%s" % (at_tau, "".join(lines))
-                    lines.append(line)
-                    m = re.search(r"tau +(-?[\d.]+) s rate", line)
-                    if m and float(m.group(1)) >= at_tau:
-                        break
+                wait_for_tau(at_tau)
                 proc.send_signal(signal.SIGSTOP)
                 time.sleep(seconds)
                 proc.send_signal(signal.SIGCONT)
+            if kill_at_tau is not None:
+                wait_for_tau(kill_at_tau)
+                proc.kill()
+                killed = server.clock.now()
+                wait_for(lambda: all(not server.vehicle(v.sysid).armed for v in fleet4.vehicles), 60,
+                         "everyone landed by the ground-station-loss failsafe")
+                landed_after_s = server.clock.now() - killed
             out, _ = proc.communicate(timeout=120)
         finally:
             if proc.poll() is None:
@@ -95,8 +108,10 @@ def fly_with_stops(fleet4, plan4, tmp_path, stalls):
     finally:
         server.stop()
     flown = judge_flight(plan4, logs, [v.name for v in fleet4.vehicles])
-    print(f"stalls {stalls}: flown separation {flown.min_separation_m:.3f} m, clearance {flown.min_clearance_m:.3f} m")
-    return "".join(lines), proc.returncode, flown
+    print(f"stalls {stalls}, killed at {kill_at_tau}: flown separation {flown.min_separation_m:.3f} m, "
+          f"clearance {flown.min_clearance_m:.3f} m" + (f", landed {landed_after_s:.1f} s (vehicle) after the kill"
+                                                        if landed_after_s is not None else ""))
+    return "".join(lines), proc.returncode, flown, landed_after_s
 
 
 def test_a_stopped_ground_station_never_costs_separation(fleet4, plan4, tmp_path):
@@ -106,7 +121,7 @@ def test_a_stopped_ground_station_never_costs_separation(fleet4, plan4, tmp_path
     the flight goes on; 3 s (past STALL_LAND_S) lands everyone in place and the command fails,
     saying why."""
     full, _ = moments(plan4)
-    text, code, flown = fly_with_stops(fleet4, plan4, tmp_path, [(full, 0.3), (full + 3.0, 1.0), (full + 6.0, 3.0)])
+    text, code, flown, _ = fly_with_stops(fleet4, plan4, tmp_path, [(full, 0.3), (full + 3.0, 1.0), (full + 6.0, 3.0)])
     assert code != 0 and re.search(r"ground station stalled for 3\.\d s", text), text
     # the clock stopped where the vehicles stopped themselves (which reason shows first is the threads' order)
     assert any(r.value in text for r in (HoldReason.GCS_STALLED, HoldReason.CUT_OFF, HoldReason.SILENT)), text
@@ -127,11 +142,25 @@ def test_a_ground_station_stopped_in_a_bend_keeps_separation(fleet4, plan4, tmp_
     """1 s of SIGSTOP where a vehicle turns hardest: separation and clearance hold and the
     flight goes on to FLIGHT OK."""
     _, bend = moments(plan4)
-    text, code, flown = fly_with_stops(fleet4, plan4, tmp_path, [(bend, 1.0)])
+    text, code, flown, _ = fly_with_stops(fleet4, plan4, tmp_path, [(bend, 1.0)])
     # a 1 s stall: the flight goes on to the end and is judged good
     assert code == 0 and text.strip().splitlines()[-1].startswith("FLIGHT OK"), text
     assert not [v for v in flown.violations if v.kind == "separation"], flown.summary() + "\n" + text
     expect_clearance(flown)
+
+
+def test_a_killed_ground_station_leaves_every_vehicle_landing_in_place(fleet4, plan4, tmp_path):
+    """SIGKILL of the `gcs` process at full speed: nothing restores anything, nobody lands the
+    fleet. Each vehicle stops by its GUID_TIMEOUT (within the stop-safe speeds) and, with no
+    heartbeat of its ground station for FS_GCS_TIMEOUT, lands in place by itself."""
+    full, _ = moments(plan4)
+    text, code, flown, landed_after_s = fly_with_stops(fleet4, plan4, tmp_path, [], kill_at_tau=full + 2.0)
+    assert code == -signal.SIGKILL
+    m = re.search(r"heartbeat of this ground station for ([\d.]+) s lands in place", text)
+    assert m, text
+    # FS_GCS_TIMEOUT, then a descent from 3 m at 0.5-1.5 m/s and ArduCopter's disarm delay
+    assert landed_after_s <= float(m.group(1)) + 12.0, (landed_after_s, m.group(1))
+    assert flown.ok, flown.summary()
 
 
 # (vehicle, fleet time, seconds silent): every vehicle, short and long, at full speed and in bends
