@@ -136,6 +136,18 @@ class FlightReportOut(BaseModel):
     holds: list[tuple[float, str]]
 
 
+class LostOut(BaseModel):
+    vehicle: str
+    tau_s: float = Field(description="fleet time (of the clock then flying) at which it was declared lost")
+    trouble: str
+
+
+class ReplanOut(BaseModel):
+    tau_s: float = Field(description="fleet time of the old clock at which the others were replanned")
+    lost: list[str]
+    seconds: float = Field(description="how long planning and judging the new plan took")
+
+
 class FlightStatus(BaseModel):
     kind: Literal["start"] = "start"
     state: FlightState
@@ -146,6 +158,9 @@ class FlightStatus(BaseModel):
     errors_m: dict[str, float] = {}
     parameters_changed: list[ParamChangeOut] = []
     report: FlightReportOut | None = None
+    flying: list[str] = Field(default=[], description="the vehicles flying the plan now (lost ones left out)")
+    lost: list[LostOut] = []
+    replans: list[ReplanOut] = []
 
 
 class AbortOut(BaseModel):

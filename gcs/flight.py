@@ -27,7 +27,8 @@ from . import preflight, protocol
 from .errors import GcsError
 from .link import COPTER_MODES
 from .operations import FleetLinks, parallel
-from .planning import FleetPlan, obstacle_margin_of
+from .planning import FleetPlan
+from .replan import lost_zone, replan
 from .stop_safe import describe as describe_stop_safe
 from .stop_safe import stop_safe_rates
 from .link import HEARTBEAT_PERIOD_S
@@ -94,6 +95,11 @@ class Flight:
         self._armed: set[str] = set()  # vehicles whose arming this flight saw acknowledged
         self._clock = clock
         self.guid_timeout_s = self.settings.guid_timeout_s  # as set for this flight (``fly_on_s``)
+        #: the vehicles flying now and the plan they fly (after a replan: the survivors and theirs)
+        self.flying: list[str] = list(self.names)
+        self.flying_plan = plan
+        self.lost: dict[str, tuple[float, str]] = {}  # name: (fleet time, trouble) of each vehicle lost
+        self.replans: list[tuple[float, list[str], float]] = []  # (fleet time, lost, seconds to replan)
 
     def say(self, text: str) -> None:
         self._say(text)
@@ -256,44 +262,102 @@ class Flight:
 
     def _fly(self, progress) -> None:
         self.state = FlightState.RUNNING
-        links = {n: self.links.links[n] for n in self.names}
-        alts = {n: self.links.specs[n].alt_rel_m for n in self.names}
-        task = self.plan.task
-        self.supervisor = Supervisor(links, self.plan.flyable, self.fleet.geo, alts, self.plan.grid, task.d_min_m,
-                                     task.uav_radius_m, self.plan.margin_m, self.settings.target_rate_hz,
-                                     clock=self._clock, accel_lead_s=self.settings.accel_lead_s,
-                                     fly_on_s=self.guid_timeout_s, rate_cap=self._stop_safe_rates(),
-                                     hold_limit_s=self.settings.hold_limit_s)
+        self.flying = list(self.names)
+        self.flying_plan = self.plan
+        self.supervisor = self._new_supervisor(self.plan, self.flying)
 
         def watch(snap):
             self.snapshot = snap
             self.state = FlightState.HOLDING if snap.state is SupervisorState.HOLDING else FlightState.RUNNING
             if progress:
                 progress(snap)
-        self.report = self.supervisor.run(self.cancel, watch)
+        while True:
+            self.report = self.supervisor.run(self.cancel, watch)
+            if not self.report.lost or self.cancel.is_set():
+                break
+            self._replan_without(self.report.lost)  # a new supervisor, or FlightFailed
         if self.report.hold_expired is not None:
             held_s, why = self.report.hold_expired
             # ``run`` lands everyone in place (``_safe_end``): the fleet is held already
             raise FlightFailed(f"the fleet held for {held_s:.0f} s without the trouble clearing ({why}; "
                                f"[flight] hold_limit_s = {self.settings.hold_limit_s:g} s): every vehicle lands in place")
         if self.report.stalled_s is not None:
-            self._set_mode(self.names, "LAND")
+            self._set_mode(self.flying, "LAND")
             self.say(f"the ground station stalled for {self.report.stalled_s:.1f} s (limit "
                      f"{self.supervisor.stall_land_s:g} s): every vehicle lands in place")
-            raise FlightFailed(f"the ground station stalled for {self.report.stalled_s:.1f} s of vehicle time "
+            raise FlightFailed(f"the ground station stalled for {self.report.stalled_s:.1f} s "
                                f"(limit {self.supervisor.stall_land_s:g} s): every vehicle landed in place")
 
-    def _stop_safe_rates(self):
-        """The clock's stop-safe cap for this flight's GUID_TIMEOUT (``gcs.stop_safe``), or None
-        where ``[flight] stop_safe`` is off."""
+    def _new_supervisor(self, plan: FleetPlan, names: list[str], previous: Supervisor | None = None) -> Supervisor:
+        """A supervisor flying ``plan`` with the vehicles ``names`` on a new fleet clock; after a
+        replan (``previous``) it keeps the flight's tracks, holds, clock rate and time flown."""
+        links = {n: self.links.links[n] for n in names}
+        alts = {n: self.links.specs[n].alt_rel_m for n in names}
+        task = plan.task
+        sup = Supervisor(links, plan.flyable, self.fleet.geo, alts, plan.grid, task.d_min_m, task.uav_radius_m,
+                         plan.margin_m, self.settings.target_rate_hz, clock=self._clock,
+                         accel_lead_s=self.settings.accel_lead_s, fly_on_s=self.guid_timeout_s,
+                         rate_cap=self._stop_safe_rates(plan), hold_limit_s=self.settings.hold_limit_s,
+                         lost_after_s=self.settings.lost_after_s)
+        if previous is not None:
+            sup.carry_on_from(previous)
+        return sup
+
+    def _replan_without(self, lost: dict[str, str]) -> None:
+        """``lost`` (name: trouble) are landed in place if they answer; the other flying vehicles
+        are planned anew from where they stand round the lost ones (``gcs.replan``) and fly on
+        with a new supervisor. FlightFailed (everyone lands) where that cannot be done."""
+        sup = self.supervisor
+        tau = sup.fleet_clock.tau_s
+        who = ", ".join(f"{n} ({why})" for n, why in sorted(lost.items()))
+        for n, why in lost.items():
+            self.lost[n] = (tau, why)
+        survivors = [n for n in self.flying if n not in lost]
+        self.say(f"LOST at tau {tau:.1f} s: {who}; landing it in place if it answers")
+        self._set_mode(list(lost), "LAND")
+        if not self.settings.replan_on_loss:
+            raise FlightFailed(f"{who} lost at tau {tau:.1f} s ([flight] replan_on_loss = false): every vehicle "
+                               "lands in place")
+        if not survivors:
+            raise FlightFailed(f"{who} lost at tau {tau:.1f} s: nobody is left to fly")
+        here = {n: sup.position_of(n) for n in self.flying}
+        unknown = [n for n in survivors if here[n] is None]
+        if unknown:
+            raise FlightFailed(f"{who} lost; no position of {', '.join(unknown)} to replan from: every vehicle "
+                               "lands in place")
+        limits = MotionLimits(self.settings.accel_m_s2, self.settings.jerk_m_s3)
+        zones = [lost_zone(n, *here[n], limits) for n in lost if here[n] is not None]
+        self.say(f"replanning the other {len(survivors)} from where they stand, round "
+                 + ", ".join(f"{z.name} at ({z.xy[0]:.1f}, {z.xy[1]:.1f}) m" for z in zones))
+        started = time.monotonic()
+        try:
+            new = replan(self.fleet, self.flying_plan.grid, {n: here[n][0] for n in survivors}, zones,
+                         self.plan.margin_m, self.plan.obstacle_margin_m)
+        except GcsError as exc:
+            raise FlightFailed(f"{who} lost at tau {tau:.1f} s, and replanning the others failed ({exc}): every "
+                               "vehicle lands in place") from exc
+        took = time.monotonic() - started
+        self.replans.append((tau, sorted(lost), took))
+        margin = "" if new.obstacle_margin_m >= self.plan.obstacle_margin_m else \
+            f", obstacle margin {new.obstacle_margin_m:g} m (not {self.plan.obstacle_margin_m:g} m: they stand near walls)"
+        self.say(f"replanned {len(survivors)} vehicle(s) in {took:.1f} s, verified: plan "
+                 f"{new.report.min_separation_m:.3f} m, flyable trajectories {new.flyable_report.min_separation_m:.3f} m "
+                 f"apart (d_min {new.task.d_min_m:g} m){margin}; flying on a new fleet clock from tau 0 "
+                 f"({new.flyable.end_s:.1f} s of plan)")
+        self.flying, self.flying_plan = survivors, new
+        self.supervisor = self._new_supervisor(new, survivors, previous=sup)
+
+    def _stop_safe_rates(self, plan: FleetPlan):
+        """The clock's stop-safe cap of ``plan`` for this flight's GUID_TIMEOUT (``gcs.stop_safe``),
+        or None where ``[flight] stop_safe`` is off."""
         if not self.settings.stop_safe:
             self.say("stop-safe speeds OFF ([flight] stop_safe = false): a vehicle whose targets stop "
                      "near an obstacle may fly into it")
             return None
-        rates = stop_safe_rates(self.plan.flyable, self.plan.grid, self.plan.task.uav_radius_m,
-                                obstacle_margin_of(self.fleet), self.plan.task.d_min_m, self.plan.margin_m,
-                                self.guid_timeout_s, MotionLimits(self.settings.accel_m_s2, self.settings.jerk_m_s3))
-        self.say(describe_stop_safe(rates, self.plan.flyable.end_s))
+        rates = stop_safe_rates(plan.flyable, plan.grid, plan.task.uav_radius_m, plan.obstacle_margin_m,
+                                plan.task.d_min_m, plan.margin_m, self.guid_timeout_s,
+                                MotionLimits(self.settings.accel_m_s2, self.settings.jerk_m_s3))
+        self.say(describe_stop_safe(rates, plan.flyable.end_s))
         return rates
 
     def _end(self) -> None:
@@ -304,11 +368,11 @@ class Flight:
             ends_in_landing = spec.end in ("land", "rtl")  # a planned return ends over home
             mode = "LAND" if ends_in_landing else "LOITER"
             protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES[mode], name=f"set mode {mode}")
-        res = parallel(one, self.names)
+        res = parallel(one, self.flying)
         bad = [r.error for r in res.values() if not r.ok]
         if bad:
             raise FlightFailed("end actions failed: " + "; ".join(bad))
-        self._wait_landed([n for n in self.names if self.links.specs[n].end in ("land", "rtl")])
+        self._wait_landed([n for n in self.flying if self.links.specs[n].end in ("land", "rtl")])
         self.say("every vehicle has landed or hovers at its goal")
 
     def _wait_landed(self, names, timeout_s: float = 60.0) -> None:
@@ -369,10 +433,18 @@ class Flight:
                 log.warning("%s", r.error)
 
     def _restore_params(self) -> None:
-        for p in self.params:
-            link, _ = self._vehicle(p.vehicle)
-            try:
-                protocol.set_param(link, p.name, p.old)
-                self.say(f"parameter {p.name} on {p.vehicle} restored to {p.old:g}")
-            except GcsError as exc:
-                self.say(f"parameter {p.name} on {p.vehicle} NOT restored ({exc}): set it back to {p.old:g}")
+        """Every parameter this flight changed, set back, each vehicle in its own thread (a dead
+        link holds up no other); a vehicle whose link is lost is not asked (each try would wait
+        for its timeouts), and whatever a link raises is reported, never let out of the flight."""
+        def one(name):
+            link, _ = self._vehicle(name)
+            for p in (p for p in self.params if p.vehicle == name):
+                if link.lost:
+                    self.say(f"parameter {p.name} on {name} NOT restored (its link is lost): set it back to {p.old:g}")
+                    continue
+                try:
+                    protocol.set_param(link, p.name, p.old)
+                    self.say(f"parameter {p.name} on {name} restored to {p.old:g}")
+                except Exception as exc:  # noqa: BLE001 -- pymavlink's reconnect raises AttributeError on a dead TCP link
+                    self.say(f"parameter {p.name} on {name} NOT restored ({exc}): set it back to {p.old:g}")
+        parallel(one, sorted({p.vehicle for p in self.params}))

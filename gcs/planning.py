@@ -68,6 +68,7 @@ class FleetPlan:
     rounds: int = 1
     start_utc_s: float | None = None  # the missions' start NAV_DELAY: until this UTC time of day,
     start_delay_s: float | None = None  # or this long after take-off; neither: no common start
+    obstacle_margin_m: float = OBSTACLE_MARGIN_M  # kept from obstacles beyond the UAV radius
 
     @property
     def encoded_min_separation_m(self) -> float:
@@ -90,12 +91,13 @@ def obstacle_margin_of(fleet: Fleet) -> float:
 
 def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_utc_s: float | None = None,
                map_resolution_m: float = 0.5, start_delay_s: float | None = None,
-               common_start: bool = True, progress=None) -> FleetPlan:
+               common_start: bool = True, progress=None, grid: OccupancyGrid | None = None) -> FleetPlan:
     """Plan, make flyable, encode and judge one mission per vehicle (NAV_DELAY until ``start_utc_s``,
     or of ``start_delay_s`` after take-off; with neither, an hour from now unless ``common_start``
     is False: then the missions have no start NAV_DELAY; ``FleetPlan.start_utc_s`` says which it
-    wrote). ``progress`` goes to every ``plan()``."""
-    grid = load_map(map_path or fleet.map_path, map_resolution_m)
+    wrote). ``progress`` goes to every ``plan()``. ``grid``: plan on this map instead of the
+    fleet's (a replan in flight marks lost vehicles on it)."""
+    grid = grid if grid is not None else load_map(map_path or fleet.map_path, map_resolution_m)
     warm_up(compile_line())  # the planner's kernels (compiled once on a first run, said on stderr): before any deadline
     required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
     m, m_o = margin_of(fleet), obstacle_margin_of(fleet)
@@ -142,7 +144,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
                                          speed_m_s=fleet.max_speed_m_s)
     mission_report = judge_missions(grid, required_whole, missions, fleet)
     return FleetPlan(grid, required_whole, m, sol, report, flyable, flyable_report, missions, mission_report, rounds,
-                     start_utc_s, start_delay_s)
+                     start_utc_s, start_delay_s, m_o)
 
 
 def _endpoint_room(grid, task: Task) -> float:

@@ -315,7 +315,9 @@ class GroundStation:
             report=None if r is None else M.FlightReportOut(
                 end_tau_s=r.end_tau_s, vehicle_seconds=r.vehicle_seconds, slow_s=r.slow_s, stopped_s=r.stopped_s,
                 lost_s=r.lost_s, min_separation_m=M.finite(r.min_separation_m), max_error_m=dict(r.max_error_m),
-                arrival_error_s={k: M.finite(v) for k, v in r.arrival_error_s.items()}, holds=list(r.holds)))
+                arrival_error_s={k: M.finite(v) for k, v in r.arrival_error_s.items()}, holds=list(r.holds)),
+            flying=list(f.flying), lost=[M.LostOut(vehicle=n, tau_s=t, trouble=why) for n, (t, why) in f.lost.items()],
+            replans=[M.ReplanOut(tau_s=t, lost=list(who), seconds=s) for t, who, s in f.replans])
 
     def _running_flight(self, what: str) -> Flight:
         f = self.flight

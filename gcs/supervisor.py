@@ -149,10 +149,13 @@ class SupervisorState(enum.Enum):
     DONE = "done"
     STALLED = "stalled"  # the ground station stalled past STALL_LAND_S: land everyone in place
     HOLD_EXPIRED = "hold expired"  # trouble held the fleet past its hold limit: land everyone in place
+    VEHICLE_LOST = "vehicle lost"  # held for some vehicles' own trouble past lost_after_s: replan the others
 
 
 #: the states that end ``Supervisor.run``
-ENDS = (SupervisorState.DONE, SupervisorState.STALLED, SupervisorState.HOLD_EXPIRED)
+ENDS = (SupervisorState.DONE, SupervisorState.STALLED, SupervisorState.HOLD_EXPIRED, SupervisorState.VEHICLE_LOST)
+#: a vehicle's own troubles that make it *lost* when they last (its link, its mode, its motion)
+LOST_TROUBLES = frozenset({HoldReason.LINK_LOST, HoldReason.STALE_POSITION, HoldReason.NOT_GUIDED, HoldReason.TRACKING})
 
 
 class MonotonicClock:
@@ -210,19 +213,24 @@ class FlightReport:
     stalled_s: float | None = None
     #: (vehicle seconds held, why) when trouble held the fleet past the supervisor's hold limit
     hold_expired: tuple[float, str] | None = None
+    #: {vehicle: its trouble} of the vehicles held for past ``lost_after_s`` (state VEHICLE_LOST)
+    lost: dict[str, str] = field(default_factory=dict)
 
 
 class Supervisor:
     def __init__(self, links: dict, flyable: FlyablePlan, geo: GeoFrame, alts_m: dict[str, float],
                  grid: OccupancyGrid, d_min_m: float, uav_radius_m: float, margin_m: float,
                  target_rate_hz: float = 10.0, clock=None, accel_lead_s: float = 0.0, fly_on_s: float = 0.5,
-                 stall_land_s: float = STALL_LAND_S, rate_cap=None, hold_limit_s: float = HOLD_LIMIT_S):
+                 stall_land_s: float = STALL_LAND_S, rate_cap=None, hold_limit_s: float = HOLD_LIMIT_S,
+                 lost_after_s: float | None = None):
         self.links, self.flyable, self.geo, self.alts = links, flyable, geo, alts_m
         #: GUID_TIMEOUT as set on the vehicles: how long one flies on at its last target's
         #: velocity when targets stop reaching it, before it stops (vehicle seconds)
         self.fly_on_s = float(fly_on_s)
         self.stall_land_s = float(stall_land_s)
         self.hold_limit_s = float(hold_limit_s)
+        #: a hold for some vehicles' own trouble (LOST_TROUBLES) this long makes them lost (None: never)
+        self.lost_after_s = lost_after_s
         self._trouble_since: float | None = None  # vehicle seconds at which a hold for trouble began
         #: ``gcs.stop_safe.StopSafeRates`` (or None: full rate everywhere): the clock runs only as
         #: fast as lets every vehicle whose targets stop stop in free space
@@ -253,6 +261,33 @@ class Supervisor:
         self.tracks: dict[str, list[tuple[float, float, float]]] = {n: [] for n in self.names}
         self._last_fix: dict = {}
         self._sent: dict[str, list[tuple[float, float]]] = {n: [] for n in self.names}  # (monotonic, target tau)
+
+    def carry_on_from(self, previous: "Supervisor") -> None:
+        """Go on with the flight ``previous`` flew (a replan): its tracks (every vehicle's,
+        the lost ones' too: the verdict judges them all), its holds, its measured clock rate and
+        the vehicle time flown so far."""
+        self.tracks = previous.tracks
+        for n in self.names:
+            self.tracks.setdefault(n, [])
+        self._rate_v = previous.rate_of_vehicle_time
+        rep, old = self.report, previous.report
+        rep.holds = list(old.holds)
+        rep.vehicle_seconds = old.vehicle_seconds
+        rep.min_separation_m = old.min_separation_m
+        rep.late_steps, rep.max_step_gap_s = old.late_steps, old.max_step_gap_s
+        rep.max_error_m = dict(old.max_error_m)
+        for n in self.names:
+            self.views[n].max_error_m = old.max_error_m.get(n, 0.0)
+
+    def position_of(self, name: str):
+        """(map xy, speed m/s, age of that position in vehicle seconds) from the newest telemetry
+        of ``name``, or None."""
+        fix = self.links[name].telemetry.fix
+        if fix is None:
+            return None
+        lat, lon, vn, ve, at = fix
+        return (self.geo.to_map(lat, lon), float(math.hypot(vn, ve)),
+                (self.clock.now() - at) * self.rate_of_vehicle_time)
 
     # --- operator ---------------------------------------------------------------------------
     def hold(self) -> None:
@@ -388,7 +423,13 @@ class Supervisor:
         if self._trouble_since is None:
             self._trouble_since = now
         held_s = now - self._trouble_since
-        if held_s > self.hold_limit_s:
+        lost = {n: v.trouble.value for n, v in self.views.items() if v.trouble in LOST_TROUBLES}
+        if self.lost_after_s is not None and lost and len(lost) < len(self.names) and held_s > self.lost_after_s:
+            self.report.lost = lost
+            self.state = SupervisorState.VEHICLE_LOST
+            log.error("the fleet has held for %.0f s for %s: lost", held_s,
+                      ", ".join(f"{n} ({why})" for n, why in sorted(lost.items())))
+        elif held_s > self.hold_limit_s:
             who = sorted({n for n, v in self.views.items() if v.trouble in trouble})
             why = ", ".join(sorted(r.value for r in trouble)) + (f" ({', '.join(who)})" if who else "")
             self.report.hold_expired = (held_s, why)

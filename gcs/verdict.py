@@ -169,6 +169,12 @@ def flight_verdict(flight, task, judged: VerifyReport | None, paths: list[TimedP
     else:
         report = flight.report
         missing = [n for n in flight.names if report is None or n not in report.arrival_error_s]
+        lost = getattr(flight, "lost", {})
+        for n in (n for n in missing if n in lost):
+            tau, why = lost[n]
+            v.problems.append(f"{n} was lost at tau {tau:.1f} s ({why}) and landed in place; the others were "
+                              "replanned round it")
+        missing = [n for n in missing if n not in lost]
         if missing:
             v.problems.append(f"{', '.join(missing)} did not arrive")
         unseen = [n for n in flight.names if n not in by_name]

@@ -183,6 +183,11 @@ class FlightSettings:
     #: a vehicle that hears no heartbeat of this ground station for FS_GCS_TIMEOUT (set per flight:
     #: longer than the stalls the ground station rides out) lands in place (FS_GCS_ENABLE 5)
     gcs_failsafe_land: bool = True
+    #: a vehicle held for by its own trouble (link lost, out of GUIDED, stuck off its path) this many
+    #: vehicle seconds is lost: it is landed in place and the others are replanned from where they
+    #: stand (``replan_on_loss``), or everyone lands (false)
+    lost_after_s: float = 5.0
+    replan_on_loss: bool = True
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -83,7 +83,7 @@ def affordable_speedup(fleet, requested: float = SPEEDUP) -> float:
     return speedup
 
 
-def fly_in_sim(fleet, plan, tmp_path, during=None, speedup=SPEEDUP, pace_it=True, **sim_kw):
+def fly_in_sim(fleet, plan, tmp_path, during=None, speedup=SPEEDUP, pace_it=True, say=None, **sim_kw):
     """Simulate the fleet, upload, fly; ``during(flight, server)`` runs beside the flight.
     Returns (flight, error or None, logs, the verifier's report on the logs, the server). The
     flight is at ``speedup`` or at what the machine keeps now, if less (``affordable_speedup``)."""
@@ -95,7 +95,7 @@ def fly_in_sim(fleet, plan, tmp_path, during=None, speedup=SPEEDUP, pace_it=True
             assert all(r.ok for r in fl.connect(10.0).values())
             up = fl.upload_plan(plan)
             assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
-            flight = Flight(fl, plan)
+            flight = Flight(fl, plan, say=say)
             side = threading.Thread(target=during, args=(flight, server), daemon=True) if during else None
             if side:
                 side.start()
@@ -213,6 +213,31 @@ def test_a_hold_that_does_not_clear_lands_everyone_in_place_and_says_why(fleet2,
     assert HoldReason.NOT_GUIDED.value in error and "uav2" in error
     assert flight.report.hold_expired is not None and flight.report.hold_expired[0] >= 6.0
     assert all(not lg.armed[-1] for lg in logs), "every vehicle landed and disarmed"
+    assert flown.ok, flown.summary()
+
+
+def test_a_vehicle_lost_mid_flight_is_flown_round_and_the_others_arrive(fleet4, plan4, tmp_path):
+    """uav2's link dies for good at tau 4 s: the fleet stops where it stops, holds, and after
+    ``lost_after_s`` of it being lost the other three are replanned from where they stand round
+    its last position and fly on to their goals on a new clock; uav2 (its ground station silent)
+    lands by its own failsafe. Every vehicle's true positions judged by planner.verify."""
+    def kill_uav2(flight, server):
+        wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
+        server.silence(2)  # for ever
+        wait_for(lambda: flight.state in (FlightState.DONE, FlightState.FAILED), 120, "the flight to end")
+        wait_for(lambda: not server.vehicle(2).armed, 30, "uav2 landed by its ground-station-loss failsafe")
+
+    said = []
+    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, during=kill_uav2, say=said.append)
+    assert error is None, error
+    assert flight.state is FlightState.DONE and set(flight.lost) == {"uav2"} and len(flight.replans) == 1
+    assert set(flight.report.arrival_error_s) == {"uav1", "uav3", "uav4"}, "the others arrived"
+    text = "\n".join(said)
+    assert re.search(r"LOST at tau [\d.]+ s: uav2 \(", text), text
+    assert re.search(r"replanned 3 vehicle\(s\) in [\d.]+ s, verified", text), text
+    assert all(not lg.armed[-1] for lg in logs), "every vehicle landed, uav2 by its failsafe"
+    print(f"lost uav2: replanned in {flight.replans[0][2]:.1f} s; flown separation {flown.min_separation_m:.3f} m, "
+          f"clearance {flown.min_clearance_m:.3f} m")
     assert flown.ok, flown.summary()
 
 
