@@ -46,6 +46,8 @@ JITTER_ALLOWANCE_S = 0.25
 #: 6 Auto DO_LAND_START or RTL, 7 Brake or Land): in place, where the vehicle stopped, the only
 #: action that flies nowhere the plan has not proved free
 FS_GCS_LAND = 5
+#: how long (real seconds) a lost vehicle is told to land until it is seen landing
+LAND_LOST_FOR_S = 120.0
 #: the shortest FS_GCS_TIMEOUT set (vehicle seconds)
 GCS_TIMEOUT_MIN_S = 3.0
 
@@ -288,6 +290,23 @@ class Flight:
             raise FlightFailed(f"the ground station stalled for {self.report.stalled_s:.1f} s "
                                f"(limit {self.supervisor.stall_land_s:g} s): every vehicle landed in place")
 
+    def _land_lost(self, names: list[str], every_s: float = 2.0) -> None:
+        """Command LAND to lost vehicles until each is seen (its own telemetry) landing or disarmed:
+        one whose link comes back after it was given up hovers in GUIDED with no targets, and its
+        failsafe does not fire while it hears this ground station. For LAND_LOST_FOR_S at most (a
+        link that never comes back: the vehicle's ground-station-loss failsafe lands it)."""
+        waiting = list(names)
+        deadline = time.monotonic() + LAND_LOST_FOR_S
+        while waiting and time.monotonic() < deadline:
+            for n in list(waiting):
+                tel = self._vehicle(n)[0].telemetry
+                if not tel.armed or tel.mode == MODES["LAND"]:
+                    self.say(f"lost {n}: {'disarmed' if not tel.armed else 'landing'} (its telemetry says)")
+                    waiting.remove(n)
+                elif not self._vehicle(n)[0].lost:
+                    self._set_mode([n], "LAND")
+            time.sleep(every_s)
+
     def _new_supervisor(self, plan: FleetPlan, names: list[str], previous: Supervisor | None = None) -> Supervisor:
         """A supervisor flying ``plan`` with the vehicles ``names`` on a new fleet clock; after a
         replan (``previous``) it keeps the flight's tracks, holds, clock rate and time flown."""
@@ -314,7 +333,7 @@ class Flight:
             self.lost[n] = (tau, why)
         survivors = [n for n in self.flying if n not in lost]
         self.say(f"LOST at tau {tau:.1f} s: {who}; landing it in place if it answers")
-        self._set_mode(list(lost), "LAND")
+        threading.Thread(target=self._land_lost, args=(sorted(lost),), name="land-lost", daemon=True).start()
         if not self.settings.replan_on_loss:
             raise FlightFailed(f"{who} lost at tau {tau:.1f} s ([flight] replan_on_loss = false): every vehicle "
                                "lands in place")

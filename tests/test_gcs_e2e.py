@@ -185,7 +185,7 @@ def test_a_vehicle_30_percent_slower_slows_the_fleet_clock_and_separation_holds(
 def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet2, plan2, tmp_path):
     def silence_uav2(flight, server):
         wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
-        server.silence(2, seconds=2.0)
+        server.silence(2, seconds=2.0 / server.clock.speedup)  # 2 s of vehicle time: not lost
 
     flight, error, logs, flown, _ = fly_in_sim(fleet2, plan2, tmp_path, during=silence_uav2)
     assert error is None, error
@@ -193,6 +193,7 @@ def test_a_link_that_goes_silent_mid_flight_holds_the_fleet(fleet2, plan2, tmp_p
     # it stops by its GUID_TIMEOUT, and the fleet stops where it does (gcs/supervisor.py)
     assert reasons & {"link lost", "no position", HoldReason.SILENT.value}, flight.report.holds
     assert flight.report.stopped_s > 0
+    assert not flight.lost and set(flight.report.arrival_error_s) == {"uav1", "uav2"}, "it came back: on together"
     assert flown.ok, flown.summary()
 
 
@@ -200,7 +201,8 @@ def test_a_hold_that_does_not_clear_lands_everyone_in_place_and_says_why(fleet2,
     """uav2 switched to LOITER mid-flight (a pilot took it, a failsafe): the fleet holds, and when
     it has not come back by ``[flight] hold_limit_s`` every vehicle lands in place and the flight
     fails naming it (before, the others hovered until someone pressed Ctrl-C: 7 minutes)."""
-    patient = dataclasses.replace(fleet2, flight=dataclasses.replace(fleet2.flight, hold_limit_s=6.0))
+    # (lost_after_s past the hold limit: the trouble is not taken for a lost vehicle first)
+    patient = dataclasses.replace(fleet2, flight=dataclasses.replace(fleet2.flight, hold_limit_s=6.0, lost_after_s=60.0))
 
     def take_uav2(flight, server):
         wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
