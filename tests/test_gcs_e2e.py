@@ -243,6 +243,26 @@ def test_a_vehicle_lost_mid_flight_is_flown_round_and_the_others_arrive(fleet4, 
     assert flown.ok, flown.summary()
 
 
+def test_a_vehicle_that_stops_moving_is_landed_and_the_others_are_flown_round_it(fleet4, plan4, tmp_path):
+    """uav3 stops moving at tau 4 s (its motors can no longer push it: the simulator caps it at
+    0 m/s) but still answers: the clock slows and holds for it, it is lost after ``lost_after_s``
+    off its path, is commanded to land (its telemetry shows it landing), and the others are
+    replanned round it and arrive."""
+    def stall_uav3(flight, server):
+        wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
+        v = server.vehicle(3)
+        v.cfg = dataclasses.replace(v.cfg, speed_factor=0.0)
+        wait_for(lambda: flight.state in (FlightState.DONE, FlightState.FAILED), 120, "the flight to end")
+
+    said = []
+    flight, error, logs, flown, _ = fly_in_sim(fleet4, plan4, tmp_path, during=stall_uav3, say=said.append)
+    assert error is None, error
+    assert set(flight.lost) == {"uav3"}, flight.lost
+    assert set(flight.report.arrival_error_s) == {"uav1", "uav2", "uav4"}, "the others arrived"
+    assert any(re.match(r"lost uav3: (landing|disarmed)", s) for s in said), said
+    assert flown.ok, flown.summary()
+
+
 def test_missions_that_fail_the_verifier_are_not_uploaded(fleet4, plan4):
     verdict = dataclasses.replace(plan4.mission_report, violations=[_separation_violation()])
     bad = dataclasses.replace(plan4, mission_report=verdict)
