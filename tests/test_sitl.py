@@ -441,7 +441,9 @@ def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
     from gcs.flight import FlightFailed
     from gcs.supervisor import HoldReason
 
+    # the hold is watched, not ended: no replan round the dead vehicle (the next test does that)
     fleet = _fleet4()
+    fleet = dataclasses.replace(fleet, flight=dataclasses.replace(fleet.flight, lost_after_s=1e3))
     victim = os.environ.get("ARDUCOPTER_KILL", "uav3")
     survivors = [v.name for v in fleet.vehicles if v.name != victim]
     plan = plan_fleet(fleet)
@@ -562,6 +564,61 @@ def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
     assert rep.max_step_gap_s < 0.35, rep.max_step_gap_s  # nor the supervisor
     assert all(landed.values()), landed
     assert not [v for v in flown.violations if v.kind == "separation"], flown.summary()
+    assert flown.ok, flown.summary()
+
+
+def test_a_killed_arducopter_is_flown_round_and_the_others_arrive(tmp_path):
+    """kill -9 of one ArduCopter instance at fleet time 5 s of the 4-UAV swap: the fleet stops
+    where it stopped, holds, and ``lost_after_s`` later the three others are replanned from where
+    they stand round its last position and fly to their goals. True positions judged by
+    planner.verify (the dead vehicle's log ends where it died)."""
+    from gcs.flight import FlightFailed
+
+    fleet = _fleet4()
+    victim = os.environ.get("ARDUCOPTER_KILL", "uav3")
+    plan = plan_fleet(fleet)
+    tlogs = tmp_path / "tlogs"
+    said: list[str] = []
+    outcome: dict = {}
+    with _Sitl(tmp_path, fleet) as sitl, FleetLinks(sitl.fleet, tlog_dir=tlogs) as fl:
+        assert all(r.ok for r in fl.connect(30.0).values())
+        up = fl.upload_plan(plan)
+        assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+
+        def say(text):
+            said.append(text)
+            print(f"  [flight] {text}", flush=True)
+        flight = Flight(fl, plan, say=say)
+
+        def work():
+            try:
+                outcome["report"] = flight.run()
+            except FlightFailed as exc:
+                outcome["error"] = str(exc)
+        runner = threading.Thread(target=work, daemon=True)
+        runner.start()
+        limit = time.monotonic() + 200.0
+        while (flight.snapshot is None or flight.snapshot.tau_s < KILL_TAU_S) and runner.is_alive():
+            assert time.monotonic() < limit, "the fleet clock never reached the kill"
+            time.sleep(0.01)
+        t_kill = time.monotonic()
+        sitl.kill(victim)
+        runner.join(300)
+        t_end = time.monotonic()
+        survivors = [v.name for v in fleet.vehicles if v.name != victim]
+        landed = {n: not fl.links[n].telemetry.armed for n in survivors}
+    tracks = _sitl_tracks(tmp_path, sitl, tlogs)
+    flown, _ = _judge_tracks(plan, tracks)
+    rep = flight.report
+    print(f"\nSITL kill -9 {victim} at tau {KILL_TAU_S:g} s: lost {flight.lost}, replans {flight.replans}, flight "
+          f"ended {t_end - t_kill:.1f} s (real) after the kill; arrivals "
+          + ", ".join(f"{n} {e:+.2f} s" for n, e in sorted(rep.arrival_error_s.items()))
+          + f"; flown separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), obstacle clearance "
+          f"{flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}; outcome {outcome}")
+    assert "error" not in outcome, outcome
+    assert set(flight.lost) == {victim} and len(flight.replans) == 1
+    assert set(rep.arrival_error_s) == set(survivors), "the others arrived"
+    assert any(s.startswith("replanned 3 vehicle(s)") for s in said), said
     assert flown.ok, flown.summary()
 
 
