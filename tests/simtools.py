@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import threading
 import time
@@ -194,3 +195,15 @@ def wait_disarmed(c, timeout: float) -> bool:
     """Wait for a HEARTBEAT without the armed flag."""
     armed = mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     return recv(c, "HEARTBEAT", timeout, cond=lambda m: not m.base_mode & armed) is not None
+
+
+def read_until_tau(proc, lines: list[str], at_tau: float) -> float:
+    """Read a `gcs` CLI's output until a progress line shows tau >= at_tau; that tau (every line
+    read is appended to ``lines``)."""
+    while True:
+        line = proc.stdout.readline()
+        assert line, "gcs ended before tau %.1f s:\n%s" % (at_tau, "".join(lines))
+        lines.append(line)
+        m = re.search(r"tau +(-?[\d.]+) s rate", line)
+        if m and float(m.group(1)) >= at_tau:
+            return float(m.group(1))

@@ -36,6 +36,8 @@ from gcs.planning import plan_fleet
 from mission_io.fleet import load_fleet
 from sim.flightlog import FlightLog
 
+from .simtools import read_until_tau
+
 SITL = os.environ.get("ARDUCOPTER_SITL")
 pytestmark = [pytest.mark.flight,
               pytest.mark.skipif(not SITL, reason="ARDUCOPTER_SITL does not name an ArduCopter SITL binary")]
@@ -314,17 +316,6 @@ def _clock_rates(tlog: Path) -> tuple[float, float]:
     return (min(inside), max(inside)) if inside else (math.nan, math.nan)
 
 
-def _read_until_tau(proc, lines: list[str], at_tau: float) -> float:
-    """Read the CLI's output until a progress line shows tau >= at_tau; that tau."""
-    while True:
-        line = proc.stdout.readline()
-        assert line, "gcs ended before tau %.1f s:\n%s" % (at_tau, "".join(lines))
-        lines.append(line)
-        m = re.search(r"tau +(-?[\d.]+) s rate", line)
-        if m and float(m.group(1)) >= at_tau:
-            return float(m.group(1))
-
-
 def test_a_stopped_ground_station_never_costs_separation_on_arducopter(tmp_path):
     """`gcs plan-and-upload --start` flies the 4-UAV swap on four ArduCopter SITL instances; the
     `gcs` process is stopped (SIGSTOP ... SIGCONT) for 0.3 s at full speed, 1 s three fleet seconds
@@ -341,13 +332,10 @@ def test_a_stopped_ground_station_never_costs_separation_on_arducopter(tmp_path)
     lines: list[str] = []
     stopped_at = []
     with _Sitl(tmp_path, fleet) as sitl:
-        path = _fleet_file(tmp_path, sitl.fleet)
-        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", str(path), "--start",
-                                 "--tlog-dir", str(tlogs), "--heartbeat-timeout", "30"], cwd=REPO,
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        proc = _gcs_flies(tmp_path, sitl, tlogs)
         try:
             for at_tau, seconds in stalls:
-                tau = _read_until_tau(proc, lines, at_tau)
+                tau = read_until_tau(proc, lines, at_tau)
                 proc.send_signal(signal.SIGSTOP)
                 time.sleep(seconds)
                 proc.send_signal(signal.SIGCONT)
@@ -399,12 +387,9 @@ def test_a_killed_ground_station_leaves_every_arducopter_landing_in_place(tmp_pa
     tlogs = tmp_path / "tlogs"
     lines: list[str] = []
     with _Sitl(tmp_path, fleet) as sitl:
-        path = _fleet_file(tmp_path, sitl.fleet)
-        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", str(path), "--start",
-                                 "--tlog-dir", str(tlogs), "--heartbeat-timeout", "30"], cwd=REPO,
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        proc = _gcs_flies(tmp_path, sitl, tlogs)
         try:
-            tau = _read_until_tau(proc, lines, full + 2.0)
+            tau = read_until_tau(proc, lines, full + 2.0)
             proc.kill()
             killed = time.monotonic()
             proc.wait(10)
@@ -428,6 +413,39 @@ def test_a_killed_ground_station_leaves_every_arducopter_landing_in_place(tmp_pa
     assert flown.ok, flown.summary()
 
 
+def _gcs_flies(tmp_path, sitl, tlogs) -> subprocess.Popen:
+    """`gcs plan-and-upload --start` of the SITL fleet in a process of its own (output piped)."""
+    path = _fleet_file(tmp_path, sitl.fleet)
+    return subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", str(path), "--start",
+                             "--tlog-dir", str(tlogs), "--heartbeat-timeout", "30"], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _fly_in_thread(fl, plan, say, outcome: dict):
+    """A Flight of ``plan`` run in a thread of its own: (flight, thread); ``outcome`` gets its
+    "report" or its "error"."""
+    from gcs.flight import FlightFailed
+
+    flight = Flight(fl, plan, say=say)
+
+    def work():
+        try:
+            outcome["report"] = flight.run()
+        except FlightFailed as exc:
+            outcome["error"] = str(exc)
+    runner = threading.Thread(target=work, daemon=True)
+    runner.start()
+    return flight, runner
+
+
+def _wait_tau(flight, runner, tau_s: float, limit_s: float = 200.0) -> None:
+    """Until the flight's fleet clock reaches ``tau_s`` (or the flight ends)."""
+    limit = time.monotonic() + limit_s
+    while (flight.snapshot is None or flight.snapshot.tau_s < tau_s) and runner.is_alive():
+        assert time.monotonic() < limit, f"the fleet clock never reached tau {tau_s} s"
+        time.sleep(0.01)
+
+
 KILL_TAU_S = 5.0
 HOLD_WATCH_S = 8.0  # real seconds the fleet is watched after the kill before the operator aborts
 
@@ -438,7 +456,6 @@ def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
     tlogs: no gap), the fleet clock freezes where the dead vehicle stopped (a SILENT hold) and does
     not run on; the operator then aborts and the survivors land in place. The true positions
     judged by planner.verify; each survivor's distance from its commanded position at the end."""
-    from gcs.flight import FlightFailed
     from gcs.supervisor import HoldReason
 
     # the hold is watched, not ended: no replan round the dead vehicle (the next test does that)
@@ -459,19 +476,8 @@ def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
                 break
             time.sleep(2.0)
         assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
-        flight = Flight(fl, plan, say=lambda t: print(f"  [flight] {t}", flush=True))
-
-        def work():
-            try:
-                outcome["report"] = flight.run()
-            except FlightFailed as exc:
-                outcome["error"] = str(exc)
-        runner = threading.Thread(target=work, daemon=True)
-        runner.start()
-        limit = time.monotonic() + 200.0
-        while (flight.snapshot is None or flight.snapshot.tau_s < KILL_TAU_S) and runner.is_alive():
-            assert time.monotonic() < limit, "the fleet clock never reached the kill"
-            time.sleep(0.01)
+        flight, runner = _fly_in_thread(fl, plan, lambda t: print(f"  [flight] {t}", flush=True), outcome)
+        _wait_tau(flight, runner, KILL_TAU_S)
         assert runner.is_alive(), outcome
         tau_kill = flight.snapshot.tau_s
         t_kill = time.time()
@@ -572,8 +578,6 @@ def test_a_killed_arducopter_is_flown_round_and_the_others_arrive(tmp_path):
     where it stopped, holds, and ``lost_after_s`` later the three others are replanned from where
     they stand round its last position and fly to their goals. True positions judged by
     planner.verify (the dead vehicle's log ends where it died)."""
-    from gcs.flight import FlightFailed
-
     fleet = _fleet4()
     victim = os.environ.get("ARDUCOPTER_KILL", "uav3")
     plan = plan_fleet(fleet)
@@ -588,25 +592,13 @@ def test_a_killed_arducopter_is_flown_round_and_the_others_arrive(tmp_path):
         def say(text):
             said.append(text)
             print(f"  [flight] {text}", flush=True)
-        flight = Flight(fl, plan, say=say)
-
-        def work():
-            try:
-                outcome["report"] = flight.run()
-            except FlightFailed as exc:
-                outcome["error"] = str(exc)
-        runner = threading.Thread(target=work, daemon=True)
-        runner.start()
-        limit = time.monotonic() + 200.0
-        while (flight.snapshot is None or flight.snapshot.tau_s < KILL_TAU_S) and runner.is_alive():
-            assert time.monotonic() < limit, "the fleet clock never reached the kill"
-            time.sleep(0.01)
+        flight, runner = _fly_in_thread(fl, plan, say, outcome)
+        _wait_tau(flight, runner, KILL_TAU_S)
         t_kill = time.monotonic()
         sitl.kill(victim)
         runner.join(300)
         t_end = time.monotonic()
         survivors = [v.name for v in fleet.vehicles if v.name != victim]
-        landed = {n: not fl.links[n].telemetry.armed for n in survivors}
     tracks = _sitl_tracks(tmp_path, sitl, tlogs)
     flown, _ = _judge_tracks(plan, tracks)
     rep = flight.report

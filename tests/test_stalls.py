@@ -25,6 +25,7 @@ from gcs.supervisor import HoldReason
 from sim.flightlog import read_log
 from sim.link import Faults
 
+from .simtools import read_until_tau
 from .test_gcs_e2e import _fleet_file, affordable_speedup, first, fly_in_sim, wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.flight, pytest.mark.xdist_group("flights")]
@@ -73,26 +74,18 @@ def fly_with_stops(fleet4, plan4, tmp_path, stalls, kill_at_tau: float | None = 
     lines: list[str] = []
     landed_after_s = None
 
-    def wait_for_tau(at_tau):
-        while True:
-            line = proc.stdout.readline()
-            assert line, "gcs ended before tau %.1f s:\n%s" % (at_tau, "".join(lines))
-            lines.append(line)
-            m = re.search(r"tau +(-?[\d.]+) s rate", line)
-            if m and float(m.group(1)) >= at_tau:
-                return
     try:
         path = _fleet_file(tmp_path, server, keep=4)
         proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "plan-and-upload", "--fleet", path, "--start"],
                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         try:
             for at_tau, seconds in sorted(stalls):
-                wait_for_tau(at_tau)
+                read_until_tau(proc, lines, at_tau)
                 proc.send_signal(signal.SIGSTOP)
                 time.sleep(seconds)
                 proc.send_signal(signal.SIGCONT)
             if kill_at_tau is not None:
-                wait_for_tau(kill_at_tau)
+                read_until_tau(proc, lines, kill_at_tau)
                 proc.kill()
                 killed = server.clock.now()
                 wait_for(lambda: all(not server.vehicle(v.sysid).armed for v in fleet4.vehicles), 60,
