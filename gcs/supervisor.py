@@ -323,6 +323,7 @@ class Supervisor:
             self.fleet_clock.tau_s = -self._lead_s()
         gap_real = 0.0 if self._last_now is None else now - self._last_now
         dt = gap_real * self.rate_of_vehicle_time
+        step_s = dt  # the vehicle time this step covers (a late step's gap included)
         self._last_now = now
         fc = self.fleet_clock
         rep = self.report
@@ -407,7 +408,7 @@ class Supervisor:
         self.state = SupervisorState.DONE if done else (SupervisorState.HOLDING if held else SupervisorState.RUNNING)
         self.report.end_tau_s = fc.tau_s
         self.report.slow_s, self.report.stopped_s, self.report.lost_s = fc.slow_s, fc.stopped_s, fc.lost_s
-        self.report.vehicle_seconds += dt
+        self.report.vehicle_seconds += step_s
         held_s = self._hold_for_trouble(held)
         return Snapshot(fc.tau_s, fc.rate, self.state, self.holds,
                         {n: v.error_m for n, v in self.views.items()}, self.report.min_separation_m, held_s)

@@ -380,3 +380,15 @@ def test_a_constant_latency_is_not_lateness():
     arrivals = [(t_arr, tau) for t_arr, tau in sent if ts[0] <= t_arr <= ts[-1]]
     assert len(arrivals) > 20
     assert all(abs(np.interp(t, ts, taus) - tau) < 1e-6 for t, tau in arrivals)
+
+
+def test_the_flight_time_counts_a_late_steps_gap():
+    """A step 0.6 s after the one before covers 0.6 s of flight: the report's flight time is the
+    vehicle time that passed, whatever the loop's lateness (it read 24 s for a 33 s flight)."""
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 20)
+    before = sup.report.vehicle_seconds
+    fly_steps(clock, fly, links, sup, 1, dt=0.6)
+    fly_steps(clock, fly, links, sup, 4)
+    assert sup.report.vehicle_seconds - before == pytest.approx(0.6 + 0.4)
+    assert sup.report.late_steps == 1
