@@ -21,8 +21,9 @@ vehicle on its path and on time relative to the others: separation of the plan i
 
 A choice: the cap assumes a lower rate never makes a stop longer (true of both the fly-on run and
 the braking distance); a rate whose stop path fails at a tau does not lower the cap further than
-the first level that passes. What it costs: the demo's 8-UAV plan of 18.9 s flies its cap in about
-21 s (``python -m gcs.bench stopsafe``).
+the first level that passes. What it costs (``python -m gcs.bench stopsafe``): the demo's 8-UAV plan
+of 18.9 s takes about 20 s at the cap with T = 0.5 s, 23 s with 0.8 s (loopback) and 34 s with
+1.4 s (0.3 s of latency each way): a short GUID_TIMEOUT is the cheapest safety there is.
 """
 from __future__ import annotations
 

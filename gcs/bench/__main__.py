@@ -3,7 +3,8 @@ vehicles at 0 % and 20 % packet loss, beside MAVSDK's ``MissionRaw.upload_missio
 simulator in the same run; ``--signed`` signs both ends (MAVLink 2 signing; MAVSDK then sits out:
 it does not sign here). ``python -m gcs.bench supervisor``: the time of one step of the flight
 supervisor on the demo's fleets (``supervisor``). ``python -m gcs.bench startup``: CPU and wall time
-of process starts and whether numba compiled (``startup``)."""
+of process starts and whether numba compiled (``startup``). ``python -m gcs.bench stopsafe``: what
+the stop-safe speeds cost (``stopsafe``)."""
 from __future__ import annotations
 
 import argparse
@@ -120,6 +121,10 @@ def main(argv=None) -> int:
     sv.add_argument("--fleet", type=Path, action="append", default=None,
                     help="a fleet.toml to plan and fly (repeatable; default: the demo's 4- and 8-UAV fleets)")
     sv.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
+    ss = sub.add_parser("stopsafe", help="what the stop-safe speeds cost on the demo's fleets")
+    ss.add_argument("--fleet", type=Path, action="append", default=None,
+                    help="a fleet.toml to plan (repeatable; default: the demo's 4- and 8-UAV fleets)")
+    ss.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
     st = sub.add_parser("startup", help="CPU and wall time of a process start, and whether numba compiled")
     st.add_argument("--repeats", type=int, default=3, help="fresh processes per command")
     st.add_argument("--json", type=Path, default=None, help="also write the rows to this JSON file")
@@ -128,6 +133,14 @@ def main(argv=None) -> int:
         from .startup import main as startup
 
         return startup(args)
+    if args.which == "stopsafe":
+        from .stopsafe import run as stopsafe
+        from .supervisor import FLEETS
+
+        rows = stopsafe(args.fleet or FLEETS)
+        if args.json:
+            args.json.write_text(json.dumps({"benchmark": "stopsafe", "rows": rows}, indent=1))
+        return 0
     if args.which == "supervisor":
         from .supervisor import FLEETS, run
 
