@@ -629,6 +629,7 @@ class _DelayProxy:
         self.listener.settimeout(0.5)
         self.port = self.listener.getsockname()[1]
         self._stop = threading.Event()
+        self._mute_until = -math.inf
         self._socks: list[socket.socket] = []
         threading.Thread(target=self._serve, name=f"proxy-{target_port}", daemon=True).start()
 
@@ -647,12 +648,19 @@ class _DelayProxy:
                 threading.Thread(target=self._read, args=(a, q), daemon=True).start()
                 threading.Thread(target=self._write, args=(b, q), daemon=True).start()
 
+    def silence(self, seconds: float) -> None:
+        """An outage from now: for ``seconds`` every byte either way is dropped (a radio out of
+        range; the MAVLink parsers at both ends resynchronise on the next whole frame)."""
+        self._mute_until = time.monotonic() + seconds
+
     def _read(self, s: socket.socket, q) -> None:
         while True:
             try:
                 data = s.recv(65536)
             except OSError:
                 data = b""
+            if data and time.monotonic() < self._mute_until:
+                continue
             q.put((time.monotonic() + self.delay_s, data))
             if not data:
                 return
@@ -682,6 +690,57 @@ class _DelayProxy:
                 s.close()
             except OSError:
                 pass
+
+
+#: (vehicle, fleet time, seconds silent): every link, short and long, on the 4-UAV swap
+SITL_OUTAGES = [("uav1", 3.0, 0.5), ("uav2", 6.0, 1.0), ("uav3", 9.0, 3.0), ("uav4", 13.0, 1.0)]
+
+
+def test_silent_links_stop_the_fleet_where_they_stop_on_arducopter(tmp_path):
+    """Each vehicle's link silent both ways (a TCP proxy dropping every byte) for 0.5, 1 and 3 s
+    at four fleet times: each time the fleet clock stops where the silent vehicle stops itself by
+    GUID_TIMEOUT, and runs on when it is back; every vehicle arrives, and the true positions pass
+    planner.verify (separation >= d_min, clearance >= 0)."""
+    from gcs.supervisor import HoldReason
+
+    fleet = _fleet4()
+    plan = plan_fleet(fleet)
+    tlogs = tmp_path / "tlogs"
+    outcome: dict = {}
+    with _Sitl(tmp_path, fleet) as sitl:
+        proxies = {v.name: _DelayProxy(sitl.port(v.name), 0.0) for v in sitl.fleet.vehicles}
+        try:
+            proxied = dataclasses.replace(sitl.fleet, vehicles=[
+                dataclasses.replace(v, url=f"tcp:127.0.0.1:{proxies[v.name].port}") for v in sitl.fleet.vehicles])
+            with FleetLinks(proxied, tlog_dir=tlogs) as fl:
+                assert all(r.ok for r in fl.connect(30.0).values())
+                up = fl.upload_plan(plan)
+                assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+                flight, runner = _fly_in_thread(fl, plan, lambda t: print(f"  [flight] {t}", flush=True), outcome)
+                silenced = []
+                for name, at_tau, seconds in SITL_OUTAGES:
+                    _wait_tau(flight, runner, at_tau)
+                    silenced.append((name, round(flight.snapshot.tau_s, 2), seconds))
+                    proxies[name].silence(seconds / SPEEDUP)
+                    time.sleep(seconds / SPEEDUP)
+                runner.join(300)
+        finally:
+            for p in proxies.values():
+                p.close()
+    tracks = _sitl_tracks(tmp_path, sitl, tlogs)
+    flown, _ = _judge_tracks(plan, tracks)
+    rep = flight.report
+    print(f"\nSITL outages {silenced} (vehicle, tau s, s silent), speed-up {SPEEDUP:g}: flight "
+          f"{rep.vehicle_seconds:.1f} s for a {plan.flyable.end_s:.1f} s plan (stopped {rep.stopped_s:.1f} s), holds "
+          f"{[(round(t, 2), w) for t, w in rep.holds]}, arrivals "
+          + ", ".join(f"{n} {e:+.2f} s" for n, e in sorted(rep.arrival_error_s.items()))
+          + f"; flown separation {flown.min_separation_m:.3f} m ({flown.min_separation_pair}), obstacle clearance "
+          f"{flown.min_clearance_m:.3f} m ({flown.min_clearance_uav}), {flown.summary()}; outcome {outcome}")
+    assert "error" not in outcome, outcome
+    assert not flight.lost, flight.lost
+    assert set(rep.arrival_error_s) == {v.name for v in fleet.vehicles}
+    assert HoldReason.SILENT.value in {why for _, why in rep.holds}, rep.holds
+    assert flown.ok, flown.summary()
 
 
 def _targets_outrun(tlog: Path) -> float:
