@@ -76,6 +76,19 @@ def test_a_frame_says_lost_links_bad_gps_low_battery_and_the_heading_in_the_map_
     json.dumps(f, allow_nan=False)  # what the stream sends is plain JSON
 
 
+def test_a_frame_says_which_vehicle_was_lost_and_that_the_others_were_replanned():
+    from gcs.flight import FlightState
+
+    station = fake_station({"uav1": (2.0, 2.0), "uav2": (6.0, 2.0)})
+    station.flight = SimpleNamespace(state=FlightState.RUNNING, error=None, snapshot=None, supervisor=None,
+                                     plan=None, flying_plan=None, lost={"uav2": (6.04, "link lost")})
+    f = frame(station)
+    assert f["flight"]["lost"] == {"uav2": {"tau_s": 6.04, "trouble": "link lost"}}
+    texts = [a["text"] for a in f["alerts"] if a["level"] == "error"]
+    assert any(t.startswith("uav2 lost at tau 6.0 s (link lost)") and "replanned" in t for t in texts), texts
+    json.dumps(f, allow_nan=False)
+
+
 def test_the_stream_is_fast_enough():
     assert STREAM_HZ >= 5.0
 

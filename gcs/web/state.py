@@ -177,7 +177,7 @@ def _flight_part(station) -> dict:
     f = getattr(station, "flight", None)
     if f is None:
         return {"state": "idle", "error": None, "tau_s": None, "rate": None, "holds": [], "errors_m": {},
-                "troubles": {}, "behind_s": None, "end_s": None}
+                "troubles": {}, "behind_s": None, "end_s": None, "lost": {}}
     snap = f.snapshot
     sup = getattr(f, "supervisor", None)
     clock = getattr(sup, "fleet_clock", None)
@@ -187,7 +187,8 @@ def _flight_part(station) -> dict:
            "holds": [] if snap is None else list(snap.holds),
            "errors_m": {} if snap is None else {n: _finite(e) for n, e in snap.errors_m.items()},
            "troubles": {}, "behind_s": None if clock is None else _finite(clock.lost_s),
-           "end_s": _finite(f.plan.flyable.end_s) if getattr(f, "plan", None) is not None else None}
+           "end_s": _finite(_flying_plan(f).flyable.end_s) if _flying_plan(f) is not None else None,
+           "lost": {n: {"tau_s": _finite(t), "trouble": why} for n, (t, why) in getattr(f, "lost", {}).items()}}
     # the flight's snapshot comes once a vehicle second; the supervisor's own clock and views are
     # as of its last step (10 Hz), which a live view wants
     if clock is not None and out["state"] in FLYING_STATES:
@@ -200,6 +201,13 @@ def _flight_part(station) -> dict:
         out["errors_m"] = {n: _finite(v.error_m) for n, v in views.items()}
         out["troubles"] = {n: v.trouble.value for n, v in views.items() if v.trouble is not None}
     return out
+
+
+def _flying_plan(flight):
+    """The plan a flight flies now: after a replan round a lost vehicle, the survivors' plan."""
+    if flight is None:
+        return None
+    return getattr(flight, "flying_plan", None) or getattr(flight, "plan", None)
 
 
 def _job_part(station) -> dict | None:
@@ -221,7 +229,7 @@ def frame(station) -> dict:
     now = time.monotonic()
     flight = _flight_part(station)
     plan = getattr(station, "plan", None)
-    flown = getattr(getattr(station, "flight", None), "plan", None) or plan  # the plan the flight flies
+    flown = _flying_plan(getattr(station, "flight", None)) or plan  # the plan the flight flies (after a replan: the new one)
     connected = getattr(station, "connected", None) or {}  # the daemon's live link states
     links = station.links.links
     tau = flight["tau_s"]
@@ -230,6 +238,9 @@ def frame(station) -> dict:
         alerts.append({"level": "error", "text": f"flight {flight['state']}: {flight['error']}"})
     for why in flight["holds"]:
         alerts.append({"level": "warning", "text": f"fleet hold: {why}"})
+    for name, lost in flight["lost"].items():
+        alerts.append({"level": "error", "text": f"{name} lost at tau {lost['tau_s']:.1f} s ({lost['trouble']}): "
+                                                 "landing in place; the others were replanned round it"})
     xy_of: dict[str, np.ndarray] = {}
     for v in fleet.vehicles:
         link = links.get(v.name)
