@@ -232,6 +232,7 @@ class Supervisor:
         #: a hold for some vehicles' own trouble (LOST_TROUBLES) this long makes them lost (None: never)
         self.lost_after_s = lost_after_s
         self._trouble_since: float | None = None  # vehicle seconds at which a hold for trouble began
+        self._own_trouble_since: dict[str, float] = {}  # name: vehicle seconds since its own trouble began
         #: ``gcs.stop_safe.StopSafeRates`` (or None: full rate everywhere): the clock runs only as
         #: fast as lets every vehicle whose targets stop stop in free space
         self.rate_cap = rate_cap
@@ -416,19 +417,27 @@ class Supervisor:
     def _hold_for_trouble(self, held: bool) -> float:
         """How long (vehicle seconds) the fleet has been held for trouble; past ``hold_limit_s`` the
         state becomes HOLD_EXPIRED (the flight lands everyone). An operator's hold has no limit."""
+        now = self.report.vehicle_seconds
+        # how long each vehicle has been in its own trouble without a break (a vehicle that has
+        # just come back off its path after a long hold for another reason is not lost)
+        for n, v in self.views.items():
+            if v.trouble in LOST_TROUBLES:
+                self._own_trouble_since.setdefault(n, now)
+            else:
+                self._own_trouble_since.pop(n, None)
         trouble = self._holds - {HoldReason.OPERATOR}
         if not (held and trouble):
             self._trouble_since = None
             return 0.0
-        now = self.report.vehicle_seconds
         if self._trouble_since is None:
             self._trouble_since = now
         held_s = now - self._trouble_since
-        lost = {n: v.trouble.value for n, v in self.views.items() if v.trouble in LOST_TROUBLES}
-        if self.lost_after_s is not None and lost and len(lost) < len(self.names) and held_s > self.lost_after_s:
+        lost = {n: self.views[n].trouble.value for n, since in self._own_trouble_since.items()
+                if self.lost_after_s is not None and now - since > self.lost_after_s}
+        if lost and len(lost) < len(self.names):
             self.report.lost = lost
             self.state = SupervisorState.VEHICLE_LOST
-            log.error("the fleet has held for %.0f s for %s: lost", held_s,
+            log.error("held for %.0f s, lost after %.0f s in trouble: %s", held_s, self.lost_after_s,
                       ", ".join(f"{n} ({why})" for n, why in sorted(lost.items())))
         elif held_s > self.hold_limit_s:
             who = sorted({n for n, v in self.views.items() if v.trouble in trouble})

@@ -68,3 +68,21 @@ def test_a_vehicle_held_for_its_own_trouble_past_lost_after_s_is_lost_and_the_ot
     snap = fly_steps(clock, fly, links, sup, 10)
     assert snap.state is SupervisorState.VEHICLE_LOST
     assert sup.report.lost == {"uav2": HoldReason.NOT_GUIDED.value}
+
+
+def test_a_vehicle_is_lost_for_its_own_trouble_not_for_a_long_hold_it_had_no_part_in():
+    """The fleet held 10 s for uav1 (out of GUIDED) and uav2 only now off its path: uav1 is lost,
+    uav2 (in its own trouble for a moment) is not."""
+    clock = SteppedClock()
+    fly = two_uav_plan()
+    links = {n: FakeLink(n, k + 1, clock, GEO) for k, n in enumerate(fly.paths)}
+    sup = Supervisor(links, fly, GEO, {n: 3.0 for n in links}, GRID, 0.5, 0.15, 0.2, 10.0, clock=clock,
+                     lost_after_s=8.0)
+    fly_steps(clock, fly, links, sup, 30)
+    links["uav1"].telemetry.mode = COPTER_MODES["LOITER"]
+    fly_steps(clock, fly, links, sup, 78)  # 7.8 s: not yet
+    assert sup.state is SupervisorState.HOLDING and not sup.report.lost
+    links["uav2"].telemetry.mode = COPTER_MODES["LOITER"]
+    snap = fly_steps(clock, fly, links, sup, 5)
+    assert snap.state is SupervisorState.VEHICLE_LOST
+    assert sup.report.lost == {"uav1": HoldReason.NOT_GUIDED.value}
