@@ -53,7 +53,7 @@ class Job:
     started_utc_s: float | None = None
     finished_utc_s: float | None = None
     #: what the work reports as it goes (stage, counts per vehicle); replaced or updated by the work
-    progress: dict[str, Any] = field(default_factory=dict)
+    progress: dict[str, Any] = field(default_factory=lambda: {"stage": "queued"})  # until the work says more
     result: Any = None
     error: Failure | None = None
     #: progress computed when asked (a flight's state and clock), merged over ``progress``

@@ -361,3 +361,21 @@ def test_a_flight_is_a_job_and_abort_cancels_its_start():
         api.stop()
         station.close()
         server.stop()
+
+
+def test_a_job_asked_for_before_its_thread_has_run_says_it_is_queued():
+    """Under load the job's thread may not have run when the request that made it answers: its
+    progress is 'queued', not a 500 (a loaded CI run answered POST /plan with a validation error)."""
+    import threading
+
+    from gcs.daemon_models import job_out
+    from gcs.jobs import JobBoard, JobKind
+
+    go = threading.Event()
+    board = JobBoard(classify=lambda exc, kind: None)
+    job = board.submit(JobKind.PLAN, lambda j: go.wait(5.0))
+    try:
+        out = job_out(job)
+        assert out.progress.stage == "queued"
+    finally:
+        go.set()
