@@ -48,6 +48,16 @@ JITTER_ALLOWANCE_S = 0.25
 FS_GCS_LAND = 5
 #: how long (real seconds) a lost vehicle is told to land until it is seen landing
 LAND_LOST_FOR_S = 120.0
+#: the geofence (``Flight.fence``): FENCE_TYPE bits altitude (1) and polygon (4); FENCE_ACTION 4,
+#: "brake or land": the vehicle stops at the fence and hovers, its hold makes it lost (out of
+#: GUIDED) and the flight lands it in place and flies the others round it; with this ground
+#: station gone its failsafe lands it. Land at once (2) would descend from wherever the breach
+#: carried it; RTL (1) would climb and fly home across the map, through the others
+FENCE_TYPE_ALT_POLYGON = 5
+FENCE_ACTION_BRAKE = 4
+FENCE_ALT_ABOVE_M = 3.0  # the ceiling this far above the highest layer
+FENCE_ALT_MAX_MIN_M = 10.0  # ArduCopter's smallest FENCE_ALT_MAX
+FENCE = mav.MAV_MISSION_TYPE_FENCE
 #: the shortest FS_GCS_TIMEOUT set (vehicle seconds)
 GCS_TIMEOUT_MIN_S = 3.0
 
@@ -193,7 +203,23 @@ class Flight:
         params = {"GUID_TIMEOUT": self.guid_timeout_s}
         if self.settings.gcs_failsafe_land:
             params.update(FS_GCS_ENABLE=FS_GCS_LAND, FS_GCS_TIMEOUT=self.gcs_timeout_s())
+        if self.settings.geofence:
+            top = max(self.links.specs[n].alt_rel_m for n in self.names)
+            # FENCE_ENABLE last: the fence is whole (polygon, type, action, ceiling) before it acts
+            params.update(FENCE_TYPE=FENCE_TYPE_ALT_POLYGON, FENCE_ACTION=FENCE_ACTION_BRAKE,
+                          FENCE_ALT_MAX=float(max(FENCE_ALT_MAX_MIN_M, math.ceil(top + FENCE_ALT_ABOVE_M))),
+                          FENCE_ENABLE=1.0)
         return params
+
+    def fence(self) -> list:
+        """The geofence every vehicle gets (mission_type FENCE): the map's bounds as an inclusion
+        polygon, as the .plan files carry it; nothing where ``[flight] geofence`` is off."""
+        if not self.settings.geofence:
+            return []
+        from mission_io.convert import map_fence
+        from mission_io.items import fence_items
+
+        return fence_items(map_fence(self.fleet))
 
     def _set_params(self) -> None:
         self.guid_timeout_s = self.fly_on_s()
@@ -205,8 +231,16 @@ class Flight:
             self.say(f"ground-station-loss failsafe: a vehicle that hears no heartbeat of this ground station "
                      f"for {wanted['FS_GCS_TIMEOUT']:g} s lands in place (FS_GCS_ENABLE {FS_GCS_LAND})")
 
+        fence = self.fence()
+        if fence:
+            self.say(f"geofence: the map's bounds ({len(fence)} vertices) and {wanted['FENCE_ALT_MAX']:g} m up; a "
+                     "breach brakes the vehicle (FENCE_ACTION 4), the fleet holds for it and lands it")
+
         def one(name):
             link, _ = self._vehicle(name)
+            if fence:  # the polygon on board, read back, before the parameters that enable it
+                protocol.upload(link, fence, mission_type=FENCE)
+                protocol.verify(link, fence, mission_type=FENCE)
             for param, new in wanted.items():
                 old = protocol.get_param(link, param)
                 if abs(old - new) > 1e-3:
@@ -457,7 +491,7 @@ class Flight:
         for its timeouts), and whatever a link raises is reported, never let out of the flight."""
         def one(name):
             link, _ = self._vehicle(name)
-            for p in (p for p in self.params if p.vehicle == name):
+            for p in reversed([p for p in self.params if p.vehicle == name]):  # FENCE_ENABLE off first
                 if link.lost:
                     self.say(f"parameter {p.name} on {name} NOT restored (its link is lost): set it back to {p.old:g}")
                     continue

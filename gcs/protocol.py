@@ -76,11 +76,12 @@ def _because(why: str | None) -> str:
 
 
 def upload(link: VehicleLink, items: list[MissionItem], timeout_s: float = TIMEOUT_S, retries: int = RETRIES,
-           progress=None) -> None:
-    """Upload a mission (item 0 is the home placeholder); raises with the vehicle's result."""
+           progress=None, mission_type: int = MISSION) -> None:
+    """Upload a mission (item 0 is the home placeholder) or, with ``mission_type`` FENCE, a
+    geofence's items; raises with the vehicle's result."""
     for attempt in range(NO_SPACE_RETRIES):
         try:
-            return _upload_once(link, items, timeout_s, retries, progress)
+            return _upload_once(link, items, timeout_s, retries, progress, mission_type)
         except MissionRejected as exc:
             if exc.result != mav.MAV_MISSION_NO_SPACE or attempt == NO_SPACE_RETRIES - 1 or len(items) > 700:
                 raise
@@ -88,12 +89,12 @@ def upload(link: VehicleLink, items: list[MissionItem], timeout_s: float = TIMEO
             time.sleep(1.0)
 
 
-def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None:
+def _upload_once(link: VehicleLink, items, timeout_s, retries, progress, mission_type: int = MISSION) -> None:
     q = link.subscribe("MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK")
     reboots = link.telemetry.reboots
     try:
         count = len(items)
-        last = ("mission_count", link.sysid, 1, count, MISSION)
+        last = ("mission_count", link.sysid, 1, count, mission_type)
         link.send(*last)
         sent_max = -1
         progress_at = time.monotonic()
@@ -104,14 +105,15 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
                 msg = q.get(timeout=RESEND_S)
             except queue.Empty:
                 if time.monotonic() - progress_at > timeout_s * (retries + 1):
-                    if sent_max == count - 1 and compare(items, download(link, timeout_s, retries)) is None:
+                    if sent_max == count - 1 and compare(items, download(link, timeout_s, retries, mission_type),
+                                                         mission_type) is None:
                         return  # every item went out and the vehicle holds them: only the ACK was lost
                     what = "MISSION_REQUEST" if sent_max < 0 else f"request after item {sent_max} or MISSION_ACK"
                     raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no {what} after {retries} "
                                                          f"retries of {timeout_s} s") from None
                 link.send(*last)
                 continue
-            if getattr(msg, "mission_type", MISSION) != MISSION:
+            if getattr(msg, "mission_type", MISSION) != mission_type:
                 continue
             if msg.get_type() == "MISSION_ACK":
                 if msg.type == mav.MAV_MISSION_ACCEPTED and sent_max >= count - 1:
@@ -129,8 +131,9 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
             if seq > sent_max:
                 progress_at = time.monotonic()
             it = items[seq]
-            last = ("mission_item_int", link.sysid, 1, seq, it.frame, it.command, 1 if seq == 0 else 0,
-                    it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, MISSION)
+            current = 1 if seq == 0 and mission_type == MISSION else 0
+            last = ("mission_item_int", link.sysid, 1, seq, it.frame, it.command, current,
+                    it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mission_type)
             link.send(*last)
             sent_max = max(sent_max, seq)
             if progress:
@@ -139,17 +142,18 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress) -> None
         link.unsubscribe(q)
 
 
-def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RETRIES) -> list[MissionItem]:
-    """Read the vehicle's mission back."""
+def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RETRIES,
+             mission_type: int = MISSION) -> list[MissionItem]:
+    """Read the vehicle's mission (or, with ``mission_type``, its fence) back."""
     q = link.subscribe("MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ACK")
     reboots = link.telemetry.reboots
     try:
         count = None
         give_up = time.monotonic() + timeout_s * (retries + 1)
         while count is None and time.monotonic() < give_up:
-            link.send("mission_request_list", link.sysid, 1, MISSION)
-            msg = _first(q, lambda m: m.get_type() == "MISSION_COUNT" and getattr(m, "mission_type", MISSION) == MISSION,
-                         REREQUEST_S)
+            link.send("mission_request_list", link.sysid, 1, mission_type)
+            msg = _first(q, lambda m: m.get_type() == "MISSION_COUNT"
+                         and getattr(m, "mission_type", MISSION) == mission_type, REREQUEST_S)
             if msg is not None:
                 count = msg.count
         if count is None:
@@ -165,7 +169,7 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
             missing = [k for k in range(count) if k not in got]
             for k in missing[:WINDOW]:
                 if now - asked.get(k, -1e9) > REREQUEST_S:
-                    link.send("mission_request_int", link.sysid, 1, k, MISSION)
+                    link.send("mission_request_int", link.sysid, 1, k, mission_type)
                     asked[k] = now
             try:
                 msg = q.get(timeout=REREQUEST_S)
@@ -174,13 +178,15 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
                     raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no MISSION_ITEM_INT "
                                                          f"{missing[0]} after {retries} retries of {timeout_s} s") from None
                 continue
+            if getattr(msg, "mission_type", MISSION) != mission_type:
+                continue
             if msg.get_type() == "MISSION_ITEM_INT" and 0 <= msg.seq < count and msg.seq not in got:
                 got[msg.seq] = msg
                 last_progress = time.monotonic()
         items = [MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
                              m.param4, m.x, m.y, m.z, getattr(m, "mission_type", MISSION))
                  for m in (got[k] for k in range(count))]
-        link.send("mission_ack", link.sysid, 1, mav.MAV_MISSION_ACCEPTED, MISSION)
+        link.send("mission_ack", link.sysid, 1, mav.MAV_MISSION_ACCEPTED, mission_type)
         return items
     finally:
         link.unsubscribe(q)
@@ -212,11 +218,12 @@ def _float_eq(a: float, b: float) -> bool:
     return abs(a - b) <= 1e-4 * max(1.0, abs(a))  # MAVLink carries float32
 
 
-def compare(sent: list[MissionItem], got: list[MissionItem]) -> str | None:
-    """None if the vehicle holds the mission, else what differs first."""
+def compare(sent: list[MissionItem], got: list[MissionItem], mission_type: int = MISSION) -> str | None:
+    """None if the vehicle holds the mission (or fence), else what differs first."""
     if len(sent) != len(got):
         return f"{len(got)} items on the vehicle, {len(sent)} sent"
-    for a, b in zip(sent[1:], got[1:]):  # item 0 is the vehicle's home
+    first = 1 if mission_type == MISSION else 0  # a mission's item 0 is the vehicle's home
+    for a, b in zip(sent[first:], got[first:]):
         a = as_stored(a)
         for f in ("command", "frame", "autocontinue", "x", "y"):
             if getattr(a, f) != getattr(b, f):
@@ -227,11 +234,12 @@ def compare(sent: list[MissionItem], got: list[MissionItem]) -> str | None:
     return None
 
 
-def verify(link: VehicleLink, sent: list[MissionItem], reboots_before: int | None = None) -> None:
-    """Read the mission back and compare; a vehicle whose mission vanished (it holds no more
-    than home) or whose boot time went back since ``reboots_before`` is named as rebooted."""
-    got = download(link)
-    diff = compare(sent, got)
+def verify(link: VehicleLink, sent: list[MissionItem], reboots_before: int | None = None,
+           mission_type: int = MISSION) -> None:
+    """Read the mission (or fence) back and compare; a vehicle whose mission vanished (it holds
+    no more than home) or whose boot time went back since ``reboots_before`` is named as rebooted."""
+    got = download(link, mission_type=mission_type)
+    diff = compare(sent, got, mission_type)
     if diff:
         rebooted = reboots_before is not None and link.telemetry.reboots > reboots_before
         if len(got) <= 1 < len(sent) or rebooted:

@@ -188,6 +188,9 @@ class FlightSettings:
     #: stand (``replan_on_loss``), or everyone lands (false)
     lost_after_s: float = 5.0
     replan_on_loss: bool = True
+    #: the map's bounds and a ceiling as every vehicle's geofence (uploaded, read back, enabled;
+    #: a breach brakes the vehicle; restored after the flight)
+    geofence: bool = True
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):

@@ -19,12 +19,15 @@ FRAME_MISSION = mavlink.MAV_FRAME_MISSION  # 2: no position
 FRAME_GLOBAL_RELATIVE_ALT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT  # 3: QGC's convention
 FRAME_GLOBAL_RELATIVE_ALT_INT = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT  # 6
 MISSION_TYPE_MISSION = mavlink.MAV_MISSION_TYPE_MISSION
+MISSION_TYPE_FENCE = mavlink.MAV_MISSION_TYPE_FENCE
+FENCE_VERTEX_INCLUSION = mavlink.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION  # 5001
 
 #: commands that carry a position in x/y/z
 POSITIONAL = {NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF}
 COMMAND_NAMES = {NAV_WAYPOINT: "NAV_WAYPOINT", NAV_LOITER_TIME: "NAV_LOITER_TIME",
                  NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", NAV_LAND: "NAV_LAND", NAV_TAKEOFF: "NAV_TAKEOFF",
-                 NAV_DELAY: "NAV_DELAY", DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
+                 NAV_DELAY: "NAV_DELAY", DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
+                 FENCE_VERTEX_INCLUSION: "FENCE_POLYGON_VERTEX_INCLUSION"}
 
 
 def deg_to_e7(deg: float) -> int:
@@ -91,3 +94,15 @@ class Mission:
     home_alt_amsl_m: float
     cruise_speed_m_s: float = 1.0
     meta: dict = field(default_factory=dict)
+
+
+def fence_items(polygon_latlon: list[tuple[float, float]]) -> list[MissionItem]:
+    """An inclusion polygon as the items of a FENCE upload (mission_type FENCE): one
+    NAV_FENCE_POLYGON_VERTEX_INCLUSION per vertex, param1 the vertex count, in MAV_FRAME_GLOBAL
+    (no altitude: the altitude limit is the parameter FENCE_ALT_MAX), as QGroundControl sends it."""
+    n = len(polygon_latlon)
+    if n < 3:
+        raise ValueError(f"a fence polygon needs at least 3 vertices, got {n}")
+    return [MissionItem(k, FRAME_GLOBAL, FENCE_VERTEX_INCLUSION, 0, 1, float(n), x=deg_to_e7(lat), y=deg_to_e7(lon),
+                        mission_type=MISSION_TYPE_FENCE)
+            for k, (lat, lon) in enumerate(polygon_latlon)]

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 #: unit -> factor to SI
 _SCALE = {"cm": 0.01, "cm/s": 0.01, "cm/s/s": 0.01, "cm/s/s/s": 0.01, "m/s/s/s": 1.0, "s": 1.0, "ms": 0.001,
-          "": 1.0}
+          "m": 1.0, "": 1.0}
 
 
 @dataclass(frozen=True)
@@ -49,6 +49,11 @@ SPECS = (
     ParamSpec("MAV_GCS_SYSID", 255.0, "", 1.0),  # whose heartbeats keep the GCS failsafe off
     ParamSpec("FS_GCS_ENABLE", 0.0, ""),  # ground-station-loss failsafe: 0 off, 1 RTL, 5 LAND (others: LAND)
     ParamSpec("FS_GCS_TIMEOUT", 5.0, "s", 1.0),  # ... after this long without its heartbeat
+    ParamSpec("FENCE_ENABLE", 0.0, ""),  # the geofence (sim/fence.py)
+    ParamSpec("FENCE_TYPE", 7.0, ""),  # bits: 1 altitude, 2 circle, 4 polygon
+    ParamSpec("FENCE_ACTION", 1.0, ""),  # 0 report, 1 RTL, 2 LAND, 4 BRAKE (3, 5: RTL)
+    ParamSpec("FENCE_ALT_MAX", 100.0, "m", 1.0),
+    ParamSpec("FENCE_RADIUS", 300.0, "m", 30.0),
 )
 
 

@@ -25,6 +25,7 @@ from .link import MAX_SIGNING_STREAMS, SIGNING_REFUSALS, setup_signing
 from .mission_store import MissionStore
 from .modes import NEEDS_POSITION, Mode, flight_modes
 from .params import Params
+from .fence import FenceStore
 from .poscontrol import Airframe, LoiterBrake, Setpoint
 from .sensors import Battery, PositionNoise
 from .streams import Streams
@@ -97,6 +98,7 @@ class Vehicle:
         self.noise = PositionNoise(cfg.gps_noise_m, seed)
         self.geodesy = LocalGeodesy(cfg.lat_deg, cfg.lon_deg, cfg.alt_amsl_m)
         self.gcs = (255, 190)  # who the replies go to (learnt from the GCS's heartbeat)
+        self.fence = FenceStore(self)  # kept over a reboot, as ArduCopter keeps it in storage
         self.boot()
 
     # --- life cycle -----------------------------------------------------------------------
@@ -189,7 +191,8 @@ class Vehicle:
                 self.gcs_heartbeat_s = self.clock.now()
                 self.gcs_failsafe = False  # as ArduCopter: cleared when the GCS is back (the mode stays)
         elif kind.startswith("MISSION_"):
-            self.store.handle(msg)
+            fence = getattr(msg, "mission_type", 0) == mav.MAV_MISSION_TYPE_FENCE
+            (self.fence if fence else self.store).handle(msg)
         elif kind in ("COMMAND_LONG", "COMMAND_INT"):
             self._command(msg)
         elif kind == "SET_MODE":
@@ -391,6 +394,7 @@ class Vehicle:
         now = self.clock.now() if now_s is None else now_s
         self.battery.step(dt, self.armed)
         self._gcs_failsafe_check(now)
+        self.fence.check()
         if self.armed and not self.landed:
             self.modes[self.mode].step(self, now, dt)
             self._fly(dt)

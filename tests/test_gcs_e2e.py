@@ -137,10 +137,12 @@ def test_eight_vehicles_fly_the_plan_on_one_clock(fleet, plan, tmp_path):
     # one clock: every vehicle arrives when the fleet clock reaches its trajectory's end, however
     # the clock was slowed (stop-safe speeds, holds): nobody is late on its own
     assert max(rep.arrival_tau_late_s.values()) <= 1.0, rep.arrival_tau_late_s
-    # GUID_TIMEOUT shortened and the ground-station-loss failsafe set to land, for the flight only
+    # GUID_TIMEOUT shortened, the ground-station-loss failsafe set to land and the geofence on,
+    # for the flight only; the fence polygon (the map's corners) read back on every vehicle
     changed = sorted((p.vehicle, p.name) for p in flight.params)
-    assert changed == sorted((v.name, k) for v in fleet.vehicles for k in ("GUID_TIMEOUT", "FS_GCS_ENABLE",
-                                                                           "FS_GCS_TIMEOUT"))
+    assert changed == sorted((v.name, k) for v in fleet.vehicles for k in (
+        "GUID_TIMEOUT", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "FENCE_TYPE", "FENCE_ACTION", "FENCE_ALT_MAX", "FENCE_ENABLE"))
+    assert all(len(server.vehicle(v.sysid).fence.polygon()) == 4 for v in fleet.vehicles)
     sysid = {v.name: v.sysid for v in fleet.vehicles}
     assert all(server.vehicle(sysid[p.vehicle]).params[p.name] == pytest.approx(p.old) for p in flight.params)
 
