@@ -54,6 +54,11 @@ LAND_LOST_FOR_S = 120.0
 #: station gone its failsafe lands it. Land at once (2) would descend from wherever the breach
 #: carried it; RTL (1) would climb and fly home across the map, through the others
 FENCE_TYPE_ALT_POLYGON = 5
+#: ArduCopter's fence avoidance (AVOID_ENABLE's default) holds a GUIDED vehicle FENCE_MARGIN (2 m)
+#: inside its fence (SITL: stopped 1.99 m short of a fence 4 m away): the polygon lies this far
+#: outside the map, so that no trajectory inside it is ever bent, and a vehicle flying away is
+#: held half a metre outside the map (and braked where avoidance cannot hold it)
+FENCE_OUTSIDE_MAP_M = 2.5
 FENCE_ACTION_BRAKE = 4
 FENCE_ALT_ABOVE_M = 3.0  # the ceiling this far above the highest layer
 FENCE_ALT_MAX_MIN_M = 10.0  # ArduCopter's smallest FENCE_ALT_MAX
@@ -212,14 +217,14 @@ class Flight:
         return params
 
     def fence(self) -> list:
-        """The geofence every vehicle gets (mission_type FENCE): the map's bounds as an inclusion
-        polygon, as the .plan files carry it; nothing where ``[flight] geofence`` is off."""
+        """The geofence every vehicle gets (mission_type FENCE): the map's bounds grown by
+        FENCE_OUTSIDE_MAP_M as an inclusion polygon; nothing where ``[flight] geofence`` is off."""
         if not self.settings.geofence:
             return []
         from mission_io.convert import map_fence
         from mission_io.items import fence_items
 
-        return fence_items(map_fence(self.fleet))
+        return fence_items(map_fence(self.fleet, grow_m=FENCE_OUTSIDE_MAP_M))
 
     def _set_params(self) -> None:
         self.guid_timeout_s = self.fly_on_s()
@@ -233,8 +238,9 @@ class Flight:
 
         fence = self.fence()
         if fence:
-            self.say(f"geofence: the map's bounds ({len(fence)} vertices) and {wanted['FENCE_ALT_MAX']:g} m up; a "
-                     "breach brakes the vehicle (FENCE_ACTION 4), the fleet holds for it and lands it")
+            self.say(f"geofence: the map's bounds + {FENCE_OUTSIDE_MAP_M:g} m ({len(fence)} vertices) and "
+                     f"{wanted['FENCE_ALT_MAX']:g} m up; a breach brakes the vehicle (FENCE_ACTION 4), the fleet holds "
+                     "for it and lands it")
 
         def one(name):
             link, _ = self._vehicle(name)

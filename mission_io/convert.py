@@ -39,12 +39,12 @@ def fleet_missions(solution: Solution, fleet: Fleet, start_utc_s: float | None =
     return out
 
 
-def map_fence(fleet: Fleet) -> list[tuple[float, float]]:
-    """The map's bounds as (lat, lon) corners: the geofence inclusion polygon."""
+def map_fence(fleet: Fleet, grow_m: float = 0.0) -> list[tuple[float, float]]:
+    """The map's bounds (grown by ``grow_m`` on every side) as (lat, lon) corners: the geofence
+    inclusion polygon."""
     grid = load_map(fleet.map_path, 0.5)
     x0, y0, x1, y1 = grid.bounds_m
-    import numpy as np
-
+    x0, y0, x1, y1 = x0 - grow_m, y0 - grow_m, x1 + grow_m, y1 + grow_m
     lat, lon, _ = fleet.geo.to_wgs84(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]]))
     return [(float(a), float(b)) for a, b in zip(lat, lon)]
 

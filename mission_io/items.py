@@ -99,10 +99,11 @@ class Mission:
 def fence_items(polygon_latlon: list[tuple[float, float]]) -> list[MissionItem]:
     """An inclusion polygon as the items of a FENCE upload (mission_type FENCE): one
     NAV_FENCE_POLYGON_VERTEX_INCLUSION per vertex, param1 the vertex count, in MAV_FRAME_GLOBAL
-    (no altitude: the altitude limit is the parameter FENCE_ALT_MAX), as QGroundControl sends it."""
+    (no altitude: the altitude limit is the parameter FENCE_ALT_MAX), autocontinue 0 (ArduCopter
+    reads fence items back with 0 whatever was sent: seen on SITL 4.7)."""
     n = len(polygon_latlon)
     if n < 3:
         raise ValueError(f"a fence polygon needs at least 3 vertices, got {n}")
-    return [MissionItem(k, FRAME_GLOBAL, FENCE_VERTEX_INCLUSION, 0, 1, float(n), x=deg_to_e7(lat), y=deg_to_e7(lon),
+    return [MissionItem(k, FRAME_GLOBAL, FENCE_VERTEX_INCLUSION, 0, 0, float(n), x=deg_to_e7(lat), y=deg_to_e7(lon),
                         mission_type=MISSION_TYPE_FENCE)
             for k, (lat, lon) in enumerate(polygon_latlon)]

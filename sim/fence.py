@@ -5,9 +5,12 @@ MISSION_ACK with mission_type FENCE), read back as sent; polygon inclusion verti
 (NAV_FENCE_POLYGON_VERTEX_INCLUSION, param1 the vertex count) make the polygon. Enforced while
 FENCE_ENABLE is 1 and the vehicle is armed and flying: above FENCE_ALT_MAX (FENCE_TYPE bit 1),
 outside the inclusion polygon (bit 4) or further than FENCE_RADIUS from home (bit 2) is a breach:
-'Fence Breach' and FENCE_ACTION: 0 report only, 1 RTL, 2 LAND, 4 BRAKE (ArduCopter's "brake or
+'Polygon fence breached' (as SITL says it) and FENCE_ACTION: 0 report only, 1 RTL, 2 LAND, 4 BRAKE (ArduCopter's "brake or
 land"; BRAKE needs a position, which a flying vehicle here has); the SmartRTL actions (3, 5) as RTL.
-Once per breach: back inside clears it.
+Once per breach: back inside clears it. Not modelled: ArduCopter's fence *avoidance*
+(AVOID_ENABLE's default), which holds a GUIDED vehicle FENCE_MARGIN (2 m) inside its fence (SITL:
+1.98 m short of a fence 4 m away) and breaches only where avoidance cannot hold it; the flights'
+fence lies 2.5 m outside the map (``gcs.flight.FENCE_OUTSIDE_MAP_M``), beyond anything they fly.
 """
 from __future__ import annotations
 
@@ -69,7 +72,8 @@ class FenceStore:
                 self._ack(mav.MAV_MISSION_INVALID_SEQUENCE)
                 return
             frame, command, p1, p2, p3, p4, x, y, z = self.items[seq]
-            v.send(v.mav.mission_item_int_encode(*v.gcs, seq, frame, command, 0, 1, p1, p2, p3, p4, x, y, z, FENCE))
+            # autocontinue 0 whatever was sent, as ArduCopter reads fence items back
+            v.send(v.mav.mission_item_int_encode(*v.gcs, seq, frame, command, 0, 0, p1, p2, p3, p4, x, y, z, FENCE))
         elif kind == "MISSION_CLEAR_ALL":
             self.items, self.upload = [], None
             self._ack(mav.MAV_MISSION_ACCEPTED)
@@ -91,12 +95,12 @@ class FenceStore:
         kinds = int(p["FENCE_TYPE"])
         here = v.here()
         if kinds & ALT_MAX and v.state.pos[2] > p.si("FENCE_ALT_MAX"):
-            return "altitude"
+            return "Max altitude"
         poly = self.polygon()
         if kinds & POLYGON and len(poly) >= 3 and not inside(here, poly):
-            return "polygon"
+            return "Polygon"
         if kinds & CIRCLE and abs(here) > p.si("FENCE_RADIUS"):
-            return "circle"
+            return "Circle"
         return None
 
     def check(self) -> None:
@@ -112,7 +116,7 @@ class FenceStore:
         if self.breached:
             return
         self.breached = True
-        v.statustext(f"Fence Breach: {why}", mav.MAV_SEVERITY_CRITICAL)
+        v.statustext(f"{why} fence breached", mav.MAV_SEVERITY_CRITICAL)  # SITL: "Polygon fence breached"
         action = int(v.params["FENCE_ACTION"])
         if action == 0:
             return

@@ -38,7 +38,7 @@ def square_around_home(half_m: float):
 def test_a_fence_uploaded_and_read_back_and_a_breach_brakes_the_vehicle():
     """A 10 m square fence round home, uploaded with the ground station's protocol (FENCE) and
     read back item by item; FENCE_ENABLE 1, ACTION 4 (brake): a vehicle flown out east at 2 m/s
-    in GUIDED says 'Fence Breach' and is in BRAKE just past the fence; the mission is untouched."""
+    in GUIDED says 'Polygon fence breached' and is in BRAKE just past the fence; the mission is untouched."""
     sim = start_sim(1, speedup=10.0, readiness_s=0.5)
     link = VehicleLink("uav1", f"udpout:127.0.0.1:{sim.ports[0]}", 1)
     try:
@@ -58,6 +58,12 @@ def test_a_fence_uploaded_and_read_back_and_a_breach_brakes_the_vehicle():
             time.sleep(0.1 / sim.clock.speedup)
         v = sim.vehicle(1)
         assert v.mode.name == "BRAKE"
+        texts, deadline = [], time.monotonic() + 3.0
+        while "Polygon fence breached" not in texts and time.monotonic() < deadline:
+            msg = c.recv_match(type="STATUSTEXT", blocking=True, timeout=0.2)  # the vehicle answers its last GCS
+            if msg is not None:
+                texts.append(msg.text)
+        assert "Polygon fence breached" in texts, texts
         east = v.here().real
         assert 5.0 <= east <= 6.5, east  # caught at the fence, not further than a brake from it
         assert v.fence.breached

@@ -692,6 +692,74 @@ class _DelayProxy:
                 pass
 
 
+def test_the_geofence_is_held_and_a_breach_brakes_arducopter(tmp_path):
+    """A square fence 4 m round one ArduCopter's start, uploaded with the ground station's mission
+    protocol as mission_type FENCE and read back item by item; FENCE_TYPE 5, FENCE_ACTION 4,
+    FENCE_ENABLE 1, as every flight sets them. Flown east in GUIDED at 1.5 m/s: ArduCopter's fence
+    avoidance (AVOID_ENABLE's default) holds it FENCE_MARGIN (2 m) inside, in GUIDED (why the
+    flights' fence lies 2.5 m outside the map); with avoidance off (AVOID_ENABLE 0) it breaches,
+    says so and brakes (BRAKE), its own telemetry showing where."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    from gcs import protocol
+    from gcs.errors import GcsError
+    from gcs.link import COPTER_MODES
+    from mission_io.items import fence_items
+
+    fleet = _fleet4()
+    fleet = dataclasses.replace(fleet, vehicles=fleet.vehicles[:1])
+    v = fleet.vehicles[0]
+    corners = np.array(v.start) + np.array([[-4.0, -4.0], [4.0, -4.0], [4.0, 4.0], [-4.0, 4.0]])
+    lat, lon, _ = fleet.geo.to_wgs84(corners)
+    fence = fence_items([(float(a), float(b)) for a, b in zip(lat, lon)])
+    names = {n: k for k, n in COPTER_MODES.items()}
+
+    def fly_east(link, seconds):
+        """1.5 m/s east in GUIDED until the mode changes or ``seconds``; (mode then, metres east)."""
+        until = time.monotonic() + seconds
+        while link.telemetry.mode == COPTER_MODES["GUIDED"] and time.monotonic() < until:
+            link.send("set_position_target_local_ned", 0, link.sysid, 1, mav.MAV_FRAME_LOCAL_NED, 0xDC7,
+                      0, 0, 0, 0.0, 1.5, 0, 0, 0, 0, 0, 0)
+            time.sleep(0.1)
+        mode = link.telemetry.mode
+        time.sleep(3.0)  # let it stop
+        return mode, float(fleet.geo.to_map(link.telemetry.lat_deg, link.telemetry.lon_deg)[0] - v.start[0])
+
+    with _Sitl(tmp_path, fleet) as sitl, FleetLinks(sitl.fleet) as fl:
+        assert all(r.ok for r in fl.connect(30.0).values())
+        link = fl.links[v.name]
+        protocol.upload(link, fence, mission_type=mav.MAV_MISSION_TYPE_FENCE)
+        protocol.verify(link, fence, mission_type=mav.MAV_MISSION_TYPE_FENCE)
+        for name, value in (("FENCE_TYPE", 5), ("FENCE_ACTION", 4), ("FENCE_ALT_MAX", 10), ("FENCE_ENABLE", 1)):
+            protocol.set_param(link, name, value)
+            assert protocol.get_param(link, name) == pytest.approx(value)
+        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["GUIDED"], name="set mode GUIDED")
+        deadline = time.monotonic() + 120.0
+        while True:  # a fresh SITL arms after about 40 s (GPS, EKF)
+            try:
+                protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, name="arm")
+                break
+            except GcsError:
+                assert time.monotonic() < deadline, link.telemetry.status_texts[-5:]
+                time.sleep(2.0)
+        protocol.command(link, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0, name="takeoff")
+        while (link.telemetry.alt_rel_m or 0.0) < 2.8:
+            assert time.monotonic() < deadline + 60, "no take-off"
+            time.sleep(0.2)
+        held_mode, held_east = fly_east(link, 12.0)
+        avoid = protocol.get_param(link, "AVOID_ENABLE")
+        protocol.set_param(link, "AVOID_ENABLE", 0)
+        breach_mode, breach_east = fly_east(link, 12.0)
+        texts = list(link.telemetry.status_texts)
+        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, COPTER_MODES["LAND"], name="set mode LAND")
+    print(f"\nSITL geofence 4 m round the start: with avoidance (AVOID_ENABLE {avoid:g}) held in "
+          f"{names.get(held_mode)} {held_east:.2f} m east; without it: {names.get(breach_mode)}, stopped "
+          f"{breach_east:.2f} m east; texts {texts[-6:]}")
+    assert held_mode == COPTER_MODES["GUIDED"] and 1.0 <= held_east <= 3.0, (held_mode, held_east)
+    assert breach_mode == COPTER_MODES["BRAKE"], (breach_mode, texts)
+    assert 4.0 <= breach_east <= 7.0, breach_east  # SITL: 6.15 m (the breach at 4 m, then a brake from 1.5 m/s)
+
+
 #: (vehicle, fleet time, seconds silent): every link, short and long, on the 4-UAV swap
 SITL_OUTAGES = [("uav1", 3.0, 0.5), ("uav2", 6.0, 1.0), ("uav3", 9.0, 3.0), ("uav4", 13.0, 1.0)]
 
