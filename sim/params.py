@@ -49,6 +49,9 @@ SPECS = (
     ParamSpec("MAV_GCS_SYSID", 255.0, "", 1.0),  # whose heartbeats keep the GCS failsafe off
     ParamSpec("FS_GCS_ENABLE", 0.0, ""),  # ground-station-loss failsafe: 0 off, 1 RTL, 5 LAND (others: LAND)
     ParamSpec("FS_GCS_TIMEOUT", 5.0, "s", 1.0),  # ... after this long without its heartbeat
+    ParamSpec("BATT_LOW_VOLT", 10.5, ""),  # volts: the battery failsafe's threshold (0: off)
+    ParamSpec("BATT_LOW_TIMER", 10.0, "s"),  # ... held this long below it
+    ParamSpec("BATT_FS_LOW_ACT", 0.0, ""),  # 0 warn only, 1 LAND, 2 RTL (others: LAND)
     ParamSpec("FENCE_ENABLE", 0.0, ""),  # the geofence (sim/fence.py)
     ParamSpec("FENCE_TYPE", 7.0, ""),  # bits: 1 altitude, 2 circle, 4 polygon
     ParamSpec("FENCE_ACTION", 1.0, ""),  # 0 report, 1 RTL, 2 LAND, 4 BRAKE (3, 5: RTL)

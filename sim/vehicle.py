@@ -128,6 +128,8 @@ class Vehicle:
         self.last_log_t = -1.0
         self.gcs_heartbeat_s: float | None = None  # vehicle time of the GCS's last heartbeat
         self.gcs_failsafe = False
+        self.battery_failsafe = False
+        self._battery_low_since: float | None = None
 
     def ready(self) -> bool:
         """The readiness time has passed (GPS and EKF would be up on a healthy vehicle)."""
@@ -394,6 +396,7 @@ class Vehicle:
         now = self.clock.now() if now_s is None else now_s
         self.battery.step(dt, self.armed)
         self._gcs_failsafe_check(now)
+        self._battery_failsafe_check(now)
         self.fence.check()
         if self.armed and not self.landed:
             self.modes[self.mode].step(self, now, dt)
@@ -425,6 +428,28 @@ class Vehicle:
         self.gcs_failsafe = True
         self.statustext("GCS Failsafe", mav.MAV_SEVERITY_CRITICAL)
         self.set_mode(RTL if action == 1 else LAND)
+
+    def _battery_failsafe_check(self, now: float) -> None:
+        """ArduCopter's low-battery failsafe: the voltage below BATT_LOW_VOLT (not 0) for
+        BATT_LOW_TIMER while armed and flying: 'Battery 1 is low' and BATT_FS_LOW_ACT (0 warn,
+        1 LAND, 2 RTL; other actions modelled as LAND). Once: it stays set for the flight."""
+        low = self.params["BATT_LOW_VOLT"]
+        if self.battery_failsafe or low <= 0 or not self.armed or self.landed:
+            self._battery_low_since = None
+            return
+        if self.battery.voltage_mv / 1000.0 >= low:
+            self._battery_low_since = None
+            return
+        if self._battery_low_since is None:
+            self._battery_low_since = now
+        if now - self._battery_low_since < self.params.si("BATT_LOW_TIMER"):
+            return
+        self.battery_failsafe = True
+        self.statustext(f"Battery 1 is low {self.battery.voltage_mv / 1000.0:.2f}V used "
+                        f"{self.battery.consumed_mah:.0f} mAh", mav.MAV_SEVERITY_CRITICAL)
+        action = int(self.params["BATT_FS_LOW_ACT"])
+        if action:
+            self.set_mode(RTL if action == 2 else LAND)
 
     def _fall(self, dt: float) -> None:
         self.state.vel[0] = self.state.vel[1] = 0.0

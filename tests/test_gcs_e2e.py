@@ -265,6 +265,28 @@ def test_a_vehicle_that_stops_moving_is_landed_and_the_others_are_flown_round_it
     assert flown.ok, flown.summary()
 
 
+def test_a_vehicle_whose_battery_failsafe_lands_it_is_flown_round(fleet4, plan4, tmp_path):
+    """uav4's battery failsafe is set as its owner would (BATT_LOW_VOLT 14 V on its 4S pack,
+    BATT_FS_LOW_ACT 1: land) and its pack runs down at tau 4 s: after BATT_LOW_TIMER it lands by
+    itself, the fleet holds for it (out of GUIDED), it is lost, and the others are replanned and
+    arrive."""
+    def drain_uav4(flight, server):
+        v = server.vehicle(4)
+        v.params.set("BATT_LOW_VOLT", 14.0)
+        v.params.set("BATT_LOW_TIMER", 2.0)
+        v.params.set("BATT_FS_LOW_ACT", 1)
+        wait_for(lambda: flight.snapshot is not None and flight.snapshot.tau_s > 4.0, 60, "tau > 4 s")
+        v.battery.remaining_pct = 5.0
+        wait_for(lambda: flight.state in (FlightState.DONE, FlightState.FAILED), 120, "the flight to end")
+
+    flight, error, logs, flown, server = fly_in_sim(fleet4, plan4, tmp_path, during=drain_uav4)
+    assert error is None, error
+    assert server.vehicle(4).battery_failsafe
+    assert set(flight.lost) == {"uav4"} and HoldReason.NOT_GUIDED.value in flight.lost["uav4"][1], flight.lost
+    assert set(flight.report.arrival_error_s) == {"uav1", "uav2", "uav3"}, "the others arrived"
+    assert flown.ok, flown.summary()
+
+
 def test_missions_that_fail_the_verifier_are_not_uploaded(fleet4, plan4):
     verdict = dataclasses.replace(plan4.mission_report, violations=[_separation_violation()])
     bad = dataclasses.replace(plan4, mission_report=verdict)
