@@ -55,12 +55,18 @@ def test_the_zone_keeps_d_min_where_there_is_room_and_leaves_a_survivor_room_to_
         assert radius <= distance - (r_uav + m_o) - 0.05 + 1e-9  # the survivor's start stays free
 
 
-def test_a_vehicle_held_for_its_own_trouble_past_lost_after_s_is_lost_and_the_others_are_not():
+def two_uavs(lost_after_s: float):
+    """The supervisor's two-UAV plan on a stepped clock, vehicles lost after ``lost_after_s``."""
     clock = SteppedClock()
     fly = two_uav_plan()
     links = {n: FakeLink(n, k + 1, clock, GEO) for k, n in enumerate(fly.paths)}
     sup = Supervisor(links, fly, GEO, {n: 3.0 for n in links}, GRID, 0.5, 0.15, 0.2, 10.0, clock=clock,
-                     lost_after_s=3.0)
+                     lost_after_s=lost_after_s)
+    return clock, fly, links, sup
+
+
+def test_a_vehicle_held_for_its_own_trouble_past_lost_after_s_is_lost_and_the_others_are_not():
+    clock, fly, links, sup = two_uavs(lost_after_s=3.0)
     fly_steps(clock, fly, links, sup, 30)
     links["uav2"].telemetry.mode = COPTER_MODES["LOITER"]
     snap = fly_steps(clock, fly, links, sup, 25)
@@ -71,13 +77,9 @@ def test_a_vehicle_held_for_its_own_trouble_past_lost_after_s_is_lost_and_the_ot
 
 
 def test_a_vehicle_is_lost_for_its_own_trouble_not_for_a_long_hold_it_had_no_part_in():
-    """The fleet held 10 s for uav1 (out of GUIDED) and uav2 only now off its path: uav1 is lost,
-    uav2 (in its own trouble for a moment) is not."""
-    clock = SteppedClock()
-    fly = two_uav_plan()
-    links = {n: FakeLink(n, k + 1, clock, GEO) for k, n in enumerate(fly.paths)}
-    sup = Supervisor(links, fly, GEO, {n: 3.0 for n in links}, GRID, 0.5, 0.15, 0.2, 10.0, clock=clock,
-                     lost_after_s=8.0)
+    """The fleet held 8 s for uav1 (out of GUIDED), and uav2 only now out of GUIDED too: uav1 is
+    lost, uav2 (in its own trouble for a moment) is not."""
+    clock, fly, links, sup = two_uavs(lost_after_s=8.0)
     fly_steps(clock, fly, links, sup, 30)
     links["uav1"].telemetry.mode = COPTER_MODES["LOITER"]
     fly_steps(clock, fly, links, sup, 78)  # 7.8 s: not yet
