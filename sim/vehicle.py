@@ -432,7 +432,9 @@ class Vehicle:
     def _battery_failsafe_check(self, now: float) -> None:
         """ArduCopter's low-battery failsafe: the voltage below BATT_LOW_VOLT (not 0) for
         BATT_LOW_TIMER while armed and flying: 'Battery 1 is low' and BATT_FS_LOW_ACT (0 warn,
-        1 LAND, 2 RTL; other actions modelled as LAND). Once: it stays set for the flight."""
+        1 LAND, 2 RTL; other actions modelled as LAND). Once: it stays set for the flight. SITL,
+        GUIDED at 1 m/s, BATT_LOW_TIMER 2 s: the texts and the mode change 2.1-2.2 s after the drop;
+        LAND stopped it in 1.5 s (0.75 m on), RTL in 2 s (1.05 m) and climbed to RTL_ALT."""
         low = self.params["BATT_LOW_VOLT"]
         if self.battery_failsafe or low <= 0 or not self.armed or self.landed:
             self._battery_low_since = None
@@ -445,8 +447,10 @@ class Vehicle:
         if now - self._battery_low_since < self.params.si("BATT_LOW_TIMER"):
             return
         self.battery_failsafe = True
+        # as SITL says it: "Battery 1 is low 10.50V used 74 mAh", "Battery Failsafe" (severity 4)
         self.statustext(f"Battery 1 is low {self.battery.voltage_mv / 1000.0:.2f}V used "
-                        f"{self.battery.consumed_mah:.0f} mAh", mav.MAV_SEVERITY_CRITICAL)
+                        f"{self.battery.consumed_mah:.0f} mAh", mav.MAV_SEVERITY_WARNING)
+        self.statustext("Battery Failsafe", mav.MAV_SEVERITY_WARNING)
         action = int(self.params["BATT_FS_LOW_ACT"])
         if action:
             self.set_mode(RTL if action == 2 else LAND)

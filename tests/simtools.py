@@ -43,11 +43,12 @@ MODE_NUMBERS = {name: number for number, name in mavutil.mode_mapping_acm.items(
 
 
 def start_sim(n=1, speedup=20.0, readiness_s=1.0, faults=None, spacing_m=3.0, seed=0, **kw) -> SimServer:
+    kw.setdefault("upload_grace_s", min(0.5, readiness_s))
     configs = []
     for i in range(n):
         lat, lon, _ = pymap3d.enu2geodetic(i * spacing_m, 0.0, 0.0, *HOME)
         configs.append(VehicleConfig(i + 1, 0, float(lat), float(lon), HOME[2], readiness_s=readiness_s,
-                                     upload_grace_s=min(0.5, readiness_s), **kw))
+                                     **kw))
     return SimServer(configs, SimClock(speedup), faults, seed=seed, log_origin=(*HOME, 0.0)).start()
 
 

@@ -282,6 +282,7 @@ def test_a_vehicle_whose_battery_failsafe_lands_it_is_flown_round(fleet4, plan4,
     flight, error, logs, flown, server = fly_in_sim(fleet4, plan4, tmp_path, during=drain_uav4)
     assert error is None, error
     assert server.vehicle(4).battery_failsafe
+    assert "Battery Failsafe" in flight.links.links["uav4"].telemetry.status_texts  # said as ArduCopter says it
     assert set(flight.lost) == {"uav4"} and HoldReason.NOT_GUIDED.value in flight.lost["uav4"][1], flight.lost
     assert set(flight.report.arrival_error_s) == {"uav1", "uav2", "uav3"}, "the others arrived"
     assert flown.ok, flown.summary()

@@ -119,7 +119,8 @@ def test_px4_style_requests_int():
 
 
 def test_upload_right_after_boot_gets_no_space():
-    s = start_sim(1, readiness_s=5.0, speedup=1.0)
+    # a grace long enough that a busy machine's connect does not outlast it (0.5 s did, under load)
+    s = start_sim(1, readiness_s=30.0, speedup=1.0, upload_grace_s=30.0)
     try:
         c = client(s.ports[0])
         ack, _ = upload_raw(c, mission_items())
