@@ -6,9 +6,15 @@ start; if one fails, nobody starts: the others hold, then land in place) -> RUNN
 supervisor flies the plan on one fleet clock; HOLDING while the clock is stopped) -> ENDING
 (each vehicle's end action: hover = LOITER at the goal, land = LAND there; a planned return was
 part of the plan) -> DONE. ``abort()`` cancels whatever step is running: on the ground everybody
-disarms, in the air the fleet holds on its paths and lands in place. Parameters the flight
-changes (GUID_TIMEOUT, so that a vehicle whose targets stop flies on for half a second, not
-three) are listed and put back at the end.
+disarms, in the air the fleet holds on its paths and lands in place.
+
+Before arming, every vehicle gets what keeps it safe without this ground station, each change
+listed and put back at the end (``flight_params``): GUID_TIMEOUT (a vehicle whose targets stop
+flies on for under a second, not three), the ground-station-loss failsafe (FS_GCS_ENABLE Land,
+FS_GCS_TIMEOUT) and the geofence (the map's bounds uploaded as mission_type FENCE and read back,
+a ceiling, brake on a breach). In the air: a hold for trouble that does not clear within
+``hold_limit_s`` lands everyone; a vehicle in its own trouble for ``lost_after_s`` is lost: it is
+landed in place and the others are replanned from where they stand and fly on (``gcs.replan``).
 """
 from __future__ import annotations
 
