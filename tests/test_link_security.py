@@ -140,9 +140,14 @@ def test_a_fake_read_back_does_not_make_verification_pass(sim_link):
         return out
 
     with Spoofer(link, 1, fake_read_back, period_s=0.02):
+        # the spoofed read-back is arriving (and dropped) before the verification starts: on a
+        # busy machine the spoofer's thread may not have run yet (a loaded CI run verified first)
+        deadline = time.monotonic() + 10.0
+        while link.dropped["address"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert link.dropped["address"] > 0  # the spoofed read-back arrived and was dropped
         with pytest.raises(VerifyFailed, match="23 items on the vehicle, 100 sent"):
             protocol.verify(link, items)
-    assert link.dropped["address"] > 0  # the spoofed read-back arrived and was dropped
 
 
 def test_other_systems_and_components_are_dropped_and_counted():
