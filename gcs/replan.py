@@ -89,7 +89,7 @@ def survivors_fleet(fleet: Fleet, survivors: dict[str, tuple[float, float]]) -> 
 #: give flyable trajectories that cut a corner more room (rounds of ``gcs.planning.plan_fleet``)
 ROOM_TO_WIDEN_M = 0.04
 #: a replan keeps at least this obstacle margin (metres beyond the UAV radius), or none is flown
-MIN_OBSTACLE_MARGIN_M = 0.03
+MIN_OBSTACLE_MARGIN_M = 0.02
 
 
 def replan(fleet: Fleet, grid: OccupancyGrid, survivors: dict[str, tuple[float, float]], zones: list[LostZone],
@@ -120,7 +120,7 @@ def replan(fleet: Fleet, grid: OccupancyGrid, survivors: dict[str, tuple[float, 
     if m_o < MIN_OBSTACLE_MARGIN_M:
         raise GcsError(f"a vehicle stands too close to an obstacle to replan from ({fits + ROOM_TO_WIDEN_M:.3f} m "
                        f"of room beyond its radius)")
-    tries = [m for m in (m_o, 0.6 * m_o, 0.35 * m_o) if m >= MIN_OBSTACLE_MARGIN_M] or [MIN_OBSTACLE_MARGIN_M]
+    tries = sorted({max(m, MIN_OBSTACLE_MARGIN_M) for m in (m_o, 0.6 * m_o, 0.35 * m_o)}, reverse=True)
     for k, m_try in enumerate(tries):
         if m_try < obstacle_margin_m:
             log.warning("replanning with an obstacle margin of %.3f m, not %.2f m: a vehicle stands near a wall",

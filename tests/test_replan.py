@@ -1,10 +1,11 @@
 """Replanning in flight round a lost vehicle (gcs/replan.py): the pieces on their own; the flight
-that does it is tests/test_gcs_e2e.py::test_a_vehicle_lost_mid_flight_is_flown_round_and_the_others_arrive."""
+that does it is tests/test_gcs_e2e.py::test_a_vehicle_lost_mid_flight_is_flown_round_or_everyone_lands."""
 from __future__ import annotations
 
 import math
 
 import numpy as np
+import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
@@ -88,3 +89,36 @@ def test_a_vehicle_is_lost_for_its_own_trouble_not_for_a_long_hold_it_had_no_par
     snap = fly_steps(clock, fly, links, sup, 5)
     assert snap.state is SupervisorState.VEHICLE_LOST
     assert sup.report.lost == {"uav1": HoldReason.NOT_GUIDED.value}
+
+
+@pytest.fixture(scope="module")
+def plan4():
+    from gcs.demo import DEMO_FLEET
+    from gcs.planning import plan_fleet
+    from mission_io.fleet import load_fleet
+
+    from .test_gcs_e2e import first
+
+    fleet = first(load_fleet(DEMO_FLEET), 4)
+    return fleet, plan_fleet(fleet)
+
+
+@pytest.mark.parametrize("lost,tau_s", [("uav2", 4.4), ("uav3", 6.0), ("uav4", 9.0), ("uav1", 12.0)])
+def test_the_survivors_are_replanned_from_where_they_stand_round_the_lost_one(plan4, lost, tau_s):
+    """The demo's 4-UAV plan, frozen at tau with one vehicle lost there: the other three are
+    planned from their trajectories' positions at tau, the plan verified as on the ground (plan,
+    flyable trajectories, missions; ``plan_fleet`` raises otherwise), and no survivor's flyable
+    trajectory comes within d_min of where the lost one stopped."""
+    from gcs.replan import replan
+
+    fleet, fp = plan4
+    here = {n: p.state(tau_s)[0][0] for n, p in fp.flyable.paths.items()}
+    survivors = {n: xy for n, xy in here.items() if n != lost}
+    zone = lost_zone(lost, here[lost], 0.0, 0.2, MotionLimits(fleet.flight.accel_m_s2, fleet.flight.jerk_m_s3))
+    new = replan(fleet, fp.grid, survivors, [zone], fp.margin_m, fp.obstacle_margin_m)
+    assert set(new.flyable.paths) == set(survivors)
+    assert new.report.ok and new.flyable_report.ok and new.mission_report.ok
+    for n, path in new.flyable.paths.items():
+        xy = path.sampled(0.05).xy_m
+        assert np.allclose(xy[0], survivors[n], atol=1e-6), "it starts where it stands"
+        assert float(np.hypot(*(xy - here[lost]).T).min()) >= fleet.d_min_m, n
