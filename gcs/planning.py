@@ -109,7 +109,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     sampling = hard.sampling_error_m()
     extra_obstacle, extra_separation = 0.0, 0.0
     # more room around obstacles only as far as every start and goal can still be planned from
-    room = _endpoint_room(grid, required) - (required.uav_radius_m + m_o)
+    room = endpoint_room(grid, required) - (required.uav_radius_m + m_o)
     for rounds in range(1, FLYABLE_ROUNDS + 1):
         planning = dataclasses.replace(required, d_min_m=required.d_min_m + 2 * m + extra_separation,
                                        uav_radius_m=required.uav_radius_m + m_o + extra_obstacle)
@@ -147,7 +147,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
                      start_utc_s, start_delay_s, m_o)
 
 
-def _endpoint_room(grid, task: Task) -> float:
+def endpoint_room(grid, task: Task) -> float:
     """The largest UAV radius every start and goal stays plannable with (the planner needs about
     1.5 cells of certified clearance around a point to join it to its graph)."""
     from planner.maps.freespace import FreeSpaceChecker

@@ -107,7 +107,7 @@ def replan(fleet: Fleet, grid: OccupancyGrid, survivors: dict[str, tuple[float, 
     from mission_io.fleet import fleet_task
 
     from .errors import GcsError
-    from .planning import _endpoint_room, plan_fleet
+    from .planning import endpoint_room, plan_fleet
 
     discs = [(z.xy, zone_radius_m(z, fleet.d_min_m, margin_m, fleet.uav_radius_m, obstacle_margin_m, survivors))
              for z in zones]
@@ -115,7 +115,7 @@ def replan(fleet: Fleet, grid: OccupancyGrid, survivors: dict[str, tuple[float, 
     # to spare, which on the map's own cells is most of the room a vehicle stopped near a wall has
     marked = grid_with_discs(grid.upsampled(2), discs)
     fleet_s = survivors_fleet(fleet, survivors)
-    fits = _endpoint_room(marked, fleet_task(fleet_s)) - fleet.uav_radius_m - ROOM_TO_WIDEN_M
+    fits = endpoint_room(marked, fleet_task(fleet_s)) - fleet.uav_radius_m - ROOM_TO_WIDEN_M
     m_o = min(obstacle_margin_m, fits)
     if m_o < MIN_OBSTACLE_MARGIN_M:
         raise GcsError(f"a vehicle stands too close to an obstacle to replan from ({fits + ROOM_TO_WIDEN_M:.3f} m "

@@ -121,14 +121,7 @@ def test_two_arducopters_fly_the_plan_on_one_clock(tmp_path):
         time.sleep(2.0)
         plan = plan_fleet(fleet)
         with FleetLinks(fleet, tlog_dir=tmp_path / "tlogs") as fl:
-            assert all(r.ok for r in fl.connect(30.0).values())
-            deadline = time.monotonic() + 120.0 / SPEEDUP + 30
-            while True:  # ArduCopter refuses missions until it is ready (NO_SPACE): upload retries
-                up = fl.upload_plan(plan)
-                if all(r.ok for r in up.values()) or time.monotonic() > deadline:
-                    break
-                time.sleep(2.0)
-            assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+            _connect_and_upload(fl, plan)
             flight = Flight(fl, plan)
             flight.run()
     finally:
@@ -413,6 +406,19 @@ def test_a_killed_ground_station_leaves_every_arducopter_landing_in_place(tmp_pa
     assert flown.ok, flown.summary()
 
 
+def _connect_and_upload(fl, plan) -> None:
+    """Connect every link and upload the plan, retrying while a fresh SITL is not ready for a
+    mission (NO_SPACE for its first seconds)."""
+    assert all(r.ok for r in fl.connect(30.0).values())
+    deadline = time.monotonic() + 120.0 / SPEEDUP + 30
+    while True:
+        up = fl.upload_plan(plan)
+        if all(r.ok for r in up.values()) or time.monotonic() > deadline:
+            break
+        time.sleep(2.0)
+    assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+
+
 def _gcs_flies(tmp_path, sitl, tlogs) -> subprocess.Popen:
     """`gcs plan-and-upload --start` of the SITL fleet in a process of its own (output piped)."""
     path = _fleet_file(tmp_path, sitl.fleet)
@@ -468,14 +474,7 @@ def test_a_killed_arducopter_stops_the_fleet_and_delays_no_other_link(tmp_path):
     samples = []  # (wall, tau, rate, holds, {name: targets_sent}, {name: map xy seen})
     outcome: dict = {}
     with _Sitl(tmp_path, fleet) as sitl, FleetLinks(sitl.fleet, tlog_dir=tlogs) as fl:
-        assert all(r.ok for r in fl.connect(30.0).values())
-        deadline = time.monotonic() + 120.0 / SPEEDUP + 30
-        while True:
-            up = fl.upload_plan(plan)
-            if all(r.ok for r in up.values()) or time.monotonic() > deadline:
-                break
-            time.sleep(2.0)
-        assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+        _connect_and_upload(fl, plan)
         flight, runner = _fly_in_thread(fl, plan, lambda t: print(f"  [flight] {t}", flush=True), outcome)
         _wait_tau(flight, runner, KILL_TAU_S)
         assert runner.is_alive(), outcome
@@ -585,9 +584,7 @@ def test_a_killed_arducopter_is_flown_round_and_the_others_arrive(tmp_path):
     said: list[str] = []
     outcome: dict = {}
     with _Sitl(tmp_path, fleet) as sitl, FleetLinks(sitl.fleet, tlog_dir=tlogs) as fl:
-        assert all(r.ok for r in fl.connect(30.0).values())
-        up = fl.upload_plan(plan)
-        assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+        _connect_and_upload(fl, plan)
 
         def say(text):
             said.append(text)
@@ -781,9 +778,7 @@ def test_silent_links_stop_the_fleet_where_they_stop_on_arducopter(tmp_path):
             proxied = dataclasses.replace(sitl.fleet, vehicles=[
                 dataclasses.replace(v, url=f"tcp:127.0.0.1:{proxies[v.name].port}") for v in sitl.fleet.vehicles])
             with FleetLinks(proxied, tlog_dir=tlogs) as fl:
-                assert all(r.ok for r in fl.connect(30.0).values())
-                up = fl.upload_plan(plan)
-                assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+                _connect_and_upload(fl, plan)
                 flight, runner = _fly_in_thread(fl, plan, lambda t: print(f"  [flight] {t}", flush=True), outcome)
                 silenced = []
                 for name, at_tau, seconds in SITL_OUTAGES:
@@ -852,14 +847,7 @@ def test_a_constant_latency_is_not_lateness_on_arducopter(tmp_path):
             slow = dataclasses.replace(sitl.fleet, vehicles=[
                 dataclasses.replace(v, url=f"tcp:127.0.0.1:{proxies[v.name].port}") for v in sitl.fleet.vehicles])
             with FleetLinks(slow, tlog_dir=tlogs) as fl:
-                assert all(r.ok for r in fl.connect(30.0).values())
-                deadline = time.monotonic() + 120.0 / SPEEDUP + 30
-                while True:
-                    up = fl.upload_plan(plan)
-                    if all(r.ok for r in up.values()) or time.monotonic() > deadline:
-                        break
-                    time.sleep(2.0)
-                assert all(r.ok for r in up.values()), [r.error for r in up.values() if not r.ok]
+                _connect_and_upload(fl, plan)
                 flight = Flight(fl, plan, say=lambda t: print(f"  [flight] {t}", flush=True))
                 flight.run()
                 rtts = {n: fl.links[n].round_trips.least_s for n in fl.links}
