@@ -38,6 +38,7 @@ write_files = _lazy("mission_io.convert", "write_files")
 load_fleet = _lazy("mission_io.fleet", "load_fleet")
 describe_start = _lazy("mission_io.start", "describe_start")
 parse_start_at = _lazy("mission_io.start", "parse_start_at")
+start_delay_arg = _lazy("mission_io.start", "start_delay_arg")
 FleetLinks = _lazy("gcs.operations", "FleetLinks")  # made by a call (annotations only name it)
 
 

@@ -12,7 +12,7 @@ from planner.solution import load_solution
 from .convert import check_solution, fleet_missions, map_fence, write_files
 from .errors import MissionFormatError
 from .fleet import load_fleet
-from .start import describe_start, parse_start_at
+from .start import describe_start, parse_start_at, start_delay_arg
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,7 +27,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="QGroundControl .plan (JSON) or .waypoints (QGC WPL 110 text)")
     c.add_argument("--out", type=Path, required=True, help="folder for the files, one per UAV (written as one set)")
     start = c.add_mutually_exclusive_group()
-    start.add_argument("--start-delay", type=float, default=None, metavar="S",
+    start.add_argument("--start-delay", type=start_delay_arg, default=None, metavar="S",
                        help="every mission waits S seconds after takeoff (relative NAV_DELAY)")
     start.add_argument("--start-at", default=None, metavar="HH:MM:SS",
                        help="every mission waits until the next such time of day, UTC (time-of-day NAV_DELAY)")
@@ -37,8 +37,6 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.start_delay is not None and not 0 <= args.start_delay < 86400:
-        parser.error(f"--start-delay: expected seconds in [0, 86400), got {args.start_delay}")
     try:
         start_utc_s = None if args.start_at is None else parse_start_at(args.start_at)
         fleet = load_fleet(args.frame)

@@ -40,6 +40,7 @@ from planner.solution import TimedPath, merge_straight
 
 from .errors import MissionFormatError
 from .geo import GeoFrame
+from .start import start_delay_problem
 from .items import (
     DO_CHANGE_SPEED,
     FRAME_GLOBAL,
@@ -90,6 +91,10 @@ class MissionOptions:
             raise MissionFormatError("mission options", "alt_rel_m", f"must be > 0, got {self.alt_rel_m}")
         if self.start_utc_s is not None and self.start_delay_s is not None:
             raise MissionFormatError("mission options", "start", "give start_utc_s or start_delay_s, not both")
+        if self.start_delay_s is not None and start_delay_problem(self.start_delay_s):
+            raise MissionFormatError("mission options", "start_delay_s", start_delay_problem(self.start_delay_s))
+        if self.start_utc_s is not None and not (math.isfinite(self.start_utc_s) and 0 <= self.start_utc_s < 2**31):
+            raise MissionFormatError("mission options", "start_utc_s", f"must be a UNIX time, got {self.start_utc_s!r}")
 
 
 def legs_of(path: TimedPath, hold_resolution_s: float,

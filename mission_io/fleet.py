@@ -42,7 +42,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from planner.task import is_number, unknown_key_message
+from planner.files import SIGNING_KEY_CAP_BYTES, TEXT_CAP_BYTES, UnreadableFile, read_capped
+from planner.task import bodies_overlap_message, is_number, name_problem, unknown_key_message
 
 from .build import END_ACTIONS
 from .errors import MissionFormatError
@@ -136,9 +137,9 @@ def read_signing_key(path) -> bytes:
     """A MAVLink 2 signing key from a file: 32 raw bytes, or 64 hexadecimal digits (whitespace
     around them allowed). ValueError says what is wrong with the file."""
     try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise ValueError(f"cannot read the signing key file {str(path)!r} ({exc.strerror})") from None
+        data = read_capped(path, SIGNING_KEY_CAP_BYTES, "the signing key file")
+    except UnreadableFile as exc:
+        raise ValueError(str(exc)) from None
     if len(data) == SIGNING_KEY_BYTES:
         key = data
     else:
@@ -159,34 +160,36 @@ def read_signing_key(path) -> bytes:
 class FlightSettings:
     """``[flight]``: how the fleet is flown on its one clock. ArduCopter's defaults where it has one."""
 
-    accel_m_s2: float = 2.5  # the vehicle's acceleration limit (WPNAV_ACCEL 250 cm/s^2)
-    jerk_m_s3: float = 5.0  # and jerk limit (PSC_JERK_XY 5 m/s^3)
+    #: ranges (metadata min/max) are ArduCopter's parameter ranges where it has the parameter, else
+    #: what a flight can use: outside them a value is a typo, not a choice
+    accel_m_s2: float = field(default=2.5, metadata={"min": 0.5, "max": 10.0})  # the vehicle's acceleration limit (WPNAV_ACCEL 250 cm/s^2; 50-500)
+    jerk_m_s3: float = field(default=5.0, metadata={"min": 1.0, "max": 20.0})  # and jerk limit (PSC_JERK_XY 5 m/s^3; 1-20)
     trajectory_share: float = field(default=0.4, metadata={"max": 1.0})  # of those limits the flown trajectories use; the rest corrects errors
-    start_tolerance_m: float = 0.3  # a vehicle further than this from its planned start is not armed
+    start_tolerance_m: float = field(default=0.3, metadata={"max": 10.0})  # a vehicle further than this from its planned start is not armed
     min_battery_pct: float = field(default=30.0, metadata={"max": 100.0})  # nor one with less charge
-    guid_timeout_s: float = 0.5  # GUID_TIMEOUT while flying: how long a vehicle flies on if targets stop
-    target_rate_hz: float = 10.0  # GUIDED targets per second of vehicle time
+    guid_timeout_s: float = field(default=0.5, metadata={"min": 0.1, "max": 5.0})  # GUID_TIMEOUT while flying: how long a vehicle flies on if targets stop
+    target_rate_hz: float = field(default=10.0, metadata={"min": 1.0, "max": 50.0})  # GUIDED targets per second of vehicle time
     #: each target's acceleration feed-forward is the trajectory's this far ahead (vehicle seconds;
     #: 0: none): ArduCopter's attitude follows an acceleration with a lag (ATC_INPUT_TC 0.15 s), so
     #: it fell 0.10-0.12 m behind wherever its trajectory sped up. SITL, 8 UAVs: 19.6-19.9 s for
     #: the 18.9 s plan with 0, 19.0-19.1 s with 0.1 (0.080-0.112 m largest tracking errors, were
     #: 0.104-0.139 m), 19.1 s with 0.15 (bends cut 0.05 m closer to an obstacle)
     accel_lead_s: float = field(default=0.1, metadata={"max": 1.0, "zero_ok": True})
-    takeoff_timeout_s: float = 40.0  # vehicle seconds to reach the altitude layer
+    takeoff_timeout_s: float = field(default=40.0, metadata={"min": 1.0, "max": 600.0})  # vehicle seconds to reach the altitude layer
     land_if_takeoff_fails: bool = True  # when one fails take-off, the others land in place (else they hover)
     #: the fleet clock runs only as fast as lets a vehicle whose targets stop (a stalled ground
     #: station, a silent link) stop clear of obstacles and of the others (gcs/stop_safe.py)
     stop_safe: bool = True
     #: a hold for trouble (a vehicle lost, out of GUIDED, off its path...) that has not cleared after
     #: this many vehicle seconds lands every vehicle in place (an operator's hold has no limit)
-    hold_limit_s: float = 30.0
+    hold_limit_s: float = field(default=30.0, metadata={"min": 1.0, "max": 3600.0})
     #: a vehicle that hears no heartbeat of this ground station for FS_GCS_TIMEOUT (set per flight:
     #: longer than the stalls the ground station rides out) lands in place (FS_GCS_ENABLE 5)
     gcs_failsafe_land: bool = True
     #: a vehicle held for by its own trouble (link lost, out of GUIDED, stuck off its path) this many
     #: vehicle seconds is lost: it is landed in place and the others are replanned from where they
     #: stand (``replan_on_loss``), or everyone lands (false)
-    lost_after_s: float = 5.0
+    lost_after_s: float = field(default=5.0, metadata={"min": 0.5, "max": 600.0})
     replan_on_loss: bool = True
     #: the map's bounds and a ceiling as every vehicle's geofence (uploaded, read back, enabled;
     #: a breach brakes the vehicle; restored after the flight)
@@ -201,6 +204,8 @@ class FlightSettings:
                                          f"must be a finite number {'>=' if zero_ok else '>'} 0, got {v!r}")
             if f.type == "float" and v > f.metadata.get("max", math.inf):
                 raise MissionFormatError("flight settings", f.name, f"must be <= {f.metadata['max']}, got {v!r}")
+            if f.type == "float" and v < f.metadata.get("min", -math.inf):
+                raise MissionFormatError("flight settings", f.name, f"must be >= {f.metadata['min']}, got {v!r}")
 
 
 @dataclass(frozen=True)
@@ -267,11 +272,22 @@ def _signing_key(u: dict, fleet_path: Path, where: str, src: str) -> tuple[bytes
         return None, None
     if not isinstance(name, str) or not name.strip() or "\0" in name:
         raise MissionFormatError(src, where + "signing_key_file", f"must be a file name, got {name!r}")
-    path = Path(name) if Path(name).is_absolute() else (fleet_path.parent / name).resolve()
+    path = _beside(fleet_path, name)
     try:
         return read_signing_key(path), path
     except ValueError as exc:
         raise MissionFormatError(src, where + "signing_key_file", str(exc)) from None
+
+
+def _beside(fleet_path: Path, name: str) -> Path:
+    """A file named in the fleet file: relative to the fleet file's folder, resolved where it can
+    be (a symlink loop stays unresolved: reading it then says so in one line)."""
+    if Path(name).is_absolute():
+        return Path(name)
+    try:
+        return (fleet_path.parent / name).resolve()
+    except (RuntimeError, OSError):  # Python 3.11 raises RuntimeError for a loop
+        return fleet_path.parent / name
 
 
 def _point(v, where: str, src: str) -> tuple[float, float]:
@@ -286,9 +302,9 @@ def load_fleet(path) -> Fleet:
     path = Path(path)
     src = str(path)
     try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise MissionFormatError(src, None, f"cannot read the fleet file ({exc.strerror})") from None
+        data = tomllib.loads(read_capped(path, TEXT_CAP_BYTES, "fleet file").decode("utf-8"))
+    except UnreadableFile as exc:
+        raise MissionFormatError(src, None, f"cannot read the fleet file ({exc.why})") from None
     except UnicodeDecodeError:
         raise MissionFormatError(src, None, "not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
@@ -298,7 +314,7 @@ def load_fleet(path) -> Fleet:
         raise MissionFormatError(src, "map", "required key is missing (the map file, relative to the fleet file)")
     if not isinstance(data["map"], str) or not data["map"].strip() or "\0" in data["map"]:
         raise MissionFormatError(src, "map", f"must be a file name, got {data['map']!r}")
-    map_path = (path.parent / data["map"]).resolve() if not Path(data["map"]).is_absolute() else Path(data["map"])
+    map_path = _beside(path, data["map"])
     geo = data.get("geo")
     if not isinstance(geo, dict):
         raise MissionFormatError(src, "geo", "required table is missing ([geo] with lat_deg, lon_deg, alt_amsl_m, yaw_deg)")
@@ -336,8 +352,9 @@ def load_fleet(path) -> Fleet:
     for i, u in enumerate(uavs):
         _known(u, UAV_KEYS, f"uav[{i}].", src)
         name = u.get("name")
-        if not isinstance(name, str) or not name.strip():
-            raise MissionFormatError(src, f"uav[{i}].name", f"required: a non-empty string, got {name!r}")
+        bad = name_problem(name)
+        if bad:
+            raise MissionFormatError(src, f"uav[{i}].name", bad)
         where = f"uav[{i}] {name!r}: "
         if name in names:
             raise MissionFormatError(src, where + "name", "repeats another vehicle's name")
@@ -370,6 +387,9 @@ def load_fleet(path) -> Fleet:
     for key, v in (("d_min_m", d_min), ("uav_radius_m", radius)):
         if v < 0:
             raise MissionFormatError(src, key, f"must be >= 0, got {v!r}")
+    touching = bodies_overlap_message(d_min, radius, len(vehicles))
+    if touching:
+        raise MissionFormatError(src, "d_min_m", touching)
     return Fleet(path, map_path, frame, vehicles, d_min, speed, max_speed, radius, dict(planner), flight)
 
 
@@ -390,6 +410,9 @@ def _flight_settings(table, src: str) -> FlightSettings:
         else:
             zero_ok = f.metadata.get("zero_ok", False)
             values[key] = _number(table, key, "flight.", src, positive=not zero_ok, high=f.metadata.get("max", math.inf))
+            low = f.metadata.get("min")
+            if low is not None and values[key] < low:
+                raise MissionFormatError(src, f"flight.{key}", f"must be >= {low:g}, got {value!r}")
             if zero_ok and values[key] < 0:
                 raise MissionFormatError(src, f"flight.{key}", f"must be >= 0, got {value!r}")
     return FlightSettings(**values)

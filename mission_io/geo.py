@@ -15,6 +15,10 @@ import pymap3d
 
 from .errors import MissionFormatError
 
+#: where a ground robot or drone can be: the Dead Sea shore (-430 m) to above Everest (8849 m),
+#: with room; a value outside is a typo (feet for metres, a missing decimal point)
+ALT_AMSL_RANGE_M = (-500.0, 10_000.0)
+
 
 @dataclass(frozen=True)
 class GeoFrame:
@@ -34,6 +38,12 @@ class GeoFrame:
             raise MissionFormatError("geo frame", "lat_deg", f"must be within [-90, 90], got {self.lat_deg}")
         if abs(self.lon_deg) > 180:
             raise MissionFormatError("geo frame", "lon_deg", f"must be within [-180, 180], got {self.lon_deg}")
+        lo, hi = ALT_AMSL_RANGE_M
+        if not lo <= self.alt_amsl_m <= hi:
+            raise MissionFormatError("geo frame", "alt_amsl_m", f"must be within [{lo:g}, {hi:g}] m above mean sea "
+                                                                f"level, got {self.alt_amsl_m:g}")
+        if abs(self.yaw_deg) > 360:
+            raise MissionFormatError("geo frame", "yaw_deg", f"must be within [-360, 360], got {self.yaw_deg:g}")
 
     def _rot(self):
         a = math.radians(self.yaw_deg)

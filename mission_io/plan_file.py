@@ -12,7 +12,7 @@ import json
 import math
 from pathlib import Path
 
-from planner.maps.mapio import atomic_write_bytes
+from planner.files import TEXT_CAP_BYTES, UnreadableFile, atomic_write_bytes, read_capped
 
 from .errors import MissionFormatError
 from .items import (
@@ -91,9 +91,11 @@ def read_plan(path) -> Mission:
     path = Path(path)
     src = str(path)
     try:
-        doc = json.loads(path.read_text())
-    except OSError as exc:
-        raise MissionFormatError(src, None, f"cannot read ({exc.strerror})") from None
+        doc = json.loads(read_capped(path, TEXT_CAP_BYTES, "mission file").decode("utf-8"))
+    except UnreadableFile as exc:
+        raise MissionFormatError(src, None, f"cannot read ({exc.why})") from None
+    except UnicodeDecodeError:
+        raise MissionFormatError(src, None, "not valid JSON: not UTF-8 text") from None
     except json.JSONDecodeError as exc:
         raise MissionFormatError(src, f"line {exc.lineno}", f"not valid JSON ({exc.msg})") from None
     if not isinstance(doc, dict) or doc.get("fileType") != "Plan":

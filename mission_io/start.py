@@ -3,10 +3,34 @@ delay after each vehicle's own take-off (``--start-delay``), or none; one home f
 (``gcs export`` and ``python -m mission_io convert``)."""
 from __future__ import annotations
 
+import argparse
 import calendar
+import math
 import time
 
 from .errors import MissionFormatError
+
+MAX_START_DELAY_S = 86400.0  # a relative start NAV_DELAY of a day or more is a typo, not a plan
+
+
+def start_delay_problem(delay_s) -> str | None:
+    """Why a start delay cannot be written, or None (NaN, negative and huge values are refused)."""
+    if not isinstance(delay_s, (int, float)) or isinstance(delay_s, bool) or not math.isfinite(delay_s) \
+            or not 0 <= delay_s < MAX_START_DELAY_S:
+        return f"expected seconds in [0, {MAX_START_DELAY_S:.0f}), got {delay_s!r}"
+    return None
+
+
+def start_delay_arg(text: str) -> float:
+    """``--start-delay``'s argparse type: one rule for every command that writes missions."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
+    problem = start_delay_problem(value)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
+    return value
 
 
 def parse_start_at(text: str, now_s: float | None = None) -> float:

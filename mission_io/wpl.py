@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from planner.maps.mapio import atomic_write_bytes
+from planner.files import TEXT_CAP_BYTES, UnreadableFile, atomic_write_bytes, read_capped
 
 from .errors import MissionFormatError
 from .items import FRAME_MISSION, Mission, MissionItem, deg_to_e7
@@ -41,9 +41,11 @@ def read_waypoints(path) -> Mission:
     path = Path(path)
     src = str(path)
     try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise MissionFormatError(src, None, f"cannot read ({exc.strerror})") from None
+        lines = read_capped(path, TEXT_CAP_BYTES, "mission file").decode("utf-8").splitlines()
+    except UnreadableFile as exc:
+        raise MissionFormatError(src, None, f"cannot read ({exc.why})") from None
+    except UnicodeDecodeError:
+        raise MissionFormatError(src, None, "not a QGC WPL file: not UTF-8 text") from None
     if not lines or lines[0].strip() != HEADER:
         raise MissionFormatError(src, "line 1", f"expected {HEADER!r}")
     items = []

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from .maps.grid import OccupancyGrid
-from .maps.mapio import atomic_write_bytes
+from .files import atomic_write_bytes
 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 INK = (30, 30, 30)

@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from .errors import PlannerError
-from .maps.mapio import atomic_write_bytes
+from .files import TEXT_CAP_BYTES, UnreadableFile, atomic_write_bytes, read_capped
 
 SOLVED, NO_SOLUTION, TIMEOUT = "solved", "no_solution", "timeout"
 STATUSES = (SOLVED, NO_SOLUTION, TIMEOUT)
@@ -125,6 +126,8 @@ def _plain(obj):
     return obj
 
 
+#: no flight lasts a day: a time beyond that (1e308) would be encoded as a crawl of 1e-307 m/s
+MAX_PATH_TIME_S = 86400.0
 SOLUTION_KEYS = ("format", "version", "status", "planner", "d_min_m", "speed_m_s", "uav_radius_m",
                  "planning_time_s", "stats", "message", "sum_of_arrival_times_s", "paths")
 PATH_KEYS = ("name", "t_s", "xy_m")
@@ -133,13 +136,13 @@ PATH_KEYS = ("name", "t_s", "xy_m")
 def load_solution(path) -> Solution:
     """Read a ``solution.json`` (format lrcg-solution, version 1): unknown keys, wrong types and
     shapes, and repeated names are errors naming the file and the key."""
-    from .task import is_number, unknown_key_message
+    from .task import is_number, name_problem, unknown_key_message
 
     path = Path(path)
     try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise PlannerError(f"{path}: cannot read ({exc.strerror})") from None
+        data = json.loads(read_capped(path, TEXT_CAP_BYTES, "solution file").decode("utf-8"))
+    except UnreadableFile as exc:
+        raise PlannerError(f"{path}: cannot read ({exc.why})") from None
     except UnicodeDecodeError:
         raise PlannerError(f"{path}: not valid JSON (not UTF-8 text)") from None
     except json.JSONDecodeError as exc:
@@ -176,13 +179,17 @@ def load_solution(path) -> Solution:
             if key not in p:
                 raise PlannerError(f"{where}.{key}: required key is missing")
         name, t, xy = p["name"], p["t_s"], p["xy_m"]
-        if not isinstance(name, str) or not name.strip():
-            raise PlannerError(f"{where}.name: must be a non-empty string, got {name!r}")
+        bad = name_problem(name)
+        if bad:
+            raise PlannerError(f"{where}.name: {bad}")
         if name in names:
             raise PlannerError(f"{where}.name: {name!r} repeats another path's name")
         names.add(name)
         if not (isinstance(t, list) and t and all(_is_float(v) for v in t)):
             raise PlannerError(f"{where} {name!r}: t_s: must be a non-empty list of numbers, got {t!r}"[:300])
+        if any(math.isfinite(v) and abs(v) > MAX_PATH_TIME_S for v in t):
+            raise PlannerError(f"{where} {name!r}: t_s: a time beyond {MAX_PATH_TIME_S:.0f} s (a day) is no flight, "
+                               f"got {max(t, key=lambda v: abs(v) if math.isfinite(v) else 0)!r}")
         if not (isinstance(xy, list) and len(xy) == len(t) and all(
                 isinstance(q, list) and len(q) == 2 and all(_is_float(v) for v in q) for q in xy)):
             raise PlannerError(f"{where} {name!r}: xy_m: must be {len(t)} points [x, y] (one per time), "

@@ -5,6 +5,7 @@ import collections
 import difflib
 import math
 import numbers
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,10 +13,33 @@ from pathlib import Path
 import numpy as np
 
 from .errors import TaskError
+from .files import TEXT_CAP_BYTES, UnreadableFile, read_capped
 
 # sane bounds of a task's numbers (speed is > its lower bound, the others >=)
 TASK_RANGES = {"d_min_m": (0.0, 100.0), "speed_m_s": (0.0, 100.0), "uav_radius_m": (0.0, 10.0)}
 SPACING_ROWS = 256  # rows of the pairwise distance matrix checked at a time (memory: 256 x M)
+
+
+#: a UAV's name is a plain identifier: it names files (uav1.plan), folders and log lines, so no
+#: path separators, dots, spaces or control characters; at most 64 characters
+NAME_PATTERN = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
+NAME_RULE = "letters, digits, '-' and '_' (starting with a letter or digit, at most 64)"
+
+
+def name_problem(name) -> str | None:
+    """Why a UAV or vehicle name cannot be used, or None for a good one."""
+    if not isinstance(name, str) or not NAME_PATTERN.fullmatch(name):
+        return f"must be a plain name of {NAME_RULE}, got {name!r}"[:200]
+    return None
+
+
+def bodies_overlap_message(d_min_m: float, uav_radius_m: float, n_uavs: int) -> str | None:
+    """Why a separation lets two UAV bodies overlap (centres d_min apart, each of the radius), or
+    None: with two or more UAVs d_min must be at least twice the radius."""
+    if n_uavs > 1 and d_min_m < 2 * uav_radius_m:
+        return (f"{d_min_m:g} m is less than twice uav_radius_m ({uav_radius_m:g} m): two UAVs d_min apart "
+                f"would overlap; d_min_m is between centres")
+    return None
 
 
 @dataclass(frozen=True)
@@ -48,6 +72,13 @@ class Task:
                 raise TaskError(f"{self.source}: {key}: must be {bounds}, got {value!r}")
         if not self.uavs:
             raise TaskError(f"{self.source}: the task has no UAVs (M = 0)")
+        touching = bodies_overlap_message(self.d_min_m, self.uav_radius_m, len(self.uavs))
+        if touching:
+            raise TaskError(f"{self.source}: d_min_m: {touching}")
+        for u in self.uavs:
+            bad = name_problem(u.name)
+            if bad:
+                raise TaskError(f"{self.source}: uav.name: {bad}")
         counts = collections.Counter(u.name for u in self.uavs)
         dup = {n for n, c in counts.items() if c > 1}
         if dup:
@@ -129,8 +160,9 @@ def task_from_mapping(data: dict, source: str) -> Task:
             if key not in UAV_KEYS:
                 raise TaskError(f"{source}: uav[{i}].{key}: {unknown_key_message(key, UAV_KEYS)}")
         name = u.get("name", f"uav{i + 1}")
-        if not isinstance(name, str) or not name.strip():
-            raise TaskError(f"{source}: uav[{i}].name: must be a non-empty string, got {name!r}")
+        bad = name_problem(name)
+        if bad:
+            raise TaskError(f"{source}: uav[{i}].name: {bad}")
         for key in ("start", "goal"):
             if key not in u:
                 raise TaskError(f"{source}: uav[{i}] {name!r}: {key}: required key is missing")
@@ -154,9 +186,9 @@ def load_task(path) -> Task:
     """Read and validate a ``task.toml``; errors name the file, the UAV and the key."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
-    except OSError as exc:
-        raise TaskError(f"{path}: cannot read the task file ({exc.strerror})") from None
+        data = tomllib.loads(read_capped(path, TEXT_CAP_BYTES, "task file").decode("utf-8"))
+    except UnreadableFile as exc:
+        raise TaskError(f"{path}: cannot read the task file ({exc.why})") from None
     except UnicodeDecodeError:
         raise TaskError(f"{path}: not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import difflib
 import math
+import os
+import stat
 import tomllib
 from dataclasses import replace
 from pathlib import Path
@@ -25,6 +27,8 @@ import pymap3d
 from .errors import FleetFileError, SimError
 from .vehicle import VehicleConfig
 
+FLEET_FILE_CAP_BYTES = 16 * 1024 * 1024
+SIGNING_KEY_CAP_BYTES = 4096
 TELEMETRY_ROW = ((1.0, 1.0), (1.0, 0.0))  # first spot and step, map metres
 LOCAL_HOSTS = ("127.0.0.1", "localhost")
 #: the keys of a fleet file (the same as mission_io.fleet's: a test holds them equal); the
@@ -43,12 +47,29 @@ def _known(table: dict, known, where: str, src: str) -> None:
             raise FleetFileError(src, where + str(key), f"unknown key; {hint}")
 
 
+def _read_regular(path, cap_bytes: int, what: str) -> bytes:
+    """A regular file of at most cap_bytes (planner.files.read_capped's rule; sim imports no
+    planner): a FIFO would hang the vehicle's start, /dev/zero would fill the memory."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    except OSError as exc:
+        raise SimError(f"cannot read {what} {str(path)!r} ({exc.strerror})") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise SimError(f"{what} {str(path)!r} is not a regular file")
+        data = os.read(fd, cap_bytes + 1)
+        if len(data) > cap_bytes:
+            raise SimError(f"{what} {str(path)!r} is larger than {cap_bytes} bytes")
+        return data
+    except OSError as exc:
+        raise SimError(f"cannot read {what} {str(path)!r} ({exc.strerror})") from None
+    finally:
+        os.close(fd)
+
+
 def read_signing_key(path) -> bytes:
     """A MAVLink 2 signing key from a file: 32 raw bytes or 64 hexadecimal digits (SimError if not)."""
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise SimError(f"cannot read the signing key file {str(path)!r} ({exc.strerror})") from None
+    data = _read_regular(path, SIGNING_KEY_CAP_BYTES, "the signing key file")
     key = data
     if len(data) != SIGNING_KEY_BYTES:
         text = data.strip()
@@ -102,9 +123,9 @@ def configs_for_fleet(path, **vehicle_options) -> tuple[list[VehicleConfig], tup
     readiness_s=0.5), and the log origin (lat_deg, lon_deg, alt_amsl_m, yaw_deg) for SimServer."""
     src = str(path)
     try:
-        data = tomllib.loads(Path(path).read_text())
-    except OSError as exc:
-        raise FleetFileError(src, None, f"cannot read the fleet file ({exc.strerror})") from None
+        data = tomllib.loads(_read_regular(path, FLEET_FILE_CAP_BYTES, "the fleet file").decode("utf-8"))
+    except SimError as exc:
+        raise FleetFileError(src, None, str(exc)) from None
     except UnicodeDecodeError:
         raise FleetFileError(src, None, "not valid TOML: not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:

@@ -128,6 +128,7 @@ class Vehicle:
         self.last_log_t = -1.0
         self.gcs_heartbeat_s: float | None = None  # vehicle time of the GCS's last heartbeat
         self.gcs_failsafe = False
+        self.gcs_failsafe_at_s: float | None = None
         self.battery_failsafe = False
         self._battery_low_since: float | None = None
 
@@ -426,6 +427,7 @@ class Vehicle:
                 or now - self.gcs_heartbeat_s <= self.params.si("FS_GCS_TIMEOUT")):
             return
         self.gcs_failsafe = True
+        self.gcs_failsafe_at_s = now  # vehicle time, for tests and logs: when it fired
         self.statustext("GCS Failsafe", mav.MAV_SEVERITY_CRITICAL)
         self.set_mode(RTL if action == 1 else LAND)
 

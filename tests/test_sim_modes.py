@@ -168,13 +168,15 @@ def test_the_ground_station_loss_failsafe_lands_a_vehicle_whose_gcs_falls_silent
         for c in clients:
             c.mav.heartbeat_send(6, 8, 0, 0, 0)
         last = sim.clock.now()
-        time.sleep(1.5 / sim.clock.speedup)
-        assert sim.vehicle(1).mode.name == "GUIDED", "not before FS_GCS_TIMEOUT"
         deadline = time.monotonic() + 5.0
         while sim.vehicle(1).mode.name != "LAND" and time.monotonic() < deadline:
             time.sleep(0.01)
-        assert sim.vehicle(1).mode.name == "LAND"
-        assert 2.0 <= sim.clock.now() - last <= 2.5
+        v1 = sim.vehicle(1)
+        assert v1.mode.name == "LAND"
+        # judged on the vehicle's own clock (a loaded machine delays this test's thread, not the rule):
+        # it fired FS_GCS_TIMEOUT after the last heartbeat it heard, which was the one sent above
+        assert v1.gcs_heartbeat_s >= last - 0.5
+        assert 2.0 < v1.gcs_failsafe_at_s - v1.gcs_heartbeat_s <= 2.2
         assert "GCS Failsafe" in " ".join(recv_texts(c1))
         assert sim.vehicle(2).mode.name == "GUIDED" and sim.vehicle(2).armed
         c1.mav.heartbeat_send(6, 8, 0, 0, 0)

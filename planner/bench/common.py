@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..maps.mapio import atomic_write_bytes
+from ..files import atomic_write_bytes
 
 # the public maps of the team (Moving AI benchmark, ROS map_server), next to the repository
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "maps"

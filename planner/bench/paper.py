@@ -16,7 +16,7 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
-from ..maps.mapio import atomic_write_bytes
+from ..files import atomic_write_bytes
 from .common import machine
 from .experiments import (
     ALL_PLANNERS,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import io
 from pathlib import Path
 
-from ..maps.mapio import atomic_write_bytes
+from ..files import atomic_write_bytes
 
 COLOURS = {"LRCG": "#d62728", "CBS-MP": "#1f77b4", "PBS": "#2ca02c", "LNS": "#9467bd", "CBS": "#ff7f0e",
            "LRCG-NSE": "#8c564b", "LRCG-NPP": "#e377c2"}

@@ -17,7 +17,7 @@ import numpy as np
 from ..graph.roadmap import grid_roadmap
 from ..draw import draw_plan
 from ..maps.mapgen import corridor_width_range
-from ..maps.mapio import atomic_write_bytes
+from ..files import atomic_write_bytes
 from ..scenarios import swap_task
 from ..solution import TimedPath
 from . import plots

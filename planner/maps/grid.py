@@ -15,6 +15,11 @@ from ..errors import MapError
 
 XY = np.ndarray  # (..., 2) float array of map-frame metres
 
+#: a cell larger than this is no map a vehicle can fly by, and products of such numbers overflow
+MAX_RESOLUTION_M = 100.0
+#: a map origin further away than this (a tenth of the Earth's circumference) is a typo
+MAX_ORIGIN_M = 4.0e6
+
 
 @dataclass(frozen=True, eq=False)
 class OccupancyGrid:
@@ -29,10 +34,12 @@ class OccupancyGrid:
         occ = np.asarray(self.occupied)
         if occ.ndim != 2 or occ.shape[0] < 2 or occ.shape[1] < 2:
             raise MapError(self.source, f"a map must be a 2-D grid of at least 2 x 2 cells, got shape {occ.shape}")
-        if not (np.isfinite(self.resolution_m) and self.resolution_m > 0):
-            raise MapError(self.source, f"must be a positive number of metres, got {self.resolution_m!r}", "resolution")
-        if not all(np.isfinite(v) for v in self.origin_m):
-            raise MapError(self.source, f"must be finite, got {self.origin_m!r}", "origin")
+        if not (np.isfinite(self.resolution_m) and 0 < self.resolution_m <= MAX_RESOLUTION_M):
+            raise MapError(self.source, f"must be a positive number of metres per cell, at most {MAX_RESOLUTION_M:g}, "
+                                        f"got {self.resolution_m!r}", "resolution")
+        if not all(np.isfinite(v) and abs(v) <= MAX_ORIGIN_M for v in self.origin_m):
+            raise MapError(self.source, f"must be finite metres within {MAX_ORIGIN_M:g} of the frame's origin, "
+                                        f"got {self.origin_m!r}", "origin")
         object.__setattr__(self, "occupied", np.ascontiguousarray(occ, dtype=bool))
         object.__setattr__(self, "origin_m", (float(self.origin_m[0]), float(self.origin_m[1])))
 

@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -11,6 +10,8 @@ import numpy as np
 import yaml
 
 from ..errors import MapError
+from ..files import MAP_IMAGE_CAP_BYTES, TEXT_CAP_BYTES, UnreadableFile, read_capped
+from ..files import atomic_write_bytes  # noqa: F401 (its old home; imported from here by older code)
 from .grid import OccupancyGrid
 
 ROS_REQUIRED_KEYS = ("image", "resolution", "origin")
@@ -48,7 +49,11 @@ def load_ros_map(yaml_path) -> OccupancyGrid:
     level = cv2.utils.logging.getLogLevel()
     cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_SILENT)  # a broken image is our one-line error
     try:
-        image = cv2.imread(str(h.image_path), cv2.IMREAD_UNCHANGED)
+        data = read_capped(h.image_path, MAP_IMAGE_CAP_BYTES, "map image")
+    except UnreadableFile as exc:
+        raise MapError(yaml_path, f"cannot read {h.image_path} ({exc.why})", "image") from None
+    try:
+        image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
     except cv2.error:
         image = None
     finally:
@@ -86,9 +91,9 @@ class _RosHeader:
 def _ros_header(yaml_path: Path) -> _RosHeader:
     """A ROS map YAML read and checked, and its image's header (not its pixels)."""
     try:
-        text = yaml_path.read_text()
-    except OSError as exc:
-        raise MapError(yaml_path, f"cannot read the map file ({exc.strerror})") from None
+        text = read_capped(yaml_path, TEXT_CAP_BYTES, "map file").decode("utf-8")
+    except UnreadableFile as exc:
+        raise MapError(yaml_path, f"cannot read the map file ({exc.why})") from None
     except UnicodeDecodeError:
         raise MapError(yaml_path, "not valid YAML: not UTF-8 text") from None
     try:
@@ -222,9 +227,9 @@ def load_movingai_map(path, resolution_m: float) -> OccupancyGrid:
     """Load a Moving AI benchmark ``.map`` (``type``, ``height``, ``width``, ``map`` header)."""
     path = Path(path)
     try:
-        lines = path.read_text().splitlines()
-    except OSError as exc:
-        raise MapError(path, f"cannot read the map file ({exc.strerror})") from None
+        lines = read_capped(path, TEXT_CAP_BYTES, "map file").decode("utf-8").splitlines()
+    except UnreadableFile as exc:
+        raise MapError(path, f"cannot read the map file ({exc.why})") from None
     except UnicodeDecodeError:
         raise MapError(path, "not a Moving AI map: not text") from None
     header: dict[str, str] = {}
@@ -263,24 +268,6 @@ def load_movingai_map(path, resolution_m: float) -> OccupancyGrid:
             if ch not in MOVINGAI_BLOCKED and ch not in MOVINGAI_FREE:
                 raise MapError(path, f"unknown cell {ch!r} at column {c + 1}", f"line {n + 2 + r}")
     raise AssertionError("unreachable: every row has the width and known cells")
-
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write a file so that readers see either the old or the whole new content."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def save_ros_map(grid: OccupancyGrid, yaml_path, image_format: str = ".png") -> None:
