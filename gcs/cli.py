@@ -547,7 +547,7 @@ def build_parser() -> argparse.ArgumentParser:
     start.add_argument("--start-at", default=None, metavar="HH:MM:SS",
                        help="common start: every mission waits after take-off until this UTC time of day (the next "
                             "one from now); none unless given")
-    start.add_argument("--start-delay", type=float, default=None, metavar="S",
+    start.add_argument("--start-delay", type=start_delay_arg, default=None, metavar="S",
                        help="start: every mission waits S seconds after its own take-off; none unless given")
     c.set_defaults(func=cmd_export)
     c = fleet_cmd("upload", "check edited .plan files with the verifier against the fleet, then upload and verify "

@@ -38,8 +38,9 @@ class UnreadableFile(OSError):
         return self.args[0]
 
 
-def read_capped(path, max_bytes: int, what: str = "file") -> bytes:
-    """The bytes of a regular file of at most ``max_bytes``, or :class:`UnreadableFile`.
+def read_capped(path, max_bytes: int, what: str = "file", head_only: bool = False) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes``, or :class:`UnreadableFile`
+    (``head_only``: its first ``max_bytes``, whatever its size).
 
     ``what`` names the file's role in the message ("the signing key file", "map image"). The file
     is opened non-blocking (so a FIFO does not hang the open) and judged by ``fstat`` of what was
@@ -63,6 +64,8 @@ def read_capped(path, max_bytes: int, what: str = "file") -> bytes:
                 break
             chunks.append(chunk)
             size += len(chunk)
+        if size > max_bytes and head_only:
+            return b"".join(chunks)[:max_bytes]
         if size > max_bytes:
             raise UnreadableFile(path, what, f"is larger than {_size(max_bytes)}, too large for one")
         return b"".join(chunks)

@@ -145,22 +145,20 @@ def _ros_header(yaml_path: Path) -> _RosHeader:
     image_path = Path(meta["image"])
     if not image_path.is_absolute():
         image_path = yaml_path.parent / image_path
-    if not image_path.is_file():
-        raise MapError(yaml_path, f"image file {image_path} does not exist", "image")
-    width, height = _image_size(image_path, yaml_path)
+    try:
+        head = read_capped(image_path, 4096, "map image", head_only=True)  # a FIFO or a device: one line
+    except UnreadableFile as exc:
+        what = "does not exist" if exc.why == "No such file or directory" else f"cannot be read ({exc.why})"
+        raise MapError(yaml_path, f"image file {image_path} {what}", "image") from None
+    width, height = _image_size(head, image_path, yaml_path)
     if width * height > MAX_MAP_PIXELS:
         raise MapError(yaml_path, f"{image_path} claims {width} x {height} pixels, more than the "
                                   f"{MAX_MAP_PIXELS} a map may have", "image")
     return _RosHeader(image_path, resolution, origin, mode, negate, occ_th, free_th)
 
 
-def _image_size(image_path: Path, yaml_path: Path) -> tuple[int, int]:
-    """Width and height from the image's header, read before decoding it (PNG, PNM, BMP)."""
-    try:
-        with open(image_path, "rb") as f:
-            head = f.read(4096)
-    except OSError as exc:
-        raise MapError(yaml_path, f"cannot read {image_path} ({exc.strerror})", "image") from None
+def _image_size(head: bytes, image_path: Path, yaml_path: Path) -> tuple[int, int]:
+    """Width and height from the image's first bytes, before decoding it (PNG, PNM, BMP)."""
     if head[:8] == b"\x89PNG\r\n\x1a\n" and len(head) >= 24 and head[12:16] == b"IHDR":
         return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
     if head[:2] == b"BM" and len(head) >= 26:
