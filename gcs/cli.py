@@ -66,7 +66,17 @@ def cmd_daemon(args) -> int:
     from .daemon import read_token, serve
 
     return serve(load_fleet(args.fleet), args.host, args.port, read_token(args.token_file), args.heartbeat_timeout,
-                 args.tlog_dir)
+                 args.tlog_dir, args.allow_host or ())
+
+
+def _allowed_host(text: str):
+    """``--allow-host``'s value, checked (``gcs.web.access.parse_allowed_host``)."""
+    from .web.access import parse_allowed_host
+
+    try:
+        return parse_allowed_host(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 class _NoTokenArgument(argparse.Action):
@@ -565,7 +575,14 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--land-timeout", type=float, default=60.0, metavar="S",
                    help="vehicle seconds to wait for each vehicle to land and disarm after its LAND was seen")
     c = fleet_cmd("daemon", "keep the links and serve the JSON HTTP API", cmd_daemon)
+    c.description += (". It answers only requests whose Host header names it (a web page re-pointed at this "
+                      "machine by DNS rebinding is refused, 421): on loopback 127.0.0.1, localhost and [::1], "
+                      "else the address it listens on, with or without the port; add names with --allow-host.")
     c.add_argument("--host", default="127.0.0.1", help="address to listen on")
+    c.add_argument("--allow-host", action="append", default=None, type=_allowed_host, metavar="NAME[:PORT]",
+                   help="also answer requests whose Host is NAME (with or without the daemon's port; with :PORT only "
+                        "that port, e.g. an ssh tunnel's local end); repeatable. A host name or IP address, no "
+                        "wildcards")
     c.add_argument("--port", type=int, default=8765, help="TCP port to listen on")
     c.add_argument("--tlog-dir", type=Path, default=None, metavar="DIR", help=tlog_help)
     token_file_help = ("read the bearer token from this file (else $GCS_DAEMON_TOKEN); required when binding to a "

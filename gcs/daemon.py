@@ -22,11 +22,14 @@ age of its last heartbeat.
 
 Bound to loopback by default; any other address needs a token (from ``GCS_DAEMON_TOKEN`` or a
 ``--token-file``, never the command line, where ``ps`` shows it), which every request, the
-documentation routes included, then carries as ``Authorization: Bearer TOKEN``.
+documentation routes included, then carries as ``Authorization: Bearer TOKEN``. In front of every
+route the guard of ``gcs.web.access`` answers only requests whose ``Host`` is one of the
+daemon's names (on loopback 127.0.0.1, localhost, [::1]; else its address; plus ``--allow-host``
+names), refuses writes from other sites' pages, checks the token before any body is read and
+caps bodies (421, 403, 401, 413).
 """
 from __future__ import annotations
 
-import hmac
 import ipaddress
 import json
 import logging
@@ -35,7 +38,7 @@ import threading
 import time
 from pathlib import Path
 
-from fastapi import Depends, FastAPI, HTTPException, Request
+from fastapi import FastAPI
 from fastapi.exceptions import RequestValidationError
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
@@ -78,30 +81,6 @@ def read_token(token_file: Path | None = None, environ=None) -> str | None:
     return token
 
 
-def token_matches(request: Request, presented: str | None) -> bool:
-    """Whether ``presented`` is the token of the app serving ``request`` (constant-time; True
-    when that app has no token). For routes that receive the token some other way."""
-    expected = getattr(request.app.state, "token", ...)
-    if expected is None:
-        return True
-    if expected is ... or presented is None:  # an app that never said: refuse
-        return False
-    return hmac.compare_digest(presented.encode(), expected.encode())
-
-
-def token_ok(request: Request) -> bool:
-    """Whether the request carries the app's token as ``Authorization: Bearer TOKEN``."""
-    scheme, _, value = request.headers.get("authorization", "").partition(" ")
-    return token_matches(request, value.strip() if scheme.lower() == "bearer" else None)
-
-
-def require_token(request: Request) -> None:
-    """The FastAPI dependency: 401 unless ``token_ok``."""
-    if not token_ok(request):
-        raise HTTPException(status_code=401, detail="missing or wrong token: send Authorization: Bearer TOKEN",
-                            headers={"WWW-Authenticate": "Bearer"})
-
-
 def check_bind(host: str, token: str | None) -> None:
     """Only loopback without a token."""
     try:
@@ -131,14 +110,18 @@ def _validation_detail(exc: RequestValidationError) -> str:
     return "bad request: " + "; ".join(parts)
 
 
-def create_app(station: GroundStation, token: str | None = None) -> FastAPI:
-    """The API of ``station``; with a token every route (the documentation too) needs it."""
+def create_app(station: GroundStation, token: str | None = None, allow_hosts=()) -> FastAPI:
+    """The API of ``station``; with a token every route (the documentation too) needs it.
+    ``allow_hosts``: (name, port or None) pairs (``gcs.web.access.parse_allowed_host``) the
+    daemon answers to besides its own address."""
     guarded = token is not None
-    app = FastAPI(title="LRCG ground station", dependencies=[Depends(require_token)],
+    app = FastAPI(title="LRCG ground station",
                   docs_url=None if guarded else "/docs", redoc_url=None if guarded else "/redoc",
                   openapi_url=None if guarded else "/openapi.json")
-    app.state.token = token
     app.state.station = station
+    from .web.access import Guard  # hosts, other sites, the token and the body's size, before any route
+
+    app.add_middleware(Guard, token=token, allow_hosts=allow_hosts)
 
     @app.exception_handler(DaemonError)
     def daemon_error(_request, exc: DaemonError):
@@ -263,17 +246,26 @@ class DaemonThread:
 
 
 def serve(fleet: Fleet, host: str, port: int, token: str | None, heartbeat_timeout_s: float = 10.0,
-          tlog_dir=None) -> int:
+          tlog_dir=None, allow_hosts=()) -> int:
+    """Serve until Ctrl-C. ``allow_hosts``: the operator's ``--allow-host`` (name, port or None)
+    pairs, the names the daemon answers to besides its own address."""
     import uvicorn
 
+    from .web.access import bind_names, describe_bind
+
     check_bind(host, token)
+    try:
+        allow_hosts = bind_names(host, allow_hosts)
+    except ValueError as exc:
+        raise GcsError(f"--host {exc}") from None
     station = GroundStation(fleet, heartbeat_timeout_s, tlog_dir)
     for name, r in station.startup.items():
         print(f"  {name}: {'connected' if r.ok else r.error + ' (admitted when it speaks)'}")
     print(f"gcs daemon on http://{host}:{port}" + (" (token required)" if token else ""))
     print(f"live view: http://{host}:{port}/" + ("?token=TOKEN (once; then a cookie)" if token else ""))
+    print(f"answers to Host: {describe_bind(host, port, allow_hosts)}; more with --allow-host NAME")
     try:
-        uvicorn.run(create_app(station, token), host=host, port=port, log_level="warning")
+        uvicorn.run(create_app(station, token, allow_hosts), host=host, port=port, log_level="warning")
     finally:
         station.close()
     return 0

@@ -12,6 +12,7 @@ from types import SimpleNamespace
 import pytest
 
 import gcs.daemon
+import gcs.web.access
 import gcs.station
 from gcs.cli import main
 from gcs.daemon import (
@@ -92,8 +93,8 @@ def offline():
 # --- the token ---------------------------------------------------------------------------------
 def test_the_token_is_compared_in_constant_time(daemon, monkeypatch):
     seen = []
-    real = gcs.daemon.hmac.compare_digest
-    monkeypatch.setattr(gcs.daemon.hmac, "compare_digest", lambda a, b: seen.append((a, b)) or real(a, b))
+    real = gcs.web.access.hmac.compare_digest
+    monkeypatch.setattr(gcs.web.access.hmac, "compare_digest", lambda a, b: seen.append((a, b)) or real(a, b))
     assert request(daemon, "GET", "/vehicles", token="s3creT")[0] == 401
     assert request(daemon, "GET", "/vehicles", token=None)[0] == 401
     assert request(daemon, "GET", "/vehicles")[0] == 200

@@ -13,8 +13,9 @@
   fleet clock, holds, tracking errors), every vehicle (link and its age, mode, armed, GPS, battery,
   mission item, map position, heading, nearest neighbour) and the alerts.
 
-Every route is behind the same token as the API. A browser brings it as ``/?token=TOKEN`` once
-(``gcs.web.access``): the page's later requests carry it in an HttpOnly cookie.
+Every route is behind the same guard as the API (``gcs.web.access.Guard``, which the app adds:
+allowed hosts only, the token, a capped body). A browser brings the token as ``/?token=TOKEN``
+once: the page's later requests carry it in an HttpOnly cookie.
 """
 from __future__ import annotations
 
@@ -28,7 +29,7 @@ from importlib import resources
 from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.responses import HTMLResponse, Response, StreamingResponse
 
-from .access import BrowserToken
+from .access import Guard
 from .state import ViewCache, frame, lrcg_json, map_png, scene
 
 log = logging.getLogger(__name__)
@@ -61,11 +62,11 @@ class ViewState:
 
 def install(app: FastAPI, station, auth=None) -> ViewState:
     """Add the live view's routes to ``app`` for ``station`` (see ``gcs.web.state`` for what a
-    station must have). ``auth``: a FastAPI dependency to put on every route, for an app whose
-    token check is not app-wide (an app-wide dependency covers these routes already)."""
+    station must have). The app's ``Guard`` middleware (``gcs.web.access``) checks hosts and
+    token for these routes as for all; ``auth``: a FastAPI dependency to put on every route, for
+    an app that wants one more check."""
     view = ViewState()
     deps = [Depends(auth)] if auth is not None else []
-    app.add_middleware(BrowserToken)
 
     def offered() -> list[str]:
         posts = {getattr(r, "path", None) for r in app.routes if "POST" in (getattr(r, "methods", None) or ())}
@@ -137,6 +138,7 @@ def demo_app(source: ViewSource) -> tuple[FastAPI, ViewState]:
     """An app with the live view and the fleet actions a running flight takes (hold, resume,
     abort); planning, upload and start are the demo's own."""
     app = FastAPI(title="LRCG ground station: demo view")
+    app.add_middleware(Guard)  # no token, on loopback: the host check keeps rebinding pages out
 
     def flight():
         if source.flight is None or getattr(source.flight, "supervisor", None) is None:
