@@ -132,8 +132,9 @@ def describe_hosts(server, allowed) -> str:
     """What the daemon answers to, for a refusal (one line)."""
     own, listening = local_names(server)
     names = [n for n in LOOPBACK_NAMES if n in own] + sorted(own - set(LOOPBACK_NAMES))
-    names += [n if p is None else f"{n}:{p}" for n, p in allowed]
-    return ", ".join(names) + (f" (with or without :{listening})" if listening else "")
+    names = list(dict.fromkeys(names + [n for n, p in allowed if p is None]))
+    text = ", ".join(names) + (f" (with or without :{listening})" if names and listening else "")
+    return "; ".join([text] * bool(names) + [f"{n}:{p}" for n, p in allowed if p is not None]) or "no name"
 
 
 WILDCARD_BINDS = ("0.0.0.0", "::", "")
@@ -152,9 +153,9 @@ def bind_names(host: str, allowed=()) -> tuple[tuple[str, int | None], ...]:
 def describe_bind(host: str, port: int, allowed) -> str:
     """What a daemon bound to ``host:port`` answers to, for its start-up line."""
     if host in WILDCARD_BINDS:
-        return ", ".join(["this machine's IP addresses (with or without :%d)" % port]
-                         + [n if p is None else f"{n}:{p}" for n, p in allowed])
-    return describe_hosts((host, port), allowed)
+        names = ", ".join(["this machine's IP addresses", *(n for n, p in allowed if p is None)])
+        return "; ".join([f"{names} (with or without :{port})", *(f"{n}:{p}" for n, p in allowed if p is not None)])
+    return describe_hosts(("127.0.0.1" if host == "localhost" else host, port), allowed)
 
 
 # --- the middleware ---------------------------------------------------------------------------------
