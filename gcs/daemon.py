@@ -95,11 +95,13 @@ def check_bind(host: str, token: str | None) -> None:
 # --- the app ------------------------------------------------------------------------------------
 ERRORS = {code: {"model": M.ErrorBody, "description": what} for code, what in (
     (401, "missing or wrong token"), (404, "unknown vehicle or job"), (409, "conflicts with an operation or state"),
+    (413, "request body over the daemon's cap (gcs.web.access.MAX_BODY_BYTES)"),
+    (421, "Host is not one of the daemon's names (gcs daemon --allow-host NAME)"),
     (422, "bad input"), (502, "a vehicle failed"))}
 
 
 def _errors(*codes: int) -> dict:
-    return {c: ERRORS[c] for c in (401, *codes)}
+    return {c: ERRORS[c] for c in (401, 421, *codes)}  # the guard's (gcs.web.access), then the route's
 
 
 def _validation_detail(exc: RequestValidationError) -> str:
@@ -158,17 +160,17 @@ def create_app(station: GroundStation, token: str | None = None, allow_hosts=())
     def vehicle(name: str):
         return station.vehicle(name)
 
-    @app.post("/plan", status_code=202, response_model=M.JobOut, responses=_errors(409, 422, 502))
+    @app.post("/plan", status_code=202, response_model=M.JobOut, responses=_errors(409, 413, 422, 502))
     def plan(req: M.PlanRequest | None = None):
         """Plan the fleet in the background: follow the job."""
         return M.job_out(station.do_plan(req or M.PlanRequest()))
 
-    @app.post("/upload", status_code=202, response_model=M.JobOut, responses=_errors(404, 409, 422, 502))
+    @app.post("/upload", status_code=202, response_model=M.JobOut, responses=_errors(404, 409, 413, 422, 502))
     def upload(req: M.UploadRequest | None = None):
         """Upload and verify the plan's missions in the background (every vehicle must be connected)."""
         return M.job_out(station.do_upload(req or M.UploadRequest()))
 
-    @app.post("/start", status_code=202, response_model=M.JobOut, responses=_errors(409, 502))
+    @app.post("/start", status_code=202, response_model=M.JobOut, responses=_errors(409, 413, 502))
     def start(req: M.StartRequest | None = None):
         """Fly the plan: checks, arming, take-off, the fleet clock; the job lasts the flight."""
         return M.job_out(station.do_start(req or M.StartRequest()))

@@ -222,3 +222,13 @@ def test_the_demos_live_view_refuses_a_rebinding_page_too():
         assert ask(view.server, "POST", "/abort", {"Host": f"127.0.0.1:{port}"})[0] == 409  # no flight yet
     finally:
         view.stop()
+
+
+def test_the_documentation_names_the_guards_refusals(guarded):
+    port = port_of(guarded)
+    status, schema = ask(guarded, "GET", "/openapi.json",
+                         {"Host": f"localhost:{port}", "Authorization": f"Bearer {TOKEN}"})
+    assert status == 200
+    plan = schema["paths"]["/plan"]["post"]["responses"]
+    assert {"401", "413", "421"} <= set(plan) and "--allow-host" in plan["421"]["description"]
+    assert "421" in schema["paths"]["/vehicles"]["get"]["responses"]
