@@ -44,6 +44,7 @@ from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse, PlainTextResponse
 
 from mission_io.fleet import Fleet
+from planner.files import UnreadableFile, read_capped
 
 from . import daemon_models as M
 from .errors import GcsError
@@ -52,6 +53,7 @@ from .station import DaemonError, GroundStation, NotFound
 
 log = logging.getLogger(__name__)
 TOKEN_ENV = "GCS_DAEMON_TOKEN"
+TOKEN_FILE_CAP_BYTES = 4096  # a token is a line of printable ASCII
 
 
 # --- the token ------------------------------------------------------------------------------
@@ -62,9 +64,11 @@ def read_token(token_file: Path | None = None, environ=None) -> str | None:
     environ = os.environ if environ is None else environ
     if token_file is not None:
         try:
-            token = Path(token_file).read_text().strip()
+            token = read_capped(token_file, TOKEN_FILE_CAP_BYTES, "the token file").decode("utf-8").strip()
             if os.name == "posix" and Path(token_file).stat().st_mode & 0o077:
                 log.warning("--token-file %s: other users may read it (chmod 600 %s)", token_file, token_file)
+        except UnreadableFile as exc:
+            raise GcsError(f"--token-file {token_file}: cannot read it ({exc.why})") from None
         except (OSError, UnicodeDecodeError) as exc:
             raise GcsError(f"--token-file {token_file}: cannot read it ({getattr(exc, 'strerror', None) or exc})") \
                 from None

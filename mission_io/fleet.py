@@ -87,7 +87,7 @@ class Endpoint:
         return self.device if self.scheme == "serial" else f"{self.scheme}:{self.host}:{self.port}"
 
 
-def _valid_host(host: str) -> bool:
+def valid_host(host: str) -> bool:
     try:
         ipaddress.IPv4Address(host)
         return True
@@ -128,7 +128,7 @@ def parse_endpoint(url) -> Endpoint:
         raise ValueError(f"needs HOST:PORT with a port 1-65535, got {url!r}")
     if ":" in host or host.startswith("["):
         raise ValueError(f"host must be an IPv4 address or a hostname (pymavlink has no IPv6), got {url!r}")
-    if not _valid_host(host):
+    if not valid_host(host):
         raise ValueError(f"host {host!r} is not an IPv4 address or a hostname, in {url!r}")
     return Endpoint(scheme, host=host.lower(), port=int(port))
 

@@ -87,7 +87,7 @@ def parse_allowed_host(text: str) -> tuple[str, int | None]:
     """An operator's ``--allow-host`` value: a host name or IP address (IPv6 in brackets),
     optionally with ``:PORT`` (then only that port, e.g. the local end of an ssh tunnel). No
     wildcards: a pattern would let a rebinding name in again. ValueError says what is wrong."""
-    from mission_io.fleet import _valid_host  # the project's one rule for a host name
+    from mission_io.fleet import valid_host  # the project's one rule for a host name
 
     name, port = split_authority(text.strip())
     if name.startswith("["):
@@ -95,7 +95,7 @@ def parse_allowed_host(text: str) -> tuple[str, int | None]:
             ipaddress.IPv6Address(name[1:-1])
         except ValueError:
             raise ValueError(f"{text!r}: {name} is not an IPv6 address") from None
-    elif not _valid_host(name):
+    elif not valid_host(name):
         raise ValueError(f"{text!r}: not a host name or IP address (no wildcards; an IPv6 address "
                          "goes in brackets: [fd00::5])")
     return name, port
