@@ -231,7 +231,7 @@ def cmd_plan_and_upload(args) -> int:
         steps = [("POST", "/plan", "plan"), ("POST", "/upload", "upload")]
         return _via_daemon(args, steps + ([("POST", "/start", "start")] if args.start else []))
     fleet = load_fleet(args.fleet)
-    with FleetLinks(fleet, args.tlog_dir) as fl:
+    with FleetLinks(fleet, args.tlog_dir, hold=True) as fl:
         print(f"connecting to {len(fleet.vehicles)} vehicle(s)")
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
@@ -379,7 +379,7 @@ def cmd_upload(args) -> int:
             raise GcsError(f"{path}: no .plan file for vehicle {v.name!r} in {args.plan_dir}")
         missions[v.name] = dataclasses.replace(read_plan(path), name=v.name)
     grid = load_map(args.map or fleet.map_path)
-    with FleetLinks(fleet) as fl:
+    with FleetLinks(fleet, hold=True) as fl:
         starts = None
         if any(v.start is None for v in fleet.vehicles):  # starts from telemetry: connect first
             if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
@@ -408,39 +408,11 @@ def cmd_upload(args) -> int:
         return 0 if ok else 4
 
 
-def _finite_or_none(x: float) -> float | None:
-    """Seconds for JSON: inf (never heard) is null, JSON has no Infinity."""
-    return round(x, 2) if math.isfinite(x) else None
-
-
 def _status_rows_from_links(fleet, args) -> list[dict]:
-    from .link import COPTER_MODES
-
-    names = {v: k for k, v in COPTER_MODES.items()}
     with FleetLinks(fleet) as fl:
         results = fl.connect(args.heartbeat_timeout)
         time.sleep(1.5)  # the streams the links asked for
-        rows = []
-        for v in fleet.vehicles:
-            r = results[v.name]
-            link = fl.links.get(v.name)
-            t = link.telemetry if link else None
-            at = t.position_deg() if t else None
-            xy = None if at is None else fleet.geo.to_map(*at)
-            rows.append({"name": v.name, "state": link.state.value if link else "unavailable",
-                         "connected": r.ok, "error": r.error,
-                         "heartbeat_age_s": _finite_or_none(link.age_s("HEARTBEAT")) if link else None,
-                         "signing": link.signing_problem() if link else None,
-                         "mode": None if not t else names.get(t.mode, t.mode), "armed": bool(t and t.armed),
-                         "x_m": None if xy is None else round(float(xy[0]), 3),
-                         "y_m": None if xy is None else round(float(xy[1]), 3),
-                         "alt_rel_m": None if not t else t.alt_rel_m, "gps_fix": None if not t else t.gps_fix,
-                         "satellites": None if not t else t.satellites,
-                         "battery_pct": None if not t else t.battery_pct, "mission_item": None if not t else t.mission_seq,
-                         "schedule_error_m": None,  # only a flight has a schedule: ask the daemon that flies it
-                         "dropped_packets": None if not link else dict(link.dropped),
-                         "peer": None if not link or link.peer is None else f"{link.peer[0]}:{link.peer[1]}"})
-    return rows
+        return fl.status_rows(results)
 
 
 def _status_rows_from_daemon(args) -> list[dict]:
@@ -475,10 +447,33 @@ def _status_line(row: dict) -> str:
             f"mission item {row['mission_item']}, heartbeat {row['heartbeat_age_s']} s ago{sched}")
 
 
+def _status_rows_of_holder(fleet) -> list[dict] | None:
+    """While another ground station holds the fleet, its published view of the vehicles (opening
+    links of our own would take its telemetry: a vehicle answers whoever spoke last)."""
+    from .fleet_lock import holder_of, published_status
+
+    holder = holder_of(fleet)
+    if holder is None:
+        return None
+    published = published_status(holder)
+    if published is None:
+        raise GcsError(f"the fleet is held by another ground station: {holder.describe()}; it publishes no status "
+                       f"(status would take its telemetry): ask it, or its daemon with --daemon URL")
+    rows, age_s = published
+    print(f"the fleet is held by {holder.describe()}: its view of the vehicles, {age_s:.1f} s old", file=sys.stderr)
+    return rows
+
+
 def cmd_status(args) -> int:
     import json
 
-    rows = _status_rows_from_daemon(args) if args.daemon else _status_rows_from_links(load_fleet(args.fleet), args)
+    if args.daemon:
+        rows = _status_rows_from_daemon(args)
+    else:
+        fleet = load_fleet(args.fleet)
+        rows = _status_rows_of_holder(fleet)
+        if rows is None:
+            rows = _status_rows_from_links(fleet, args)
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
@@ -493,6 +488,12 @@ def cmd_abort(args) -> int:
     if args.daemon:
         return _via_daemon(args, [("POST", "/abort", "abort")])
     fleet = load_fleet(args.fleet)
+    from .fleet_lock import holder_of
+
+    holder = holder_of(fleet)
+    if holder is not None:  # an abort is never refused: landing in place is the safe end of any step
+        print(f"note: the fleet is held by {holder.describe()}: landing every vehicle anyway (it will see "
+              f"them land and end its flight)", flush=True)
     with FleetLinks(fleet) as fl:
         fl.connect(args.heartbeat_timeout)
         time.sleep(1.0)  # the streams the links asked for (altitude, velocity)
@@ -511,7 +512,7 @@ def cmd_start(args) -> int:
     if args.daemon:
         return _via_daemon(args, [("POST", "/start", "start")])
     fleet = load_fleet(args.fleet)
-    with FleetLinks(fleet, args.tlog_dir) as fl:
+    with FleetLinks(fleet, args.tlog_dir, hold=True) as fl:
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
         from .planning import plan_fleet

@@ -121,7 +121,7 @@ def run(args) -> int:
     view = None
     try:
         fleet = pointed_at(fleet, server.ports)
-        with FleetLinks(fleet, out / "tlogs") as fl:
+        with FleetLinks(fleet, out / "tlogs", hold=True) as fl:
             print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
                   f"{server.ports[-1]}, speed-up {speedup:g}x")
             if getattr(args, "view", False):

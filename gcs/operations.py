@@ -63,13 +63,23 @@ def parallel(fn, names: list[str], max_workers: int = 32) -> dict[str, VehicleRe
 
 
 class FleetLinks:
-    """One link per vehicle of a fleet (recording DIR/NAME.tlog of each when ``tlog_dir`` is given)."""
+    """One link per vehicle of a fleet (recording DIR/NAME.tlog of each when ``tlog_dir`` is given).
 
-    def __init__(self, fleet: Fleet, tlog_dir=None):
+    ``hold=True`` (every command that changes missions or flies): the fleet is held for this
+    process first (``gcs.fleet_lock``: FleetHeld names the process that holds it) and its view of
+    the vehicles is published for read-only commands until ``close()``."""
+
+    def __init__(self, fleet: Fleet, tlog_dir=None, hold: bool = False):
         self.fleet = fleet
         self.tlog_dir = None if tlog_dir is None else Path(tlog_dir)
         self.links: dict[str, VehicleLink] = {}
         self.specs: dict[str, VehicleSpec] = {v.name: v for v in fleet.vehicles}
+        self._lock = None
+        if hold:
+            from .fleet_lock import FleetLock
+
+            self._lock = FleetLock(fleet).acquire()
+            self._lock.publish(self.status_rows)
 
     def open(self, name: str) -> VehicleLink:
         """Open one vehicle's link (its tlog, its signing key) without waiting for it to speak;
@@ -88,6 +98,35 @@ class FleetLinks:
     def close(self) -> None:
         for link in self.links.values():
             link.close()
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
+
+    def status_rows(self, connected: dict[str, VehicleResult] | None = None) -> list[dict]:
+        """Every vehicle's state as ``gcs status --json`` gives it, from the links as they are."""
+        rows = []
+        for v in self.fleet.vehicles:
+            r = (connected or {}).get(v.name)
+            link = self.links.get(v.name)
+            t = link.telemetry if link else None
+            at = t.position_deg() if t else None
+            xy = None if at is None else self.fleet.geo.to_map(*at)
+            heard = link is not None and math.isfinite(link.age_s("HEARTBEAT"))
+            rows.append({"name": v.name, "state": link.state.value if link else "unavailable",
+                         "connected": r.ok if r else heard, "error": r.error if r else (None if heard else "not heard"),
+                         "heartbeat_age_s": _finite_or_none(link.age_s("HEARTBEAT")) if link else None,
+                         "signing": link.signing_problem() if link else None,
+                         "mode": None if not t else MODE_NAMES.get(t.mode, t.mode), "armed": bool(t and t.armed),
+                         "x_m": None if xy is None else round(float(xy[0]), 3),
+                         "y_m": None if xy is None else round(float(xy[1]), 3),
+                         "alt_rel_m": None if not t else t.alt_rel_m, "gps_fix": None if not t else t.gps_fix,
+                         "satellites": None if not t else t.satellites,
+                         "battery_pct": None if not t else t.battery_pct,
+                         "mission_item": None if not t else t.mission_seq,
+                         "schedule_error_m": None,  # only a flight has a schedule: ask the daemon that flies it
+                         "dropped_packets": None if not link else dict(link.dropped),
+                         "peer": None if not link or link.peer is None else f"{link.peer[0]}:{link.peer[1]}"})
+        return rows
 
     def __enter__(self):
         return self
@@ -133,6 +172,11 @@ class FleetLinks:
                 raise NotConfirmed(name, "no heartbeat", "its link could not be opened")
             return confirm_abort(link, mode_timeout_s, landed_timeout_s)
         return parallel(one, list(self.specs))
+
+
+def _finite_or_none(x: float) -> float | None:
+    """Seconds for JSON: inf (never heard) is null, JSON has no Infinity."""
+    return round(x, 2) if math.isfinite(x) else None
 
 
 class NotConfirmed(GcsError):

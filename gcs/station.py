@@ -69,7 +69,7 @@ class GroundStation:
     def __init__(self, fleet: Fleet, heartbeat_timeout_s: float = 10.0, tlog_dir=None):
         self.fleet = fleet
         self.names = [v.name for v in fleet.vehicles]
-        self.links = FleetLinks(fleet, tlog_dir)
+        self.links = FleetLinks(fleet, tlog_dir, hold=True)
         #: the first wait for heartbeats, for the daemon's start-up lines only: never shown as the state
         self.startup = self.links.connect(heartbeat_timeout_s)
         self.plan = None
