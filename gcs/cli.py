@@ -38,6 +38,7 @@ write_files = _lazy("mission_io.convert", "write_files")
 load_fleet = _lazy("mission_io.fleet", "load_fleet")
 describe_start = _lazy("mission_io.start", "describe_start")
 parse_start_at = _lazy("mission_io.start", "parse_start_at")
+plan_identity = _lazy("mission_io.mission_set", "plan_identity")
 FleetLinks = _lazy("gcs.operations", "FleetLinks")  # made by a call (annotations only name it)
 
 
@@ -232,7 +233,8 @@ def cmd_plan_and_upload(args) -> int:
         # the fleet clock flies GUIDED (--start, gcs start); the start NAV_DELAY is for AUTO by hand
         print(describe_start(fp.start_utc_s, fp.start_delay_s))
         if args.export:
-            for p in write_files(fp.missions, args.export, "plan", map_fence(fleet)):
+            identity = plan_identity(fp.solution, fleet, fp.start_utc_s, fp.start_delay_s)
+            for p in write_files(fp.missions, args.export, "plan", map_fence(fleet), identity):
                 print(f"wrote {p}")
         print("uploading and verifying")
         t0 = time.monotonic()
@@ -344,7 +346,8 @@ def cmd_export(args) -> int:
     fp = _plan_with_progress(plan_fleet, fleet, args.map, start_utc_s=start_utc_s, start_delay_s=args.start_delay,
                              common_start=start_utc_s is not None or args.start_delay is not None)
     _print_plan(fp)
-    for p in write_files(fp.missions, args.out, args.format, map_fence(fleet) if args.format == "plan" else None):
+    for p in write_files(fp.missions, args.out, args.format, map_fence(fleet) if args.format == "plan" else None,
+                         plan_identity(fp.solution, fleet, fp.start_utc_s, fp.start_delay_s)):
         print(f"wrote {p}")
     print(describe_start(fp.start_utc_s, fp.start_delay_s))
     return 0
@@ -352,21 +355,23 @@ def cmd_export(args) -> int:
 
 def cmd_upload(args) -> int:
     """Upload edited .plan files (one per vehicle, named after it) once the verifier has judged
-    them, as encoded, against the fleet's task; refused with the reason when they fail it."""
+    them, as encoded, against the fleet's task; refused with the reason when they fail it, and
+    refused at once when the folder's files are not all of one exported set (its manifest)."""
+    from mission_io.build import describe_starts
     from mission_io.fleet import fleet_task
-    from mission_io.plan_file import read_plan
+    from mission_io.mission_set import read_set
     from planner.maps.mapio import load_map
     from planner.task import UavTask
 
     from .planning import judge_missions
 
     fleet = load_fleet(args.fleet)
-    missions = {}
-    for v in fleet.vehicles:
-        path = Path(args.plan_dir) / f"{v.name}.plan"
-        if not path.is_file():
-            raise GcsError(f"{path}: no .plan file for vehicle {v.name!r} in {args.plan_dir}")
-        missions[v.name] = dataclasses.replace(read_plan(path), name=v.name)
+    mission_set = read_set(args.plan_dir, fleet, "plan", edited=args.edited)
+    print(mission_set.describe())
+    missions = mission_set.missions
+    starts_differ = describe_starts(missions)
+    if starts_differ:
+        print(f"{starts_differ}; judged with these offsets (vehicles taking off together)")
     grid = load_map(args.map or fleet.map_path)
     with FleetLinks(fleet) as fl:
         starts = None
@@ -552,7 +557,11 @@ def build_parser() -> argparse.ArgumentParser:
     c = fleet_cmd("upload", "check edited .plan files with the verifier against the fleet, then upload and verify "
                             "them", cmd_upload)
     c.add_argument("--plan-dir", type=Path, required=True, metavar="DIR",
-                   help="folder with one VEHICLE.plan per vehicle of the fleet (as gcs export writes them)")
+                   help="folder with one VEHICLE.plan per vehicle of the fleet and the mission-set.json that gcs "
+                        "export writes beside them")
+    c.add_argument("--edited", type=lambda text: [n for n in text.split(",") if n], default=[], metavar="V1,V2",
+                   help="vehicles whose files were edited (or made) by hand after the export: uploaded although "
+                        "their sha256 is not the manifest's (a warning names them); still judged by the verifier")
     c.add_argument("--map", type=Path, default=None, help=map_help)
     c = fleet_cmd("status", "mode, arming, position, GPS, battery, link age and mission item of every vehicle",
                   cmd_status)

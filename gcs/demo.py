@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from mission_io.convert import map_fence, write_files
+from mission_io.mission_set import plan_identity
 from mission_io.fleet import Fleet, load_fleet
 from planner.maps.mapgen import DATA_DIR
 from planner.solution import TimedPath
@@ -168,7 +169,8 @@ def run(args) -> int:
         if view is not None:
             view.stop()
         server.stop()
-    files = write_files(fp.missions, out, "plan", map_fence(fleet))
+    files = write_files(fp.missions, out, "plan", map_fence(fleet),
+                        plan_identity(fp.solution, fleet, fp.start_utc_s, fp.start_delay_s))
     return finish(flight, fp, logs, names, out, f"wrote {len(files)} .plan files, flight logs, tlogs and "
                                                  f"{out / 'paths.png'} to {out}/")
 

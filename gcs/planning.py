@@ -12,8 +12,8 @@ Three things are judged by ``planner.verify``, each against what it must keep:
   them; ArduCopter's was <= 0.10 m, its whole error <= 0.14 m). Smoothing cuts corners by a few
   centimetres; where that eats into a margin the plan is made again with the obstacles (or the
   separation) inflated by the shortfall, a few rounds at most;
-* the missions as encoded (``trajectory_of``), against r, d_min and the speed limit: an upload
-  of missions that fail is refused.
+* the missions as encoded (``trajectories_of``, each from its own start), against r, d_min and
+  the speed limit: an upload of missions that fail is refused.
 
 A vehicle whose end action is ``rtl`` flies a *planned* return: once every vehicle has arrived,
 a second plan takes the returning ones from their goals back to their starts (the others stay
@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mission_io.build import trajectory_of
+from mission_io.build import trajectories_of
 from mission_io.convert import fleet_missions
 from mission_io.fleet import Fleet, fleet_task
 from mission_io.items import Mission
@@ -172,8 +172,10 @@ def _judge_tightening(grid, judge: Task, flyable: FlyablePlan, rounds: int = 6) 
 
 
 def judge_missions(grid: OccupancyGrid, task: Task, missions: dict[str, Mission], fleet: Fleet) -> VerifyReport:
-    """``planner.verify`` on the trajectories the missions encode (exact over continuous time)."""
-    paths = [trajectory_of(missions[u.name], fleet.geo) for u in task.uavs]
+    """``planner.verify`` on the trajectories the missions encode (exact over continuous time),
+    each from its own start: a start delay or time of day is part of the timing."""
+    timed = trajectories_of({u.name: missions[u.name] for u in task.uavs}, fleet.geo)
+    paths = [timed[u.name] for u in task.uavs]
     return verify(grid, task, Solution(SOLVED, paths, planner="missions"), endpoint_tol_m=ENCODED_TOL_M)
 
 

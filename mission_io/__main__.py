@@ -12,6 +12,7 @@ from planner.solution import load_solution
 from .convert import check_solution, fleet_missions, map_fence, write_files
 from .errors import MissionFormatError
 from .fleet import load_fleet
+from .mission_set import plan_identity
 from .start import describe_start, parse_start_at
 
 
@@ -47,7 +48,8 @@ def main(argv=None) -> int:
         check_solution(solution, fleet, args.solution, grid)
         missions = fleet_missions(solution, fleet, start_utc_s=start_utc_s, start_delay_s=args.start_delay)
         fence = map_fence(fleet) if args.format == "plan" else None
-        paths = write_files(missions, args.out, args.format, fence)
+        paths = write_files(missions, args.out, args.format, fence,
+                            plan_identity(solution, fleet, start_utc_s, args.start_delay))
     except (MissionFormatError, PlannerError, KeyError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -249,3 +249,84 @@ def trajectory_of(mission: Mission, frame: GeoFrame) -> TimedPath:
         else:
             raise MissionFormatError(mission.name, f"item {it.seq}", f"{it.name} is not a command this decoder knows")
     return TimedPath(mission.name, np.array(ts), np.array(xs))
+
+
+DAY_S = 86400.0
+
+
+@dataclass(frozen=True)
+class MissionStart:
+    """A mission's start NAV_DELAY: until a UTC time of day (``seconds`` of the day), or a delay
+    of ``seconds`` after take-off (no start NAV_DELAY: a delay of 0)."""
+
+    time_of_day: bool
+    seconds: float
+
+    def __str__(self) -> str:
+        if self.time_of_day:
+            s = int(self.seconds)
+            return f"at {s // 3600:02d}:{s // 60 % 60:02d}:{s % 60:02d} UTC"
+        return f"{self.seconds:g} s after take-off" if self.seconds else "at take-off (no start delay)"
+
+
+def start_of(mission: Mission) -> MissionStart:
+    """The start the mission waits for: the NAV_DELAY before its first waypoint, as
+    ``trajectory_of`` reads it (param1 > 0: that many seconds; else hour, minute and second of
+    a UTC time of day, ArduPilot's rule). A relative delay of 0 with no time (what
+    ``build_mission`` writes for ``start_delay_s=0``) is read as no delay."""
+    for it in mission.items[1:]:
+        if it.command in (NAV_TAKEOFF, DO_CHANGE_SPEED):
+            continue
+        if it.command != NAV_DELAY:
+            break
+        if it.param1 > 0:
+            return MissionStart(False, float(it.param1))
+        h, m, s = it.param2, it.param3, it.param4
+        if 0 <= h < 24 and 0 <= m < 60 and 0 <= s < 60:
+            return MissionStart(True, float(h * 3600 + m * 60 + s))
+        return MissionStart(False, 0.0)
+    return MissionStart(False, 0.0)
+
+
+def start_offsets(missions: dict[str, Mission]) -> dict[str, float]:
+    """When each mission leaves its start, in seconds after the first one does: the time-of-day
+    starts of the same day (the nearest day either way), or the delays after take-off of
+    vehicles that take off together. A mix of the two has no common time: refused, naming
+    one of each."""
+    starts = {name: start_of(m) for name, m in missions.items()}
+    clock = {n for n, s in starts.items() if s.time_of_day}
+    if clock and len(clock) < len(starts):
+        a, b = next(iter(clock)), next(n for n in starts if n not in clock)
+        raise MissionFormatError(f"mission {b!r}", "start", f"starts {starts[b]} but mission {a!r} {starts[a]}: the "
+                                 "missions have no common start time (files of different exports?); export them again")
+    if not starts:
+        return {}
+    first = next(iter(starts.values())).seconds
+    # time of day: each start relative to one of them, wrapped to the nearest day (-12 h, 12 h]
+    rel = {n: (s.seconds - first + DAY_S / 2) % DAY_S - DAY_S / 2 if clock else s.seconds for n, s in starts.items()}
+    lead = min(rel.values())
+    return {n: float(r - lead) for n, r in rel.items()}
+
+
+def describe_starts(missions: dict[str, Mission]) -> str | None:
+    """One line on starts that differ between the missions (None if they are all the same)."""
+    groups: dict[MissionStart, list[str]] = {}
+    for name, m in missions.items():
+        groups.setdefault(start_of(m), []).append(name)
+    if len(groups) < 2:
+        return None
+    return "the missions' starts differ: " + "; ".join(f"{', '.join(names)} start {s}" for s, names in groups.items())
+
+
+def trajectories_of(missions: dict[str, Mission], frame: GeoFrame) -> dict[str, TimedPath]:
+    """The timed trajectories a fleet's missions encode on one time axis: ``trajectory_of`` of
+    each, later by its ``start_offsets`` (hovering above its start point until then); time 0
+    is the first start."""
+    offsets = start_offsets(missions)
+    out = {}
+    for name, m in missions.items():
+        p, dt = trajectory_of(m, frame), offsets[name]
+        if dt > 0:
+            p = TimedPath(p.name, np.concatenate([[0.0], p.t_s + dt]), np.vstack([p.xy_m[:1], p.xy_m]))
+        out[name] = p
+    return out

@@ -2,9 +2,6 @@
 from __future__ import annotations
 
 import dataclasses
-import os
-import shutil
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +13,7 @@ from .build import MissionOptions, build_mission
 from .errors import MissionFormatError
 from .fleet import Fleet, fleet_task
 from .items import Mission
+from .mission_set import missions_identity, write_set
 from .plan_file import write_plan
 from .wpl import write_waypoints
 
@@ -93,28 +91,12 @@ def check_solution(solution: Solution, fleet: Fleet, source, grid=None) -> None:
                                                             f"{fleet.map_path.name}; {len(report.violations)} violation(s))")
 
 
-def write_files(missions: dict[str, Mission], out_dir, fmt: str, fence=None) -> list[Path]:
-    """Write one file per vehicle as one set: every file is encoded and written to a temporary
-    folder beside ``out_dir`` (same file system) first, and only when all of them were written
-    are they moved into ``out_dir`` with ``os.replace``; if anything fails before that, no file
-    in ``out_dir`` changes. Returns the paths written."""
-    if fmt not in ("plan", "waypoints"):
-        raise ValueError(f"unknown format {fmt!r}: plan or waypoints")
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    targets = {name: out_dir / f"{name}.{fmt}" for name in missions}
-    for name, target in targets.items():
-        if target.is_dir():
-            raise MissionFormatError(str(target), None, f"is a folder; cannot write vehicle {name!r}'s mission")
-    stage = Path(tempfile.mkdtemp(dir=out_dir.parent, prefix=f".{out_dir.name}.", suffix=".new"))
-    try:
-        staged = {}
-        for name, mission in missions.items():
-            path = stage / targets[name].name
-            (write_plan(path, mission, fence) if fmt == "plan" else write_waypoints(path, mission))
-            staged[name] = path
-        for name, path in staged.items():  # renames within one file system: each is atomic, none can half-fail
-            os.replace(path, targets[name])
-    finally:
-        shutil.rmtree(stage, ignore_errors=True)
-    return list(targets.values())
+def write_files(missions: dict[str, Mission], out_dir, fmt: str, fence=None, identity: dict | None = None) -> list[Path]:
+    """Write one file per vehicle and the set's manifest into ``out_dir`` as one set: a kill at
+    any moment leaves the old set or the new one (``mission_io.mission_set``). ``identity``:
+    the plan's (``plan_identity``); without it, one made of the missions' items. Returns the
+    paths of the mission files."""
+    def write_one(name: str, path: Path) -> None:
+        (write_plan(path, missions[name], fence) if fmt == "plan" else write_waypoints(path, missions[name]))
+
+    return write_set(out_dir, fmt, missions, write_one, identity or missions_identity(missions))
