@@ -203,8 +203,12 @@ def test_upload_of_edited_plans_verifies_them_on_the_vehicles(tmp_path, capsys, 
     edited = tmp_path / "plans" / "uav3.plan"  # as QGroundControl saves it: re-indented, other key order
     edited.write_text(json.dumps(json.loads(edited.read_text()), indent=4, sort_keys=True))
     capsys.readouterr()
-    assert gcs_main(["upload", "--fleet", fleet, "--plan-dir", str(tmp_path / "plans")]) == 0
+    assert gcs_main(["upload", "--fleet", fleet, "--plan-dir", str(tmp_path / "plans")]) == 2  # not the export's
+    err = capsys.readouterr().err
+    assert "uav3.plan: contents differ from the manifest" in err and "--edited uav3" in err, err
+    assert gcs_main(["upload", "--fleet", fleet, "--plan-dir", str(tmp_path / "plans"), "--edited", "uav3"]) == 0
     out = capsys.readouterr().out
+    assert "WARNING: edited since the export (sha256 not the manifest's): uav3" in out
     assert "keep the task" in out and out.count("holds the verified mission") == 4
     with FleetLinks(sim4.fleet) as fl:
         fl.connect(10.0)
@@ -225,5 +229,9 @@ def test_upload_refuses_plans_that_no_longer_keep_d_min(tmp_path, capsys, sim4):
 
 def test_upload_names_a_missing_plan_file(tmp_path, capsys):
     assert gcs_main(["upload", "--fleet", str(FLEET4), "--plan-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "mission-set.json: missing" in err and "re-export" in err and "Traceback" not in err
+    assert gcs_main(["upload", "--fleet", str(FLEET4), "--plan-dir", str(tmp_path), "--edited",
+                     "uav1,uav2,uav3,uav4"]) == 2  # every file named as made by hand: then each must be there
     err = capsys.readouterr().err
     assert "uav1.plan" in err and "no .plan file for vehicle 'uav1'" in err and "Traceback" not in err

@@ -388,6 +388,10 @@ def test_cli_plan_and_upload_against_the_simulator(fleet, tmp_path, capsys):
     assert out.count("holds the verified mission") == 4
     assert "missions as encoded" in out and "planning time" in out
     assert len(list((tmp_path / "plans").glob("*.plan"))) == 4
+    from mission_io.fleet import load_fleet
+    from mission_io.mission_set import read_set  # written as one set, with its manifest
+
+    assert len(read_set(tmp_path / "plans", load_fleet(tmp_path / "fleet.toml")).missions) == 4
 
 
 def test_cli_bad_fleet_file_is_one_line(tmp_path, capsys):

@@ -329,7 +329,11 @@ def test_convert_cli_writes_one_file_per_uav(tmp_path, capsys):
     code = main(["convert", str(tmp_path / "solution.json"), "--frame", str(DATA_DIR / "scenario1_fleet.toml"),
                  "--format", "plan", "--out", str(tmp_path / "out")])
     assert code == 0
-    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [f"uav{i}.plan" for i in range(1, 9)]
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == ["mission-set.json"] + [f"uav{i}.plan" for i in range(1, 9)]
+    from mission_io.mission_set import read_set  # the manifest names this plan and frame: the reader takes it
+
+    got = read_set(tmp_path / "out", load_fleet(DATA_DIR / "scenario1_fleet.toml"))
+    assert len(got.missions) == 8 and got.plan["start"] is None and not got.edited
     assert main(["convert", str(tmp_path / "solution.json"), "--frame", str(tmp_path / "nope.toml"),
                  "--out", str(tmp_path / "x")]) == 2
     assert "nope.toml" in capsys.readouterr().err
