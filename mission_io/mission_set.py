@@ -108,7 +108,10 @@ def _locked(folder: Path):
     process dies; a folder opened read-only can be locked, so a reader needs no write access)."""
     fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+        except OSError:  # a file system without flock (some network ones): the lock only keeps two runs apart
+            pass
         yield
     finally:
         os.close(fd)  # closing releases the lock
