@@ -515,6 +515,11 @@ def cmd_start(args) -> int:
         return _fly(fl, fp)
 
 
+def _vehicle_list(text: str) -> list[str]:
+    """``uav3, uav5`` -> ["uav3", "uav5"] (names are checked against the fleet where used)."""
+    return [n.strip() for n in text.split(",") if n.strip()]
+
+
 def build_parser() -> argparse.ArgumentParser:
     fmt = HelpFormatter
     p = argparse.ArgumentParser(prog="gcs", description="LRCG ground station", formatter_class=fmt)
@@ -559,7 +564,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--plan-dir", type=Path, required=True, metavar="DIR",
                    help="folder with one VEHICLE.plan per vehicle of the fleet and the mission-set.json that gcs "
                         "export writes beside them")
-    c.add_argument("--edited", type=lambda text: [n for n in text.split(",") if n], default=[], metavar="V1,V2",
+    c.add_argument("--edited", type=_vehicle_list, default=[], metavar="V1,V2",
                    help="vehicles whose files were edited (or made) by hand after the export: uploaded although "
                         "their sha256 is not the manifest's (a warning names them); still judged by the verifier")
     c.add_argument("--map", type=Path, default=None, help=map_help)
