@@ -195,6 +195,7 @@ def _mixed(root: Path, mixed: Path, forge: bool) -> Path:
     return mixed
 
 
+@pytest.mark.slow  # two plannings of the 8-UAV fleet (its fixture)
 def test_upload_refuses_the_mixed_folder_of_the_finding(two_exports, tmp_path, capsys):
     from gcs.cli import main as gcs_main
 
@@ -206,6 +207,7 @@ def test_upload_refuses_the_mixed_folder_of_the_finding(two_exports, tmp_path, c
     assert "re-export" in err and "uav1.plan" not in err and "Traceback" not in err
 
 
+@pytest.mark.slow  # two plannings of the 8-UAV fleet (its fixture)
 @pytest.mark.parametrize("how", ["forged manifest", "--edited"])
 def test_the_judge_refuses_the_mixed_folder_for_its_real_start_offsets(two_exports, tmp_path, capsys, how):
     """Every file of the mixed folder passes the set check (the manifest forged to match, or the
@@ -225,6 +227,7 @@ def test_the_judge_refuses_the_mixed_folder_for_its_real_start_offsets(two_expor
         assert "WARNING: edited since the export" in out
 
 
+@pytest.mark.slow  # two plannings of the 8-UAV fleet (its fixture)
 def test_the_judge_accepts_either_export_whole(two_exports):
     import dataclasses
 
