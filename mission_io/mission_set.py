@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
-from planner.maps.mapio import atomic_write_bytes
+from planner.files import TEXT_CAP_BYTES, UnreadableFile, atomic_write_bytes, read_capped
 
 from .errors import MissionFormatError
 from .items import Mission
@@ -247,9 +247,9 @@ def _load_manifest(folder: Path, fmt: str) -> dict | None:
     if not path.exists():
         return None
     try:
-        doc = json.loads(path.read_text())
-    except OSError as exc:
-        raise _bad(folder, f"cannot read ({exc.strerror})") from None
+        doc = json.loads(read_capped(path, TEXT_CAP_BYTES, "the mission set's manifest").decode("utf-8"))
+    except UnreadableFile as exc:
+        raise _bad(folder, f"cannot read ({exc.why})") from None
     except ValueError as exc:
         raise _bad(folder, f"not valid JSON ({exc}); re-export the folder") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT_NAME:
@@ -337,7 +337,7 @@ def _problems(folder: Path, doc: dict, fleet, edited: set[str]) -> tuple[list[st
         path = folder / e["file"]
         if not path.is_file():
             missing.append(e["file"])
-        elif sha256_hex(path.read_bytes()) != e["sha256"]:
+        elif sha256_hex(read_capped(path, TEXT_CAP_BYTES, "mission file")) != e["sha256"]:
             (allowed if name in edited else changed).append(name)
     if missing:
         problems.append(f"{', '.join(missing)}: missing (the manifest lists them)")

@@ -17,7 +17,9 @@ def start_delay_problem(delay_s) -> str | None:
     """Why a start delay cannot be written, or None (NaN, negative and huge values are refused)."""
     if not isinstance(delay_s, (int, float)) or isinstance(delay_s, bool) or not math.isfinite(delay_s) \
             or not 0 <= delay_s < MAX_START_DELAY_S:
-        return f"expected seconds in [0, {MAX_START_DELAY_S:.0f}), got {delay_s!r}"
+        return f"expected seconds in (0, {MAX_START_DELAY_S:.0f}), got {delay_s!r}"
+    if delay_s == 0:  # ArduCopter's NAV_DELAY reads param1 <= 0 as a wait for a UTC time of day
+        return "0 is no delay to ArduCopter (a NAV_DELAY of 0 s waits for the next whole UTC second): leave it out"
     return None
 
 
