@@ -20,12 +20,28 @@ On UDP the link reads the socket itself, one datagram at a time, so that every p
 attributed to the address it came from: for ``udpout`` the vehicle's address is the one
 dialled; for ``udpin``/``udpbcast`` it is the address the vehicle first spoke from, and sends
 go only there (pymavlink would send to every client that ever spoke, or follow the last one).
+A vehicle may come back from another address (a restarted radio bridge, mavlink-router or
+companion computer takes a new source port): with signing, once its address has been silent for
+``REPEER_SILENT_S``, the first packet from another address that is signed with the vehicle's
+key, carries its system id and a timestamp newer than everything accepted from it makes that
+address the vehicle's (``peer_changes`` counts it). Without signing a new address is never
+believed: the address is then the only proof of who speaks, and anyone on the network can send
+from a new port; such a vehicle stays lost (``describe_state`` says why) until the link reopens.
+
+On TCP (``tcp:``) the link reads and writes the socket itself too: pymavlink's own reconnect
+prints to stdout twice a second, sleeps under the send lock and leaves a socket of None behind
+for ``close``. A connection the vehicle closed is dialled again quietly, backing off
+(``TCP_REDIAL_S``); meanwhile the vehicle is LOST like any silent one and CONNECTED again when
+its heartbeat returns. A reader loop that meets an error (a serial device unplugged) backs off
+the same way instead of spinning.
 
 With a ``signing_key`` the link signs what it sends (MAVLink 2 signing, pymavlink's
 ``setup_signing``) and refuses every packet that is unsigned or whose signature or timestamp is
 wrong; they are counted as ``unsigned``, ``signature`` and ``replayed``. A forged signature is
 found before pymavlink's timestamp check sees it (pymavlink would store a forged packet's
 timestamp first, and a forger could then make it refuse the vehicle's genuine packets).
+The last accepted timestamp of every stream, and the one the link signs with, outlive the
+process (``gcs.signing_state``): a ground station that restarts refuses what it accepted before.
 
 The endpoint is checked by ``mission_io.fleet.parse_endpoint``; serial links
 (``serial:/dev/ttyUSB0:57600``) are opened by pymavlink through pyserial.
@@ -63,6 +79,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav  # noqa: E402
 from mission_io.fleet import parse_endpoint  # noqa: E402
 
 from .errors import LinkError  # noqa: E402
+from .signing_state import SigningMemory, SigningStateError  # noqa: E402
 
 log = logging.getLogger(__name__)
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -79,6 +96,17 @@ DROP_REASONS = ("system", "component", "address", "unsigned", "signature", "repl
 SIGNING_REASONS = ("unsigned", "signature", "replayed")
 #: how long SYSTEM_TIME samples are kept for the vehicle's clock rate (real seconds)
 CLOCK_RATE_WINDOW_S = 4.0
+#: a signed vehicle's address silent this long (real seconds), another address may become its
+#: own (see the module's docstring). Not at once: a packet forwarded by someone who overhears the
+#: vehicle would otherwise win the race against the genuine copy and take its place; the vehicle
+#: sends a HEARTBEAT every second, so its own address is never silent this long while it works,
+#: and a restarted bridge is back before the watchdog (LOST_AFTER_S) calls it lost
+REPEER_SILENT_S = 2.0
+#: the waits between tries to dial a closed TCP connection again (real seconds), doubling
+TCP_REDIAL_S = (0.25, 4.0)
+TCP_CONNECT_TIMEOUT_S = 1.0
+#: the waits after an error of a reader loop (a device unplugged), doubling
+READ_RETRY_S = (0.05, 1.0)
 
 
 class LinkState(enum.Enum):
@@ -109,6 +137,27 @@ PAIR_WITHIN_MS = 150
 #: the telemetry the GCS needs, with the rate it asks for (Hz of vehicle time)
 STREAMS = {"GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "SYS_STATUS": 2.0, "GPS_RAW_INT": 2.0, "EKF_STATUS_REPORT": 2.0,
            "SYSTEM_TIME": 2.0, "MISSION_CURRENT": 2.0}
+
+
+class Backoff:
+    """Waits that double from ``first_s`` to at most ``max_s`` while something keeps failing;
+    ``reset`` after a success."""
+
+    def __init__(self, first_s: float, max_s: float):
+        self.first_s, self.max_s = first_s, max_s
+        self._next = first_s
+
+    def next_s(self) -> float:
+        wait, self._next = self._next, min(self.max_s, self._next * 2.0)
+        return wait
+
+    def reset(self) -> None:
+        self._next = self.first_s
+
+
+def signing_timestamp_of(msgbuf) -> int:
+    """The 48-bit timestamp of a signed MAVLink 2 packet (link id, timestamp, 6-byte signature end it)."""
+    return int.from_bytes(bytes(msgbuf[-12:-6]), "little")
 
 
 class SampleTimes:
@@ -227,7 +276,9 @@ class VehicleLink:
     """A connection to one vehicle, its reader thread and telemetry cache."""
 
     def __init__(self, name: str, url: str, sysid: int, tlog_path: str | os.PathLike | None = None,
-                 signing_key: bytes | None = None, lost_after_s: float = LOST_AFTER_S):
+                 signing_key: bytes | None = None, lost_after_s: float = LOST_AFTER_S,
+                 state_dir: str | os.PathLike | None = None):
+        """``state_dir``: where the signing state is kept (``gcs.signing_state.state_dir()`` if None)."""
         self.name, self.url, self.sysid = name, url, sysid
         self.lost_after_s = lost_after_s
         self.signing = signing_key is not None
@@ -240,7 +291,16 @@ class VehicleLink:
         self.dropped: dict[str, int] = dict.fromkeys(DROP_REASONS, 0)
         #: on UDP, the (ip, port) the vehicle speaks from once known
         self.peer: tuple[str, int] | None = None
-        self._udp = False
+        self.peer_changes = 0  # a signed vehicle came back from another address (see the module's docstring)
+        self._peer_heard: float | None = None  # time.monotonic() of the last packet believed from ``peer``
+        #: packets from another address refused while the vehicle's own was silent, and the last such address
+        self.strangers_refused = 0
+        self._stranger: tuple[str, int] | None = None
+        self._newest_signed = -1  # the newest signing timestamp accepted from the vehicle (any stream)
+        self._memory: SigningMemory | None = None
+        self._memory_failed = False
+        self._udp = self._tcp = False
+        self._peer_learned = False  # udpin / udpbcast: the vehicle's address is learned, not dialled
         self._tlog = None
         self._tlog_lock = threading.Lock()
         self.telemetry = Telemetry()
@@ -271,23 +331,35 @@ class VehicleLink:
         if signing_key is not None and (not isinstance(signing_key, bytes) or len(signing_key) != 32):
             raise LinkError(name, url, "the signing key must be 32 bytes")
         self.endpoint = endpoint
+        tcp = endpoint.scheme == "tcp"
         try:
+            # TCP: one quiet try here (pymavlink prints and sleeps between its retries), and no
+            # pymavlink reconnect later: the reader dials again itself (``_read_tcp``)
             self.conn = mavutil.mavlink_connection(endpoint.pymavlink_device, baud=endpoint.baud or 115200,
                                                    source_system=GCS_SYSID, source_component=GCS_COMPID,
-                                                   autoreconnect=True, dialect="ardupilotmega")
+                                                   autoreconnect=not tcp, retries=0 if tcp else 3,
+                                                   dialect="ardupilotmega")
         except Exception as exc:  # pymavlink raises many kinds for a bad endpoint
             raise LinkError(name, url, f"cannot open the link ({exc})") from None
         self.conn.mav.robust_parsing = True
         if signing_key is not None:
-            self._setup_signing(signing_key)
+            try:
+                self._setup_signing(signing_key, SigningMemory(signing_key, state_dir))
+            except SigningStateError as exc:
+                self._close_conn()
+                raise LinkError(name, url, str(exc)) from None
+        if tcp:
+            self._tcp = True
+            self.conn.write = self._tcp_write  # pymavlink's mavfile writes via self.write
         if isinstance(self.conn, mavutil.mavudp):
             self._udp = True
-            if not self.conn.udp_server and not self.conn.broadcast:
+            self._peer_learned = bool(self.conn.udp_server or self.conn.broadcast)
+            if not self._peer_learned:
                 host, port = self.conn.destination_addr
                 try:
                     self.peer = (socket.gethostbyname(host), int(port))
                 except OSError as exc:
-                    self.conn.close()
+                    self._close_conn()
                     raise LinkError(name, url, f"cannot resolve {host} ({exc})") from None
             self.conn.write = self._udp_write  # only ever to the vehicle (pymavlink's mavfile writes via self.write)
         if tlog_path is not None:
@@ -295,18 +367,30 @@ class VehicleLink:
                 Path(tlog_path).parent.mkdir(parents=True, exist_ok=True)
                 self._tlog = open(tlog_path, "wb")
             except OSError as exc:
-                self.conn.close()
+                self._close_conn()
                 raise LinkError(name, url, f"cannot write the tlog {tlog_path} ({exc})") from None
             self.tlog_path = Path(tlog_path)
         else:
             self.tlog_path = None
         self.conn.mav.set_send_callback(self._record_sent)
-        self._threads = [threading.Thread(target=self._guarded(self._read_udp if self._udp else self._read),
+        reader = self._read_udp if self._udp else self._read_tcp if self._tcp else self._read
+        self._threads = [threading.Thread(target=self._guarded(reader),
                                           name=f"link-{name}", daemon=True),
                          threading.Thread(target=self._guarded(self._beat), name=f"hb-{name}", daemon=True),
                          threading.Thread(target=self._guarded(self._send_targets), name=f"tx-{name}", daemon=True)]
         for t in self._threads:
             t.start()
+
+    def _close_conn(self) -> None:
+        if self._tcp:  # pymavlink's close calls port.close(), and port is None while the link dials again
+            sock, self.conn.port = self.conn.port, None
+            if sock is not None:
+                sock.close()
+            return
+        try:
+            self.conn.close()
+        except (OSError, AttributeError):
+            pass
 
     def _guarded(self, loop):
         """A thread's body that ends with one logged line, never a traceback, if the link breaks."""
@@ -319,14 +403,21 @@ class VehicleLink:
         return run
 
     # --- signing ------------------------------------------------------------------------
-    def _setup_signing(self, key: bytes) -> None:
-        """Sign what we send; refuse what is unsigned, forged or replayed (counted by reason)."""
+    def _setup_signing(self, key: bytes, memory: SigningMemory) -> None:
+        """Sign what we send; refuse what is unsigned, forged or replayed (counted by reason),
+        replays of what a former run of the ground station accepted included (``memory``)."""
         parser = self.conn.mav
         # ArduPilot keeps 16 signing streams (link id, system, component) until it reboots and
         # ignores a 17th (seen on SITL: a link id per process locked out the 17th `gcs` command),
         # so every GCS process of this host signs on one link id, timestamps on its wall clock (``send``)
         self.conn.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=self._refuse,
                                 link_id=SIGNING_LINK_ID)
+        streams, sent = memory.load()
+        signing = parser.signing
+        signing.stream_timestamps.update(streams)  # pymavlink refuses a stream's timestamps that are not newer
+        signing.timestamp = max(signing.timestamp, sent)  # ours never go back, whatever the wall clock did
+        self._newest_signed = max((t for (_, system, _), t in streams.items() if system == self.sysid), default=-1)
+        self._memory = memory
         check_timestamp_and_signature = parser.check_signature
 
         def check_signature(msgbuf, src_system, src_component) -> bool:
@@ -340,6 +431,19 @@ class VehicleLink:
             return True
 
         parser.check_signature = check_signature
+
+    def _save_signing_state(self) -> None:
+        """Merge this link's signing timestamps into the state file (a warning, once, if it cannot)."""
+        if self._memory is None:
+            return
+        signing = self.conn.mav.signing
+        try:
+            self._memory.save(dict(signing.stream_timestamps), signing.timestamp)
+        except OSError as exc:
+            if not self._memory_failed:
+                self._memory_failed = True
+                log.warning("%s: cannot keep the signing state in %s (%s): after a restart, replays of the "
+                            "last minute would be accepted", self.name, self._memory.path, exc)
 
     def _refuse(self, _parser, _msg_id) -> bool:
         """pymavlink asks whether to accept a packet that is unsigned or failed the check: never."""
@@ -411,6 +515,7 @@ class VehicleLink:
                     self.request_missing_streams()
             except (OSError, ValueError) as exc:  # a closed socket or port
                 log.debug("%s: heartbeat not sent: %s", self.name, exc)
+            self._save_signing_state()  # once a second: a crash loses no more of it
             self._wake.wait(HEARTBEAT_PERIOD_S)
             self._wake.clear()
 
@@ -423,6 +528,17 @@ class VehicleLink:
                 msg_id = getattr(mav, f"MAVLINK_MSG_ID_{kind}")
                 self.send("command_long", self.sysid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
                           0, 0, 0, 0, 0)
+
+    def _tcp_write(self, buf) -> None:
+        """Whatever the TCP socket takes now; nothing while it is being dialled again (the vehicle
+        is then lost anyway, and a heartbeat or target that waited would be stale)."""
+        sock = self.conn.port
+        if sock is None:
+            return
+        try:
+            sock.send(buf)
+        except OSError:
+            pass  # closed by the vehicle: the reader finds out and dials again
 
     def _udp_write(self, buf) -> None:
         peer = self.peer
@@ -469,8 +585,10 @@ class VehicleLink:
                     q.put(msg)
 
     def _read_udp(self) -> None:
-        """Datagram by datagram: from another address than the vehicle's, dropped unparsed."""
+        """Datagram by datagram: from another address than the vehicle's, dropped unparsed
+        (unless it may be the vehicle come back: ``_may_move``)."""
         sock, parser = self.conn.port, self.conn.mav
+        backoff = Backoff(*READ_RETRY_S)
         while not self._stop.is_set():
             try:
                 ready, _, _ = select.select([sock], [], [], 0.2)
@@ -483,14 +601,20 @@ class VehicleLink:
                 if self._stop.is_set():
                     return
                 log.debug("%s: read error: %s", self.name, exc)
-                time.sleep(0.05)
+                self._stop.wait(backoff.next_s())
                 continue
+            backoff.reset()
             addr = (addr[0], addr[1])
-            if self.peer is not None and addr != self.peer:
+            stranger = self.peer is not None and addr != self.peer
+            if stranger and not self._may_move():
                 self._drop("address")
+                if self._peer_silent():  # the vehicle may be there: ``describe_state`` says why it is refused
+                    self.strangers_refused += 1
+                    self._stranger = addr
                 continue
             # a datagram holds whole packets: nothing of another datagram is parsed with it
             parser.buf, parser.buf_index, parser.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+            newest_before = self._newest_signed
             try:
                 msgs = parser.parse_buffer(data) or []
             except Exception as exc:  # robust parsing returns BAD_DATA; anything else is a broken datagram
@@ -499,15 +623,48 @@ class VehicleLink:
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA" or not self._believe(msg):
                     continue
+                if stranger and not self._moved_here(msg, addr, newest_before):
+                    continue
+                stranger = False
                 self._note_signed(msg)
                 if self.peer is None:  # udpin / broadcast: the vehicle's autopilot spoke first from here
                     self.peer = addr
                     self.conn.last_address = addr
                     log.info("%s: vehicle speaks from %s:%d", self.name, *addr)
+                self._peer_heard = time.monotonic()
                 self.conn.post_message(msg)
                 self._deliver(msg)
+            if stranger:  # nothing in it was the vehicle come back
+                self.strangers_refused += 1
+                self._stranger = addr
+
+    def _peer_silent(self) -> bool:
+        heard = self._peer_heard
+        return heard is None or time.monotonic() - heard >= REPEER_SILENT_S
+
+    def _may_move(self) -> bool:
+        """Whether a datagram from another address is worth checking as the vehicle come back:
+        only where its address was learned (udpin, udpbcast; on udpout it is the one dialled),
+        only with signing (see the module's docstring), only once its own address is silent."""
+        return self._peer_learned and self.signing and self._peer_silent()
+
+    def _moved_here(self, msg, addr, newest_before: int) -> bool:
+        """The vehicle speaks from ``addr`` now if ``msg`` (believed: its system id and component)
+        passed the signature check and is newer than all accepted from it before; else the
+        packet is dropped as from another address."""
+        if not msg.get_signed() or signing_timestamp_of(msg.get_msgbuf()) <= newest_before:
+            self._drop("address")
+            return False
+        old, self.peer = self.peer, addr
+        self.conn.last_address = addr
+        self.peer_changes += 1
+        log.warning("%s: the vehicle speaks from %s:%d now (it spoke from %s:%d; its packets are signed)",
+                    self.name, *addr, *old)
+        return True
 
     def _read(self) -> None:
+        """Serial and ``tcpin``: pymavlink reads; an error (a device unplugged) is retried, backing off."""
+        backoff = Backoff(*READ_RETRY_S)
         while not self._stop.is_set():
             try:
                 msg = self.conn.recv_match(blocking=True, timeout=0.2)
@@ -515,17 +672,83 @@ class VehicleLink:
                 if self._stop.is_set():
                     return
                 log.debug("%s: read error: %s", self.name, exc)
+                self._stop.wait(backoff.next_s())
                 continue
+            backoff.reset()
             if msg is None or msg.get_type() == "BAD_DATA":
                 continue
-            if self._believe(msg):
-                self._note_signed(msg)
-                self._deliver(msg)
+            self._take(msg)
+
+    def _take(self, msg) -> None:
+        if self._believe(msg):
+            self._note_signed(msg)
+            self._deliver(msg)
+
+    def _read_tcp(self) -> None:
+        """The TCP byte stream, read here (see the module's docstring): a connection that ends is
+        closed and dialled again, the waits doubling up to TCP_REDIAL_S[1] until the vehicle
+        sends again."""
+        parser = self.conn.mav
+        redial = Backoff(*TCP_REDIAL_S)
+        while not self._stop.is_set():
+            sock = self.conn.port
+            if sock is None:
+                if not self._tcp_dial():
+                    self._stop.wait(redial.next_s())
+                continue
+            try:
+                ready, _, _ = select.select([sock], [], [], 0.2)
+                if not ready:
+                    continue
+                data = sock.recv(65536)
+            except (BlockingIOError, InterruptedError):
+                continue
+            except (OSError, ValueError) as exc:  # reset by the vehicle, or closed by ``close``
+                if self._stop.is_set():
+                    return
+                log.debug("%s: read error: %s", self.name, exc)
+                data = b""
+            if not data:
+                self._tcp_hang_up()
+                self._stop.wait(redial.next_s())  # a vehicle that accepts and closes at once is not dialled in a loop
+                continue
+            redial.reset()
+            try:
+                msgs = parser.parse_buffer(data) or []
+            except Exception as exc:  # robust parsing returns BAD_DATA; anything else is broken bytes
+                log.debug("%s: unparsable bytes: %s", self.name, exc)
+                continue
+            for msg in msgs:
+                if msg.get_type() != "BAD_DATA":
+                    self.conn.post_message(msg)
+                    self._take(msg)
+
+    def _tcp_hang_up(self) -> None:
+        sock, self.conn.port = self.conn.port, None
+        if sock is not None:
+            sock.close()
+        parser = self.conn.mav  # a packet cut off by the hang-up is not glued to the next connection's bytes
+        parser.buf, parser.buf_index, parser.expected_length = bytearray(), 0, mav.HEADER_LEN_V1 + 2
+        log.info("%s: the TCP connection to %s ended; dialling again", self.name, self.url)
+
+    def _tcp_dial(self) -> bool:
+        try:
+            sock = socket.create_connection(self.conn.destination_addr, timeout=TCP_CONNECT_TIMEOUT_S)
+        except OSError as exc:
+            log.debug("%s: cannot dial %s again: %s", self.name, self.url, exc)
+            return False
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.conn.port, self.conn.fd = sock, sock.fileno()
+        log.info("%s: the TCP connection to %s is open again", self.name, self.url)
+        return True
 
     def _note_signed(self, msg) -> None:
         header = getattr(msg, "_header", None)
         if header is not None and header.incompat_flags & mav.MAVLINK_IFLAG_SIGNED:
             self.signed_seen += 1
+        if msg.get_signed():  # verified with our key (pymavlink sets it only then)
+            self._newest_signed = max(self._newest_signed, signing_timestamp_of(msg.get_msgbuf()))
 
     def _cache(self, msg) -> None:
         t = self.telemetry
@@ -630,7 +853,12 @@ class VehicleLink:
         """The state in words, for a status line: 'lost (no HEARTBEAT for 4.2 s)'."""
         state = self.state
         if state is LinkState.LOST:
-            return f"lost (no HEARTBEAT for {self.age_s('HEARTBEAT'):.1f} s)"
+            why = ""
+            if self.strangers_refused and self._peer_silent() and self._stranger is not None:
+                why = (f"; {self.strangers_refused} packets from {self._stranger[0]}:{self._stranger[1]} refused: "
+                       + ("signed with another key, replayed or from another system" if self.signing else
+                          "without signing a new address is not believed, reopen the link if it is the vehicle"))
+            return f"lost (no HEARTBEAT for {self.age_s('HEARTBEAT'):.1f} s{why})"
         if state is LinkState.WAITING:
             why = self.signing_problem()
             return "waiting (no HEARTBEAT yet" + (f"; {why})" if why else ")")
@@ -656,15 +884,15 @@ class VehicleLink:
         return len(samples) >= 2 and samples[-1][0] - samples[0][0] > 1.0
 
     def close(self) -> None:
+        """Stop the threads, save the signing state, close the socket (safe on a TCP link whose
+        connection is gone) and the tlog."""
         self._stop.set()
         self._wake.set()
         self._target_ready.set()
         for t in self._threads:
             t.join(1.0)
-        try:
-            self.conn.close()
-        except (OSError, AttributeError):  # pymavlink's TCP link, closed while reconnecting: AttributeError
-            pass
+        self._save_signing_state()
+        self._close_conn()
         with self._tlog_lock:
             if self._tlog is not None:
                 self._tlog.close()

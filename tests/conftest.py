@@ -21,6 +21,13 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED_MAPS = REPO.parent / "shared" / "maps"
 
 
+@pytest.fixture(autouse=True)
+def _signing_state_in_tmp(tmp_path_factory, monkeypatch):
+    """Signed links keep their state (gcs.signing_state) in a folder of the test's own, never in
+    the real home; subprocesses inherit it through the environment."""
+    monkeypatch.setenv("LRCG_GCS_STATE_DIR", str(tmp_path_factory.mktemp("gcs-state")))
+
+
 def shared_map(*parts: str) -> Path:
     """A public map from ../shared/maps, or a skip saying where it was looked for."""
     path = SHARED_MAPS.joinpath(*parts)
