@@ -77,7 +77,7 @@ class SigningMemory:
         file yet. SigningStateError if there is one that cannot be read or is damaged."""
         try:
             data = self.path.read_bytes()
-        except FileNotFoundError:
+        except (FileNotFoundError, NotADirectoryError):  # none yet (a file where a folder would be: save says so)
             return {}, 0
         except OSError as exc:
             raise SigningStateError(f"cannot read the signing state file {self.path} ({exc.strerror})") from None
