@@ -5,8 +5,8 @@ messages to whoever waits for them; sends go out under the link's own lock; a he
 TIMESYNC, whose answer measures the round trip: ``RoundTrips``) goes out every second; a
 watchdog marks the vehicle lost when its heartbeats stop. GUIDED targets go through a mailbox
 (``offer_target``) that the link's own sender thread empties: the supervisor never waits on a
-socket, so a dead, blocked or reconnecting link (pymavlink's TCP auto-reconnect sleeps under
-the send lock, seen on SITL) delays no other vehicle's targets. Nothing is shared across links.
+socket, so a dead, blocked or reconnecting link delays no other vehicle's targets. Nothing is
+shared across links.
 
 ArduCopter sends nothing but HEARTBEAT (and TIMESYNC, PARAM_VALUE) on a GCS link until asked
 (shared/ARDUCOPTER.md). So every second the link asks, with MAV_CMD_SET_MESSAGE_INTERVAL, for
@@ -26,7 +26,8 @@ companion computer takes a new source port): with signing, once its address has 
 key, carries its system id and a timestamp newer than everything accepted from it makes that
 address the vehicle's (``peer_changes`` counts it). Without signing a new address is never
 believed: the address is then the only proof of who speaks, and anyone on the network can send
-from a new port; such a vehicle stays lost (``describe_state`` says why) until the link reopens.
+from a new port; such a vehicle stays lost (``describe_state`` says why) until the link is
+opened again (the ground station restarted).
 
 On TCP (``tcp:``) the link reads and writes the socket itself too: pymavlink's own reconnect
 prints to stdout twice a second, sleeps under the send lock and leaves a socket of None behind
@@ -293,10 +294,12 @@ class VehicleLink:
         self.peer: tuple[str, int] | None = None
         self.peer_changes = 0  # a signed vehicle came back from another address (see the module's docstring)
         self._peer_heard: float | None = None  # time.monotonic() of the last packet believed from ``peer``
-        #: packets from another address refused while the vehicle's own was silent, and the last such address
+        #: packets from another address refused since the vehicle's own fell silent, and the last such address
         self.strangers_refused = 0
         self._stranger: tuple[str, int] | None = None
-        self._newest_signed = -1  # the newest signing timestamp accepted from the vehicle (any stream)
+        #: the newest signing timestamp accepted from the vehicle's autopilot (any link id): another of
+        #: its components (a companion computer's STATUSTEXT) may sign on a clock of its own
+        self._newest_signed = -1
         self._memory: SigningMemory | None = None
         self._memory_failed = False
         self._udp = self._tcp = False
@@ -416,7 +419,8 @@ class VehicleLink:
         signing = parser.signing
         signing.stream_timestamps.update(streams)  # pymavlink refuses a stream's timestamps that are not newer
         signing.timestamp = max(signing.timestamp, sent)  # ours never go back, whatever the wall clock did
-        self._newest_signed = max((t for (_, system, _), t in streams.items() if system == self.sysid), default=-1)
+        self._newest_signed = max((t for (_, system, component), t in streams.items()
+                                   if (system, component) == (self.sysid, AUTOPILOT_COMPID)), default=-1)
         self._memory = memory
         check_timestamp_and_signature = parser.check_signature
 
@@ -632,6 +636,7 @@ class VehicleLink:
                     self.conn.last_address = addr
                     log.info("%s: vehicle speaks from %s:%d", self.name, *addr)
                 self._peer_heard = time.monotonic()
+                self.strangers_refused = 0
                 self.conn.post_message(msg)
                 self._deliver(msg)
             if stranger:  # nothing in it was the vehicle come back
@@ -649,10 +654,11 @@ class VehicleLink:
         return self._peer_learned and self.signing and self._peer_silent()
 
     def _moved_here(self, msg, addr, newest_before: int) -> bool:
-        """The vehicle speaks from ``addr`` now if ``msg`` (believed: its system id and component)
-        passed the signature check and is newer than all accepted from it before; else the
-        packet is dropped as from another address."""
-        if not msg.get_signed() or signing_timestamp_of(msg.get_msgbuf()) <= newest_before:
+        """The vehicle speaks from ``addr`` now if ``msg``, of its autopilot, passed the signature
+        check and is newer than all accepted from the autopilot before; else the packet is
+        dropped as from another address."""
+        if (msg.get_srcComponent() != AUTOPILOT_COMPID or not msg.get_signed()
+                or signing_timestamp_of(msg.get_msgbuf()) <= newest_before):
             self._drop("address")
             return False
         old, self.peer = self.peer, addr
@@ -737,6 +743,9 @@ class VehicleLink:
         except OSError as exc:
             log.debug("%s: cannot dial %s again: %s", self.name, self.url, exc)
             return False
+        if self._stop.is_set():  # ``close`` gave up waiting for this thread: leave nothing open
+            sock.close()
+            return False
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self.conn.port, self.conn.fd = sock, sock.fileno()
@@ -747,7 +756,7 @@ class VehicleLink:
         header = getattr(msg, "_header", None)
         if header is not None and header.incompat_flags & mav.MAVLINK_IFLAG_SIGNED:
             self.signed_seen += 1
-        if msg.get_signed():  # verified with our key (pymavlink sets it only then)
+        if msg.get_signed() and msg.get_srcComponent() == AUTOPILOT_COMPID:  # verified with our key
             self._newest_signed = max(self._newest_signed, signing_timestamp_of(msg.get_msgbuf()))
 
     def _cache(self, msg) -> None:
@@ -857,7 +866,8 @@ class VehicleLink:
             if self.strangers_refused and self._peer_silent() and self._stranger is not None:
                 why = (f"; {self.strangers_refused} packets from {self._stranger[0]}:{self._stranger[1]} refused: "
                        + ("signed with another key, replayed or from another system" if self.signing else
-                          "without signing a new address is not believed, reopen the link if it is the vehicle"))
+                          "without signing a new address is not believed; restart the ground station if it is "
+                          "the vehicle"))
             return f"lost (no HEARTBEAT for {self.age_s('HEARTBEAT'):.1f} s{why})"
         if state is LinkState.WAITING:
             why = self.signing_problem()

@@ -334,13 +334,13 @@ class TcpVehicle:
         self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.listener.bind(("127.0.0.1", port))
         self.listener.listen(1)
+        self.listener.settimeout(5.0)
         self.port = self.listener.getsockname()[1]
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
     def _run(self):
-        self.listener.settimeout(5.0)
         try:
             conn, _ = self.listener.accept()
         except OSError:
