@@ -103,6 +103,8 @@ CLOCK_RATE_WINDOW_S = 4.0
 #: sends a HEARTBEAT every second, so its own address is never silent this long while it works,
 #: and a restarted bridge is back before the watchdog (LOST_AFTER_S) calls it lost
 REPEER_SILENT_S = 2.0
+#: how often a signed link saves its signing state (real seconds): what a crash can lose
+SIGNING_SAVE_S = 1.0
 #: the waits between tries to dial a closed TCP connection again (real seconds), doubling
 TCP_REDIAL_S = (0.25, 4.0)
 TCP_CONNECT_TIMEOUT_S = 1.0
@@ -381,6 +383,9 @@ class VehicleLink:
                                           name=f"link-{name}", daemon=True),
                          threading.Thread(target=self._guarded(self._beat), name=f"hb-{name}", daemon=True),
                          threading.Thread(target=self._guarded(self._send_targets), name=f"tx-{name}", daemon=True)]
+        if self._memory is not None:
+            self._threads.append(threading.Thread(target=self._guarded(self._keep_signing_state), name=f"sg-{name}",
+                                                  daemon=True))
         for t in self._threads:
             t.start()
 
@@ -435,6 +440,12 @@ class VehicleLink:
             return True
 
         parser.check_signature = check_signature
+
+    def _keep_signing_state(self) -> None:
+        """Save the signing state every second (a crash loses no more of it); in a thread of its
+        own, as a slow disk (an SD card, a home on NFS) must not hold up the heartbeat."""
+        while not self._stop.wait(SIGNING_SAVE_S):
+            self._save_signing_state()
 
     def _save_signing_state(self) -> None:
         """Merge this link's signing timestamps into the state file (a warning, once, if it cannot)."""
@@ -519,7 +530,6 @@ class VehicleLink:
                     self.request_missing_streams()
             except (OSError, ValueError) as exc:  # a closed socket or port
                 log.debug("%s: heartbeat not sent: %s", self.name, exc)
-            self._save_signing_state()  # once a second: a crash loses no more of it
             self._wake.wait(HEARTBEAT_PERIOD_S)
             self._wake.clear()
 

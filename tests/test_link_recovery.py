@@ -252,6 +252,21 @@ def test_the_state_file_names_the_key_by_a_hash_and_holds_no_key(tmp_path):
     assert any(system == 1 for _, system, _ in streams) and sent > 0
 
 
+def test_a_running_link_saves_its_state_every_second_not_only_when_it_closes(tmp_path):
+    """What a crash (no close) would lose is the last second."""
+    server = start_sim(1, speedup=10.0, readiness_s=1e6, signing_key=KEY)
+    link = VehicleLink("uav1", f"udpout:127.0.0.1:{server.ports[0]}", 1, signing_key=KEY, state_dir=tmp_path)
+    try:
+        link.wait_heartbeat(5.0)
+        memory = SigningMemory(KEY, tmp_path)
+        wait_until(lambda: memory.path.exists() and any(s == 1 for _, s, _ in memory.load()[0]), 3.0, "a first save")
+        first = max(t for (_, s, _), t in memory.load()[0].items() if s == 1)
+        wait_until(lambda: max(t for (_, s, _), t in memory.load()[0].items() if s == 1) > first, 3.0, "a later save")
+    finally:
+        link.close()
+        server.stop()
+
+
 def test_our_own_signing_timestamps_never_go_back_across_a_restart(tmp_path, monkeypatch):
     """The machine's clock is set back an hour between two runs: the second run still signs
     with timestamps newer than the first one's (else the vehicle refuses it as a replay)."""
