@@ -31,10 +31,11 @@ import os
 import threading
 from pathlib import Path
 
-from planner.maps.mapio import atomic_write_bytes
+from planner.files import UnreadableFile, atomic_write_bytes, read_capped
 
 STATE_DIR_ENV = "LRCG_GCS_STATE_DIR"
 VERSION = 1
+STATE_FILE_CAP_BYTES = 1024 * 1024  # a few streams per key: kilobytes
 MAX_TIMESTAMP = (1 << 48) - 1  # a signing timestamp is 48 bits
 #: a stream is (link id, system id, component id), as pymavlink's ``stream_timestamps`` keys it
 Stream = tuple[int, int, int]
@@ -75,12 +76,14 @@ class SigningMemory:
     def load(self) -> tuple[dict[Stream, int], int]:
         """(last accepted timestamp per stream, next timestamp to sign with); empty if there is no
         file yet. SigningStateError if there is one that cannot be read or is damaged."""
+        if not self.path.exists() and not self.path.is_symlink():
+            return {}, 0  # none yet (a file where a folder would be: save says so)
         try:
-            data = self.path.read_bytes()
-        except (FileNotFoundError, NotADirectoryError):  # none yet (a file where a folder would be: save says so)
-            return {}, 0
-        except OSError as exc:
-            raise SigningStateError(f"cannot read the signing state file {self.path} ({exc.strerror})") from None
+            data = read_capped(self.path, STATE_FILE_CAP_BYTES, "the signing state file")
+        except UnreadableFile as exc:
+            if exc.why in ("No such file or directory", "Not a directory"):
+                return {}, 0
+            raise SigningStateError(str(exc)) from None
         try:
             return _decode(data)
         except (ValueError, TypeError, KeyError, AttributeError) as exc:

@@ -22,10 +22,13 @@ SHARED_MAPS = REPO.parent / "shared" / "maps"
 
 
 @pytest.fixture(autouse=True)
-def _signing_state_in_tmp(tmp_path_factory, monkeypatch):
-    """Signed links keep their state (gcs.signing_state) in a folder of the test's own, never in
-    the real home; subprocesses inherit it through the environment."""
+def _gcs_state_in_tmp(tmp_path_factory, monkeypatch):
+    """Signed links keep their state (gcs.signing_state) and fleet locks their files
+    (gcs.fleet_lock) in folders of the test's own, never in the real home or /tmp (two tests in
+    parallel that name the same offline endpoints are no two ground stations of one fleet);
+    subprocesses inherit them through the environment."""
     monkeypatch.setenv("LRCG_GCS_STATE_DIR", str(tmp_path_factory.mktemp("gcs-state")))
+    monkeypatch.setenv("LRCG_GCS_RUN_DIR", str(tmp_path_factory.mktemp("gcs-run")))
 
 
 def shared_map(*parts: str) -> Path:

@@ -17,7 +17,8 @@ from tests.test_inputs import FLEET, GOOD, _free_map, _paths_doc
 TASK = ('[[uav]]\nname = "a"\nstart = [1.0, 1.0]\ngoal = [2.0, 2.0]\n'
         '[[uav]]\nname = "b"\nstart = [3.0, 1.0]\ngoal = [4.0, 2.0]\n')
 MAP_YAML = "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n"
-BAD_VALUES = ['[true, 1.0]', '"x"', '[1.0]', '[nan, 1.0]', '{}', '[[1.0, 2.0]]', 'true', '1e400', '""', '-5']
+BAD_VALUES = ['[true, 1.0]', '"x"', '[1.0]', '[nan, 1.0]', '{}', '[[1.0, 2.0]]', 'true', '1e400', '""', '-5', '1e308',
+              '"../x"', '"/abs/x"']
 FUZZ = settings(max_examples=30, deadline=None, suppress_health_check=list(HealthCheck), derandomize=True)
 
 junk = st.binary(max_size=40).map(lambda b: b"\x00[" + b)  # never valid TOML, JSON or YAML

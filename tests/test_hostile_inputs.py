@@ -142,6 +142,9 @@ def test_a_task_or_map_that_is_no_regular_file_is_one_line(folder, kind):
                         "--out", str(folder / "out" / "s.json")], str(special))
     _refused(_planner, ["plan", "--map", str(special), "--task", str(folder / "t.toml"),
                         "--out", str(folder / "out" / "s.json")], str(special))
+    _fleet_with(folder, **{'map = "m.yaml"': f'map = "{special}"'})
+    _refused(_gcs, _export(folder), str(special))
+    _fleet_with(folder)
     (folder / "m.yaml").write_text(f"image: {special}\nresolution: 0.05\norigin: [0, 0, 0]\n")
     _refused(_gcs, _export(folder), "image", str(special))
     assert list((folder / "out").iterdir()) == []
