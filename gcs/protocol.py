@@ -39,6 +39,7 @@ NO_SPACE_RETRIES = 20
 WINDOW = 8  # download requests outstanding at once
 RESEND_S = 0.25  # an unanswered message is sent again this soon
 REREQUEST_S = 0.3
+CAUSE_WAIT_S = 2.0  # a silent vehicle's cause (reboot, lost) may show this much after the silence
 MISSION = mav.MAV_MISSION_TYPE_MISSION
 
 
@@ -69,6 +70,18 @@ def cause(link: VehicleLink, reboots_before: int) -> str | None:
         why = "lost (no HEARTBEAT ever)" if hb is None else f"lost (no HEARTBEAT for {time.monotonic() - hb:.1f} s)"
         return f"{why}; {signing}" if signing else why
     return signing
+
+
+def silent_cause(link: VehicleLink, reboots_before: int, wait_s: float = CAUSE_WAIT_S) -> str | None:
+    """``cause`` of a vehicle that stopped answering, given up to ``wait_s`` to become known: the
+    telemetry that shows a reboot (its boot time gone back) can arrive a little after the silence
+    was noticed, later on a loaded machine; the error then still names it."""
+    deadline = time.monotonic() + wait_s
+    while True:
+        why = cause(link, reboots_before)
+        if why is not None or time.monotonic() >= deadline:
+            return why
+        time.sleep(0.05)
 
 
 def _because(why: str | None) -> str:
@@ -109,7 +122,7 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress, mission
                                                          mission_type) is None:
                         return  # every item went out and the vehicle holds them: only the ACK was lost
                     what = "MISSION_REQUEST" if sent_max < 0 else f"request after item {sent_max} or MISSION_ACK"
-                    raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no {what} after {retries} "
+                    raise LinkError(link.name, link.url, f"{_because(silent_cause(link, reboots))}no {what} after {retries} "
                                                          f"retries of {timeout_s} s") from None
                 link.send(*last)
                 continue
@@ -157,7 +170,7 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
             if msg is not None:
                 count = msg.count
         if count is None:
-            raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no MISSION_COUNT after {retries} "
+            raise LinkError(link.name, link.url, f"{_because(silent_cause(link, reboots))}no MISSION_COUNT after {retries} "
                                                  f"retries of {timeout_s} s")
         # requests go out WINDOW at a time; a missing item is asked for again after
         # REREQUEST_S, and the download fails when nothing new arrives for timeout_s x retries
@@ -175,7 +188,7 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
                 msg = q.get(timeout=REREQUEST_S)
             except queue.Empty:
                 if time.monotonic() - last_progress > timeout_s * (retries + 1):
-                    raise LinkError(link.name, link.url, f"{_because(cause(link, reboots))}no MISSION_ITEM_INT "
+                    raise LinkError(link.name, link.url, f"{_because(silent_cause(link, reboots))}no MISSION_ITEM_INT "
                                                          f"{missing[0]} after {retries} retries of {timeout_s} s") from None
                 continue
             if getattr(msg, "mission_type", MISSION) != mission_type:
