@@ -23,10 +23,10 @@ import logging
 import math
 import queue
 import time
-from dataclasses import replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mission_io.arducopter_storage import as_stored  # noqa: F401 (protocol.as_stored: read-back's model)
 from mission_io.items import MissionItem
 
 from .errors import CommandFailed, LinkError, MissionRejected, VerifyFailed
@@ -205,26 +205,6 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
         link.unsubscribe(q)
 
 
-#: items without a position: ArduCopter reads them back in frame 0 (MAV_FRAME_GLOBAL) whatever was sent
-POSITIONLESS = {mav.MAV_CMD_NAV_DELAY, mav.MAV_CMD_DO_CHANGE_SPEED, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH}
-
-
-def as_stored(it: MissionItem) -> MissionItem:
-    """What ArduCopter keeps of an item (so that read-back can be compared): whole-second
-    waypoint holds, no acceptance radius, no yaw where NaN (= "keep heading") was sent, LAND's
-    param4 as 1, positionless items in frame 0 (shared/ARDUCOPTER.md, observed on 4.7)."""
-    it = replace(it, current=0)
-    if it.command in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_TAKEOFF) and math.isnan(it.param4):
-        it = replace(it, param4=0.0)
-    if it.command == mav.MAV_CMD_NAV_WAYPOINT:
-        return replace(it, param1=float(int(max(0.0, it.param1))), param2=0.0)
-    if it.command == mav.MAV_CMD_NAV_LAND:
-        return replace(it, param4=1.0)
-    if it.command in POSITIONLESS:
-        return replace(it, frame=mav.MAV_FRAME_GLOBAL)
-    return it
-
-
 def _float_eq(a: float, b: float) -> bool:
     if math.isnan(a) or math.isnan(b):
         return math.isnan(a) and math.isnan(b)
@@ -237,7 +217,7 @@ def compare(sent: list[MissionItem], got: list[MissionItem], mission_type: int =
         return f"{len(got)} items on the vehicle, {len(sent)} sent"
     first = 1 if mission_type == MISSION else 0  # a mission's item 0 is the vehicle's home
     for a, b in zip(sent[first:], got[first:]):
-        a = as_stored(a)
+        a = as_stored(a)  # what ArduCopter keeps of what was sent
         for f in ("command", "frame", "autocontinue", "x", "y"):
             if getattr(a, f) != getattr(b, f):
                 return f"item {a.seq} ({a.name}): {f} is {getattr(b, f)}, sent {getattr(a, f)}"

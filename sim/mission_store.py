@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from mission_io.arducopter_storage import as_stored  # the one model of ArduCopter's storage
 
 RETRY_S = 1.0  # real seconds before a missing item is asked for again
 GIVE_UP_S = 8.0
@@ -43,34 +45,6 @@ class Item:
     x: int
     y: int
     z: float
-
-
-#: items ArduCopter stores without a location: read back in frame 0 with x = y = z = 0
-NO_POSITION = {mav.MAV_CMD_NAV_DELAY, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH, mav.MAV_CMD_DO_CHANGE_SPEED,
-               mav.MAV_CMD_DO_JUMP}
-
-
-def _whole(x: float) -> float:
-    return float(int(x)) if math.isfinite(x) else 0.0
-
-
-def as_stored(item: Item) -> Item:
-    """The item as ArduCopter keeps it (what a read-back returns): whole-second waypoint holds,
-    no acceptance radius, LAND's param4 = 1, a NaN yaw of TAKEOFF and WAYPOINT as 0; items
-    without a location in frame 0 at 0, 0, 0; NAV_DELAY's seconds as a float and its UTC
-    hour, minute, second as integers."""
-    c = item.command
-    if c in (mav.MAV_CMD_NAV_WAYPOINT, mav.MAV_CMD_NAV_TAKEOFF) and math.isnan(item.param4):
-        item = replace(item, param4=0.0)
-    if c == mav.MAV_CMD_NAV_WAYPOINT:
-        item = replace(item, param1=float(int(max(0.0, item.param1))), param2=0.0)
-    elif c == mav.MAV_CMD_NAV_LAND:
-        item = replace(item, param4=1.0)
-    elif c == mav.MAV_CMD_NAV_DELAY:
-        item = replace(item, param2=_whole(item.param2), param3=_whole(item.param3), param4=_whole(item.param4))
-    if c in NO_POSITION:
-        item = replace(item, frame=mav.MAV_FRAME_GLOBAL, x=0, y=0, z=0.0)
-    return item
 
 
 class MissionStore:

@@ -370,3 +370,32 @@ def test_a_position_at_0_north_0_east_is_no_position():
     assert (link.telemetry.lat_deg, link.telemetry.fix) == (None, None)
     link._cache(mav.MAVLink_global_position_int_message(1100, 473977420, 85455940, 488000, 0, 0, 0, 0, 65535))
     assert (link.telemetry.lat_deg, link.telemetry.lon_deg) == (47.397742, 8.545594)
+
+
+def test_every_kind_of_item_reads_back_as_the_one_storage_model_says(sim_link):
+    """The ground station's read-back check and the simulated ArduCopter's store use one model
+    (mission_io.arducopter_storage): a mission with every command it stores, sent with values
+    ArduCopter does not keep as sent (fractional jump targets and holds, NaN yaws, an acceptance
+    radius, delay fields), verifies, and each item read back is exactly as_stored(sent)."""
+    from mission_io.arducopter_storage import as_stored
+
+    _, link = sim_link
+    lat, lon = latlon_e7(1.0, 0.0)
+    items = mission(3) + [
+        MissionItem(3, FRAME, mav.MAV_CMD_NAV_WAYPOINT, param1=2.7, param2=1.5, param4=float("nan"), x=lat, y=lon, z=2.0),
+        MissionItem(4, mav.MAV_FRAME_MISSION, mav.MAV_CMD_DO_CHANGE_SPEED, param1=1.0, param2=0.8, param3=-1.0),
+        MissionItem(5, mav.MAV_FRAME_MISSION, mav.MAV_CMD_NAV_DELAY, param1=-1.0, param2=13.0, param3=5.0, param4=9.0),
+        MissionItem(6, mav.MAV_FRAME_MISSION, mav.MAV_CMD_NAV_DELAY, param1=2.25, param2=-1.0, param3=-1.0, param4=-1.0),
+        MissionItem(7, mav.MAV_FRAME_MISSION, mav.MAV_CMD_DO_JUMP, param1=3.9, param2=2.0),
+        MissionItem(8, FRAME, mav.MAV_CMD_NAV_LAND, x=lat, y=lon),
+        MissionItem(9, mav.MAV_FRAME_MISSION, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH)]
+    protocol.upload(link, items)
+    protocol.verify(link, items)
+    got = protocol.download(link)
+    for sent, back in zip(items[1:], got[1:]):
+        want = as_stored(sent)
+        assert (back.command, back.frame, back.x, back.y) == (want.command, want.frame, want.x, want.y), sent
+        assert [back.param1, back.param2, back.param3, back.param4] == pytest.approx(
+            [want.param1, want.param2, want.param3, want.param4], nan_ok=True), sent
+    jump = got[7]
+    assert (jump.param1, jump.param2, jump.frame, jump.x) == (3.0, 2.0, mav.MAV_FRAME_GLOBAL, 0)
