@@ -3,7 +3,8 @@
 What the simulator needs of a fleet: ``[geo]`` (lat_deg, lon_deg, alt_amsl_m, yaw_deg: where the
 map frame sits on Earth) and per ``[[uav]]`` its ``name``, ``sysid``, ``url`` and ``start``.
 The map frame is the local East-North-Up frame at the geo origin rotated counter-clockwise by
-yaw_deg: east = cos(yaw) x - sin(yaw) y, north = sin(yaw) x + cos(yaw) y. A vehicle stands at
+yaw_deg, converted by ``mission_io.geo.GeoFrame`` (the one home of that rule; sim may import that
+small module, never the planner or the GCS). A vehicle stands at
 its start (home, at the origin's altitude) and serves the UDP port of its url
 (``udpout:127.0.0.1:PORT``: the GCS sends to the port, so the vehicle binds it). A vehicle whose
 start is ``"telemetry"`` stands in a row near the origin, at map (1 + k, 1) for the k-th such.
@@ -22,7 +23,8 @@ import tomllib
 from dataclasses import replace
 from pathlib import Path
 
-import pymap3d
+from mission_io.errors import MissionFormatError
+from mission_io.geo import GeoFrame
 
 from .errors import FleetFileError, SimError
 from .vehicle import VehicleConfig
@@ -142,7 +144,10 @@ def configs_for_fleet(path, **vehicle_options) -> tuple[list[VehicleConfig], tup
     uavs = data.get("uav")
     if not isinstance(uavs, list) or not uavs or not all(isinstance(u, dict) for u in uavs):
         raise FleetFileError(src, "uav", "no [[uav]] entries")
-    c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+    try:
+        frame = GeoFrame(lat0, lon0, alt0, yaw)  # mission_io.geo: the one map <-> WGS84 rule
+    except MissionFormatError as exc:
+        raise FleetFileError(src, f"geo.{exc.where}", str(exc).split(": ", 2)[-1]) from None
     configs, names, sysids, ports = [], set(), set(), set()
     telemetry_k = 0
     for k, uav in enumerate(uavs):
@@ -170,7 +175,7 @@ def configs_for_fleet(path, **vehicle_options) -> tuple[list[VehicleConfig], tup
             x, y = float(start[0]), float(start[1])
         else:
             raise FleetFileError(src, where + "start", f'must be [x, y] in metres or "telemetry", got {start!r}')
-        lat, lon, _ = pymap3d.enu2geodetic(c * x - s * y, s * x + c * y, 0.0, lat0, lon0, alt0)
+        lat, lon, _ = frame.to_wgs84((x, y))
         options = dict(vehicle_options)
         key = _signing_key(uav, Path(path), where, src)
         if key is not None:

@@ -19,6 +19,8 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 
+from mission_io.geo import GeoFrame
+
 from .clock import SimClock
 from .link import Faults, UdpLink
 from .vehicle import Vehicle, VehicleConfig
@@ -153,14 +155,12 @@ class SimServer:
 
     # --- flight logs ----------------------------------------------------------------------
     def map_xy(self, lat, lon):
-        """Map-frame position of points, for the log (the log origin's ENU frame rotated by yaw)."""
+        """Map-frame position of points, for the log (mission_io.geo: the one map <-> WGS84 rule)."""
         if self.log_origin is None:
             nan = np.full(np.shape(lat), math.nan)
             return nan, nan
-        lat0, lon0, alt0, yaw = self.log_origin
-        e, n, _ = pymap3d.geodetic2enu(lat, lon, alt0, lat0, lon0, alt0)
-        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-        return c * e + s * n, -s * e + c * n
+        xy = GeoFrame(*self.log_origin).to_map(np.asarray(lat, dtype=float), np.asarray(lon, dtype=float))
+        return xy[..., 0], xy[..., 1]
 
     def write_logs(self, directory) -> list[Path]:
         """One JSON Lines flight log per vehicle: ``vehicle<sysid>.jsonl`` (true positions)."""
