@@ -10,7 +10,6 @@ import contextlib
 import dataclasses
 import importlib
 import logging
-import math
 import signal
 import sys
 import threading
@@ -21,6 +20,7 @@ from planner.cli import HelpFormatter, quiet_on_closed_pipe
 from planner.errors import PlannerError
 
 from .errors import GcsError
+from .timeouts import HEARTBEAT_TIMEOUT_S
 
 
 def _lazy(module: str, name: str):
@@ -545,7 +545,7 @@ def build_parser() -> argparse.ArgumentParser:
     def fleet_cmd(name, help_, func):
         c = sub.add_parser(name, help=help_, description=help_, formatter_class=fmt)
         c.add_argument("--fleet", type=Path, required=True, help=fleet_help)
-        c.add_argument("--heartbeat-timeout", type=float, default=10.0, metavar="S",
+        c.add_argument("--heartbeat-timeout", type=float, default=HEARTBEAT_TIMEOUT_S, metavar="S",
                        help="seconds to wait for every vehicle's first heartbeat")
         c.set_defaults(func=func)
         return c
@@ -675,12 +675,16 @@ def _run(args) -> int:
         code = args.func(args)
     except BrokenPipeError:
         raise
-    except (GcsError, MissionFormatError, PlannerError, OSError, KeyError) as exc:
+    except (GcsError, MissionFormatError, PlannerError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         code, why = 2, str(exc)
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         code, why = 130, "interrupted"
+    except Exception:  # a programming error: its traceback and exit 1, after the verdict a flight owes
+        if _flies(args) and not _verdict_said():
+            print("FLIGHT FAILED: the ground station failed (a bug: the traceback follows; not judged)", flush=True)
+        raise
     if _flies(args) and not _verdict_said():
         # a flying command that ended before its flight: its verdict all the same, last
         sys.stderr.flush()

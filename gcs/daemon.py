@@ -48,6 +48,7 @@ from planner.files import UnreadableFile, read_capped
 
 from . import daemon_models as M
 from .errors import GcsError
+from .timeouts import HEARTBEAT_TIMEOUT_S
 from .jobs import JobState
 from .station import DaemonError, GroundStation, NotFound
 
@@ -251,7 +252,7 @@ class DaemonThread:
         self.thread.join(5)
 
 
-def serve(fleet: Fleet, host: str, port: int, token: str | None, heartbeat_timeout_s: float = 10.0,
+def serve(fleet: Fleet, host: str, port: int, token: str | None, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
           tlog_dir=None, allow_hosts=()) -> int:
     """Serve until Ctrl-C. ``allow_hosts``: the operator's ``--allow-host`` (name, port or None)
     pairs, the names the daemon answers to besides its own address."""

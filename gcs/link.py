@@ -540,7 +540,7 @@ class VehicleLink:
             age = now - self._seen.get(kind, -1e9)
             if age * self.clock_rate > 3.0 / hz + 0.5:
                 msg_id = getattr(mav, f"MAVLINK_MSG_ID_{kind}")
-                self.send("command_long", self.sysid, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
+                self.send("command_long", self.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msg_id, 1e6 / hz,
                           0, 0, 0, 0, 0)
 
     def _tcp_write(self, buf) -> None:

@@ -18,7 +18,8 @@ from mission_io.items import Mission
 
 from . import protocol
 from .errors import GcsError
-from .link import COPTER_MODES, VehicleLink
+from .link import AUTOPILOT_COMPID, COPTER_MODES, VehicleLink
+from .timeouts import HEARTBEAT_TIMEOUT_S
 
 log = logging.getLogger(__name__)
 MODES = COPTER_MODES
@@ -90,7 +91,7 @@ class FleetLinks:
         self.links[name] = link
         return link
 
-    def connect(self, heartbeat_timeout_s: float = 10.0) -> dict[str, VehicleResult]:
+    def connect(self, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S) -> dict[str, VehicleResult]:
         def one(name):
             self.open(name).wait_heartbeat(heartbeat_timeout_s)
         return parallel(one, list(self.specs))
@@ -213,7 +214,7 @@ def _mode_name(mode) -> str:
 def _blind_land(link: VehicleLink) -> None:
     """LAND sent once, unanswered: a vehicle we cannot hear may still hear us."""
     try:
-        link.send("command_long", link.sysid, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, MODES["LAND"], 0, 0, 0, 0, 0)
+        link.send("command_long", link.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_DO_SET_MODE, 0, 1, MODES["LAND"], 0, 0, 0, 0, 0)
     except (GcsError, OSError) as exc:
         log.debug("%s: blind LAND not sent: %s", link.name, exc)
 

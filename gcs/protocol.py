@@ -30,7 +30,7 @@ from mission_io.arducopter_storage import as_stored  # noqa: F401 (protocol.as_s
 from mission_io.items import MissionItem
 
 from .errors import CommandFailed, LinkError, MissionRejected, VerifyFailed
-from .link import VehicleLink
+from .link import AUTOPILOT_COMPID, VehicleLink
 
 log = logging.getLogger(__name__)
 TIMEOUT_S = 1.5
@@ -107,7 +107,7 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress, mission
     reboots = link.telemetry.reboots
     try:
         count = len(items)
-        last = ("mission_count", link.sysid, 1, count, mission_type)
+        last = ("mission_count", link.sysid, AUTOPILOT_COMPID, count, mission_type)
         link.send(*last)
         sent_max = -1
         progress_at = time.monotonic()
@@ -145,7 +145,7 @@ def _upload_once(link: VehicleLink, items, timeout_s, retries, progress, mission
                 progress_at = time.monotonic()
             it = items[seq]
             current = 1 if seq == 0 and mission_type == MISSION else 0
-            last = ("mission_item_int", link.sysid, 1, seq, it.frame, it.command, current,
+            last = ("mission_item_int", link.sysid, AUTOPILOT_COMPID, seq, it.frame, it.command, current,
                     it.autocontinue, it.param1, it.param2, it.param3, it.param4, it.x, it.y, it.z, mission_type)
             link.send(*last)
             sent_max = max(sent_max, seq)
@@ -164,7 +164,7 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
         count = None
         give_up = time.monotonic() + timeout_s * (retries + 1)
         while count is None and time.monotonic() < give_up:
-            link.send("mission_request_list", link.sysid, 1, mission_type)
+            link.send("mission_request_list", link.sysid, AUTOPILOT_COMPID, mission_type)
             msg = _first(q, lambda m: m.get_type() == "MISSION_COUNT"
                          and getattr(m, "mission_type", MISSION) == mission_type, REREQUEST_S)
             if msg is not None:
@@ -182,7 +182,7 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
             missing = [k for k in range(count) if k not in got]
             for k in missing[:WINDOW]:
                 if now - asked.get(k, -1e9) > REREQUEST_S:
-                    link.send("mission_request_int", link.sysid, 1, k, mission_type)
+                    link.send("mission_request_int", link.sysid, AUTOPILOT_COMPID, k, mission_type)
                     asked[k] = now
             try:
                 msg = q.get(timeout=REREQUEST_S)
@@ -199,7 +199,7 @@ def download(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RET
         items = [MissionItem(m.seq, m.frame, m.command, m.current, m.autocontinue, m.param1, m.param2, m.param3,
                              m.param4, m.x, m.y, m.z, getattr(m, "mission_type", MISSION))
                  for m in (got[k] for k in range(count))]
-        link.send("mission_ack", link.sysid, 1, mav.MAV_MISSION_ACCEPTED, mission_type)
+        link.send("mission_ack", link.sysid, AUTOPILOT_COMPID, mav.MAV_MISSION_ACCEPTED, mission_type)
         return items
     finally:
         link.unsubscribe(q)
@@ -245,7 +245,7 @@ def clear(link: VehicleLink, timeout_s: float = TIMEOUT_S, retries: int = RETRIE
     q = link.subscribe("MISSION_ACK")
     try:
         for _ in range(retries + 1):
-            link.send("mission_clear_all", link.sysid, 1, MISSION)
+            link.send("mission_clear_all", link.sysid, AUTOPILOT_COMPID, MISSION)
             msg = _first(q, lambda m: getattr(m, "mission_type", MISSION) == MISSION, timeout_s)
             if msg is None:
                 continue
@@ -265,7 +265,7 @@ def command(link: VehicleLink, cmd: int, *params: float, name: str | None = None
     q = link.subscribe("COMMAND_ACK")
     try:
         for confirmation in range(retries + 1):
-            link.send("command_long", link.sysid, 1, cmd, confirmation, *p)
+            link.send("command_long", link.sysid, AUTOPILOT_COMPID, cmd, confirmation, *p)
             msg = _first(q, lambda m: m.command == cmd and m.result != mav.MAV_RESULT_IN_PROGRESS, timeout_s)
             if msg is None:
                 continue
@@ -284,7 +284,7 @@ def set_param(link: VehicleLink, name: str, value: float, timeout_s: float = TIM
             return _param_name(m) == name and abs(m.param_value - value) < 1e-3 * max(1, abs(value))
 
         for _ in range(retries + 1):
-            link.send("param_set", link.sysid, 1, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32)
+            link.send("param_set", link.sysid, AUTOPILOT_COMPID, name.encode(), float(value), mav.MAV_PARAM_TYPE_REAL32)
             if _first(q, confirms, timeout_s) is not None:
                 return
         raise LinkError(link.name, link.url, f"parameter {name} was not confirmed")
@@ -297,7 +297,7 @@ def get_param(link: VehicleLink, name: str, timeout_s: float = TIMEOUT_S, retrie
     q = link.subscribe("PARAM_VALUE")
     try:
         for _ in range(retries + 1):
-            link.send("param_request_read", link.sysid, 1, name.encode(), -1)
+            link.send("param_request_read", link.sysid, AUTOPILOT_COMPID, name.encode(), -1)
             msg = _first(q, lambda m: _param_name(m) == name, timeout_s)
             if msg is not None:
                 return float(msg.param_value)

@@ -27,6 +27,7 @@ from .errors import GcsError
 from .flight import Flight, FlightFailed, FlightState
 from .jobs import Busy, Failure, Job, JobBoard, JobKind
 from .link import COPTER_MODES, VehicleLink
+from .timeouts import HEARTBEAT_TIMEOUT_S
 from .operations import FleetLinks, VehicleResult
 from .planning import plan_fleet
 from .verdict import judge_telemetry
@@ -66,7 +67,7 @@ class VehicleFailed(DaemonError):
 class GroundStation:
     """What the daemon holds: the fleet's links, the last plan, the flight, the jobs."""
 
-    def __init__(self, fleet: Fleet, heartbeat_timeout_s: float = 10.0, tlog_dir=None):
+    def __init__(self, fleet: Fleet, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S, tlog_dir=None):
         self.fleet = fleet
         self.names = [v.name for v in fleet.vehicles]
         self.links = FleetLinks(fleet, tlog_dir, hold=True)

@@ -92,7 +92,7 @@ from planner.maps.grid import OccupancyGrid
 from planner.verify.separation import min_separation
 
 from .fleet_clock import FleetClock
-from .link import COPTER_MODES, STREAMS
+from .link import AUTOPILOT_COMPID, COPTER_MODES, STREAMS
 
 log = logging.getLogger(__name__)
 GUIDED = COPTER_MODES["GUIDED"]
@@ -657,7 +657,7 @@ class Supervisor:
             ae, an = self.geo.map_to_enu(acc)
             link = self.links[n]
             # never waits: the link's own thread sends it (a blocked link holds up no other)
-            link.offer_target((tau, fc.rate), "set_position_target_local_ned", 0, link.sysid, 1,
+            link.offer_target((tau, fc.rate), "set_position_target_local_ned", 0, link.sysid, AUTOPILOT_COMPID,
                               mav.MAV_FRAME_LOCAL_NED, TYPE_MASK, float(nn), float(e), float(origin[1] - self.alts[n]),
                               float(vn), float(ve), 0.0, float(an), float(ae), 0.0, 0.0, 0.0)
 

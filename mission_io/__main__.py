@@ -48,7 +48,7 @@ def main(argv=None) -> int:
         fence = map_fence(fleet) if args.format == "plan" else None
         paths = write_files(missions, args.out, args.format, fence,
                             plan_identity(solution, fleet, start_utc_s, args.start_delay))
-    except (MissionFormatError, PlannerError, KeyError, OSError) as exc:
+    except (MissionFormatError, PlannerError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     for p in paths:

@@ -235,3 +235,25 @@ def test_upload_names_a_missing_plan_file(tmp_path, capsys):
                      "uav1,uav2,uav3,uav4"]) == 2  # every file named as made by hand: then each must be there
     err = capsys.readouterr().err
     assert "uav1.plan" in err and "no .plan file for vehicle 'uav1'" in err and "Traceback" not in err
+
+
+def test_a_programming_error_is_a_traceback_not_an_input_error(monkeypatch, capsys):
+    """A KeyError inside a command is a bug: it escapes main (a traceback, exit 1), and is not
+    turned into a one-line 'bad input' with exit 2; a flying command still says its verdict."""
+    import gcs.cli
+
+    def broken(args):
+        return {}["no such key"]
+
+    monkeypatch.setattr(gcs.cli, "cmd_export", broken)
+    monkeypatch.setattr(gcs.cli, "cmd_start", broken)
+    with pytest.raises(KeyError):
+        gcs_main(["export", "--fleet", str(FLEET4), "--out", "unused"])
+    with pytest.raises(KeyError):
+        gcs_main(["start", "--fleet", str(FLEET4)])
+    out = capsys.readouterr().out
+    assert out.strip().splitlines()[-1].startswith("FLIGHT FAILED: the ground station failed (a bug")
+    p = subprocess.run([sys.executable, "-c", "import sys, gcs.cli; gcs.cli.cmd_export = lambda a: {}['x']; "
+                        "sys.exit(gcs.cli.main(sys.argv[1:]))", "export", "--fleet", str(FLEET4), "--out", "unused"],
+                       capture_output=True, text=True, timeout=120)
+    assert p.returncode == 1 and "Traceback" in p.stderr and "KeyError" in p.stderr
