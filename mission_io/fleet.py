@@ -189,7 +189,7 @@ class FlightSettings:
     #: a vehicle held for by its own trouble (link lost, out of GUIDED, stuck off its path) this many
     #: vehicle seconds is lost: it is landed in place and the others are replanned from where they
     #: stand (``replan_on_loss``), or everyone lands (false)
-    lost_after_s: float = field(default=5.0, metadata={"min": 0.5, "max": 600.0})
+    lost_after_s: float = field(default=5.0, metadata={"min": 0.5, "max": 3600.0})
     replan_on_loss: bool = True
     #: the map's bounds and a ceiling as every vehicle's geofence (uploaded, read back, enabled;
     #: a breach brakes the vehicle; restored after the flight)
