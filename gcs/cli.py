@@ -241,8 +241,8 @@ def cmd_plan_and_upload(args) -> int:
 
         fp = _plan_with_progress(plan_fleet, fleet, args.map, starts)
         _print_plan(fp)
-        # the fleet clock flies GUIDED (--start, gcs start); the start NAV_DELAY is for AUTO by hand
-        print(describe_start(fp.start_utc_s, fp.start_delay_s))
+        # the fleet clock flies GUIDED (--start, gcs start): these missions carry no start NAV_DELAY
+        print(NO_START_SAID)
         if args.export:
             identity = plan_identity(fp.solution, fleet, fp.start_utc_s, fp.start_delay_s)
             for p in write_files(fp.missions, args.export, "plan", map_fence(fleet), identity):
@@ -257,6 +257,12 @@ def cmd_plan_and_upload(args) -> int:
         if args.start:
             return _fly(fl, fp)
     return 0
+
+
+#: what plan-and-upload writes of a start (it takes none: ``plan_fleet`` writes none unless asked)
+NO_START_SAID = ("start: none in the missions (no start NAV_DELAY): --start and gcs start fly them on the fleet "
+                 "clock; flown in AUTO by hand each vehicle begins its path once it has taken off (for a common "
+                 "start in AUTO, write files with gcs export --start-at HH:MM:SS or --start-delay S)")
 
 
 def _fly(fl, fp) -> int:
@@ -354,8 +360,7 @@ def cmd_export(args) -> int:
     from .planning import plan_fleet
 
     start_utc_s = parse_start_at(args.start_at) if args.start_at else None
-    fp = _plan_with_progress(plan_fleet, fleet, args.map, start_utc_s=start_utc_s, start_delay_s=args.start_delay,
-                             common_start=start_utc_s is not None or args.start_delay is not None)
+    fp = _plan_with_progress(plan_fleet, fleet, args.map, start_utc_s=start_utc_s, start_delay_s=args.start_delay)
     _print_plan(fp)
     for p in write_files(fp.missions, args.out, args.format, map_fence(fleet) if args.format == "plan" else None,
                          plan_identity(fp.solution, fleet, fp.start_utc_s, fp.start_delay_s)):

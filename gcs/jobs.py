@@ -16,6 +16,7 @@ from typing import Any
 
 log = logging.getLogger(__name__)
 KEEP_JOBS = 50  # finished jobs remembered for GET /jobs (the oldest are forgotten first)
+INTERNAL_ERROR = 500  # the status of a failure that is a bug (``Failure.status_code``); 502 is a vehicle's refusal
 
 
 class JobState(str, enum.Enum):
@@ -108,8 +109,10 @@ class JobBoard:
             state = JobState.DONE
         except Exception as exc:  # every failure becomes the job's error, a bug included (with its log)
             job.error = self._classify(exc, job.kind)
-            if job.error.status_code >= 500:
+            if job.error.status_code == INTERNAL_ERROR:  # a programming error: its traceback, for whoever fixes it
                 log.exception("job %s failed", job.id)
+            else:  # an expected refusal (bad input, a vehicle that failed a check): what the client is told, one line
+                log.warning("job %s failed (%d): %s", job.id, job.error.status_code, job.error.detail)
             state = JobState.FAILED
         job.finished_utc_s = time.time()
         job.state = state  # last: whoever sees the job finished sees its result or error

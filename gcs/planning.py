@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import dataclasses
 import logging
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,12 +90,12 @@ def obstacle_margin_of(fleet: Fleet) -> float:
 
 def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_utc_s: float | None = None,
                map_resolution_m: float = 0.5, start_delay_s: float | None = None,
-               common_start: bool = True, progress=None, grid: OccupancyGrid | None = None) -> FleetPlan:
+               progress=None, grid: OccupancyGrid | None = None) -> FleetPlan:
     """Plan, make flyable, encode and judge one mission per vehicle (NAV_DELAY until ``start_utc_s``,
-    or of ``start_delay_s`` after take-off; with neither, an hour from now unless ``common_start``
-    is False: then the missions have no start NAV_DELAY; ``FleetPlan.start_utc_s`` says which it
-    wrote). ``progress`` goes to every ``plan()``. ``grid``: plan on this map instead of the
-    fleet's (a replan in flight marks lost vehicles on it)."""
+    or of ``start_delay_s`` after take-off; with neither, no start NAV_DELAY: nothing hidden waits
+    in a mission that is flown in AUTO by hand, and the supervised flight flies GUIDED on the fleet
+    clock, whatever the missions' start). ``progress`` goes to every ``plan()``. ``grid``: plan on
+    this map instead of the fleet's (a replan in flight marks lost vehicles on it)."""
     grid = grid if grid is not None else load_map(map_path or fleet.map_path, map_resolution_m)
     warm_up(compile_line())  # the planner's kernels (compiled once on a first run, said on stderr): before any deadline
     required = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.speed_m_s)
@@ -112,11 +111,13 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     room = endpoint_room(grid, required) - (required.uav_radius_m + m_o)
     for rounds in range(1, FLYABLE_ROUNDS + 1):
         planning = dataclasses.replace(required, d_min_m=required.d_min_m + 2 * m + extra_separation,
-                                       uav_radius_m=required.uav_radius_m + m_o + extra_obstacle)
+                                       uav_radius_m=required.uav_radius_m + m_o + extra_obstacle,
+                                       radius_parts=_radius_parts(required, m_o, extra_obstacle))
         sol, report, whole = _plan_with_returns(grid, planning, cfg, deadline, fleet, progress)
         flyable = flyable_plan(sol, limits, hard_limits=hard)
         judge = dataclasses.replace(whole, d_min_m=required.d_min_m + 2 * m + sampling,
-                                    uav_radius_m=required.uav_radius_m + m_o + sampling, speed_m_s=fleet.max_speed_m_s)
+                                    uav_radius_m=required.uav_radius_m + m_o + sampling, speed_m_s=fleet.max_speed_m_s,
+                                    radius_parts=_radius_parts(required, m_o) + (("sampling error", sampling),))
         flyable_report = _judge_tightening(grid, judge, flyable)
         if flyable_report.ok:
             break
@@ -136,15 +137,20 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
         raise GcsError(f"after {FLYABLE_ROUNDS} rounds the flyable trajectories still miss the tracking margin "
                        f"{m} m: {flyable_report.summary()}")
     ends = {v.name: "land" for v in fleet.vehicles if v.end == "rtl"}
-    if common_start and start_utc_s is None and start_delay_s is None:
-        start_utc_s = float(int(time.time()) + 3600)
     missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s, start_delay_s=start_delay_s,
                               straight_tol_m=STRAIGHT_TOL_M, ends=ends)
     required_whole = dataclasses.replace(whole, d_min_m=required.d_min_m, uav_radius_m=required.uav_radius_m,
-                                         speed_m_s=fleet.max_speed_m_s)
+                                         speed_m_s=fleet.max_speed_m_s, radius_parts=())
     mission_report = judge_missions(grid, required_whole, missions, fleet)
     return FleetPlan(grid, required_whole, m, sol, report, flyable, flyable_report, missions, mission_report, rounds,
                      start_utc_s, start_delay_s, m_o)
+
+
+def _radius_parts(required: Task, m_o: float, extra_m: float = 0.0) -> tuple[tuple[str, float], ...]:
+    """What the planning radius is made of, named as the fleet file names them (``Task.radius_parts``):
+    a start in an obstacle then says the UAV radius and the margin apart."""
+    parts = (("UAV radius", required.uav_radius_m), ("obstacle margin", m_o))
+    return parts + ((("room for the flyable trajectories' corners", extra_m),) if extra_m > 0 else ())
 
 
 def endpoint_room(grid, task: Task) -> float:

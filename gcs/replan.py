@@ -127,7 +127,7 @@ def replan(fleet: Fleet, grid: OccupancyGrid, survivors: dict[str, tuple[float, 
                         m_try, obstacle_margin_m)
         planner = {**fleet.planner, "obstacle_margin_m": m_try}
         try:
-            return plan_fleet(dataclasses.replace(fleet_s, planner=planner), grid=marked, common_start=False,
+            return plan_fleet(dataclasses.replace(fleet_s, planner=planner), grid=marked,
                               progress=progress)
         except GcsError as exc:
             # a smaller margin leaves more room to widen a cut corner (the starts bound the room)

@@ -230,8 +230,7 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
                 raise TaskError(f"{where} is outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m")
             clearance = float(checker.point_clearance(p)[0])
             if clearance < 0:
-                raise TaskError(f"{where} is in an obstacle once obstacles are inflated by the UAV radius "
-                                f"{task.uav_radius_m} m")
+                raise TaskError(f"{where} is in an obstacle once obstacles are inflated by {task.describe_radius()}")
             if field.radius_at(p) <= 0:
                 raise TaskError(f"{where} is only {clearance:.3f} m clear of the inflated obstacles; "
                                 f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)")

@@ -61,6 +61,18 @@ class Task:
     uav_radius_m: float = 0.15
     land_at_goal: bool = False  # if True a UAV stops occupying its goal once it has arrived
     source: str = "<task>"
+    #: what ``uav_radius_m`` is made of, for messages only: (what, metres) parts that add up to it,
+    #: e.g. (("UAV radius", 0.15), ("obstacle margin", 0.1)) when a caller inflates the body by its
+    #: margins; empty: it is the UAV radius itself
+    radius_parts: tuple[tuple[str, float], ...] = ()
+
+    def describe_radius(self) -> str:
+        """The inflation in words: 'the UAV radius 0.15 m' or 'the UAV radius 0.15 m + obstacle
+        margin 0.1 m' (each part named, as the fleet file names it)."""
+        if not self.radius_parts:
+            return f"the UAV radius {self.uav_radius_m:g} m"
+        parts = " + ".join(f"{what} {round(m, 3):g} m" for what, m in self.radius_parts)
+        return f"{round(self.uav_radius_m, 3):g} m (the {parts})"
 
     def __post_init__(self) -> None:
         for key, (lo, hi) in TASK_RANGES.items():

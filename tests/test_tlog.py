@@ -94,7 +94,7 @@ def test_cli_records_tlogs_and_status_shows_dropped_packets(tmp_path, capsys):
         code = main(["plan-and-upload", "--fleet", fleet_file, "--tlog-dir", str(tmp_path / "tlogs")])
         out = capsys.readouterr().out
         assert code == 0, out
-        assert "start: every mission waits after take-off until " in out  # the start it wrote, said
+        assert "start: none in the missions (no start NAV_DELAY)" in out  # no hidden start, and it says so
         assert main(["status", "--fleet", fleet_file, "--json"]) == 0
         rows = json.loads(capsys.readouterr().out)
     finally:

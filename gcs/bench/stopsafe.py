@@ -26,7 +26,7 @@ def run(fleets: list[Path], guid_timeouts_s=GUID_TIMEOUTS_S) -> list[dict]:
     print("|---|---|---|---|---|---|---|---|")
     for path in fleets:
         fleet = load_fleet(path)
-        fp = plan_fleet(fleet, common_start=False)
+        fp = plan_fleet(fleet)
         limits = MotionLimits(fleet.flight.accel_m_s2, fleet.flight.jerk_m_s3)
         for t in guid_timeouts_s:
             cpu = time.process_time()

@@ -28,7 +28,7 @@ OFF_M = 0.03  # how far each vehicle is put off its trajectory (seeded, every st
 def step_times_ms(fleet_path: Path, max_steps: int = 2000) -> dict:
     """Plan the fleet, fly it to the end on a stepped clock, time every supervisor step."""
     fleet = load_fleet(fleet_path)
-    fp = plan_fleet(fleet, common_start=False)
+    fp = plan_fleet(fleet)
     fly = fp.flyable
     clock = SteppedClock()
     links = {name: FakeLink(name, k + 1, clock, fleet.geo) for k, name in enumerate(fly.paths)}
