@@ -422,20 +422,29 @@ def _status_rows_from_links(fleet, args) -> list[dict]:
     with FleetLinks(fleet) as fl:
         results = fl.connect(args.heartbeat_timeout)
         time.sleep(1.5)  # the streams the links asked for
-        return fl.status_rows(results)
+        on_board = fl.missions_on_board(fleet.flight.start_tolerance_m) if any(r.ok for r in results.values()) else {}
+        return fl.status_rows(results, on_board)
+
+
+#: the keys of a status row the daemon's ``GET /vehicles`` does not give (null there)
+_ROW_KEYS = ("system_status", "lat_deg", "lon_deg", "heading_deg", "ground_speed_m_s", "start_distance_m", "gps_fix_name",
+             "battery_v", "ekf_ok", "ekf_flags", "ready_to_arm", "mission_items", "mission_on_board", "plan_mission_items")
 
 
 def _status_rows_from_daemon(args) -> list[dict]:
     """The daemon's GET /vehicles as status rows; during its flight they carry the schedule error."""
     from .daemon import call, read_token
+    from .link import gps_fix_name
 
     rows = []
     for v in call(args.daemon, "GET", "/vehicles", read_token(args.token_file)):
         t = v.get("telemetry") or {}
-        rows.append({"name": v["name"], "state": v["state"], "connected": v["connected"], "error": v["error"],
+        rows.append({**dict.fromkeys(_ROW_KEYS), "name": v["name"], "state": v["state"], "connected": v["connected"], "error": v["error"],
                      "heartbeat_age_s": v["heartbeat_age_s"], "mode": t.get("mode_name") or t.get("mode"),
                      "armed": bool(t.get("armed")), "x_m": v.get("x_m"), "y_m": v.get("y_m"),
-                     "alt_rel_m": t.get("alt_rel_m"), "gps_fix": t.get("gps_fix"), "satellites": t.get("satellites"),
+                     "lat_deg": t.get("lat_deg"), "lon_deg": t.get("lon_deg"),
+                     "alt_rel_m": t.get("alt_rel_m"), "gps_fix": t.get("gps_fix"),
+                     "gps_fix_name": gps_fix_name(t.get("gps_fix")), "satellites": t.get("satellites"),
                      "battery_pct": t.get("battery_pct"), "mission_item": t.get("mission_seq"),
                      "schedule_error_m": v.get("schedule_error_m"), "signing": v.get("signing"),
                      "dropped_packets": v["dropped_packets"],
@@ -443,18 +452,44 @@ def _status_rows_from_daemon(args) -> list[dict]:
     return rows
 
 
+def _known(value, text: str, unknown: str | None = None) -> str | None:
+    """``text`` (formatted with the value) if the value is known, else ``unknown`` (None: left out)."""
+    return unknown if value is None else text.format(value)
+
+
 def _status_line(row: dict) -> str:
+    """One vehicle on one line: what it is doing, where it is, whether it can fly, its mission."""
     if not row["connected"]:
         return f"  {row['name']}: {row['state'].upper()}: {row['error']}"
-    pos = "no position" if row["x_m"] is None else f"at ({row['x_m']:.2f}, {row['y_m']:.2f}) m"
-    if row["gps_fix"] is None and row["signing"] is None:  # heartbeats, but none of the streams we asked for
-        pos += " (no telemetry: the vehicle ignores our requests; with signing, are its key and clock ours?)"
-    alt = row["alt_rel_m"] if row["alt_rel_m"] is not None else float("nan")
+    get = row.get
+    if row["x_m"] is None:
+        pos = "no position"
+        if row["gps_fix"] is None and row["signing"] is None:  # heartbeats, but none of the streams we asked for
+            pos += " (no telemetry: the vehicle ignores our requests; with signing, are its key and clock ours?)"
+    else:
+        pos = f"at ({row['x_m']:.2f}, {row['y_m']:.2f}) m"
+        pos += _known(get("start_distance_m"), ", {:.2f} m from its start", "")
+    ready = {True: "ready to arm", False: "NOT ready to arm", None: None}[get("ready_to_arm")]
+    mission = _known(row["mission_item"], "mission item {}", "no mission item yet")
+    if get("mission_items") is not None:
+        mission += f" of {get('mission_items')}"
+    if (get("mission_on_board") or "").startswith("holds no mission"):
+        mission = get("mission_on_board")  # not "item 0 of 0"
+    elif get("plan_mission_items") is not None:
+        mission += f" (holds the plan's {get('plan_mission_items')} items, verified)"
+    elif get("mission_on_board"):
+        mission += f" ({get('mission_on_board')})"
+    battery = _known(row["battery_pct"], "battery {} %", "battery not reported")
+    battery += _known(get("battery_v"), " {:.2f} V", "")
+    parts = [row["state"], f"{row['mode']} {'armed' if row['armed'] else 'disarmed'}", get("system_status"), pos,
+             _known(row["alt_rel_m"], "alt {:.2f} m", "no altitude yet"), _known(get("heading_deg"), "heading {:.0f} deg"),
+             _known(get("ground_speed_m_s"), "{:.2f} m/s"),
+             f"{get('gps_fix_name') or 'no GPS report'}" + _known(row["satellites"], " ({} sats)", ""),
+             {True: "EKF ok", False: "EKF NOT ok", None: None}[get("ekf_ok")], ready, battery, mission,
+             _known(row["heartbeat_age_s"], "heartbeat {} s ago", "no heartbeat")]
     sched = "" if row["schedule_error_m"] is None else f", {row['schedule_error_m']:.2f} m off its schedule"
     sched += "" if row["signing"] is None else f"; {row['signing']}"
-    return (f"  {row['name']}: {row['state']}, {row['mode']}, {'armed' if row['armed'] else 'disarmed'}, {pos}, alt {alt:.2f} m, "
-            f"GPS fix {row['gps_fix']} ({row['satellites']} sats), battery {row['battery_pct']} %, "
-            f"mission item {row['mission_item']}, heartbeat {row['heartbeat_age_s']} s ago{sched}")
+    return f"  {row['name']}: " + ", ".join(p for p in parts if p) + sched
 
 
 def _status_rows_of_holder(fleet) -> list[dict] | None:
@@ -525,11 +560,31 @@ def cmd_start(args) -> int:
     with FleetLinks(fleet, args.tlog_dir, hold=True) as fl:
         if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
+        starts = _telemetry_starts(fl)
+        if not _missions_could_be_the_fleets(fl, starts, args.fleet):
+            return 4
         from .planning import plan_fleet
 
-        fp = plan_fleet(fleet, args.map, _telemetry_starts(fl))
+        fp = plan_fleet(fleet, args.map, starts)
         _print_plan(fp)
         return _fly(fl, fp)
+
+
+def _missions_could_be_the_fleets(fl, starts: dict, fleet_path) -> bool:
+    """Before the plan is made again (tens of seconds): every vehicle's mission, downloaded, could
+    be this fleet's (``operations.mission_problem``); else the vehicles that hold none or another
+    are named, with the command that uploads them, and nothing is planned or armed."""
+    problems = {n: why for n, why in fl.missions_on_board(fl.fleet.flight.start_tolerance_m, starts).items() if why}
+    if not problems:
+        print(f"missions on board: each of the {len(fl.specs)} takes off at its start and ends at its goal (compared "
+              "item by item with the plan before anybody arms)", flush=True)
+        return True
+    for name, why in problems.items():
+        print(f"  {name}: {why}")
+    print(f"start refused, nothing planned or armed: {', '.join(problems)} "
+          f"{'holds' if len(problems) == 1 else 'hold'} no mission of this fleet; upload them first: "
+          f"gcs plan-and-upload --fleet {fleet_path}")
+    return False
 
 
 def _vehicle_list(text: str) -> list[str]:
@@ -656,6 +711,38 @@ def main(argv=None) -> int:
 _MAP_COMMANDS = {"plan-and-upload": 0.5, "export": 0.5, "upload": None, "start": 0.5, "demo": 0.5}
 
 
+#: output folders a command writes, by command: (attribute, option), checked before planning
+_OUT_FOLDERS = {"export": ("out", "--out"), "plan-and-upload": ("export", "--export")}
+
+
+def out_folder_problem(path: Path) -> str | None:
+    """Why ``path`` cannot be made or written as a folder (one phrase naming the path at fault), or
+    None. Nothing is made: the nearest part that exists must be a folder this user may write in."""
+    import os
+
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        return f"{path} is not a folder"
+    at = path
+    while not at.exists():  # the nearest existing ancestor is where the folder would be made
+        if at.parent == at:
+            break
+        at = at.parent
+    if not at.is_dir():
+        return f"{at} is not a folder (so {path} cannot be made)"
+    if not os.access(at, os.W_OK | os.X_OK):
+        return f"no permission to write in {at}" + ("" if at == path else f" (to make {path})")
+    return None
+
+
+def _check_out_folder(args) -> None:
+    attr, option = _OUT_FOLDERS.get(args.command, (None, None))
+    path = getattr(args, attr, None) if attr else None
+    why = None if path is None else out_folder_problem(path)
+    if why:
+        raise GcsError(f"{option} {path}: {why}; nothing was planned")
+
+
 def _check_inputs(args) -> None:
     """The fleet file and the map it plans on, read and checked before anything heavy is
     imported or any vehicle is connected to: a missing or malformed file is one line at once.
@@ -665,6 +752,7 @@ def _check_inputs(args) -> None:
     from planner.maps.mapio import check_map_file
 
     fleet = load_fleet(args.fleet)
+    _check_out_folder(args)
     if args.command in _MAP_COMMANDS:
         check_map_file(getattr(args, "map", None) or fleet.map_path, _MAP_COMMANDS[args.command])
 

@@ -142,6 +142,31 @@ STREAMS = {"GLOBAL_POSITION_INT": 10.0, "LOCAL_POSITION_NED": 10.0, "SYS_STATUS"
            "SYSTEM_TIME": 2.0, "MISSION_CURRENT": 2.0}
 
 
+UINT16_UNKNOWN = 65535  # MAVLink's "not known" of a uint16 field (MISSION_CURRENT.total)
+
+
+def enum_text(enum: str, value: int | None, prefix: str, upper=()) -> str | None:
+    """A pymavlink enum value as an operator reads it: its name without ``prefix``, in words, lower
+    case but for the words in ``upper`` (GPS_FIX_TYPE_3D_FIX -> '3D fix'); None for None."""
+    if value is None:
+        return None
+    entry = mav.enums.get(enum, {}).get(value)
+    if entry is None or not entry.name.startswith(prefix) or entry.name.endswith("_ENUM_END"):
+        return f"{enum} {value}"
+    words = entry.name.removeprefix(prefix).split("_")
+    return " ".join(w if w in upper else w.lower() for w in words)
+
+
+def gps_fix_name(fix: int | None) -> str | None:
+    """GPS_FIX_TYPE in words, the one wording of the CLI and the page: '3D fix', 'no GPS', 'RTK float'."""
+    return enum_text("GPS_FIX_TYPE", fix, "GPS_FIX_TYPE_", upper=("GPS", "2D", "3D", "DGPS", "RTK", "PPP"))
+
+
+def system_status_name(state: int | None) -> str | None:
+    """HEARTBEAT.system_status (MAV_STATE) in words: 'standby', 'active', 'critical'."""
+    return enum_text("MAV_STATE", state, "MAV_STATE_")
+
+
 class Backoff:
     """Waits that double from ``first_s`` to at most ``max_s`` while something keeps failing;
     ``reset`` after a success."""
@@ -246,7 +271,11 @@ class Telemetry:
     local_pairs: list = field(default_factory=list)
     _global_for_pairing: tuple | None = None
     mission_seq: int | None = None
+    mission_total: int | None = None  # MISSION_CURRENT.total: items after home (ArduPilot's count); None: not said
     last_reached: int | None = None
+    system_status: int | None = None  # HEARTBEAT.system_status (MAV_STATE)
+    sensors_present: int | None = None  # SYS_STATUS onboard_control_sensors_present / _health (MAV_SYS_STATUS_SENSOR)
+    sensors_health: int | None = None
     gps_fix: int | None = None  # GPS_FIX_TYPE
     satellites: int | None = None
     ekf_flags: int | None = None  # EKF_STATUS_REPORT.flags
@@ -788,6 +817,7 @@ class VehicleLink:
             t.last_heartbeat = time.monotonic()
             t.mode = msg.custom_mode
             t.armed = bool(msg.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED)
+            t.system_status = msg.system_status
             if appeared:
                 self._wake.set()  # it (re)appeared: ask for its telemetry now, not at the next beat
         elif kind == "GLOBAL_POSITION_INT" and (msg.lat, msg.lon) == (0, 0):
@@ -812,6 +842,8 @@ class VehicleLink:
             self.round_trips.add(time.monotonic(), (time.monotonic_ns() - msg.ts1) / 1e9)
         elif kind == "MISSION_CURRENT":
             t.mission_seq = msg.seq
+            total = getattr(msg, "total", UINT16_UNKNOWN)  # a MAVLink 2 extension: 0 from a sender without it
+            t.mission_total = None if total == UINT16_UNKNOWN else total
         elif kind == "MISSION_ITEM_REACHED":
             t.last_reached = msg.seq
         elif kind == "SYSTEM_TIME" and msg.time_unix_usec:
@@ -831,6 +863,7 @@ class VehicleLink:
             t.ekf_flags = msg.flags
         elif kind == "SYS_STATUS":
             t.battery_pct, t.battery_v = msg.battery_remaining, msg.voltage_battery / 1000.0
+            t.sensors_present, t.sensors_health = msg.onboard_control_sensors_present, msg.onboard_control_sensors_health
         elif kind == "STATUSTEXT":
             t.status_texts = (t.status_texts + [msg.text])[-20:]
 

@@ -11,6 +11,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from mission_io.fleet import Fleet, VehicleSpec
@@ -18,7 +19,8 @@ from mission_io.items import Mission
 
 from . import protocol
 from .errors import GcsError
-from .link import COPTER_MODES, VehicleLink
+from .link import COPTER_MODES, VehicleLink, gps_fix_name, system_status_name
+from .preflight import EKF_NEEDED
 
 log = logging.getLogger(__name__)
 MODES = COPTER_MODES
@@ -75,6 +77,8 @@ class FleetLinks:
         self.links: dict[str, VehicleLink] = {}
         self.specs: dict[str, VehicleSpec] = {v.name: v for v in fleet.vehicles}
         self._lock = None
+        #: items of the plan's mission each vehicle was verified to hold by this process (read back)
+        self.verified_items: dict[str, int] = {}
         if hold:
             from .fleet_lock import FleetLock
 
@@ -102,31 +106,55 @@ class FleetLinks:
             self._lock.release()
             self._lock = None
 
-    def status_rows(self, connected: dict[str, VehicleResult] | None = None) -> list[dict]:
-        """Every vehicle's state as ``gcs status --json`` gives it, from the links as they are."""
+    def status_rows(self, connected: dict[str, VehicleResult] | None = None,
+                    on_board: dict[str, str | None] | None = None) -> list[dict]:
+        """Every vehicle's state as ``gcs status --json`` gives it, from the links as they are.
+        ``on_board``: what a download of each vehicle's mission showed against the fleet
+        (``mission_problem``: None when it could be the fleet's mission); never downloaded here,
+        as the fleet lock publishes these rows every second."""
         rows = []
         for v in self.fleet.vehicles:
             r = (connected or {}).get(v.name)
             link = self.links.get(v.name)
             t = link.telemetry if link else None
-            at = t.position_deg() if t else None
-            xy = None if at is None else self.fleet.geo.to_map(*at)
             heard = link is not None and math.isfinite(link.age_s("HEARTBEAT"))
             rows.append({"name": v.name, "state": link.state.value if link else "unavailable",
                          "connected": r.ok if r else heard, "error": r.error if r else (None if heard else "not heard"),
                          "heartbeat_age_s": _finite_or_none(link.age_s("HEARTBEAT")) if link else None,
                          "signing": link.signing_problem() if link else None,
-                         "mode": None if not t else MODE_NAMES.get(t.mode, t.mode), "armed": bool(t and t.armed),
-                         "x_m": None if xy is None else round(float(xy[0]), 3),
-                         "y_m": None if xy is None else round(float(xy[1]), 3),
-                         "alt_rel_m": None if not t else t.alt_rel_m, "gps_fix": None if not t else t.gps_fix,
-                         "satellites": None if not t else t.satellites,
-                         "battery_pct": None if not t else t.battery_pct,
-                         "mission_item": None if not t else t.mission_seq,
+                         **self._telemetry_fields(v, t),
+                         "mission_on_board": None if on_board is None or v.name not in on_board
+                         else (on_board[v.name] or "take-off at its start, last waypoint at its goal"),
+                         "plan_mission_items": self.verified_items.get(v.name),
                          "schedule_error_m": None,  # only a flight has a schedule: ask the daemon that flies it
                          "dropped_packets": None if not link else dict(link.dropped),
                          "peer": None if not link or link.peer is None else f"{link.peer[0]}:{link.peer[1]}"})
         return rows
+
+    def _telemetry_fields(self, v: VehicleSpec, t) -> dict:
+        """What a vehicle's telemetry says of it, for a status row (None where it said nothing yet)."""
+        at = t.position_deg() if t else None
+        xy = None if at is None else self.fleet.geo.to_map(*at)
+        vel = None if t is None else t.vel_ne_m_s
+        off = None if xy is None or v.start is None else math.hypot(xy[0] - v.start[0], xy[1] - v.start[1])
+        return {"mode": None if not t else MODE_NAMES.get(t.mode, t.mode), "armed": bool(t and t.armed),
+                "system_status": None if not t else system_status_name(t.system_status),
+                "lat_deg": None if at is None else at[0], "lon_deg": None if at is None else at[1],
+                "x_m": None if xy is None else round(float(xy[0]), 3),
+                "y_m": None if xy is None else round(float(xy[1]), 3),
+                "alt_rel_m": None if not t else t.alt_rel_m,
+                "heading_deg": None if not t else t.heading_deg,
+                "ground_speed_m_s": None if vel is None else round(math.hypot(*vel), 2),
+                "start_distance_m": None if off is None else round(off, 3),  # from the fleet file's start
+                "gps_fix": None if not t else t.gps_fix, "gps_fix_name": None if not t else gps_fix_name(t.gps_fix),
+                "satellites": None if not t else t.satellites,
+                "battery_pct": None if not t else t.battery_pct,
+                "battery_v": None if not t or t.battery_v is None else round(t.battery_v, 2),
+                "ekf_ok": None if not t else ekf_ok(t.ekf_flags),
+                "ekf_flags": None if not t else t.ekf_flags,
+                "ready_to_arm": None if not t else prearm_ok(t),
+                "mission_item": None if not t else t.mission_seq,
+                "mission_items": None if not t else t.mission_total}
 
     def __enter__(self):
         return self
@@ -139,8 +167,10 @@ class FleetLinks:
         def one(name):
             link = self.links[name]
             items = missions[name].items
+            self.verified_items.pop(name, None)
             protocol.upload(link, items, progress=(lambda k, n: progress(name, k, n)) if progress else None)
             protocol.verify(link, items)
+            self.verified_items[name] = len(items)
         return parallel(one, names or list(missions))
 
     def upload_plan(self, plan, names=None, progress=None) -> dict[str, VehicleResult]:
@@ -150,6 +180,22 @@ class FleetLinks:
         if why:
             raise GcsError(f"upload refused: {why}")
         return self.upload_and_verify(plan.missions, names, progress)
+
+    def missions_on_board(self, start_tol_m: float | None = None, starts=None) -> dict[str, str | None]:
+        """Each vehicle's mission, downloaded, against the fleet (``mission_problem``): None where it
+        could be this fleet's, else why not (a failed download says why). ``starts``: planned starts
+        of vehicles whose start is their telemetry, checked within ``start_tol_m``."""
+        out: dict[str, str | None] = {}
+
+        def one(name):
+            start = (starts or {}).get(name)
+            tol = ON_BOARD_TOL_M if start is None or start_tol_m is None else start_tol_m
+            out[name] = mission_problem(protocol.download(self.links[name]), self.specs[name], self.fleet.geo,
+                                        start, tol)
+        for name, r in parallel(one, [n for n in self.specs if n in self.links]).items():
+            if not r.ok:
+                out[name] = f"its mission could not be read: {r.error}"
+        return {n: out[n] for n in self.specs if n in out}  # in the fleet's order, not the downloads
 
     def holds_mission(self, name: str, mission: Mission) -> str | None:
         """None if the vehicle holds the mission, else why not (e.g. after a reboot)."""
@@ -172,6 +218,57 @@ class FleetLinks:
                 raise NotConfirmed(name, "no heartbeat", "its link could not be opened")
             return confirm_abort(link, mode_timeout_s, landed_timeout_s)
         return parallel(one, list(self.specs))
+
+
+def ekf_ok(flags: int | None) -> bool | None:
+    """Whether the EKF gives what a planned path needs (``preflight.EKF_NEEDED``, not in constant
+    position mode); None before an EKF_STATUS_REPORT."""
+    return None if flags is None else flags & EKF_NEEDED == EKF_NEEDED and not flags & mav.EKF_CONST_POS_MODE
+
+
+def prearm_ok(t) -> bool | None:
+    """The autopilot's own pre-arm verdict (SYS_STATUS's MAV_SYS_STATUS_PREARM_CHECK bit, which
+    ArduPilot sets while its pre-arm checks pass); None when it does not report one."""
+    bit = mav.MAV_SYS_STATUS_PREARM_CHECK
+    if t.sensors_present is None or not t.sensors_present & bit:
+        return None
+    return bool(t.sensors_health & bit)
+
+
+#: how far the mission's take-off and last waypoint may be from the fleet's start and goal: the
+#: missions are quantised to 1e-7 degrees (about 1 cm, ``planning.ENCODED_TOL_M`` 2 cm)
+ON_BOARD_TOL_M = 0.05
+
+
+def mission_problem(items: list, spec: VehicleSpec, geo, start_xy=None, start_tol_m: float = ON_BOARD_TOL_M
+                    ) -> str | None:
+    """Why the mission a vehicle holds (downloaded ``items``, item 0 home) cannot be one planned
+    for it by this fleet, without planning: none at all, a take-off away from its start
+    (``start_xy``, else the fleet file's; none known: not checked), a take-off altitude not the
+    fleet's, or a last waypoint away from its goal (its start, for a planned return). None: it
+    could be (the flight's preflight then compares it item by item with the plan)."""
+    from mission_io.items import NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT
+
+    if len(items) <= 1:
+        return "holds no mission" + (": only its home" if items else "")
+    start = start_xy if start_xy is not None else spec.start
+    takeoff = items[1]
+    if takeoff.command != NAV_TAKEOFF:
+        return f"holds another mission: item 1 is {takeoff.name}, not this ground station's NAV_TAKEOFF"
+    if abs(takeoff.z - spec.alt_rel_m) > ON_BOARD_TOL_M:
+        return f"holds another mission: it takes off to {takeoff.z:g} m, the fleet flies at {spec.alt_rel_m:g} m"
+
+    def off(item, xy) -> float:
+        return float(math.hypot(*(geo.to_map(item.lat_deg, item.lon_deg) - np.asarray(xy, dtype=float))))
+
+    if start is not None and off(takeoff, start) > start_tol_m:
+        return (f"holds another mission: its take-off is {off(takeoff, start):.2f} m from its start "
+                f"({start[0]:g}, {start[1]:g})")
+    last = [it for it in items[1:] if it.command in (NAV_WAYPOINT, NAV_LAND)]
+    end, what = (start, "start (a planned return)") if spec.end == "rtl" and start is not None else (spec.goal, "goal")
+    if last and off(last[-1], end) > ON_BOARD_TOL_M:
+        return f"holds another mission: it ends {off(last[-1], end):.2f} m from its {what} ({end[0]:g}, {end[1]:g})"
+    return None
 
 
 def _finite_or_none(x: float) -> float | None:
