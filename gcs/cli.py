@@ -481,7 +481,7 @@ def _status_line(row: dict) -> str:
         mission += f" ({get('mission_on_board')})"
     battery = _known(row["battery_pct"], "battery {} %", "battery not reported")
     battery += _known(get("battery_v"), " {:.2f} V", "")
-    parts = [row["state"], f"{row['mode']} {'armed' if row['armed'] else 'disarmed'}", get("system_status"), pos,
+    parts = [row["state"], str(row["mode"]), "armed" if row["armed"] else "disarmed", get("system_status"), pos,
              _known(row["alt_rel_m"], "alt {:.2f} m", "no altitude yet"), _known(get("heading_deg"), "heading {:.0f} deg"),
              _known(get("ground_speed_m_s"), "{:.2f} m/s"),
              f"{get('gps_fix_name') or 'no GPS report'}" + _known(row["satellites"], " ({} sats)", ""),
