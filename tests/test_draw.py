@@ -97,3 +97,81 @@ def test_a_plan_picture_is_written(grid, tmp_path):
     draw_plan(grid, _two_paths(), None, [p.xy_m for p in _two_paths()]).save(out)
     image = cv2.imread(str(out))
     assert image is not None and image.shape[0] > grid.height
+
+
+# --- issue 28: a picture that tells the story -------------------------------------------------
+
+def _near(image, colour_rgb, tol=40):
+    """Pixels within ``tol`` (RGB distance) of a colour."""
+    return np.linalg.norm(image.astype(float) - np.array(colour_rgb[::-1], float), axis=2) < tol
+
+
+def test_the_first_vehicles_get_a_qualitative_palette_of_distinct_hues():
+    from planner.draw import QUALITATIVE
+
+    assert palette(len(QUALITATIVE)) == list(QUALITATIVE) == palette(64)[:len(QUALITATIVE)]
+    lab = _lab(palette(8))
+    d = np.linalg.norm(lab[:, None] - lab[None], axis=-1) + np.eye(8) * 1e9
+    assert d.min() > 25.0  # an 8-vehicle fleet: no two alike (the issue's uav4/uav8, uav2/uav7)
+
+
+def test_the_key_shows_every_vehicles_colour_beside_the_map(grid):
+    paths = [TimedPath(f"uav{k + 1}", np.array([0.0, 1.0]), np.array([[1.0, 1.0 + k], [14.0, 1.0 + k]]))
+             for k in range(8)]
+    cv = draw_plan(grid, paths, max_side_px=600)
+    right = int(cv.offset[0]) + cv.map_size_px[0] + 2
+    key = cv.image[:, right:]
+    for k, colour in enumerate(palette(8)):
+        assert _near(key, colour, 20).sum() > 30, f"uav{k + 1}'s colour is not in the key"
+    assert (key.min(axis=2) < 100).sum() > 200  # the names, in ink
+
+
+def test_a_goal_is_a_square_around_another_vehicles_start_ring(grid):
+    a = TimedPath("uav1", np.array([0.0, 10.0]), np.array([[2.0, 7.5], [12.0, 7.5]]))
+    b = TimedPath("uav2", np.array([0.0, 10.0]), np.array([[12.0, 7.5], [2.0, 7.5]]))  # a swap
+    cv = draw_plan(grid, [a, b], max_side_px=600)
+    c1, c2 = palette(2)
+    x, y = cv._ipx([2.0, 7.5])  # uav1's start, uav2's goal
+    ring, goal = cv.ring_px(0.12), cv.ring_px(0.12) + 4
+    assert _near(cv.image[y - goal - 1:y - goal + 2, x - goal:x + goal + 1], c2).mean() > 0.3  # uav2's square
+    assert _near(cv.image[y - ring - 1:y - ring + 2, x - 1:x + 2], c1).any()  # uav1's ring, inside it
+    inside = cv.image[y - ring + 2:y + ring - 1, x - ring + 2:x + ring - 1]
+    assert not _near(inside, c2, 30)[:, :2].any()  # uav2's path enters from the right only: no marker of it
+
+
+def test_flown_tracks_are_drawn_over_the_planned_paths(grid):
+    paths = _two_paths()
+    cross = np.array([[7.0, 0.0], [7.0, 14.0]])  # uav1 flew across uav2's planned path (y 9)
+    cv = draw_plan(grid, paths, None, [paths[0].xy_m, cross], max_side_px=600)
+    c1, c2 = palette(2)
+    row = int(round(cv.px([0.0, 0.4])[1]))
+    x0, x1 = (int(round(cv.px([x, 0.4])[0])) for x in (3.0, 12.0))
+    along = cv.image[row - 1:row + 2, x0:x1]
+    assert _near(along, c1, 30).any(axis=0).mean() > 0.4  # the flown dashes, full colour, over its own path
+    from planner.draw import tint
+
+    assert _near(along, tint(c1), 30).any(axis=0).mean() > 0.1  # the planned path shows between them
+    x, y = cv._ipx([7.0, 9.0])
+    assert _near(cv.image[y - 7:y + 8, x - 2:x + 3], c2, 30).sum() > 4  # uav2's flown track over uav1's plan
+
+
+def test_time_marks_tick_every_5_s_along_the_paths(grid):
+    from planner.draw import _dark
+
+    p = TimedPath("uav1", np.array([0.0, 20.0]), np.array([[1.0, 7.5], [14.0, 7.5]]))
+    cv = draw_plan(grid, [p], max_side_px=600)
+    dark = _near(cv.image, _dark(palette(1)[0]), 25)
+    row = int(round(cv.px([0.0, 7.5])[1]))
+    for t in (5.0, 10.0, 15.0):
+        x, _ = cv._ipx(p.position(t))
+        assert dark[row - 5:row - 2, x - 1:x + 2].any() and dark[row + 3:row + 6, x - 1:x + 2].any(), t
+    x, _ = cv._ipx(p.position(7.5))  # between two marks: the path only
+    assert not dark[row - 5:row - 2, x - 1:x + 2].any()
+
+
+def test_a_failed_flights_title_is_red_and_a_good_ones_green(grid):
+    top = int(Canvas.MARGIN[1] + Canvas.TITLE_PX)
+    failed = draw_plan(grid, _two_paths(), title="FLIGHT FAILED: uav2 did not arrive", title_ok=False).image[:top]
+    good = draw_plan(grid, _two_paths(), title="FLIGHT OK", title_ok=True).image[:top]
+    assert _near(failed, (220, 0, 0), 60).sum() > 100 and not _near(failed, (0, 140, 0), 60).any()
+    assert _near(good, (0, 140, 0), 60).sum() > 30
