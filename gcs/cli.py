@@ -300,6 +300,11 @@ def _fly(fl, fp) -> int:
                     print(ABORT_SAID, flush=True)
     if "error" in outcome:
         print(f"flight {flight.state.value}: {outcome['error']}")
+        from .preflight import Check
+
+        if f"{Check.MISSION.value}: FAILED" in outcome["error"]:  # on board, but not this plan's (another seed, map)
+            print(f"the missions on board are not this plan's: upload it first: gcs plan-and-upload --fleet "
+                  f"{fl.fleet.source}")
     print_report(flight, fp)
     return _telemetry_verdict(flight, fp)
 
