@@ -717,7 +717,7 @@ _MAP_COMMANDS = {"plan-and-upload": 0.5, "export": 0.5, "upload": None, "start":
 
 
 #: output folders a command writes, by command: (attribute, option), checked before planning
-_OUT_FOLDERS = {"export": ("out", "--out"), "plan-and-upload": ("export", "--export")}
+_OUT_FOLDERS = {"export": ("out", "--out"), "plan-and-upload": ("export", "--export"), "demo": ("out", "--out")}
 
 
 def out_folder_problem(path: Path) -> str | None:
@@ -752,12 +752,14 @@ def _check_inputs(args) -> None:
     """The fleet file and the map it plans on, read and checked before anything heavy is
     imported or any vehicle is connected to: a missing or malformed file is one line at once.
     (Through a daemon the daemon's own fleet counts: nothing to check here.)"""
-    if getattr(args, "fleet", None) is None or getattr(args, "daemon", None):
+    if getattr(args, "daemon", None):
+        return
+    _check_out_folder(args)
+    if getattr(args, "fleet", None) is None:
         return
     from planner.maps.mapio import check_map_file
 
     fleet = load_fleet(args.fleet)
-    _check_out_folder(args)
     if args.command in _MAP_COMMANDS:
         check_map_file(getattr(args, "map", None) or fleet.map_path, _MAP_COMMANDS[args.command])
 

@@ -20,7 +20,7 @@ from mission_io.items import Mission
 from . import protocol
 from .errors import GcsError
 from .link import AUTOPILOT_COMPID, COPTER_MODES, VehicleLink, gps_fix_name, system_status_name
-from .preflight import EKF_NEEDED
+from .preflight import ekf_ok
 from .timeouts import HEARTBEAT_TIMEOUT_S
 
 log = logging.getLogger(__name__)
@@ -219,12 +219,6 @@ class FleetLinks:
                 raise NotConfirmed(name, "no heartbeat", "its link could not be opened")
             return confirm_abort(link, mode_timeout_s, landed_timeout_s)
         return parallel(one, list(self.specs))
-
-
-def ekf_ok(flags: int | None) -> bool | None:
-    """Whether the EKF gives what a planned path needs (``preflight.EKF_NEEDED``, not in constant
-    position mode); None before an EKF_STATUS_REPORT."""
-    return None if flags is None else flags & EKF_NEEDED == EKF_NEEDED and not flags & mav.EKF_CONST_POS_MODE
 
 
 def prearm_ok(t) -> bool | None:

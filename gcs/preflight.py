@@ -18,6 +18,12 @@ from .errors import GcsError
 EKF_NEEDED = mav.EKF_ATTITUDE | mav.EKF_VELOCITY_HORIZ | mav.EKF_POS_HORIZ_ABS | mav.EKF_POS_VERT_ABS
 
 
+def ekf_ok(flags: int | None) -> bool | None:
+    """Whether the EKF gives what a planned path needs (EKF_NEEDED, not in constant position
+    mode); None before an EKF_STATUS_REPORT."""
+    return None if flags is None else flags & EKF_NEEDED == EKF_NEEDED and not flags & mav.EKF_CONST_POS_MODE
+
+
 class Check(enum.Enum):
     LINK = "link"
     POSITION = "position at its planned start"
@@ -64,7 +70,7 @@ def check_vehicle(link, start_xy, mission: Mission | None, geo: GeoFrame, settin
     add(Check.GPS, fix is not None and fix >= mav.GPS_FIX_TYPE_3D_FIX,
         "no GPS_RAW_INT" if fix is None else f"fix type {fix}, {t.satellites} satellites")
     flags = t.ekf_flags
-    add(Check.EKF, flags is not None and flags & EKF_NEEDED == EKF_NEEDED and not flags & mav.EKF_CONST_POS_MODE,
+    add(Check.EKF, ekf_ok(flags) is True,
         "no EKF_STATUS_REPORT" if flags is None else f"flags 0x{flags:x}, needs 0x{EKF_NEEDED:x}")
     pct = t.battery_pct
     add(Check.BATTERY, pct is not None and pct >= settings.min_battery_pct,

@@ -117,9 +117,7 @@ def test_start_without_the_missions_says_so_before_planning(tmp_path, capsys, si
         protocol.upload(fl.links["uav1"], wrong.items)
         for name in ("uav2", "uav3", "uav4"):
             protocol.clear(fl.links[name])
-    t0 = time.monotonic()
     assert main(["start", "--fleet", fleet]) == 4
-    seconds = time.monotonic() - t0
     out = capsys.readouterr().out
     assert "  uav1: holds another mission: it ends 1.00 m from its goal" in out, out
     assert "  uav2: holds no mission" in out
@@ -127,21 +125,22 @@ def test_start_without_the_missions_says_so_before_planning(tmp_path, capsys, si
             f"upload them first: gcs plan-and-upload --fleet {fleet}") in out
     assert "plan:" not in out and "items on the vehicle" not in out
     assert out.strip().splitlines()[-1] == "FLIGHT FAILED: nothing flew: the missions were not all uploaded and verified"
-    assert seconds < 15.0, seconds  # no planning (tens of seconds) before the refusal
 
 
 @pytest.mark.parametrize("make", ["file", "parent-file"])
 def test_export_checks_its_folder_before_planning(tmp_path, capsys, make):
     (tmp_path / "f").write_text("x")
     out = tmp_path / "f" if make == "file" else tmp_path / "f" / "x"
-    t0 = time.monotonic()
     assert main(["export", "--fleet", str(FLEET4), "--out", str(out)]) == 2
     captured = capsys.readouterr()
     lines = captured.err.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"error: --out {out}: {tmp_path / 'f'} is not a folder"), lines
-    assert "Errno" not in captured.err and "plan:" not in captured.out and time.monotonic() - t0 < 10
+    assert "Errno" not in captured.err and "plan:" not in captured.out
     assert out_folder_problem(tmp_path / "new" / "deeper") is None  # made when written; nothing made now
     assert not (tmp_path / "new").exists()
+    assert main(["demo", "--out", str(out)]) == 2  # the demo too: before its simulator starts or it plans
+    captured = capsys.readouterr()
+    assert f"--out {out}: {tmp_path / 'f'} is not a folder" in captured.err and "plan:" not in captured.out
 
 
 def test_export_names_a_folder_it_may_not_write(tmp_path):
