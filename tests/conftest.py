@@ -12,13 +12,14 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMB
 import numpy as np
 import pytest
 
+from planner.bench.common import MAPS_DIR_ENV, SHARED
 from planner.graph.environment import Environment
 from planner.maps.grid import OccupancyGrid
 from planner.maps.mapgen import bundled_map_path
 from planner.maps.mapio import load_map
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED_MAPS = REPO.parent / "shared" / "maps"
+SHARED_MAPS = SHARED  # $LRCG_MAPS_DIR, else ../shared/maps (planner.bench.common)
 
 
 @pytest.fixture(autouse=True)
@@ -32,10 +33,10 @@ def _gcs_state_in_tmp(tmp_path_factory, monkeypatch):
 
 
 def shared_map(*parts: str) -> Path:
-    """A public map from ../shared/maps, or a skip saying where it was looked for."""
+    """A public map from $LRCG_MAPS_DIR (else ../shared/maps), or a skip saying where it was looked for."""
     path = SHARED_MAPS.joinpath(*parts)
     if not path.exists():
-        pytest.skip(f"public map {path} is not here (../shared/maps is absent)")
+        pytest.skip(f"public map {path} is not here (set ${MAPS_DIR_ENV} to the folder of the public maps)")
     return path
 
 

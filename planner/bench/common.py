@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import os
 import platform
 from pathlib import Path
 
@@ -9,8 +10,10 @@ import numpy as np
 
 from ..files import atomic_write_bytes
 
-# the public maps of the team (Moving AI benchmark, ROS map_server), next to the repository
-SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "maps"
+#: the public maps (Moving AI MAPF benchmark, ROS map_server) that tests and benchmarks read and
+#: the project does not ship: ``$LRCG_MAPS_DIR``, else ``../shared/maps`` beside the repository
+MAPS_DIR_ENV = "LRCG_MAPS_DIR"
+SHARED = Path(os.environ.get(MAPS_DIR_ENV) or Path(__file__).resolve().parents[2].parent / "shared" / "maps")
 
 
 def machine() -> dict:
