@@ -20,7 +20,7 @@ from mission_io.build import MissionOptions, build_mission
 from mission_io.fleet import load_fleet
 from planner.solution import TimedPath
 
-from .test_cli import FLEET4, _fleet_file
+from .test_cli import FLEET4, _fleet_file, sim4  # noqa: F401 (sim4: the four simulated vehicles, a fixture)
 
 
 @pytest.fixture(scope="module")
@@ -79,15 +79,6 @@ def test_a_mission_on_board_is_judged_against_the_fleet_without_planning(fleet4)
     other = fleet4.vehicles[1]  # another vehicle's mission takes off elsewhere
     assert mission_problem(_mission(fleet4, other.name).items, v, fleet4.geo).startswith(
         "holds another mission: its take-off is ")
-
-
-@pytest.fixture(scope="module")
-def sim4():
-    from gcs.demo import sim_for_fleet
-
-    server = sim_for_fleet(load_fleet(FLEET4), speedup=20.0).start()
-    yield server
-    server.stop()
 
 
 def test_status_carries_position_heading_speed_battery_ekf_mission_and_start_distance(tmp_path, capsys, sim4):
