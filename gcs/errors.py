@@ -8,7 +8,12 @@ COMMAND_RESULTS = {v: k for k, v in vars(mav).items() if k.startswith("MAV_RESUL
 
 
 class GcsError(Exception):
-    """Base of the GCS's errors."""
+    """Base of the GCS's errors. ``vehicles`` names the vehicles the error is about (the daemon
+    reports them beside the message; nothing reads them back out of the text)."""
+
+    def __init__(self, *args, vehicles=()):
+        super().__init__(*args)
+        self.vehicles = tuple(vehicles)
 
 
 class LinkError(GcsError):
@@ -16,7 +21,7 @@ class LinkError(GcsError):
 
     def __init__(self, vehicle: str, url: str, what: str):
         self.vehicle, self.url = vehicle, url
-        super().__init__(f"vehicle {vehicle!r} ({url}): {what}")
+        super().__init__(f"vehicle {vehicle!r} ({url}): {what}", vehicles=(vehicle,))
 
 
 class MissionRejected(GcsError):
@@ -26,15 +31,17 @@ class MissionRejected(GcsError):
         self.vehicle, self.url, self.result, self.operation, self.cause = vehicle, url, result, operation, cause
         name = MISSION_RESULTS.get(result, f"result {result}")
         why = f" after it {cause}" if cause else ""
-        super().__init__(f"vehicle {vehicle!r} ({url}): {operation} rejected{why}: {name}")
+        super().__init__(f"vehicle {vehicle!r} ({url}): {operation} rejected{why}: {name}", vehicles=(vehicle,))
 
 
 class CommandFailed(GcsError):
     def __init__(self, vehicle: str, url: str, command: str, result: int | None):
         name = "no answer" if result is None else COMMAND_RESULTS.get(result, f"result {result}")
-        super().__init__(f"vehicle {vehicle!r} ({url}): {command} failed: {name}")
+        self.vehicle, self.url = vehicle, url
+        super().__init__(f"vehicle {vehicle!r} ({url}): {command} failed: {name}", vehicles=(vehicle,))
 
 
 class VerifyFailed(GcsError):
     def __init__(self, vehicle: str, url: str, detail: str):
-        super().__init__(f"vehicle {vehicle!r} ({url}): mission read back differs: {detail}")
+        self.vehicle, self.url = vehicle, url
+        super().__init__(f"vehicle {vehicle!r} ({url}): mission read back differs: {detail}", vehicles=(vehicle,))

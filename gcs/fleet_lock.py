@@ -52,7 +52,8 @@ class FleetHeld(GcsError):
         self.vehicle, self.url, self.holder = vehicle, url, holder
         who = holder.describe() if holder else "another process (it did not say which)"
         super().__init__(f"vehicle {vehicle!r} ({url}) is held by another ground station: {who}; one ground "
-                         f"station per fleet at a time: let it finish, or stop it (Ctrl-C), then run this again")
+                         f"station per fleet at a time: let it finish, or stop it (Ctrl-C), then run this again",
+                         vehicles=(vehicle,))
 
 
 @dataclass(frozen=True)

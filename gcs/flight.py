@@ -186,7 +186,8 @@ class Flight:
                 self.say(f"preflight: every check passed on {len(self.names)} vehicle(s)")
                 return
             if all(preflight.settled(results[n]) for n in self.names) or time.monotonic() > deadline:
-                raise FlightFailed("preflight failed, nobody armed: " + "; ".join(str(r) for r in bad))
+                raise FlightFailed("preflight failed, nobody armed: " + "; ".join(str(r) for r in bad),
+                                   vehicles=sorted({r.vehicle for r in bad}))
             time.sleep(0.5)
 
     def fly_on_s(self) -> float:
@@ -263,7 +264,8 @@ class Flight:
             self.say(f"parameter {p.name} on {p.vehicle}: {p.old:g} -> {p.new:g} (restored after the flight)")
         bad = [r for r in res.values() if not r.ok]
         if bad:
-            raise FlightFailed("parameters not set, nobody armed: " + "; ".join(r.error for r in bad))
+            raise FlightFailed("parameters not set, nobody armed: " + "; ".join(r.error for r in bad),
+                               vehicles=[r.name for r in bad])
 
     def _arm(self) -> None:
         self.state = FlightState.ARMING
@@ -277,7 +279,8 @@ class Flight:
         res = parallel(one, self.names)
         bad = [r for r in res.values() if not r.ok]
         if bad:
-            raise FlightFailed("arming failed, nobody flies: " + "; ".join(r.error for r in bad))
+            raise FlightFailed("arming failed, nobody flies: " + "; ".join(r.error for r in bad),
+                               vehicles=[r.name for r in bad])
         self.say(f"armed {len(self.names)} vehicle(s) in GUIDED")
 
     def _take_off(self) -> None:
@@ -289,6 +292,7 @@ class Flight:
             protocol.command(link, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, spec.alt_rel_m, name="takeoff")
         res = parallel(one, self.names)
         bad = [r.error for r in res.values() if not r.ok]
+        failed = [r.name for r in res.values() if not r.ok]
         rate = max(link.clock_rate for link in self.links.links.values())
         deadline = time.monotonic() + self.settings.takeoff_timeout_s / rate
         while not bad:
@@ -299,6 +303,7 @@ class Flight:
                 self.say("every vehicle at its altitude over its start")
                 return
             if time.monotonic() > deadline:
+                failed += low
                 for n in low:
                     link, spec = self._vehicle(n)
                     texts = "; ".join(link.telemetry.status_texts[-2:])
@@ -306,7 +311,7 @@ class Flight:
                                f"{self.settings.takeoff_timeout_s:g} s (at {link.telemetry.alt_rel_m or 0.0:.2f} m)"
                                + (f"; it said: {texts}" if texts else ""))
             time.sleep(0.05)
-        raise FlightFailed("take-off failed, nobody starts: " + "; ".join(bad))
+        raise FlightFailed("take-off failed, nobody starts: " + "; ".join(bad), vehicles=failed)
 
     def _fly(self, progress) -> None:
         self.state = FlightState.RUNNING
@@ -382,9 +387,9 @@ class Flight:
         threading.Thread(target=self._land_lost, args=(sorted(lost),), name="land-lost", daemon=True).start()
         if not self.settings.replan_on_loss:
             raise FlightFailed(f"{who} lost at tau {tau:.1f} s ([flight] replan_on_loss = false): every vehicle "
-                               "lands in place")
+                               "lands in place", vehicles=sorted(lost))
         if not survivors:
-            raise FlightFailed(f"{who} lost at tau {tau:.1f} s: nobody is left to fly")
+            raise FlightFailed(f"{who} lost at tau {tau:.1f} s: nobody is left to fly", vehicles=sorted(lost))
         here = {n: sup.position_of(n) for n in self.flying}
         unknown = [n for n in survivors if here[n] is None]
         if unknown:

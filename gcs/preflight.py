@@ -45,6 +45,7 @@ class CheckResult:
     check: Check
     ok: bool
     detail: str
+    settles: bool = False  # a failure that waiting can mend (the check is in SETTLES, or no position yet)
 
     def __str__(self) -> str:
         return f"{self.vehicle}: {self.check.value}: {'ok' if self.ok else 'FAILED'} ({self.detail})"
@@ -56,12 +57,12 @@ def check_vehicle(link, start_xy, mission: Mission | None, geo: GeoFrame, settin
     t = link.telemetry
     out = []
 
-    def add(check, ok, detail):
-        out.append(CheckResult(link.name, check, bool(ok), detail))
+    def add(check, ok, detail, settles=None):
+        out.append(CheckResult(link.name, check, bool(ok), detail, check in SETTLES if settles is None else settles))
 
     add(Check.LINK, not link.lost, "heartbeat fresh" if not link.lost else "no HEARTBEAT for 3 s")
     if t.lat_deg is None or (t.lat_deg == 0.0 and t.lon_deg == 0.0):
-        add(Check.POSITION, False, "no position from the vehicle yet")
+        add(Check.POSITION, False, "no position from the vehicle yet", settles=True)
     else:
         off = float(np.hypot(*(geo.to_map(t.lat_deg, t.lon_deg) - np.asarray(start_xy))))
         add(Check.POSITION, off <= settings.start_tolerance_m,
@@ -102,7 +103,7 @@ def failures(results: list[CheckResult]) -> list[CheckResult]:
 def settled(results: list[CheckResult]) -> bool:
     """True when waiting cannot help any more: every failure is of a check that does not settle,
     and the position is one the vehicle has (lat = lon = 0 is ArduPilot's "none yet")."""
-    return all(r.check not in SETTLES and not r.detail.startswith("no position") for r in failures(results))
+    return not any(r.settles for r in failures(results))
 
 
 

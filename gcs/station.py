@@ -12,7 +12,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import json
-import re
 import threading
 import time
 
@@ -44,8 +43,7 @@ class DaemonError(GcsError):
     status_code = 500
 
     def __init__(self, detail: str, vehicles=()):
-        super().__init__(detail)
-        self.vehicles = tuple(vehicles)
+        super().__init__(detail, vehicles=vehicles)
 
 
 class BadInput(DaemonError):
@@ -160,9 +158,10 @@ class GroundStation:
     def failure_of(self, exc: BaseException, kind: JobKind | None = None) -> Failure:
         """The HTTP status and detail of an exception (of a request, or of a job of ``kind``)."""
         detail = str(exc) or type(exc).__name__
-        named = tuple(n for n in self.names if re.search(rf"'{re.escape(n)}'", detail))
+        # the error says whom it is about (GcsError.vehicles, the planner's TaskError.uavs)
+        named = tuple(getattr(exc, "vehicles", ()) or getattr(exc, "uavs", ()))
         if isinstance(exc, DaemonError):
-            return Failure(exc.status_code, detail, exc.vehicles or named)
+            return Failure(exc.status_code, detail, named)
         if isinstance(exc, Busy):
             return Failure(409, detail)
         if isinstance(exc, (PlannerError, MissionFormatError)):  # the task, map or fleet the planner refused

@@ -16,7 +16,12 @@ class MapError(PlannerError):
 
 
 class TaskError(PlannerError):
-    """A task that cannot be planned: names the UAV, the field and the coordinate."""
+    """A task that cannot be planned: names the UAV, the field and the coordinate; ``uavs`` says
+    which UAVs it is about (for whoever reports them beside the message)."""
+
+    def __init__(self, message: str, uavs=()):
+        super().__init__(message)
+        self.uavs = tuple(uavs)
 
 
 class PreparationStopped(PlannerError):

@@ -99,7 +99,8 @@ class Task:
             for what in ("start", "goal"):
                 p = getattr(u, what)
                 if len(p) != 2 or not all(is_number(v) for v in p):
-                    raise TaskError(f"{self.source}: UAV {u.name!r}: {what}: must be two finite numbers, got {p!r}")
+                    raise TaskError(f"{self.source}: UAV {u.name!r}: {what}: must be two finite numbers, got {p!r}",
+                                    uavs=(u.name,))
         self._check_spacing("start")
         self._check_spacing("goal")
 
@@ -116,7 +117,7 @@ class Task:
                 r, j = np.unravel_index(int(np.argmax(close)), close.shape)  # row-major: the loop's order
                 a, b = self.uavs[i0 + r].name, self.uavs[j].name
                 raise TaskError(f"{self.source}: {what}s of UAV {a!r} and UAV {b!r} are {float(d[r, j]):.3f} m "
-                                f"apart, closer than d_min_m = {self.d_min_m}")
+                                f"apart, closer than d_min_m = {self.d_min_m}", uavs=(a, b))
 
     @property
     def starts(self) -> np.ndarray:
