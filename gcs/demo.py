@@ -121,70 +121,91 @@ def run(args) -> int:
     server = SimProcess(sim_configs(fleet), speedup, log_origin=_log_origin(fleet))
     view = None
     try:
-        fleet = pointed_at(fleet, server.ports)
-        with FleetLinks(fleet, out / "tlogs", hold=True) as fl:
-            print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
-                  f"{server.ports[-1]}, speed-up {speedup:g}x")
-            if getattr(args, "view", False):
-                from .web import LiveView, ViewSource
+        try:
+            fleet = pointed_at(fleet, server.ports)
+            with FleetLinks(fleet, out / "tlogs", hold=True) as fl:
+                print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
+                      f"{server.ports[-1]}, speed-up {speedup:g}x")
+                if getattr(args, "view", False):
+                    from .web import LiveView, ViewSource
 
-                view = LiveView(ViewSource(fleet, fl)).start()
-                print(f"live view: {view.url} (the flight waits up to {args.view_wait:g} s for a browser to open it)",
-                      flush=True)
-            conn = fl.connect(10.0)
-            if not all(r.ok for r in conn.values()):
-                for r in conn.values():
-                    if not r.ok:
-                        print(f"  {r.name}: {r.error}")
-                return 3
-            fp = plan_fleet(fleet)
-            if view is not None:
-                view.source.plan = fp
-            s = fp.solution
-            print(f"planning: {s.planning_time_s:.3f} s, sum of arrival times {s.sum_of_arrival_times_s:.2f} s; "
-                  f"verified: plan {fp.report.min_separation_m:.3f} m, flyable trajectories "
-                  f"{fp.flyable_report.min_separation_m:.3f} m, missions as encoded {fp.encoded_min_separation_m:.3f} m "
-                  f"(d_min {fp.task.d_min_m} m, tracking margin {fp.margin_m} m)")
-            t = time.monotonic()
-            up = fl.upload_plan(fp)
-            print(f"upload + verify of {len(up)} missions: {time.monotonic() - t:.2f} s, "
-                  f"{sum(r.ok for r in up.values())}/{len(up)} verified")
-            if not all(r.ok for r in up.values()):
-                for r in up.values():
-                    if not r.ok:
-                        print(f"  {r.name}: {r.error}")
-                return 4
-            flight = Flight(fl, fp, say=print)
-            if view is not None:
-                view.source.flight = flight
-                if not view.wait_for_browser(args.view_wait):
-                    print(f"live view: no browser within {args.view_wait:g} s, flying anyway")
+                    view = LiveView(ViewSource(fleet, fl)).start()
+                    print(f"live view: {view.url} (the flight waits up to {args.view_wait:g} s for a browser to open "
+                          "it)", flush=True)
+                conn = fl.connect(10.0)
+                if not all(r.ok for r in conn.values()):
+                    for r in conn.values():
+                        if not r.ok:
+                            print(f"  {r.name}: {r.error}")
+                    return 3
+                fp = plan_fleet(fleet)
+                if view is not None:
+                    view.source.plan = fp
+                s = fp.solution
+                print(f"planning: {s.planning_time_s:.3f} s, sum of arrival times {s.sum_of_arrival_times_s:.2f} s; "
+                      f"verified: plan {fp.report.min_separation_m:.3f} m, flyable trajectories "
+                      f"{fp.flyable_report.min_separation_m:.3f} m, missions as encoded "
+                      f"{fp.encoded_min_separation_m:.3f} m (d_min {fp.task.d_min_m} m, tracking margin {fp.margin_m} m)")
+                t = time.monotonic()
+                up = fl.upload_plan(fp)
+                print(f"upload + verify of {len(up)} missions: {time.monotonic() - t:.2f} s, "
+                      f"{sum(r.ok for r in up.values())}/{len(up)} verified")
+                if not all(r.ok for r in up.values()):
+                    for r in up.values():
+                        if not r.ok:
+                            print(f"  {r.name}: {r.error}")
+                    return 4
+                flight = Flight(fl, fp, say=print)
+                if view is not None:
+                    view.source.flight = flight
+                    if not view.wait_for_browser(args.view_wait):
+                        print(f"live view: no browser within {args.view_wait:g} s, flying anyway")
+                try:
+                    flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
+                except FlightFailed as exc:
+                    print(f"flight {flight.state.value}: {exc}")
+            names = [v.name for v in fleet.vehicles]
+            logs = [read_log(p) for p in server.write_logs(out / "logs")]
+        finally:
+            server.stop()
+        files = write_files(fp.missions, out, "plan", map_fence(fleet),
+                            plan_identity(fp.solution, fleet, fp.start_utc_s, fp.start_delay_s))
+        code = finish(flight, fp, logs, names, out, f"wrote {len(files)} .plan files, flight logs, tlogs and "
+                                                     f"{out / 'paths.png'} to {out}/", view)
+        if view is not None and view.state.streams_ever:
+            # the page now shows the flight's summary and whole tracks: leave it up to be read
+            print(f"live view: the flight's summary stays on {view.url} for {args.view_wait:g} s (Ctrl-C ends it)",
+                  flush=True)
             try:
-                flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
-            except FlightFailed as exc:
-                print(f"flight {flight.state.value}: {exc}")
-        names = [v.name for v in fleet.vehicles]
-        logs = [read_log(p) for p in server.write_logs(out / "logs")]
+                time.sleep(args.view_wait)
+            except KeyboardInterrupt:
+                pass
+        return code
     finally:
         if view is not None:
             view.stop()
-        server.stop()
-    files = write_files(fp.missions, out, "plan", map_fence(fleet),
-                        plan_identity(fp.solution, fleet, fp.start_utc_s, fp.start_delay_s))
-    return finish(flight, fp, logs, names, out, f"wrote {len(files)} .plan files, flight logs, tlogs and "
-                                                 f"{out / 'paths.png'} to {out}/")
 
 
-def finish(flight: Flight, fp: FleetPlan, logs: list[FlightLog], names: list[str], out: Path, wrote: str = "") -> int:
+def flown_xy(logs: list[FlightLog]) -> list[np.ndarray]:
+    """The map positions of every log while its vehicle was off the ground (what the pictures draw)."""
+    return [lg.xy_m[lg.alt_rel_m > 0.3] for lg in logs]
+
+
+def finish(flight: Flight, fp: FleetPlan, logs: list[FlightLog], names: list[str], out: Path, wrote: str = "",
+           view=None) -> int:
     """The end of the demo: the flight logs judged by ``planner.verify``, the report, paths.png
     (planned and flown, the violations and holds marked, the verdict as its title), and the
-    verdict line last; returns its exit code (``gcs.verdict``)."""
+    verdict line last; returns its exit code (``gcs.verdict``). A live view (``gcs.web.LiveView``)
+    is given the verdict and the logs' tracks: its page shows the flight's summary."""
     paths = log_paths(logs, names)
     flown = judge_tracks(fp.grid, fp.task, paths)
     print_report(flight, fp, flown)
     verdict = flight_verdict(flight, fp.task, flown, paths, "flight logs")
     out.mkdir(parents=True, exist_ok=True)
-    tracks = [lg.xy_m[lg.alt_rel_m > 0.3] for lg in logs]
+    tracks = flown_xy(logs)
+    if view is not None:
+        view.source.flown_tracks = dict(zip(names, tracks))
+        view.source.verdict = verdict
     picture(fp, verdict, tracks, hold_positions(flight, fp)).save(out / "paths.png")
     if wrote:
         print(wrote)

@@ -90,6 +90,17 @@ class FlightFailed(GcsError):
     """A step of the flight failed for the fleet; the message names the vehicles and checks."""
 
 
+@dataclass(frozen=True)
+class ClockAtEnd:
+    """The fleet clock when the supervised part of a flight ended (arrived, aborted or failed):
+    what a view shows of the flight afterwards (an abort's hold and landing put no more time
+    behind the plan)."""
+
+    tau_s: float
+    behind_s: float  # elapsed vehicle time minus tau
+    vehicle_seconds: float  # from the start of the clock
+
+
 @dataclass
 class ParamChange:
     vehicle: str
@@ -123,6 +134,9 @@ class Flight:
         self.flying_plan = plan
         self.lost: dict[str, tuple[float, str]] = {}  # name: (fleet time, trouble) of each vehicle lost
         self.replans: list[tuple[float, list[str], float]] = []  # (fleet time, lost, seconds to replan)
+        #: the take-off was commanded: from then on the fleet is no longer where the plan starts
+        self.took_off = False
+        self.clock_at_end: ClockAtEnd | None = None
 
     def say(self, text: str) -> None:
         self._say(text)
@@ -147,12 +161,14 @@ class Flight:
             self._arm()
             self._take_off()
             self._fly(progress)
+            self._note_clock_end()
             if self.cancel.is_set():
                 raise FlightFailed("aborted by the operator")
             self._end()
             self.state = FlightState.DONE
             return self.report
         except FlightFailed as exc:
+            self._note_clock_end()
             self.error = str(exc)
             failed_in = self.state
             self.state = FlightState.ABORTED if self.cancel.is_set() else FlightState.FAILED
@@ -160,6 +176,13 @@ class Flight:
             raise
         finally:
             self._restore_params()
+
+    def _note_clock_end(self) -> None:
+        """Keep the fleet clock as it was when the supervised flight ended (once)."""
+        sup = self.supervisor
+        if self.clock_at_end is None and sup is not None:
+            fc = sup.fleet_clock
+            self.clock_at_end = ClockAtEnd(fc.tau_s, fc.lost_s, sup.report.vehicle_seconds)
 
     def _vehicle(self, name):
         return self.links.links[name], self.links.specs[name]
@@ -283,6 +306,7 @@ class Flight:
     def _take_off(self) -> None:
         self.state = FlightState.TAKING_OFF
         self._cancelled()
+        self.took_off = True
 
         def one(name):
             link, spec = self._vehicle(name)

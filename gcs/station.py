@@ -12,6 +12,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import dataclasses
 import json
+import logging
 import re
 import threading
 import time
@@ -31,6 +32,7 @@ from .operations import FleetLinks, VehicleResult
 from .planning import plan_fleet
 from .verdict import judge_telemetry
 
+log = logging.getLogger(__name__)
 REOPEN_EVERY_S = 2.0  # a link that could not be opened is tried again this often (when asked about)
 ABORT_ACK_S = 3.0  # POST /abort waits this long for the flight to take the abort
 MODE_NAMES = {number: name for name, number in COPTER_MODES.items()}
@@ -74,6 +76,10 @@ class GroundStation:
         self.startup = self.links.connect(heartbeat_timeout_s)
         self.plan = None
         self.flight: Flight | None = None
+        #: the plan whose missions every vehicle holds (uploaded and read back); the verdict of the
+        #: last flight that ended (``gcs.verdict``): what the live view offers and shows
+        self.uploaded_plan = None
+        self.verdict = None
         self.jobs = JobBoard(self.failure_of)
         self._open_errors = {n: r.error for n, r in self.startup.items() if n not in self.links.links}
         self._open_tried = dict.fromkeys(self._open_errors, time.monotonic())
@@ -267,6 +273,8 @@ class GroundStation:
             bad = {n: r.error for n, r in results.items() if not r.ok}
             if bad:
                 raise VehicleFailed("upload failed: " + "; ".join(bad.values()), bad)
+            if set(names) == set(plan.missions):
+                self.uploaded_plan = plan
             return M.UploadResult(vehicles={n: _result(r) for n, r in results.items()})
         return self._submit(JobKind.UPLOAD, work, check)
 
@@ -277,6 +285,7 @@ class GroundStation:
             plan = self._need_plan()
             self._admit(list(plan.missions), "start")
             self.flight = Flight(self.links, plan, say=lambda text: said.append(text))
+            self.verdict = None
 
         def work(job: Job):
             flight = self.flight
@@ -285,10 +294,16 @@ class GroundStation:
             try:
                 flight.run()
             except FlightFailed as exc:
+                # judged all the same: the page shows what flew of a flight that did not finish (a
+                # judgement that fails must not hide why the flight did)
+                try:
+                    self.verdict = judge_telemetry(flight, flight.plan)
+                except Exception:  # noqa: BLE001
+                    log.exception("the flight that %s could not be judged", flight.state.value)
                 if flight.state is FlightState.ABORTED:
                     raise Conflict(str(exc)) from None  # the operator's abort ended it
                 raise VehicleFailed(str(exc)) from None
-            verdict = judge_telemetry(flight, flight.plan)  # what the telemetry showed of it
+            verdict = self.verdict = judge_telemetry(flight, flight.plan)  # what the telemetry showed of it
             said.append(verdict.line)
             if not verdict.ok:
                 raise VehicleFailed(verdict.line)

@@ -200,6 +200,9 @@ class FlightReport:
     stopped_s: float = 0.0
     lost_s: float = 0.0  # elapsed - tau: how far the fleet fell behind the plan
     min_separation_m: float = math.inf
+    #: who were that close, and when (fleet time): what a live view names
+    min_separation_pair: tuple[str, str] | None = None
+    min_separation_tau_s: float | None = None
     max_error_m: dict[str, float] = field(default_factory=dict)
     arrival_error_s: dict[str, float] = field(default_factory=dict)  # flown arrival (vehicle time) - planned
     #: fleet time of each arrival seen in telemetry minus its trajectory's end: on one clock every
@@ -275,6 +278,7 @@ class Supervisor:
         rep.holds = list(old.holds)
         rep.vehicle_seconds = old.vehicle_seconds
         rep.min_separation_m = old.min_separation_m
+        rep.min_separation_pair, rep.min_separation_tau_s = old.min_separation_pair, old.min_separation_tau_s
         rep.late_steps, rep.max_step_gap_s = old.late_steps, old.max_step_gap_s
         rep.max_error_m = dict(old.max_error_m)
         for n in self.names:
@@ -558,7 +562,9 @@ class Supervisor:
         for i, a in enumerate(names):
             for b in names[i + 1:]:
                 now_d = float(np.hypot(*(pred[a][0] - pred[b][0])))
-                self.report.min_separation_m = min(self.report.min_separation_m, now_d)
+                if now_d < self.report.min_separation_m:
+                    self.report.min_separation_m, self.report.min_separation_pair = now_d, (a, b)
+                    self.report.min_separation_tau_s = tau
                 if now_d > self.d_min + 2 * PREDICT_S * 3.0:
                     continue  # too far apart to meet within the horizon
                 d, *_ = min_separation(s, pred[a], s, pred[b])

@@ -11,7 +11,11 @@
 * ``GET /view/lrcg``: the map's channel graph (vertices; channels as disc centres and radii);
 * ``GET /view/stream``: server-sent events, ``STREAM_HZ`` frames a second, each the flight (state,
   fleet clock, holds, tracking errors), every vehicle (link and its age, mode, armed, GPS, battery,
-  mission item, map position, heading, nearest neighbour) and the alerts.
+  mission item, map position, heading, nearest neighbour), the fleet's closest pair now and so far,
+  the alerts, which actions make sense now, where holds and the first violation were, and once the
+  flight has ended its summary (``gcs.web.state.summary_part``);
+* ``GET /view/tracks``: every vehicle's whole flown track, decimated (the stream's positions are
+  only the latest: a page opened late, or after the flight, draws the tracks from here).
 
 Every route is behind the same guard as the API (``gcs.web.access.Guard``, which the app adds:
 allowed hosts only, the token, a capped body). A browser brings the token as ``/?token=TOKEN``
@@ -30,7 +34,7 @@ from fastapi import Depends, FastAPI, HTTPException, Request
 from fastapi.responses import HTMLResponse, Response, StreamingResponse
 
 from .access import Guard
-from .state import ViewCache, frame, lrcg_json, map_png, scene
+from .state import ViewCache, frame, lrcg_json, map_png, scene, tracks_json
 
 log = logging.getLogger(__name__)
 STREAM_HZ = 10.0
@@ -94,6 +98,10 @@ def install(app: FastAPI, station, auth=None) -> ViewState:
     def view_lrcg():
         return lrcg_json(station, view.cache)
 
+    @app.get("/view/tracks", dependencies=deps)
+    def view_tracks():
+        return tracks_json(station)
+
     @app.get("/view/frame", dependencies=deps)
     def view_frame():
         """One frame of the stream, for clients that poll."""
@@ -125,13 +133,16 @@ def install(app: FastAPI, station, auth=None) -> ViewState:
 @dataclass
 class ViewSource:
     """A station for the view where there is no daemon (``gcs demo --view``): the demo's fleet,
-    links, plan and flight, set as they come."""
+    links, plan and flight, set as they come; after the flight its verdict (``gcs.verdict``) and
+    the flight logs' tracks (name: map xy, N x 2)."""
 
     fleet: object
     links: object
     plan: object = None
     flight: object = None
     connected: dict | None = None
+    verdict: object = None
+    flown_tracks: dict | None = None
 
 
 def demo_app(source: ViewSource) -> tuple[FastAPI, ViewState]:

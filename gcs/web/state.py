@@ -10,6 +10,7 @@ supervisor.
 """
 from __future__ import annotations
 
+import enum
 import inspect
 import math
 import threading
@@ -25,14 +26,30 @@ from planner.draw import palette
 from planner.maps.grid import OccupancyGrid
 from planner.maps.mapio import load_map
 
+from ..flight import FlightState
 from ..planning import plan_fleet
+from ..supervisor import SupervisorState
 
 PATH_SAMPLE_S = 0.2  # the planned trajectories are drawn from samples this far apart in fleet time
+TIME_MARK_S = 5.0  # a mark along every planned path each time this much fleet time has passed
+#: the page's vehicle colours: Tableau 10 (a qualitative palette made for telling lines apart;
+#: the 8 first ones at least 30 CIE76 units apart), the most legible first; a fleet of more takes
+#: ``planner.draw.palette``'s farthest-point colours, distinct for any number
+PALETTE = ("#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1", "#ff9da7",
+           "#9c755f", "#bab0ac")
+#: a flown track is sent to the page with points at least this far apart, and at most this many
+TRACK_STEP_M = 0.05
+TRACK_MAX_POINTS = 2000
 STOPPED_M_S = 0.15  # as gcs.flight: a vehicle slower than this counts as stopped
 LOW_BATTERY_PCT = 25
 GUIDED = "GUIDED"
-#: flight states in which the fleet is in the air on its paths (gcs.flight.FlightState values)
-FLYING_STATES = {"running", "holding"}
+#: flight states in which the fleet is in the air on its paths
+FLYING_STATES = frozenset({FlightState.RUNNING, FlightState.HOLDING})
+#: a flight in one of these is under way (no plan, upload or start meanwhile)
+UNDER_WAY_STATES = frozenset({FlightState.CHECKING, FlightState.ARMING, FlightState.TAKING_OFF, FlightState.RUNNING,
+                              FlightState.HOLDING, FlightState.ENDING})
+#: a flight in one of these has ended: the page shows its summary
+ENDED_STATES = frozenset({FlightState.DONE, FlightState.ABORTED, FlightState.FAILED})
 
 
 #: GPS_FIX_TYPE as an operator reads it
@@ -114,27 +131,45 @@ def plan_version(station) -> int:
     return hash((id(plan), s.planning_time_s, s.sum_of_arrival_times_s)) % 1_000_000_007
 
 
+def vehicle_colours(n: int) -> list[str]:
+    """The page's colour of each of ``n`` vehicles, in fleet order (``PALETTE``)."""
+    if n <= len(PALETTE):
+        return list(PALETTE[:n])
+    return ["#{:02x}{:02x}{:02x}".format(*rgb) for rgb in palette(n)]
+
+
+def time_marks(path, every_s: float = TIME_MARK_S) -> list[list[float]]:
+    """[fleet time, x, y] on a planned trajectory every ``every_s`` after its start, up to its arrival."""
+    taus = np.arange(every_s, float(path.arrival_s), every_s)
+    if not len(taus):
+        return []
+    xy = path.state(taus)[0]
+    return [[round(float(t), 1), round(float(x), 3), round(float(y), 3)] for t, (x, y) in zip(taus, xy)]
+
+
 def scene(station, cache: ViewCache) -> dict:
-    """The still part of the picture: map extent, vehicles with colours, starts, goals, planned paths."""
+    """The still part of the picture: map extent, vehicles with colours, starts, goals, planned
+    paths with their time marks."""
     fleet = station.fleet
     grid = station_grid(station, cache)
     plan = getattr(station, "plan", None)
-    colours = palette(len(fleet.vehicles))
+    colours = vehicle_colours(len(fleet.vehicles))
     paths = {}
     if plan is not None:
         for name, path in plan.flyable.paths.items():
             p = path.sampled(PATH_SAMPLE_S)
-            paths[name] = {"xy_m": np.round(p.xy_m, 3).tolist(), "arrival_s": round(float(path.arrival_s), 2)}
+            paths[name] = {"xy_m": np.round(p.xy_m, 3).tolist(), "arrival_s": round(float(path.arrival_s), 2),
+                           "marks": time_marks(path)}
     vehicles = []
-    for v, rgb in zip(fleet.vehicles, colours):
+    for v, colour in zip(fleet.vehicles, colours):
         planned = paths.get(v.name)
         start = planned["xy_m"][0] if planned else (list(v.start) if v.start is not None else None)
-        vehicles.append({"name": v.name, "sysid": v.sysid, "colour": "#{:02x}{:02x}{:02x}".format(*rgb), "start_m": start,
+        vehicles.append({"name": v.name, "sysid": v.sysid, "colour": colour, "start_m": start,
                          "goal_m": list(v.goal), "alt_rel_m": v.alt_rel_m, "end": v.end})
     return {"map": {"bounds_m": list(grid.bounds_m), "resolution_m": grid.resolution_m,
                     "cells": [grid.width, grid.height], "source": str(grid.source)},
             "geo": {"lat_deg": fleet.geo.lat_deg, "lon_deg": fleet.geo.lon_deg, "yaw_deg": fleet.geo.yaw_deg},
-            "d_min_m": fleet.d_min_m, "uav_radius_m": fleet.uav_radius_m,
+            "d_min_m": fleet.d_min_m, "uav_radius_m": fleet.uav_radius_m, "time_mark_s": TIME_MARK_S,
             "vehicles": vehicles, "paths": paths, "plan_version": plan_version(station),
             "plan": None if plan is None else {
                 "status": plan.solution.status, "sum_of_arrival_times_s": _finite(plan.solution.sum_of_arrival_times_s),
@@ -156,50 +191,74 @@ def _heading_map_deg(geo, tel) -> float | None:
     return round(math.degrees(math.atan2(d[1], d[0])), 1)
 
 
-def _activity(flight_state: str, mode: str | None, armed: bool, speed: float | None, alt: float | None) -> str:
+class LinkShown(enum.Enum):
+    """A vehicle's link as the page shows it."""
+
+    OK = "ok"
+    LOST = "lost"
+    NEVER = "never connected"
+    #: the flight has ended and the vehicle's last HEARTBEAT said it was disarmed (landed): a
+    #: vehicle that stops sending then was switched off or its link closed, it is not in the air;
+    #: no alarm (an armed one that falls silent after the flight still is one)
+    QUIET = "quiet after landing"
+
+
+def _activity(flight_state: FlightState, mode: str | None, armed: bool, speed: float | None,
+              alt: float | None) -> str:
     """One word for what the vehicle does now, as an operator would say it."""
     if not armed:
         return "on ground"
     if mode == "LAND":
         return "landing"
-    if flight_state == "holding" and mode == GUIDED:
+    if flight_state is FlightState.HOLDING and mode == GUIDED:
         return "holding" if speed is not None and speed < STOPPED_M_S else "braking"
-    if flight_state == "taking off":
+    if flight_state is FlightState.TAKING_OFF:
         return "taking off"
-    if mode == GUIDED and flight_state == "running":
+    if mode == GUIDED and flight_state is FlightState.RUNNING:
         return "flying"
     if mode in ("LOITER", "BRAKE", "POSHOLD"):
         return "hovering"
     return "armed" if (alt or 0.0) < 0.3 else "airborne"
 
 
-def _flight_part(station) -> dict:
+def _flight_state(station) -> FlightState:
+    """The flight's state now; while it flies, as of the supervisor's last step (10 Hz: the
+    flight's own snapshot comes once a vehicle second)."""
     f = getattr(station, "flight", None)
     if f is None:
-        return {"state": "idle", "error": None, "tau_s": None, "rate": None, "holds": [], "errors_m": {},
-                "troubles": {}, "behind_s": None, "end_s": None, "lost": {}}
+        return FlightState.IDLE
+    sup = getattr(f, "supervisor", None)
+    sup_state = getattr(sup, "state", None)
+    if f.state in FLYING_STATES and sup_state in (SupervisorState.RUNNING, SupervisorState.HOLDING):
+        return FlightState.HOLDING if sup_state is SupervisorState.HOLDING else FlightState.RUNNING
+    return f.state
+
+
+def _flight_part(station, state: FlightState) -> dict:
+    f = getattr(station, "flight", None)
+    out = {"state": state.value, "ended": state in ENDED_STATES, "error": None, "tau_s": None, "rate": None,
+           "holds": [], "errors_m": {}, "troubles": {}, "behind_s": None, "end_s": None, "lost": {}}
+    if f is None:
+        return out
     snap = f.snapshot
     sup = getattr(f, "supervisor", None)
     clock = getattr(sup, "fleet_clock", None)
-    out = {"state": f.state.value, "error": f.error,
-           "tau_s": None if snap is None else _finite(snap.tau_s),
-           "rate": None if snap is None else _finite(snap.rate),
-           "holds": [] if snap is None else list(snap.holds),
-           "errors_m": {} if snap is None else {n: _finite(e) for n, e in snap.errors_m.items()},
-           "troubles": {}, "behind_s": None if clock is None else _finite(clock.lost_s),
-           "end_s": _finite(_flying_plan(f).flyable.end_s) if _flying_plan(f) is not None else None,
-           "lost": {n: {"tau_s": _finite(t), "trouble": why} for n, (t, why) in getattr(f, "lost", {}).items()}}
-    # the flight's snapshot comes once a vehicle second; the supervisor's own clock and views are
-    # as of its last step (10 Hz), which a live view wants
-    if clock is not None and out["state"] in FLYING_STATES:
-        out["tau_s"], out["rate"] = _finite(clock.tau_s), _finite(clock.rate)
-        sup_state = getattr(getattr(sup, "state", None), "value", None)
-        if sup_state in FLYING_STATES:
-            out["state"] = sup_state
-        out["holds"] = list(sup.holds)
+    flying_plan = _flying_plan(f)
+    out.update(error=f.error, end_s=None if flying_plan is None else _finite(flying_plan.flyable.end_s),
+               lost={n: {"tau_s": _finite(t), "trouble": why} for n, (t, why) in getattr(f, "lost", {}).items()})
+    if snap is not None:
+        out.update(tau_s=_finite(snap.tau_s), rate=_finite(snap.rate), holds=list(snap.holds),
+                   errors_m={n: _finite(e) for n, e in snap.errors_m.items()})
+    if clock is not None and state in FLYING_STATES:
         views = getattr(sup, "views", {})
-        out["errors_m"] = {n: _finite(v.error_m) for n, v in views.items()}
-        out["troubles"] = {n: v.trouble.value for n, v in views.items() if v.trouble is not None}
+        out.update(tau_s=_finite(clock.tau_s), rate=_finite(clock.rate), behind_s=_finite(clock.lost_s),
+                   holds=list(sup.holds), errors_m={n: _finite(v.error_m) for n, v in views.items()},
+                   troubles={n: v.trouble.value for n, v in views.items() if v.trouble is not None})
+    elif state in ENDED_STATES:
+        # the clock as the flight left it: an abort's hold and landing are no more time behind the plan
+        end = getattr(f, "clock_at_end", None)
+        out.update(tau_s=None if end is None else _finite(end.tau_s), rate=None, holds=[],
+                   behind_s=None if end is None else _finite(end.behind_s))
     return out
 
 
@@ -223,13 +282,49 @@ def _job_part(station) -> dict | None:
             "elapsed_s": None if started is None else _finite(time.time() - started)}
 
 
+def actions_now(station, state: FlightState, job: dict | None, vehicles: list[dict]) -> dict[str, str | None]:
+    """Each fleet action: None where it makes sense now, else why not (the page greys it out and
+    says so). The daemon still judges every request itself; this only keeps the page from
+    offering what would be refused or pointless."""
+    f = getattr(station, "flight", None)
+    plan = getattr(station, "plan", None)
+    under_way = state in UNDER_WAY_STATES
+    busy = None
+    if job is not None and job.get("kind") != "start":
+        busy = f"a {job['kind']} job is running"
+    elif under_way:
+        busy = f"the flight is {state.value}"
+    start = busy or (None if plan is not None else "no plan yet: plan first")
+    # a plan flown (from take-off on) starts where the fleet no longer stands: a start of it again
+    # is refused by the preflight checks; a new plan from where they stand, uploaded, can start
+    flown_it = getattr(f, "took_off", False) and any(plan is p for p in (getattr(f, "plan", None), _flying_plan(f)))
+    if start is None and plan is not None and flown_it:
+        start = "this plan has been flown and the fleet is no longer at its starts: plan again, then upload"
+    elif start is None and getattr(station, "uploaded_plan", plan) is not plan:
+        start = "upload this plan first"
+    anyone_armed = any(v.get("armed") for v in vehicles)
+    return {
+        "plan": busy,
+        "upload": busy or (None if plan is not None else "no plan yet: plan first"),
+        "start": start,
+        "hold": None if state is FlightState.RUNNING else f"nothing to hold: the flight is {state.value}",
+        "resume": None if state is FlightState.HOLDING else "the fleet is not holding",
+        # abort lands whatever is in the air: always, but for a fleet that stands disarmed after no
+        # flight or an ended one
+        "abort": None if under_way or anyone_armed else "nothing to abort: no flight under way, every vehicle disarmed",
+    }
+
+
 def frame(station) -> dict:
-    """One moment of the fleet: the flight, every vehicle, the alerts."""
+    """One moment of the fleet: the flight, every vehicle, the closest pair, the alerts, what the
+    operator can do now and, once the flight has ended, its summary."""
     fleet = station.fleet
     now = time.monotonic()
-    flight = _flight_part(station)
+    state = _flight_state(station)
+    flight = _flight_part(station, state)
+    f = getattr(station, "flight", None)
     plan = getattr(station, "plan", None)
-    flown = _flying_plan(getattr(station, "flight", None)) or plan  # the plan the flight flies (after a replan: the new one)
+    flown = _flying_plan(f) or plan  # the plan the flight flies (after a replan: the new one)
     connected = getattr(station, "connected", None) or {}  # the daemon's live link states
     links = station.links.links
     tau = flight["tau_s"]
@@ -249,12 +344,14 @@ def frame(station) -> dict:
         conn = connected.get(v.name)
         conn_error = None if conn is None or getattr(conn, "ok", True) else getattr(conn, "error", None)
         if tel is None:
-            entry.update(link="never connected", link_age_s=None)
+            entry.update(link=LinkShown.NEVER.value, link_age_s=None)
             alerts.append({"level": "error", "text": f"{v.name}: {conn_error or 'no link'}"})
             vehicles.append(entry)
             continue
         hb_age = None if tel.last_heartbeat is None else now - tel.last_heartbeat
-        lost = link.lost
+        shown = LinkShown.LOST if link.lost else LinkShown.OK
+        if shown is LinkShown.LOST and state in ENDED_STATES and not tel.armed and tel.last_heartbeat is not None:
+            shown = LinkShown.QUIET
         mode = mavutil.mode_mapping_acm.get(tel.mode) if tel.mode is not None else None
         speed = None if tel.vel_ne_m_s is None else math.hypot(*tel.vel_ne_m_s)
         xy = None
@@ -262,41 +359,46 @@ def frame(station) -> dict:
             xy = fleet.geo.to_map(*tel.position_deg())
             xy_of[v.name] = xy
         target = None
-        if tau is not None and flown is not None and v.name in flown.flyable.paths and flight["state"] in FLYING_STATES:
+        if tau is not None and flown is not None and v.name in flown.flyable.paths and state in FLYING_STATES:
             target = np.round(flown.flyable.paths[v.name].state(tau)[0][0], 3).tolist()
         entry.update(
-            link="lost" if lost else "ok", link_age_s=_finite(hb_age),
+            link=shown.value, link_age_s=_finite(hb_age),
             position_age_s=None if tel.position_at is None else _finite(now - tel.position_at),
             mode=mode, armed=bool(tel.armed), gps_fix=_gps_fix_name(tel.gps_fix), satellites=tel.satellites,
             battery_pct=tel.battery_pct, battery_v=_finite(tel.battery_v), mission_seq=tel.mission_seq,
             xy_m=None if xy is None else [round(float(xy[0]), 3), round(float(xy[1]), 3)],
             alt_rel_m=_finite(tel.alt_rel_m), speed_m_s=_finite(speed), heading_deg=_heading_map_deg(fleet.geo, tel),
             schedule_error_m=flight["errors_m"].get(v.name), target_m=target,
-            activity=_activity(flight["state"], mode, bool(tel.armed), speed, tel.alt_rel_m),
+            activity=_activity(state, mode, bool(tel.armed), speed, tel.alt_rel_m),
             status_text=tel.status_texts[-1] if tel.status_texts else None)
         trouble = flight["troubles"].get(v.name)
         entry["trouble"] = trouble
-        if trouble is not None and not lost:
+        if trouble is not None and shown is LinkShown.OK:
             alerts.append({"level": "warning", "text": f"{v.name}: {trouble}"})
-        if lost:
+        if shown is LinkShown.LOST:
             alerts.append({"level": "error", "text": f"{v.name}: link lost"
                            + (f" (no HEARTBEAT for {hb_age:.1f} s)" if hb_age is not None else "")})
-        if tel.gps_fix is not None and tel.gps_fix < mav.GPS_FIX_TYPE_3D_FIX:
-            alerts.append({"level": "warning", "text": f"{v.name}: GPS {_gps_fix_name(tel.gps_fix)}"})
-        if tel.battery_pct is not None and 0 <= tel.battery_pct < LOW_BATTERY_PCT:
-            alerts.append({"level": "warning", "text": f"{v.name}: battery {tel.battery_pct} %"})
+        if shown is not LinkShown.QUIET:  # the last word of a vehicle switched off is no warning
+            if tel.gps_fix is not None and tel.gps_fix < mav.GPS_FIX_TYPE_3D_FIX:
+                alerts.append({"level": "warning", "text": f"{v.name}: GPS {_gps_fix_name(tel.gps_fix)}"})
+            if tel.battery_pct is not None and 0 <= tel.battery_pct < LOW_BATTERY_PCT:
+                alerts.append({"level": "warning", "text": f"{v.name}: battery {tel.battery_pct} %"})
         vehicles.append(entry)
-    _nearest(vehicles, xy_of, fleet.d_min_m, alerts)
-    return {"t_s": round(time.time(), 3), "flight": flight, "job": _job_part(station), "vehicles": vehicles,
-            "alerts": alerts,
+    closest_now = _nearest(vehicles, xy_of, fleet.d_min_m, alerts)
+    job = _job_part(station)
+    return {"t_s": round(time.time(), 3), "flight": flight, "job": job, "vehicles": vehicles,
+            "alerts": alerts, "actions": actions_now(station, state, job, vehicles),
+            "separation": separation_part(station, closest_now, state),
+            "marks": marks_part(station), "summary": summary_part(station, state),
             "plan_version": plan_version(station), "d_min_m": fleet.d_min_m}
 
 
-def _nearest(vehicles: list[dict], xy_of: dict, d_min_m: float, alerts: list) -> None:
-    """Each vehicle's nearest neighbour and the distance to it (map frame, horizontal)."""
+def _nearest(vehicles: list[dict], xy_of: dict, d_min_m: float, alerts: list) -> dict | None:
+    """Each vehicle's nearest neighbour and the distance to it (map frame, horizontal); returns
+    the closest pair of all ({"pair", "distance_m"}), or None with fewer than two positions."""
     names = list(xy_of)
     if len(names) < 2:
-        return
+        return None
     pts = np.array([xy_of[n] for n in names])
     d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
     np.fill_diagonal(d, np.inf)
@@ -312,3 +414,137 @@ def _nearest(vehicles: list[dict], xy_of: dict, d_min_m: float, alerts: list) ->
             seen.add(pair)
             alerts.append({"level": "error", "text": f"{pair[0]} and {pair[1]} {d[i, j]:.2f} m apart "
                                                       f"(d_min {d_min_m} m)"})
+    i, j = np.unravel_index(int(np.argmin(d)), d.shape)
+    return {"pair": sorted((names[i], names[j])), "distance_m": round(float(d[i, j]), 3)}
+
+
+def _report_of(flight):
+    """The flight's report: the supervisor's own while it flies (it grows every step), the
+    flight's once it has one."""
+    sup = getattr(flight, "supervisor", None)
+    return getattr(flight, "report", None) or getattr(sup, "report", None)
+
+
+def _judged(station, state: FlightState):
+    """What ``planner.verify`` judged of the flight that ended (``gcs.verdict.Verdict``), or None."""
+    verdict = getattr(station, "verdict", None)
+    return verdict if state in ENDED_STATES else None
+
+
+def separation_part(station, closest_now: dict | None, state: FlightState) -> dict:
+    """The fleet's closest pair now (telemetry positions, for people to read) and so far: while it
+    flies, as the supervisor measured it; once the flight has ended and been judged, the flown
+    minimum ``planner.verify`` found (the one judge)."""
+    out = {"d_min_m": station.fleet.d_min_m, "now": closest_now, "so_far": None}
+    verdict = _judged(station, state)
+    rep = None if verdict is None else verdict.report
+    if rep is not None and rep.min_separation_pair is not None:
+        out["so_far"] = {"pair": list(rep.min_separation_pair), "distance_m": _finite(rep.min_separation_m),
+                         "t_s": _finite(rep.min_separation_t_s), "time_axis": verdict.source,
+                         "xy_m": None if rep.min_separation_xy_m is None else [_finite(c) for c in rep.min_separation_xy_m],
+                         "source": f"flown, judged by planner.verify ({verdict.source})"}
+        return out
+    report = _report_of(getattr(station, "flight", None))
+    pair = getattr(report, "min_separation_pair", None)
+    if report is not None and math.isfinite(report.min_separation_m):
+        out["so_far"] = {"pair": None if pair is None else list(pair), "distance_m": _finite(report.min_separation_m),
+                         "t_s": _finite(getattr(report, "min_separation_tau_s", None)), "time_axis": "tau",
+                         "xy_m": None, "source": "measured by the supervisor"}
+    return out
+
+
+def marks_part(station) -> dict:
+    """What the map marks where it happened: each hold (every flying vehicle's planned position at
+    the fleet time the hold began: the clock stopped them there, within the tracking margin) and
+    the first violation the verdict found (the positions of the vehicles concerned)."""
+    f = getattr(station, "flight", None)
+    report = _report_of(f)
+    sup = getattr(f, "supervisor", None)
+    flyable = getattr(sup, "flyable", None) or getattr(_flying_plan(f), "flyable", None)
+    holds = []
+    for tau, why in (getattr(report, "holds", None) or []):
+        points = {}
+        if flyable is not None:
+            for name, path in flyable.paths.items():
+                x, y = path.state(np.array([tau]))[0][0]
+                points[name] = [round(float(x), 3), round(float(y), 3)]
+        holds.append({"tau_s": _finite(tau), "why": why, "points": points})
+    verdict = getattr(station, "verdict", None)
+    marks = [] if verdict is None else verdict.marks
+    first = None if not marks else {"label": marks[0].label,
+                                    "points": [[round(float(x), 3), round(float(y), 3)] for x, y in marks[0].points]}
+    return {"holds": holds, "first_violation": first, "violations": len(marks)}
+
+
+def summary_part(station, state: FlightState) -> dict | None:
+    """The summary of a flight that has ended: its time against the plan, its holds and why,
+    every vehicle's arrival error, what was flown (closest pair, clearance, as judged) and the
+    verdict (``gcs.verdict``); None while no flight has ended."""
+    if state not in ENDED_STATES:
+        return None
+    f = station.flight
+    report = _report_of(f)
+    end = getattr(f, "clock_at_end", None)
+    plan = _flying_plan(f)
+    verdict = _judged(station, state)
+    judged = None if verdict is None else verdict.report
+    names = list(getattr(f, "names", None) or [v.name for v in station.fleet.vehicles])
+    arrivals = []
+    for n in names:
+        arr = None if report is None else report.arrival_error_s.get(n)
+        arrivals.append({"name": n, "arrival_error_s": _finite(arr),
+                         "max_error_m": None if report is None else _finite(report.max_error_m.get(n)),
+                         "lost": n in getattr(f, "lost", {})})
+    return {
+        "state": state.value, "error": f.error,
+        "verdict": None if verdict is None else {"line": verdict.line, "ok": verdict.ok, "problems": list(verdict.problems),
+                                                 "source": verdict.source, "exit_code": verdict.exit_code},
+        "plan_s": None if plan is None else _finite(plan.flyable.end_s),
+        "flight_s": _finite(end.vehicle_seconds) if end is not None else (None if report is None else _finite(report.vehicle_seconds)),
+        "behind_s": None if end is None else _finite(end.behind_s),
+        "end_tau_s": None if end is None else _finite(end.tau_s),
+        "slow_s": None if report is None else _finite(report.slow_s),
+        "stopped_s": None if report is None else _finite(report.stopped_s),
+        "holds": [{"tau_s": _finite(t), "why": why} for t, why in (getattr(report, "holds", None) or [])],
+        "arrivals": arrivals,
+        "flown": None if judged is None else {
+            "min_separation_m": _finite(judged.min_separation_m),
+            "pair": None if judged.min_separation_pair is None else list(judged.min_separation_pair),
+            "t_s": _finite(judged.min_separation_t_s),
+            "xy_m": None if judged.min_separation_xy_m is None else [_finite(c) for c in judged.min_separation_xy_m],
+            "min_clearance_m": _finite(judged.min_clearance_m), "clearance_uav": judged.min_clearance_uav,
+            "violations": len(judged.violations), "source": verdict.source},
+        "d_min_m": station.fleet.d_min_m, "uav_radius_m": station.fleet.uav_radius_m,
+    }
+
+
+def decimate(xy, step_m: float = TRACK_STEP_M, max_points: int = TRACK_MAX_POINTS) -> list[list[float]]:
+    """A track for drawing: points at least ``step_m`` apart (the last one always kept), then, if
+    still more than ``max_points``, every k-th."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(xy) == 0:
+        return []
+    keep, last = [0], xy[0]
+    for k in range(1, len(xy)):
+        if math.hypot(xy[k, 0] - last[0], xy[k, 1] - last[1]) >= step_m:
+            keep.append(k)
+            last = xy[k]
+    if keep[-1] != len(xy) - 1:
+        keep.append(len(xy) - 1)
+    if len(keep) > max_points:
+        stride = math.ceil(len(keep) / max_points)
+        keep = keep[::stride] + ([keep[-1]] if (len(keep) - 1) % stride else [])
+    return np.round(xy[keep], 3).tolist()
+
+
+def tracks_json(station) -> dict:
+    """Every vehicle's whole flown track, decimated (``decimate``): the flight logs' true
+    positions where the station has them (``flown_tracks``: the demo, after the flight), else
+    what telemetry reported to the supervisor over the whole flight (``Supervisor.tracks``)."""
+    given = getattr(station, "flown_tracks", None)
+    if given:
+        return {"source": "flight logs", "tracks": {n: decimate(xy) for n, xy in given.items()}}
+    sup = getattr(getattr(station, "flight", None), "supervisor", None)
+    rows = {} if sup is None else {n: list(r) for n, r in sup.tracks.items()}  # copies: the supervisor appends
+    return {"source": "telemetry",
+            "tracks": {n: decimate([(x, y) for _, x, y in r]) for n, r in rows.items() if r}}

@@ -4,8 +4,14 @@
 "use strict";
 
 const SVG = "http://www.w3.org/2000/svg";
-const TRAIL_S = 40;            // seconds of flown track kept per vehicle
+// the whole flown track of every vehicle is kept (the server's /view/tracks has it from the start
+// of the flight; the stream's positions are added to it): never more than this many points each
+const TRAIL_MAX_POINTS = 4000;
 const TRAIL_MIN_STEP_M = 0.03; // a trail point only when the vehicle moved this far
+const TRACKS_EVERY_MS = 15000; // while a flight is under way the page asks for the whole tracks this often
+const NARROW_PX = 600;         // below this width the key starts folded (it would cover the map)
+const ENDED = ["done", "aborted", "failed"];
+const UNDER_WAY = ["checking", "arming", "taking off", "running", "holding", "ending"];
 const STALE_MS = 1500;         // no frame for this long: the view says so
 const MARGIN = { left: 52, bottom: 34, top: 8, right: 8 };
 const CONFIRM = {
@@ -24,6 +30,7 @@ const fmt = (x, digits = 2, unit = "") => (x === null || x === undefined) ? "–
 
 const state = {
   scene: null, frame: null, lastFrameAt: 0, frames: [], trails: {}, lrcg: null, selected: null,
+  flightState: null, tracksAt: 0,
   view: null,   // {s: px per metre, x0, y0: the map point at the plot's lower-left pixel}
   busy: new Set(),
 };
@@ -38,7 +45,7 @@ function plotRect() {
 function fitView() {
   if (!state.scene) return;
   const [bx0, by0, bx1, by1] = state.scene.map.bounds_m, r = plotRect();
-  // the map beside the legend where the pane is wide enough, else under it
+  // the map beside the key where the pane is wide enough, else under it
   const legend = $("#legend").offsetWidth + 20, w = r.w - legend > 0.6 * r.w ? r.w - legend : r.w;
   const s = Math.min(w / (bx1 - bx0), r.h / (by1 - by0)) * 0.97;
   state.view = { s, x0: bx0 - (w / s - (bx1 - bx0)) / 2, y0: by0 - (r.h / s - (by1 - by0)) / 2 };
@@ -135,14 +142,57 @@ function drawPaths() {
   paths.replaceChildren(); ends.replaceChildren();
   for (const v of state.scene.vehicles) {
     const p = state.scene.paths[v.name];
-    if (p) el("polyline", { points: points(p.xy_m), class: state.selected === v.name ? "path selected" : "path",
-                            stroke: v.colour, "data-name": v.name }, paths);
+    if (p) {
+      el("polyline", { points: points(p.xy_m), class: state.selected === v.name ? "path selected" : "path",
+                       stroke: v.colour, "data-name": v.name }, paths);
+      drawTimeMarks(v, p.marks || [], paths);
+    }
     if (v.start_m) {
       const [sx, sy] = px(...v.start_m);
       el("circle", { cx: sx, cy: sy, r: 5.5, class: "start", stroke: v.colour }, ends);
     }
     const [gx, gy] = px(...v.goal_m);
-    el("rect", { x: gx - 5, y: gy - 5, width: 10, height: 10, class: "goal", fill: v.colour }, ends);
+    el("rect", { x: gx - 5, y: gy - 5, width: 10, height: 10, class: "goal", fill: v.colour, "data-name": v.name }, ends);
+  }
+}
+
+// a dot on the planned path every time_mark_s of fleet time; the times written next to the dots of
+// the selected vehicle, or of every vehicle when the map is zoomed in far enough to read them
+function drawTimeMarks(v, marks, parent) {
+  const labelled = state.selected === v.name || state.view.s > 45;
+  const g = el("g", { class: "time-marks", "data-name": v.name }, parent);
+  for (const [t, x, y] of marks) {
+    const [sx, sy] = px(x, y);
+    const dot = el("circle", { cx: sx, cy: sy, r: 2.8, class: "time-mark", stroke: v.colour }, g);
+    el("title", {}, dot).textContent = `${v.name} at τ ${t} s (plan)`;
+    if (labelled) el("text", { x: sx + 4, y: sy - 4, class: "time-label" }, g).textContent = `${t}s`;
+  }
+}
+
+// where each hold began and where the verdict's first violation was (frame.marks)
+function drawMarks() {
+  const g = $("#layer-marks"), f = state.frame;
+  g.replaceChildren();
+  if (!f || !f.marks || !state.view) return;
+  for (const h of f.marks.holds) {
+    for (const [name, [x, y]] of Object.entries(h.points)) {
+      const [sx, sy] = px(x, y);
+      const m = el("g", { class: "hold-mark", transform: `translate(${sx.toFixed(1)},${sy.toFixed(1)})`, "data-name": name }, g);
+      el("circle", { r: 6, class: "hold-back" }, m);
+      el("rect", { x: -3, y: -3.5, width: 2, height: 7, class: "hold-bar" }, m);
+      el("rect", { x: 1, y: -3.5, width: 2, height: 7, class: "hold-bar" }, m);
+      el("title", {}, m).textContent = `hold at τ ${fmt(h.tau_s, 1, " s")}: ${h.why} (${name} planned here)`;
+    }
+  }
+  const v = f.marks.first_violation;
+  if (v) {
+    v.points.forEach(([x, y], i) => {
+      const [sx, sy] = px(x, y);
+      const m = el("g", { class: "violation-mark", transform: `translate(${sx.toFixed(1)},${sy.toFixed(1)})` }, g);
+      el("circle", { r: 11, class: "violation-ring" }, m);
+      el("title", {}, m).textContent = `first violation: ${v.label}`;
+      if (i === 0) el("text", { x: 14, y: 4, class: "violation-label" }, m).textContent = v.label;
+    });
   }
 }
 
@@ -179,9 +229,9 @@ function drawDynamic() {
   for (const v of f.vehicles) {
     const colour = colourOf(v.name), trail = state.trails[v.name] || [];
     if (trail.length > 1) {
-      const pts = points(trail.map(p => p.xy));
-      el("polyline", { points: pts, class: "trail-casing", stroke: colour }, trails);
-      el("polyline", { points: pts, class: "trail", stroke: colour }, trails);
+      const pts = points(trail);
+      el("polyline", { points: pts, class: "trail-casing", "data-name": v.name }, trails);
+      el("polyline", { points: pts, class: "trail", stroke: colour, "data-name": v.name }, trails);
     }
     if (v.target_m) {
       const [tx, ty] = px(...v.target_m);
@@ -193,7 +243,7 @@ function drawDynamic() {
     const [sx, sy] = px(...v.xy_m);
     g.setAttribute("transform", `translate(${sx.toFixed(1)},${sy.toFixed(1)})`);
     g.dataset.x = v.xy_m[0]; g.dataset.y = v.xy_m[1];
-    g.classList.toggle("lost", v.link !== "ok");
+    g.classList.toggle("lost", v.link !== "ok" && v.link !== "quiet after landing");
     g.classList.toggle("selected", state.selected === v.name);
     const arrow = g.querySelector(".arrow"), dot = g.querySelector(".dot");
     const heading = v.heading_deg;
@@ -204,6 +254,7 @@ function drawDynamic() {
     ring.setAttribute("r", (dmin / 2) * state.view.s);
     ring.style.display = rings ? "" : "none";
   }
+  drawMarks();
 }
 
 function makeMarker(name, colour, layer) {
@@ -218,15 +269,35 @@ function makeMarker(name, colour, layer) {
   return g;
 }
 
+// a vehicle's track while it is off the ground: the stream's positions added to what /view/tracks gave
 function recordTrails(f) {
-  const now = Date.now() / 1000;
   for (const v of f.vehicles) {
-    if (!v.xy_m) continue;
+    if (!v.xy_m || !v.armed) continue;
     const t = state.trails[v.name] || (state.trails[v.name] = []);
     const last = t[t.length - 1];
-    if (!last || Math.hypot(v.xy_m[0] - last.xy[0], v.xy_m[1] - last.xy[1]) >= TRAIL_MIN_STEP_M) t.push({ at: now, xy: v.xy_m });
-    while (t.length > 2 && now - t[0].at > TRAIL_S) t.shift();
+    if (!last || Math.hypot(v.xy_m[0] - last[0], v.xy_m[1] - last[1]) >= TRAIL_MIN_STEP_M) t.push(v.xy_m);
+    if (t.length > TRAIL_MAX_POINTS) state.trails[v.name] = t.filter((_, i) => i % 2 === 0 || i === t.length - 1);
   }
+}
+
+async function loadTracks() {
+  state.tracksAt = performance.now();
+  try {
+    const { body } = await api("GET", "/view/tracks");
+    for (const [name, xy] of Object.entries(body.tracks)) {
+      // the server's track is the whole flight; what the stream added since it was read is kept
+      const live = state.trails[name] || [], last = xy[xy.length - 1];
+      const k = last ? live.findIndex(p => Math.hypot(p[0] - last[0], p[1] - last[1]) < 1e-6) : -1;
+      state.trails[name] = xy.concat(k >= 0 ? live.slice(k + 1) : []);
+    }
+    drawDynamic();
+  } catch (err) { log(`tracks: ${err.message}`, "error"); }
+}
+
+// a new flight starts with no tracks; an ended one's whole tracks are read once more
+function flightChanged(previous, now) {
+  if (UNDER_WAY.includes(now) && !UNDER_WAY.includes(previous)) { state.trails = {}; }
+  if (ENDED.includes(now) && !ENDED.includes(previous)) loadTracks();
 }
 
 // --- panels -----------------------------------------------------------------------------------
@@ -268,13 +339,18 @@ function updatePanels(f) {
   $("#tau").textContent = fl.tau_s === null ? "–" : `${fl.tau_s.toFixed(1)} s` + (fl.end_s ? ` / ${fl.end_s.toFixed(1)} s` : "");
   $("#rate").textContent = fmt(fl.rate, 2);
   $("#behind").textContent = fmt(fl.behind_s, 1, " s");
+  updateSeparation(f.separation, fl.state);
+  updateSummary(f.summary);
   for (const v of f.vehicles) {
     const c = card(v.name);
     c.classList.toggle("selected", state.selected === v.name);
     const a = setField(c, "activity", v.activity || "–");
     a.dataset.activity = v.activity || "";
     const link = setField(c, "link", v.link === "ok" ? `link ok · ${fmt(v.link_age_s, 1, " s")}` :
-                          v.link === "lost" ? `LINK LOST · ${fmt(v.link_age_s, 1, " s")}` : (v.link || "no link"));
+                          v.link === "lost" ? `LINK LOST · ${fmt(v.link_age_s, 1, " s")}` :
+                          v.link === "quiet after landing" ? "landed · quiet" : (v.link || "no link"));
+    link.title = v.link === "quiet after landing" ? "the flight has ended and this vehicle said it was disarmed: " +
+      "it has stopped sending (switched off, or the ground station let go of the link)" : "";
     link.dataset.link = v.link || "";
     if (v.link === "never connected") continue;
     const mode = setField(c, "mode", `${v.mode || "?"} · ${v.armed ? "armed" : "disarmed"}`);
@@ -303,27 +379,119 @@ function updatePanels(f) {
   }
   if (!f.alerts.length) list.innerHTML = '<li class="none">none</li>';
   $("#alert-count").textContent = f.alerts.length ? `(${f.alerts.length})` : "";
-  updateButtons(fl.state, f.job);
+  updateButtons(f.actions);
   const j = f.job;
   $("#job").textContent = j ? `${j.kind}: ${j.stage || j.state}${j.elapsed_s !== null && j.elapsed_s !== undefined ? ` · ${j.elapsed_s.toFixed(1)} s` : ""}` : "";
 }
 
-function refreshButtons() { updateButtons(state.frame ? state.frame.flight.state : "idle", state.frame && state.frame.job); }
+function refreshButtons() { updateButtons(state.frame ? state.frame.actions : null); }
 
-function updateButtons(flightState, job) {
-  const jobRunning = !!job && job.kind !== "start";
-  const flying = ["checking", "arming", "taking off", "running", "holding", "ending"].includes(flightState);
+// which actions make sense now is the server's word (frame.actions: null, or why not); until the
+// first frame only abort is enabled. Plan, upload and start wait for one another here too.
+function updateButtons(why) {
   const offered = new Set(state.scene ? state.scene.actions : []);
-  const enable = {
-    plan: !flying, upload: !flying && state.scene && state.scene.plan !== null,
-    start: !flying && state.scene && state.scene.plan !== null,
-    hold: flightState === "running", resume: flightState === "holding", abort: true,
-  };
   for (const b of document.querySelectorAll("#actions button")) {
     const a = b.dataset.action;
     b.hidden = !offered.has(a);
-    const blocked = ["plan", "upload", "start"].includes(a) && (state.busy.size > 0 || jobRunning);
-    b.disabled = blocked || state.busy.has(a) || !enable[a];
+    const reason = why ? why[a] : (a === "abort" ? null : "waiting for the station");
+    const blocked = ["plan", "upload", "start"].includes(a) && state.busy.size > 0;
+    b.disabled = blocked || state.busy.has(a) || (reason !== null && reason !== undefined);
+    b.title = reason ? `${b.dataset.what} — not now: ${reason}` : b.dataset.what;
+  }
+}
+
+function pairText(p, dmin) {
+  if (!p) return ["–", ""];
+  const who = p.pair ? p.pair.join(" – ") : "?";
+  const cls = p.distance_m < dmin ? "bad" : p.distance_m < 1.5 * dmin ? "warn" : "";
+  return [`${who}  ${p.distance_m.toFixed(2)} m`, cls];
+}
+
+// the fleet's closest pair now and so far, against d_min: "is the fleet safe?" in one place
+function updateSeparation(sep, flightState) {
+  if (!sep) return;
+  const d = sep.d_min_m, airborne = UNDER_WAY.includes(flightState);
+  const [nowText, nowCls] = pairText(sep.now, d);
+  const now = $("#sep-now");
+  now.textContent = `${nowText}  (d_min ${d} m)`;
+  now.className = airborne ? nowCls : "";
+  const s = sep.so_far, far = $("#sep-so-far");
+  const [farText, farCls] = pairText(s, d);
+  const when = !s || s.t_s === null || s.t_s === undefined ? "" :
+    s.time_axis === "tau" ? ` at τ ${s.t_s.toFixed(1)} s` : ` at t ${s.t_s.toFixed(1)} s`;
+  far.textContent = s ? `${farText}${when}` : "–";
+  far.className = farCls;
+  far.title = s ? s.source : "no flight yet";
+}
+
+function row(table, cells, cls = "") {
+  const tr = document.createElement("tr");
+  if (cls) tr.className = cls;
+  for (const c of cells) { const td = document.createElement("td"); td.textContent = c; tr.appendChild(td); }
+  table.appendChild(tr);
+}
+
+// the summary of the flight that ended (frame.summary): built again only when it changes
+function updateSummary(sm) {
+  const box = $("#summary-box"), badge = $("#verdict");
+  const key = JSON.stringify(sm);
+  if (key === state.summaryKey) return;
+  state.summaryKey = key;
+  box.hidden = !sm;
+  badge.hidden = !(sm && sm.verdict);
+  if (!sm) return;
+  const out = $("#summary");
+  out.replaceChildren();
+  const v = sm.verdict;
+  const line = document.createElement("div");
+  line.className = "verdict-line" + (v && !v.ok ? " bad" : "");
+  line.textContent = v ? v.line : `flight ${sm.state}: judging what flew…`;
+  out.appendChild(line);
+  if (v) { badge.textContent = v.ok ? "FLIGHT OK" : "FLIGHT FAILED"; badge.dataset.ok = v.ok ? "yes" : "no"; }
+  const dl = document.createElement("dl");
+  const item = (k, text, cls = "") => {
+    const dt = document.createElement("dt"), dd = document.createElement("dd");
+    dt.textContent = k; dd.textContent = text; dd.className = cls; dl.append(dt, dd);
+  };
+  item("flight", `${sm.state}${sm.error ? `: ${sm.error}` : ""}`, sm.state === "done" ? "" : "bad");
+  item("flight time", `${fmt(sm.flight_s, 1, " s")} for a ${fmt(sm.plan_s, 1, " s")} plan` +
+       (sm.behind_s !== null && sm.behind_s !== undefined ? ` (${sm.behind_s.toFixed(1)} s behind it)` : ""));
+  item("clock", `below full rate ${fmt(sm.slow_s, 1, " s")}, stood still ${fmt(sm.stopped_s, 1, " s")}` +
+       (sm.end_tau_s !== null && sm.end_tau_s !== undefined ? `, ended at τ ${sm.end_tau_s.toFixed(1)} s` : ""));
+  const fl = sm.flown;
+  if (fl) {
+    const where = fl.xy_m ? ` near (${fl.xy_m[0].toFixed(2)}, ${fl.xy_m[1].toFixed(2)}) m` : "";
+    const when = fl.t_s !== null && fl.t_s !== undefined ? ` at t ${fl.t_s.toFixed(1)} s` : "";
+    item("separation", `${fmt(fl.min_separation_m, 3, " m")} between ${fl.pair ? fl.pair.join(" and ") : "–"}${when}${where}` +
+         ` (d_min ${sm.d_min_m} m)`, fl.min_separation_m < sm.d_min_m ? "bad" : "");
+    item("clearance", `${fmt(fl.min_clearance_m, 3, " m")} beyond the UAV radius (${sm.uav_radius_m} m), ${fl.clearance_uav || "–"}`,
+         fl.min_clearance_m < 0 ? "bad" : "");
+    item("judged", `${fl.source} by planner.verify: ${fl.violations ? `${fl.violations} violation(s)` : "no violation"}`,
+         fl.violations ? "bad" : "");
+  }
+  item("holds", sm.holds.length ? `${sm.holds.length}` : "none");
+  out.appendChild(dl);
+  if (sm.holds.length) {
+    const ul = document.createElement("ul");
+    for (const h of sm.holds) {
+      const li = document.createElement("li");
+      li.textContent = `τ ${fmt(h.tau_s, 1, " s")}: ${h.why}`;
+      ul.appendChild(li);
+    }
+    out.appendChild(ul);
+  }
+  const table = document.createElement("table");
+  table.innerHTML = "<tr><th>vehicle</th><th>arrival error</th><th>largest tracking error</th></tr>";
+  for (const a of sm.arrivals) {
+    const arr = a.arrival_error_s === null || a.arrival_error_s === undefined ? (a.lost ? "lost" : "did not arrive")
+      : `${a.arrival_error_s >= 0 ? "+" : ""}${a.arrival_error_s.toFixed(2)} s`;
+    row(table, [a.name, arr, fmt(a.max_error_m, 3, " m")], a.arrival_error_s === null ? "bad" : "");
+  }
+  out.appendChild(table);
+  if (v && v.problems.length > 1) {
+    const ul = document.createElement("ul");
+    for (const p of v.problems.slice(1)) { const li = document.createElement("li"); li.textContent = p; ul.appendChild(li); }
+    out.appendChild(ul);
   }
 }
 
@@ -451,6 +619,7 @@ async function loadScene() {
   const geo = body.geo;
   $("#origin").textContent = geo ? `origin ${geo.lat_deg.toFixed(6)}°, ${geo.lon_deg.toFixed(6)}° · yaw ${geo.yaw_deg}°` : "";
   buildLegend();
+  $("#key-mark-text").textContent = `every ${body.time_mark_s} s of plan`;
   for (const v of body.vehicles) card(v.name);
   drawStatic();
   drawDynamic();
@@ -464,7 +633,13 @@ function connect() {
     state.lastFrameAt = performance.now();
     state.frames.push(state.lastFrameAt);
     while (state.frames.length && state.lastFrameAt - state.frames[0] > 2000) state.frames.shift();
+    if (f.flight.state !== state.flightState) {
+      const previous = state.flightState;
+      state.flightState = f.flight.state;
+      flightChanged(previous, f.flight.state);
+    }
     recordTrails(f);
+    if (UNDER_WAY.includes(f.flight.state) && performance.now() - state.tracksAt > TRACKS_EVERY_MS) loadTracks();
     if (state.scene && f.plan_version !== state.scene.plan_version && !state.loadingScene) {
       state.loadingScene = true;
       loadScene().finally(() => { state.loadingScene = false; });
@@ -487,44 +662,80 @@ function watchLiveness() {
   live.textContent = fresh ? `live · ${hz.toFixed(0)} Hz` : state.lastFrameAt ? `no data for ${(age / 1000).toFixed(0)} s` : "connecting…";
 }
 
-// --- pan and zoom -------------------------------------------------------------------------------
+// --- pan and zoom: a mouse wheel, one pointer dragging (mouse, finger, pen), two fingers pinching, buttons
+function zoomAt(sx, sy, k) {
+  if (!state.view) return;
+  const [mx, my] = metres(sx, sy);
+  state.view.s *= k;
+  state.view.x0 = mx - (mx - state.view.x0) / k;
+  state.view.y0 = my - (my - state.view.y0) / k;
+  redraw();
+}
+function redraw() { drawStatic(); drawDynamic(); }
+
 function installPanZoom() {
   const svg = $("#map");
+  const local = ev => { const r = svg.getBoundingClientRect(); return [ev.clientX - r.left, ev.clientY - r.top]; };
   svg.addEventListener("wheel", ev => {
-    if (!state.view) return;
     ev.preventDefault();
-    const rect = svg.getBoundingClientRect();
-    const [mx, my] = metres(ev.clientX - rect.left, ev.clientY - rect.top);
-    const k = Math.exp(-ev.deltaY * 0.0015);
-    state.view.s *= k;
-    state.view.x0 = mx - (mx - state.view.x0) / k;
-    state.view.y0 = my - (my - state.view.y0) / k;
-    drawStatic(); drawDynamic();
+    zoomAt(...local(ev), Math.exp(-ev.deltaY * 0.0015));
   }, { passive: false });
-  let drag = null;
-  svg.addEventListener("mousedown", ev => { drag = { x: ev.clientX, y: ev.clientY }; svg.classList.add("dragging"); });
-  window.addEventListener("mouseup", () => { drag = null; svg.classList.remove("dragging"); });
-  svg.addEventListener("mousemove", ev => {
-    if (!state.view) return;
-    const rect = svg.getBoundingClientRect();
-    const [mx, my] = metres(ev.clientX - rect.left, ev.clientY - rect.top);
-    $("#cursor-xy").textContent = `x ${mx.toFixed(2)} m  y ${my.toFixed(2)} m`;
-    if (!drag) return;
-    state.view.x0 -= (ev.clientX - drag.x) / state.view.s;
-    state.view.y0 += (ev.clientY - drag.y) / state.view.s;
-    drag = { x: ev.clientX, y: ev.clientY };
-    drawStatic(); drawDynamic();
+  const pointers = new Map();
+  let pinch = null;
+  // no pointer capture: a click on a vehicle's marker must still reach the marker
+  svg.addEventListener("pointerdown", ev => {
+    pointers.set(ev.pointerId, local(ev));
+    svg.classList.add("dragging");
+    if (pointers.size === 2) {
+      const [a, b] = [...pointers.values()];
+      pinch = Math.hypot(a[0] - b[0], a[1] - b[1]);
+    }
   });
-  svg.addEventListener("mouseleave", () => { $("#cursor-xy").textContent = ""; });
-  svg.addEventListener("dblclick", () => { fitView(); drawStatic(); drawDynamic(); });
-  $("#fit").addEventListener("click", () => { fitView(); drawStatic(); drawDynamic(); });
-  window.addEventListener("resize", () => { fitView(); drawStatic(); drawDynamic(); });
+  const release = ev => {
+    pointers.delete(ev.pointerId);
+    pinch = null;
+    if (!pointers.size) svg.classList.remove("dragging");
+  };
+  window.addEventListener("pointerup", release);
+  window.addEventListener("pointercancel", release);
+  svg.addEventListener("pointermove", ev => {
+    if (!state.view) return;
+    const [sx, sy] = local(ev);
+    const [mx, my] = metres(sx, sy);
+    $("#cursor-xy").textContent = `x ${mx.toFixed(2)} m  y ${my.toFixed(2)} m`;
+    const before = pointers.get(ev.pointerId);
+    if (!before) return;
+    pointers.set(ev.pointerId, [sx, sy]);
+    if (pointers.size === 2 && pinch) {
+      const [a, b] = [...pointers.values()], d = Math.hypot(a[0] - b[0], a[1] - b[1]);
+      if (d > 0) zoomAt((a[0] + b[0]) / 2, (a[1] + b[1]) / 2, d / pinch);
+      pinch = d;
+      return;
+    }
+    state.view.x0 -= (sx - before[0]) / state.view.s;
+    state.view.y0 += (sy - before[1]) / state.view.s;
+    redraw();
+  });
+  svg.addEventListener("pointerleave", () => { $("#cursor-xy").textContent = ""; });
+  svg.addEventListener("dblclick", () => { fitView(); redraw(); });
+  const centre = () => { const r = plotRect(); return [r.x + r.w / 2, r.y + r.h / 2]; };
+  $("#fit").addEventListener("click", () => { fitView(); redraw(); });
+  $("#zoom-in").addEventListener("click", () => zoomAt(...centre(), 1.5));
+  $("#zoom-out").addEventListener("click", () => zoomAt(...centre(), 1 / 1.5));
+  // the map's own size, not only the window's: a toolbar that wraps onto another row, or a panel
+  // that grows, changes it too (the still layers would be left drawn for the old size)
+  new ResizeObserver(() => { fitView(); redraw(); }).observe(svg);
+  $("#legend").addEventListener("toggle", () => { fitView(); redraw(); });
 }
 
 async function main() {
   // the token came in the address (?token=...): the daemon has set it as a cookie; do not leave it in view
   if (new URLSearchParams(location.search).has("token")) history.replaceState(null, "", location.pathname + location.hash);
-  for (const b of document.querySelectorAll("#actions button")) b.addEventListener("click", () => act(b.dataset.action, b));
+  for (const b of document.querySelectorAll("#actions button")) {
+    b.dataset.what = b.title;
+    b.addEventListener("click", () => act(b.dataset.action, b));
+  }
+  if (window.innerWidth < NARROW_PX) $("#legend").open = false;  // on a phone the key would cover the map
   $("#show-lrcg").addEventListener("change", async () => {
     if ($("#show-lrcg").checked && !state.lrcg) {
       try { state.lrcg = (await api("GET", "/view/lrcg")).body; } catch (err) { log(`LRCG: ${err.message}`, "error"); }
@@ -534,6 +745,7 @@ async function main() {
   $("#show-rings").addEventListener("change", drawDynamic);
   installPanZoom();
   try { await loadScene(); } catch (err) { log(`the daemon did not answer: ${err.message}`, "error"); }
+  await loadTracks();
   connect();
   setInterval(watchLiveness, 250);
 }
