@@ -164,6 +164,8 @@ def run(args) -> int:
                     flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
                 except FlightFailed as exc:
                     print(f"flight {flight.state.value}: {exc}")
+            if view is not None:
+                view.source.links_closed = True  # the page must not call a link this demo closed lost
             names = [v.name for v in fleet.vehicles]
             logs = [read_log(p) for p in server.write_logs(out / "logs")]
         finally:

@@ -265,12 +265,26 @@ def test_the_page_shows_the_fleet_flying_and_holding_in_a_browser(tmp_path, caps
                 arg=names, timeout=20_000)
             assert all(server.vehicle(v.sysid).mode == COPTER_MODES["GUIDED"] for v in server.fleet.vehicles)
             assert "operator hold" in page.inner_text("#alerts")
+            so_far = page.inner_text("#sep-so-far")  # the fleet's closest pair so far, by name
+            assert re.search(r"uav\d – uav\d\s+\d+\.\d\d m at τ", so_far), so_far
             shot = tmp_path / "live-view-holding.png"
             page.screenshot(path=str(shot))
             ARTIFACTS.mkdir(exist_ok=True)
             shutil.copy(shot, ARTIFACTS / shot.name)
             with capsys.disabled():
                 print(f"\nlive view screenshot: {shot} (and {ARTIFACTS / shot.name})")
+            # on a phone and a tablet too: the map, the fleet's state, tau, the alerts, Hold and Abort
+            # on screen and not covered (tests/test_web_layout.py checks eight vehicles the same way)
+            from .test_web_layout import SIZES, assert_in_view, assert_map_usable
+
+            for width, height in SIZES:
+                page.set_viewport_size({"width": width, "height": height})
+                page.wait_for_timeout(300)
+                page.screenshot(path=str(ARTIFACTS / f"live-view-holding-{width}x{height}.png"))
+                assert_in_view(page, ["#fleet-state", "#tau", "#fleet-box", "#alerts li", "button[data-action=resume]",
+                                      "button[data-action=hold]", "button[data-action=abort]"])
+                assert_map_usable(page, width, height)
+            page.set_viewport_size({"width": 1400, "height": 860})
 
             page.click("button[data-action=abort]")
             page.click("#confirm-cancel")  # abort asks first; cancelled, the fleet still holds
@@ -279,6 +293,17 @@ def test_the_page_shows_the_fleet_flying_and_holding_in_a_browser(tmp_path, caps
             page.click("#confirm-ok")
             page.wait_for_function("document.querySelector('#fleet-state').dataset.state === 'aborted'",
                                    timeout=20_000)
+            # the flight has ended: its summary and verdict, nothing to start, hold or resume, the
+            # clock's lateness no longer counting
+            page.wait_for_selector("#summary .verdict-line:has-text('FLIGHT FAILED')", timeout=40_000)
+            assert "aborted" in page.inner_text("#summary")
+            for action in ("start", "hold", "resume"):
+                assert page.is_disabled(f"button[data-action={action}]"), action
+            behind = page.inner_text("#behind")
+            page.wait_for_timeout(1500)
+            assert page.inner_text("#behind") == behind
+            assert page.eval_on_selector_all("#layer-trails polyline.trail", "es => es.length") == 3
+            page.screenshot(path=str(ARTIFACTS / "live-view-aborted.png"))
             assert not errors, errors
             browser.close()
     finally:

@@ -109,6 +109,10 @@ def test_after_a_landing_quiet_links_are_no_alarm_but_a_silent_armed_vehicle_is(
     f = frame(station)
     assert [a["text"] for a in f["alerts"] if "link lost" in a["text"]] == ["uav2: link lost (no HEARTBEAT for "
                                                                              f"{f['vehicles'][1]['link_age_s']:.1f} s)"]
+    station.links_closed = True  # the demo let go of its links: silence is no news of the vehicles
+    f = frame(station)
+    assert not [a for a in f["alerts"] if "link lost" in a["text"]] and f["vehicles"][1]["link"] == "closed"
+    station.links_closed = False
     station.flight.state = FlightState.RUNNING  # while it flies every lost link is an alarm
     at(station, {"uav1": (1.0, 1.0)}, armed=False, lost=True)
     assert any(a["text"].startswith("uav1: link lost") for a in frame(station)["alerts"])
@@ -348,8 +352,21 @@ def test_the_page_after_the_flight_shows_its_summary(chromium, width, height):
         assert len(off) == 8 and max(off) < 3, off
         violations = page.eval_on_selector_all("#layer-marks g.violation-mark", "es => es.length")
         assert violations == (0 if width != 768 else 2)
+        assert page.get_attribute("#map-pane", "data-verdict") == ("ok" if width != 768 else "failed")
         shot(page, f"live-view-ended-{width}x{height}.png")
         assert not errors, errors
         page.close()
     finally:
         api.stop()
+
+
+def test_the_supervisor_names_the_closest_pair_so_far_and_when():
+    """What the page shows as the closest pair so far during a flight is the supervisor's own
+    measure (``FlightReport.min_separation_*``), with the two names and the fleet time."""
+    from .test_supervisor import fly_steps, setup
+
+    clock, fly, links, sup = setup()
+    fly_steps(clock, fly, links, sup, 30)
+    rep = sup.report
+    assert rep.min_separation_pair == ("uav1", "uav2") and rep.min_separation_m == pytest.approx(4.0, abs=0.05)
+    assert 0.0 <= rep.min_separation_tau_s <= sup.fleet_clock.tau_s

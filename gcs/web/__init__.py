@@ -143,6 +143,7 @@ class ViewSource:
     connected: dict | None = None
     verdict: object = None
     flown_tracks: dict | None = None
+    links_closed: bool = False  # the demo has let go of its links (the flight is over)
 
 
 def demo_app(source: ViewSource) -> tuple[FastAPI, ViewState]:

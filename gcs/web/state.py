@@ -201,6 +201,9 @@ class LinkShown(enum.Enum):
     #: vehicle that stops sending then was switched off or its link closed, it is not in the air;
     #: no alarm (an armed one that falls silent after the flight still is one)
     QUIET = "quiet after landing"
+    #: this ground station has closed its links (``gcs demo`` after the flight): nothing is heard
+    #: because nothing is listened to; the last telemetry is shown as it was
+    CLOSED = "closed"
 
 
 def _activity(flight_state: FlightState, mode: str | None, armed: bool, speed: float | None,
@@ -350,7 +353,9 @@ def frame(station) -> dict:
             continue
         hb_age = None if tel.last_heartbeat is None else now - tel.last_heartbeat
         shown = LinkShown.LOST if link.lost else LinkShown.OK
-        if shown is LinkShown.LOST and state in ENDED_STATES and not tel.armed and tel.last_heartbeat is not None:
+        if shown is LinkShown.LOST and getattr(station, "links_closed", False):
+            shown = LinkShown.CLOSED
+        elif shown is LinkShown.LOST and state in ENDED_STATES and not tel.armed and tel.last_heartbeat is not None:
             shown = LinkShown.QUIET
         mode = mavutil.mode_mapping_acm.get(tel.mode) if tel.mode is not None else None
         speed = None if tel.vel_ne_m_s is None else math.hypot(*tel.vel_ne_m_s)
@@ -378,7 +383,7 @@ def frame(station) -> dict:
         if shown is LinkShown.LOST:
             alerts.append({"level": "error", "text": f"{v.name}: link lost"
                            + (f" (no HEARTBEAT for {hb_age:.1f} s)" if hb_age is not None else "")})
-        if shown is not LinkShown.QUIET:  # the last word of a vehicle switched off is no warning
+        if shown is LinkShown.OK or shown is LinkShown.LOST:  # a quiet or closed link's last word is old news
             if tel.gps_fix is not None and tel.gps_fix < mav.GPS_FIX_TYPE_3D_FIX:
                 alerts.append({"level": "warning", "text": f"{v.name}: GPS {_gps_fix_name(tel.gps_fix)}"})
             if tel.battery_pct is not None and 0 <= tel.battery_pct < LOW_BATTERY_PCT:
@@ -461,14 +466,12 @@ def marks_part(station) -> dict:
     report = _report_of(f)
     sup = getattr(f, "supervisor", None)
     flyable = getattr(sup, "flyable", None) or getattr(_flying_plan(f), "flyable", None)
-    holds = []
-    for tau, why in (getattr(report, "holds", None) or []):
-        points = {}
-        if flyable is not None:
-            for name, path in flyable.paths.items():
-                x, y = path.state(np.array([tau]))[0][0]
-                points[name] = [round(float(x), 3), round(float(y), 3)]
-        holds.append({"tau_s": _finite(tau), "why": why, "points": points})
+    began = list(getattr(report, "holds", None) or [])
+    taus = np.array([tau for tau, _ in began], dtype=float)
+    where = {} if flyable is None or not began else \
+        {name: np.round(path.state(taus)[0], 3) for name, path in flyable.paths.items()}  # one call a vehicle
+    holds = [{"tau_s": _finite(tau), "why": why, "points": {n: xy[k].tolist() for n, xy in where.items()}}
+             for k, (tau, why) in enumerate(began)]
     verdict = getattr(station, "verdict", None)
     marks = [] if verdict is None else verdict.marks
     first = None if not marks else {"label": marks[0].label,
@@ -519,21 +522,20 @@ def summary_part(station, state: FlightState) -> dict | None:
 
 
 def decimate(xy, step_m: float = TRACK_STEP_M, max_points: int = TRACK_MAX_POINTS) -> list[list[float]]:
-    """A track for drawing: points at least ``step_m`` apart (the last one always kept), then, if
-    still more than ``max_points``, every k-th."""
+    """A track for drawing: a point each time it has gone ``step_m`` further along (the first and
+    last always kept; a vehicle standing still adds none), then, if still more than
+    ``max_points``, every k-th. Vectorised: a view's request must not hold up the flight's loop."""
     xy = np.asarray(xy, dtype=float).reshape(-1, 2)
     if len(xy) == 0:
         return []
-    keep, last = [0], xy[0]
-    for k in range(1, len(xy)):
-        if math.hypot(xy[k, 0] - last[0], xy[k, 1] - last[1]) >= step_m:
-            keep.append(k)
-            last = xy[k]
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    bucket = np.floor(along / step_m)
+    keep = np.nonzero(np.diff(bucket, prepend=-1.0) > 0)[0]
     if keep[-1] != len(xy) - 1:
-        keep.append(len(xy) - 1)
+        keep = np.append(keep, len(xy) - 1)
     if len(keep) > max_points:
         stride = math.ceil(len(keep) / max_points)
-        keep = keep[::stride] + ([keep[-1]] if (len(keep) - 1) % stride else [])
+        keep = np.unique(np.append(keep[::stride], keep[-1]))
     return np.round(xy[keep], 3).tolist()
 
 

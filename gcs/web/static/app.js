@@ -243,7 +243,7 @@ function drawDynamic() {
     const [sx, sy] = px(...v.xy_m);
     g.setAttribute("transform", `translate(${sx.toFixed(1)},${sy.toFixed(1)})`);
     g.dataset.x = v.xy_m[0]; g.dataset.y = v.xy_m[1];
-    g.classList.toggle("lost", v.link !== "ok" && v.link !== "quiet after landing");
+    g.classList.toggle("lost", v.link === "lost");
     g.classList.toggle("selected", state.selected === v.name);
     const arrow = g.querySelector(".arrow"), dot = g.querySelector(".dot");
     const heading = v.heading_deg;
@@ -348,9 +348,11 @@ function updatePanels(f) {
     a.dataset.activity = v.activity || "";
     const link = setField(c, "link", v.link === "ok" ? `link ok · ${fmt(v.link_age_s, 1, " s")}` :
                           v.link === "lost" ? `LINK LOST · ${fmt(v.link_age_s, 1, " s")}` :
-                          v.link === "quiet after landing" ? "landed · quiet" : (v.link || "no link"));
+                          v.link === "quiet after landing" ? "landed · quiet" :
+                          v.link === "closed" ? "link closed" : (v.link || "no link"));
     link.title = v.link === "quiet after landing" ? "the flight has ended and this vehicle said it was disarmed: " +
-      "it has stopped sending (switched off, or the ground station let go of the link)" : "";
+      "it has stopped sending (switched off, or its link was closed)" :
+      v.link === "closed" ? "the ground station has closed this link: what is shown is the last telemetry" : "";
     link.dataset.link = v.link || "";
     if (v.link === "never connected") continue;
     const mode = setField(c, "mode", `${v.mode || "?"} · ${v.armed ? "armed" : "disarmed"}`);
@@ -439,6 +441,8 @@ function updateSummary(sm) {
   state.summaryKey = key;
   box.hidden = !sm;
   badge.hidden = !(sm && sm.verdict);
+  // a failed flight's map must not look like a good one's: it gets a red frame
+  $("#map-pane").dataset.verdict = !sm || !sm.verdict ? "" : sm.verdict.ok ? "ok" : "failed";
   if (!sm) return;
   const out = $("#summary");
   out.replaceChildren();
@@ -725,6 +729,14 @@ function installPanZoom() {
   // the map's own size, not only the window's: a toolbar that wraps onto another row, or a panel
   // that grows, changes it too (the still layers would be left drawn for the old size)
   new ResizeObserver(() => { fitView(); redraw(); }).observe(svg);
+  // the key folds when the window becomes phone-narrow (it would cover the map) and opens again
+  // when it becomes wide; in between it stays as the operator left it
+  let narrow = window.innerWidth < NARROW_PX;
+  window.addEventListener("resize", () => {
+    const now = window.innerWidth < NARROW_PX;
+    if (now !== narrow) $("#legend").open = !now;
+    narrow = now;
+  });
   $("#legend").addEventListener("toggle", () => { fitView(); redraw(); });
 }
 
