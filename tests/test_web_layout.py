@@ -7,12 +7,9 @@ The stations here have no vehicles behind them: links whose telemetry the test w
 straight lines made flyable, a flight object in the state the test wants."""
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
-import shutil
 import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
