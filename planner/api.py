@@ -227,13 +227,14 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
             where = f"UAV {u.name!r}: {what} ({p[0]:.3f}, {p[1]:.3f})"
             if not grid.contains(p):
                 x0, y0, x1, y1 = grid.bounds_m
-                raise TaskError(f"{where} is outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m")
+                raise TaskError(f"{where} is outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m", uavs=(u.name,))
             clearance = float(checker.point_clearance(p)[0])
             if clearance < 0:
-                raise TaskError(f"{where} is in an obstacle once obstacles are inflated by {task.describe_radius()}")
+                raise TaskError(f"{where} is in an obstacle once obstacles are inflated by {task.describe_radius()}",
+                                uavs=(u.name,))
             if field.radius_at(p) <= 0:
                 raise TaskError(f"{where} is only {clearance:.3f} m clear of the inflated obstacles; "
-                                f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)")
+                                f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)", uavs=(u.name,))
 
 
 def improve_rounds(config: PlannerConfig, n: int) -> int:
@@ -351,12 +352,13 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
             starts.append(attach_point(base, u.start, "start", index))
             goals.append(attach_point(base, u.goal, "goal", index))
         except PlannerError as exc:
-            raise TaskError(f"UAV {u.name!r}: {exc}") from None
+            raise TaskError(f"UAV {u.name!r}: {exc}", uavs=(u.name,)) from None
     comp = base.components()
     for u, s, g in zip(task.uavs, starts, goals):
         if comp[s] != comp[g]:
             raise TaskError(f"UAV {u.name!r}: goal ({u.goal[0]:.3f}, {u.goal[1]:.3f}) cannot be reached from "
-                            f"start ({u.start[0]:.3f}, {u.start[1]:.3f}): they lie in different free regions")
+                            f"start ({u.start[0]:.3f}, {u.start[1]:.3f}): they lie in different free regions",
+                            uavs=(u.name,))
     stats["attach_s"] = time.perf_counter() - t0
 
     limits = SearchLimits(config.max_expansions, deadline, config.wait_s)

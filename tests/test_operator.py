@@ -40,9 +40,6 @@ def test_the_gps_fix_has_one_wording_from_pymavlinks_names():
     assert [gps_fix_name(k) for k in range(9)] == ["no GPS", "no fix", "2D fix", "3D fix", "DGPS", "RTK float",
                                                    "RTK fixed", "static", "PPP"]
     assert gps_fix_name(None) is None and gps_fix_name(200) == "GPS_FIX_TYPE 200"
-    from gcs.web.state import GPS_FIX_NAMES  # the page's words are the CLI's
-
-    assert {k: gps_fix_name(k) for k in GPS_FIX_NAMES} == GPS_FIX_NAMES
 
 
 def _row(**kw):

@@ -19,7 +19,7 @@ from gcs.daemon import DaemonThread, create_app
 from gcs.flight import ClockAtEnd, FlightState
 from gcs.supervisor import FlightReport, Snapshot, SupervisorState
 from gcs.verdict import Mark, Verdict
-from gcs.web.state import PALETTE, TRACK_MAX_POINTS, TRACK_STEP_M, decimate, frame, scene, tracks_json, ViewCache
+from gcs.web.state import TRACK_MAX_POINTS, TRACK_STEP_M, decimate, frame, scene, tracks_json, ViewCache
 from planner.flyable import flyable_plan
 from planner.solution import SOLVED, Solution, TimedPath
 from planner.verify import VerifyReport
@@ -192,7 +192,9 @@ def _lab(hex_colour: str) -> np.ndarray:
 def test_the_vehicle_colours_are_far_apart():
     sc = scene(flying_station(), ViewCache())
     colours = [v["colour"] for v in sc["vehicles"]]
-    assert colours == list(PALETTE[:8])
+    from planner.draw import palette
+
+    assert colours == ["#{:02x}{:02x}{:02x}".format(*rgb) for rgb in palette(8)]  # paths.png's colours
     labs = [_lab(c) for c in colours]
     closest = min(float(np.linalg.norm(a - b)) for i, a in enumerate(labs) for b in labs[i + 1:])
     assert closest > 25.0, closest  # CIE76: the old palette had uav4/uav8 and uav2/uav7 close

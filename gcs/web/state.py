@@ -27,16 +27,12 @@ from planner.maps.grid import OccupancyGrid
 from planner.maps.mapio import load_map
 
 from ..flight import FlightState
+from ..link import gps_fix_name
 from ..planning import plan_fleet
 from ..supervisor import SupervisorState
 
 PATH_SAMPLE_S = 0.2  # the planned trajectories are drawn from samples this far apart in fleet time
 TIME_MARK_S = 5.0  # a mark along every planned path each time this much fleet time has passed
-#: the page's vehicle colours: Tableau 10 (a qualitative palette made for telling lines apart;
-#: the 8 first ones at least 30 CIE76 units apart), the most legible first; a fleet of more takes
-#: ``planner.draw.palette``'s farthest-point colours, distinct for any number
-PALETTE = ("#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1", "#ff9da7",
-           "#9c755f", "#bab0ac")
 #: a flown track is sent to the page with points at least this far apart, and at most this many
 TRACK_STEP_M = 0.05
 TRACK_MAX_POINTS = 2000
@@ -50,16 +46,6 @@ UNDER_WAY_STATES = frozenset({FlightState.CHECKING, FlightState.ARMING, FlightSt
                               FlightState.HOLDING, FlightState.ENDING})
 #: a flight in one of these has ended: the page shows its summary
 ENDED_STATES = frozenset({FlightState.DONE, FlightState.ABORTED, FlightState.FAILED})
-
-
-#: GPS_FIX_TYPE as an operator reads it
-GPS_FIX_NAMES = {mav.GPS_FIX_TYPE_NO_GPS: "no GPS", mav.GPS_FIX_TYPE_NO_FIX: "no fix", mav.GPS_FIX_TYPE_2D_FIX: "2D fix",
-                 mav.GPS_FIX_TYPE_3D_FIX: "3D fix", mav.GPS_FIX_TYPE_DGPS: "DGPS", mav.GPS_FIX_TYPE_RTK_FLOAT: "RTK float",
-                 mav.GPS_FIX_TYPE_RTK_FIXED: "RTK fixed", mav.GPS_FIX_TYPE_STATIC: "static", mav.GPS_FIX_TYPE_PPP: "PPP"}
-
-
-def _gps_fix_name(fix: int | None) -> str | None:
-    return None if fix is None else GPS_FIX_NAMES.get(fix, f"fix type {fix}")
 
 
 def _finite(x) -> float | None:
@@ -132,9 +118,8 @@ def plan_version(station) -> int:
 
 
 def vehicle_colours(n: int) -> list[str]:
-    """The page's colour of each of ``n`` vehicles, in fleet order (``PALETTE``)."""
-    if n <= len(PALETTE):
-        return list(PALETTE[:n])
+    """The page's colour of each of ``n`` vehicles, in fleet order: ``planner.draw.palette``, the
+    colours of paths.png too, so that a vehicle is one colour wherever it is drawn."""
     return ["#{:02x}{:02x}{:02x}".format(*rgb) for rgb in palette(n)]
 
 
@@ -369,7 +354,7 @@ def frame(station) -> dict:
         entry.update(
             link=shown.value, link_age_s=_finite(hb_age),
             position_age_s=None if tel.position_at is None else _finite(now - tel.position_at),
-            mode=mode, armed=bool(tel.armed), gps_fix=_gps_fix_name(tel.gps_fix), satellites=tel.satellites,
+            mode=mode, armed=bool(tel.armed), gps_fix=gps_fix_name(tel.gps_fix), satellites=tel.satellites,
             battery_pct=tel.battery_pct, battery_v=_finite(tel.battery_v), mission_seq=tel.mission_seq,
             xy_m=None if xy is None else [round(float(xy[0]), 3), round(float(xy[1]), 3)],
             alt_rel_m=_finite(tel.alt_rel_m), speed_m_s=_finite(speed), heading_deg=_heading_map_deg(fleet.geo, tel),
@@ -385,7 +370,7 @@ def frame(station) -> dict:
                            + (f" (no HEARTBEAT for {hb_age:.1f} s)" if hb_age is not None else "")})
         if shown is LinkShown.OK or shown is LinkShown.LOST:  # a quiet or closed link's last word is old news
             if tel.gps_fix is not None and tel.gps_fix < mav.GPS_FIX_TYPE_3D_FIX:
-                alerts.append({"level": "warning", "text": f"{v.name}: GPS {_gps_fix_name(tel.gps_fix)}"})
+                alerts.append({"level": "warning", "text": f"{v.name}: GPS {gps_fix_name(tel.gps_fix)}"})
             if tel.battery_pct is not None and 0 <= tel.battery_pct < LOW_BATTERY_PCT:
                 alerts.append({"level": "warning", "text": f"{v.name}: battery {tel.battery_pct} %"})
         vehicles.append(entry)
