@@ -437,23 +437,17 @@ _ROW_KEYS = ("system_status", "lat_deg", "lon_deg", "heading_deg", "ground_speed
 
 
 def _status_rows_from_daemon(args) -> list[dict]:
-    """The daemon's GET /vehicles as status rows; during its flight they carry the schedule error."""
+    """The daemon's GET /vehicles as status rows: each vehicle's ``status`` (the row this command
+    makes from its own links, made by the daemon's) with the daemon's link state and, during its
+    flight, the schedule error."""
     from .daemon import call, read_token
-    from .link import gps_fix_name
 
     rows = []
     for v in call(args.daemon, "GET", "/vehicles", read_token(args.token_file)):
-        t = v.get("telemetry") or {}
-        rows.append({**dict.fromkeys(_ROW_KEYS), "name": v["name"], "state": v["state"], "connected": v["connected"], "error": v["error"],
-                     "heartbeat_age_s": v["heartbeat_age_s"], "mode": t.get("mode_name") or t.get("mode"),
-                     "armed": bool(t.get("armed")), "x_m": v.get("x_m"), "y_m": v.get("y_m"),
-                     "lat_deg": t.get("lat_deg"), "lon_deg": t.get("lon_deg"),
-                     "alt_rel_m": t.get("alt_rel_m"), "gps_fix": t.get("gps_fix"),
-                     "gps_fix_name": gps_fix_name(t.get("gps_fix")), "satellites": t.get("satellites"),
-                     "battery_pct": t.get("battery_pct"), "mission_item": t.get("mission_seq"),
-                     "schedule_error_m": v.get("schedule_error_m"), "signing": v.get("signing"),
-                     "dropped_packets": v["dropped_packets"],
-                     "peer": v["peer"]})
+        row = {**dict.fromkeys(_ROW_KEYS), **(v.get("status") or {"name": v["name"]})}
+        row.update(state=v["state"], connected=v["connected"], error=v["error"], heartbeat_age_s=v["heartbeat_age_s"],
+                   schedule_error_m=v.get("schedule_error_m"))
+        rows.append(row)
     return rows
 
 

@@ -90,6 +90,8 @@ class VehicleOut(BaseModel):
     signing: str | None = Field(None, description="a signing problem that explains missing traffic, else null")
     schedule_error_m: float | None = Field(
         None, description="during a flight: distance from its place on the plan at the fleet clock (m); else null")
+    status: dict | None = Field(None, description="the vehicle's row of `gcs status --json` (position, heading, "
+                                                "ground speed, GPS, EKF, battery, mission, distance to its start)")
 
 
 # --- results of the operations ----------------------------------------------------------------

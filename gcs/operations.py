@@ -113,24 +113,26 @@ class FleetLinks:
         ``on_board``: what a download of each vehicle's mission showed against the fleet
         (``mission_problem``: None when it could be the fleet's mission); never downloaded here,
         as the fleet lock publishes these rows every second."""
-        rows = []
-        for v in self.fleet.vehicles:
-            r = (connected or {}).get(v.name)
-            link = self.links.get(v.name)
-            t = link.telemetry if link else None
-            heard = link is not None and math.isfinite(link.age_s("HEARTBEAT"))
-            rows.append({"name": v.name, "state": link.state.value if link else "unavailable",
-                         "connected": r.ok if r else heard, "error": r.error if r else (None if heard else "not heard"),
-                         "heartbeat_age_s": _finite_or_none(link.age_s("HEARTBEAT")) if link else None,
-                         "signing": link.signing_problem() if link else None,
-                         **self._telemetry_fields(v, t),
-                         "mission_on_board": None if on_board is None or v.name not in on_board
-                         else (on_board[v.name] or "take-off at its start, last waypoint at its goal"),
-                         "plan_mission_items": self.verified_items.get(v.name),
-                         "schedule_error_m": None,  # only a flight has a schedule: ask the daemon that flies it
-                         "dropped_packets": None if not link else dict(link.dropped),
-                         "peer": None if not link or link.peer is None else f"{link.peer[0]}:{link.peer[1]}"})
-        return rows
+        return [self.status_row(v.name, (connected or {}).get(v.name), on_board) for v in self.fleet.vehicles]
+
+    def status_row(self, name: str, r: VehicleResult | None = None, on_board: dict[str, str | None] | None = None
+                   ) -> dict:
+        """One vehicle's row of ``status_rows`` (the daemon's /vehicles carries it too)."""
+        v = self.specs[name]
+        link = self.links.get(v.name)
+        t = link.telemetry if link else None
+        heard = link is not None and math.isfinite(link.age_s("HEARTBEAT"))
+        return {"name": v.name, "state": link.state.value if link else "unavailable",
+                 "connected": r.ok if r else heard, "error": r.error if r else (None if heard else "not heard"),
+                 "heartbeat_age_s": _finite_or_none(link.age_s("HEARTBEAT")) if link else None,
+                 "signing": link.signing_problem() if link else None,
+                 **self._telemetry_fields(v, t),
+                 "mission_on_board": None if on_board is None or v.name not in on_board
+                 else (on_board[v.name] or "take-off at its start, last waypoint at its goal"),
+                 "plan_mission_items": self.verified_items.get(v.name),
+                 "schedule_error_m": None,  # only a flight has a schedule: ask the daemon that flies it
+                 "dropped_packets": None if not link else dict(link.dropped),
+                 "peer": None if not link or link.peer is None else f"{link.peer[0]}:{link.peer[1]}"}
 
     def _telemetry_fields(self, v: VehicleSpec, t) -> dict:
         """What a vehicle's telemetry says of it, for a status row (None where it said nothing yet)."""

@@ -135,6 +135,7 @@ class GroundStation:
         return M.VehicleOut(
             x_m=None if xy is None else round(float(xy[0]), 3), y_m=None if xy is None else round(float(xy[1]), 3),
             schedule_error_m=self.schedule_error_m(name), signing=None if link is None else link.signing_problem(),
+            status=self.links.status_row(name),
             name=name, url=spec.url, sysid=spec.sysid, state=state, connected=state in M.USABLE,
             heartbeat_age_s=None if age is None else round(age, 2), error=why, reboots=0 if t is None else t.reboots,
             dropped_packets={} if link is None else dict(link.dropped),

@@ -249,6 +249,9 @@ def test_status_through_the_daemon_shows_where_each_vehicle_is(daemon, sim, monk
         assert abs(row["x_m"] - v.start[0]) < 0.5 and abs(row["y_m"] - v.start[1]) < 0.5, row
         assert row["gps_fix"] >= 3 and row["battery_pct"] > 0 and row["heartbeat_age_s"] < 2.0
         assert row["schedule_error_m"] is None  # no flight, no schedule
+        # the fields of the command's own status, made by the daemon's links
+        assert row["gps_fix_name"] == "3D fix" and row["battery_v"] > 10 and row["ekf_ok"] is True
+        assert row["lat_deg"] is not None and row["heading_deg"] is not None and row["start_distance_m"] < 0.5
 
 
 def test_during_a_flight_a_vehicle_shows_how_far_it_is_off_its_schedule(offline, monkeypatch):
