@@ -48,6 +48,7 @@ from planner.task import bodies_overlap_message, is_number, name_problem, unknow
 from .build import END_ACTIONS
 from .errors import MissionFormatError
 from .geo import GeoFrame
+from .signing_key import decode_signing_key
 
 # [planner]: kind and (low, high, low is allowed); numbers outside are refused on load
 PLANNER_KEYS = {"lam": (float, (0.0, 1.0, False)), "seed": (int, (0, 2**63 - 1, True)),
@@ -64,7 +65,6 @@ NETWORK_SCHEMES = ("udpin", "udpout", "udp", "udpbcast", "tcp", "tcpin")
 STANDARD_BAUDS = (1200, 2400, 4800, 9600, 19200, 38400, 57600, 111100, 115200, 230400, 256000, 460800, 500000,
                   921600, 1500000, 2000000)
 DEFAULT_BAUD = 57600  # a telemetry radio's (SiK) and ArduPilot's TELEM1 default
-SIGNING_KEY_BYTES = 32
 _HOST_LABEL = re.compile(r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?\Z")
 _WINDOWS_PORT = re.compile(r"COM[1-9][0-9]{0,2}\Z", re.IGNORECASE)
 URL_FORMS = "udpin:HOST:PORT, udpout:HOST:PORT, udpbcast:HOST:PORT, tcp:HOST:PORT, tcpin:HOST:PORT or " \
@@ -140,20 +140,7 @@ def read_signing_key(path) -> bytes:
         data = read_capped(path, SIGNING_KEY_CAP_BYTES, "the signing key file")
     except UnreadableFile as exc:
         raise ValueError(str(exc)) from None
-    if len(data) == SIGNING_KEY_BYTES:
-        key = data
-    else:
-        text = data.strip()
-        try:
-            key = bytes.fromhex(text.decode("ascii")) if len(text) == 2 * SIGNING_KEY_BYTES else b""
-        except (UnicodeDecodeError, ValueError):
-            key = b""
-        if len(key) != SIGNING_KEY_BYTES:
-            raise ValueError(f"the signing key file {str(path)!r} must hold {SIGNING_KEY_BYTES} bytes or "
-                             f"{2 * SIGNING_KEY_BYTES} hexadecimal digits, it holds {len(data)} bytes")
-    if not any(key):
-        raise ValueError(f"the signing key in {str(path)!r} is all zeros (MAVLink's way of saying: no signing)")
-    return key
+    return decode_signing_key(data, path)
 
 
 @dataclass(frozen=True)

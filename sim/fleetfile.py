@@ -25,6 +25,7 @@ from pathlib import Path
 
 from mission_io.errors import MissionFormatError
 from mission_io.geo import GeoFrame
+from mission_io.signing_key import decode_signing_key
 
 from .errors import FleetFileError, SimError
 from .vehicle import VehicleConfig
@@ -38,7 +39,6 @@ LOCAL_HOSTS = ("127.0.0.1", "localhost")
 TOP_KEYS = ("map", "d_min_m", "speed_m_s", "max_speed_m_s", "uav_radius_m", "geo", "planner", "flight", "uav")
 GEO_KEYS = ("lat_deg", "lon_deg", "alt_amsl_m", "yaw_deg")
 UAV_KEYS = ("name", "url", "sysid", "alt_rel_m", "start", "goal", "end", "signing_key_file")
-SIGNING_KEY_BYTES = 32
 
 
 def _known(table: dict, known, where: str, src: str) -> None:
@@ -72,19 +72,10 @@ def _read_regular(path, cap_bytes: int, what: str) -> bytes:
 def read_signing_key(path) -> bytes:
     """A MAVLink 2 signing key from a file: 32 raw bytes or 64 hexadecimal digits (SimError if not)."""
     data = _read_regular(path, SIGNING_KEY_CAP_BYTES, "the signing key file")
-    key = data
-    if len(data) != SIGNING_KEY_BYTES:
-        text = data.strip()
-        try:
-            key = bytes.fromhex(text.decode("ascii")) if len(text) == 2 * SIGNING_KEY_BYTES else b""
-        except (UnicodeDecodeError, ValueError):
-            key = b""
-    if len(key) != SIGNING_KEY_BYTES:
-        raise SimError(f"the signing key file {str(path)!r} must hold {SIGNING_KEY_BYTES} bytes or "
-                       f"{2 * SIGNING_KEY_BYTES} hexadecimal digits, it holds {len(data)} bytes")
-    if not any(key):
-        raise SimError(f"the signing key in {str(path)!r} is all zeros (MAVLink's way of saying: no signing)")
-    return key
+    try:
+        return decode_signing_key(data, path)
+    except ValueError as exc:
+        raise SimError(str(exc)) from None
 
 
 def _signing_key(uav: dict, fleet_path: Path, where: str, src: str) -> bytes | None:
