@@ -55,6 +55,8 @@ COMPILE_ESTIMATE = "about 1-2 minutes"
 
 _warm_lock = threading.Lock()
 _warm_s: float | None = None
+#: how many functions the first ``warm_up`` of this process compiled (0: all from numba's cache)
+compiled_at_warm_up = 0
 
 
 def _compile_listener(say: Callable[[str], None] | None):
@@ -101,7 +103,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     once more when it is done; without ``say`` the first line and the end go to the log
     (warning). Nothing is said when everything came from the cache.
     """
-    global _warm_s
+    global _warm_s, compiled_at_warm_up
     with _warm_lock:
         if _warm_s is not None:
             return 0.0
@@ -116,6 +118,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
 
             prepare_maps()
         _warm_s = time.perf_counter() - t0
+        compiled_at_warm_up = notice.compiled
         if notice.compiled:
             done = (f"compiled the planner's kernels in {_warm_s:.0f} s ({notice.compiled} functions); numba's cache "
                     f"keeps them for the next runs")
@@ -198,6 +201,11 @@ class PlannerConfig:
     # improved (11.5 s instead of 3.5 s); measured, 16 keeps every median cost (fleet-scale
     # 8 and 32 UAVs, maze 32 UAVs, the paper's 8-UAV tasks: their longest gap is 7 rounds)
     improve_stall_rounds: int = 16
+    # ... or once at least ``improve_min_stall_rounds`` rounds in a row found none and they took
+    # ``improve_stall_share`` of the time the first plan took (``anytime.stalled``: the stage
+    # stops once it stops finding gains, whatever a round costs)
+    improve_min_stall_rounds: int = 4
+    improve_stall_share: float = 0.25
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
@@ -251,10 +259,12 @@ STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` pe
 LATTICE_MAX_POINTS = 250_000
 
 
-def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict):
+def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict,
+                       deadline: float = math.inf):
     """The 16-connected lattice of the free space (``roadmap.grid_roadmap``) with every UAV's start
     and goal joined to it, for the prioritised fallback and the anytime search; None (logged, and
-    said in ``stats['lattice']``) when a start or goal sees no lattice point. Its spacing grows on
+    said in ``stats['lattice']``) when a start or goal sees no lattice point, or when the deadline
+    passes while it is built (on a 256 x 256 map that takes about a second). Its spacing grows on
     a large map so that the map holds at most ``LATTICE_MAX_POINTS`` lattice cells."""
     import numpy as np
 
@@ -264,7 +274,11 @@ def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stat
     spacing = max(spacing_m, float(np.sqrt((x1 - x0) * (y1 - y0) / LATTICE_MAX_POINTS)))
     t0 = time.perf_counter()
     try:
-        lattice = grid_roadmap(field, task, spacing, knight_moves=True)
+        lattice = grid_roadmap(field, task, spacing, knight_moves=True,
+                               should_stop=lambda: time.perf_counter() > deadline)
+    except PreparationStopped:
+        stats["lattice"] = "off: the time limit ran out while it was built"
+        return None
     except TaskError as exc:
         log.warning("no free-space lattice: %s", exc)
         stats["lattice"] = f"off: {exc}"
@@ -393,7 +407,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         prepared = PreparedSeeds(env.field, task, config, seeds)  # one set for CDPS and the polisher
         search.polish = polisher(env.field, task, config, prepared, search.free_s, deadline)
     if config.lattice_m > 0 and len(task.uavs) > 1:
-        search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats)
+        search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats, deadline)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
     stats.update(result.stats)
@@ -438,8 +452,10 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
+        first_s = time.perf_counter() - t_begin
         paths = improve(paths, search, result, task, config, seeds, until, stats, rounds,
-                        None if anytime else config.improve_stall_rounds)
+                        None if anytime else config.improve_stall_rounds,
+                        None if anytime else (config.improve_min_stall_rounds, config.improve_stall_share * first_s))
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if config.straighten:

@@ -5,6 +5,7 @@ import argparse
 import logging
 import os
 import sys
+import time
 from pathlib import Path
 
 from .errors import PlannerError
@@ -87,8 +88,33 @@ def quiet_on_closed_pipe(run) -> int:
         return 141
 
 
-def main(argv=None) -> int:
+def process_age_s() -> float | None:
+    """Seconds since this process started (Linux: its start time in ``/proc/self/stat`` against
+    ``/proc/uptime``, to the clock tick, 10 ms), or None where that cannot be read."""
+    try:
+        with open("/proc/self/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()  # the command name may hold spaces
+        with open("/proc/uptime") as f:
+            uptime = float(f.read().split()[0])
+        return max(0.0, uptime - int(fields[19]) / os.sysconf("SC_CLK_TCK"))  # field 22: starttime
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def process_started() -> float:
+    """The ``time.perf_counter()`` value at which this process started (interpreter start-up
+    and imports included; now, where that cannot be read): ``python -m planner plan`` counts
+    its ``--time-limit`` from there."""
+    age = process_age_s()
+    return time.perf_counter() - (age or 0.0)
+
+
+def main(argv=None, started: float | None = None) -> int:
+    """The command line; ``started`` (a ``time.perf_counter()`` value, default now) is when the
+    command began, from which ``plan --time-limit`` counts."""
+    started = time.perf_counter() if started is None else started
     args = build_parser().parse_args(argv)
+    args.started = started
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
     return quiet_on_closed_pipe(lambda: _run(args))
 

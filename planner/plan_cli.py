@@ -6,6 +6,7 @@ import threading
 import time
 from pathlib import Path
 
+from . import api
 from .api import PlannerConfig, compile_line, plan, warm_up
 from .cli import HelpFormatter
 from .maps.mapio import load_map
@@ -83,7 +84,9 @@ def add_plan_parser(sub) -> None:
     p.add_argument("--png", type=Path, help="draw the planned paths on the map into this PNG; none when not given")
     p.add_argument("--resolution", type=float, default=0.5,
                    help="metres per cell of a Moving AI .map (ROS maps carry their own)")
-    p.add_argument("--time-limit", type=float, default=30.0, help="planning deadline, seconds")
+    p.add_argument("--time-limit", type=float, default=30.0,
+                   help="seconds from the command's start to its answer: start-up, planning and verification "
+                        "(a first run's one-off compile is not counted; drawing --png is not either)")
     p.add_argument("--max-ct-nodes", type=int, default=PlannerConfig.max_ct_nodes,
                    help="constraint-tree node limit of LRCG-HCBS")
     p.add_argument("--lam", type=float, default=0.6, help="simplification coefficient lambda of eq. (14), in (0, 1]")
@@ -97,14 +100,29 @@ def add_plan_parser(sub) -> None:
     p.set_defaults(func=run_plan)
 
 
-def timeout_reason(sol, time_limit_s: float, max_ct_nodes: int) -> str:
-    """Which limit ran out (``stats['ran_out']``), with the option that sets it."""
+#: what ``plan --time-limit T`` keeps back from planning for the work after it: verifying the
+#: plan (``verify``: every UAV's segments and every pair of UAVs) and printing it, plus the
+#: step a planning stage cannot interrupt (``tests/deadlines.py``). ``after_planning_s``.
+AFTER_PLANNING_S = 0.2
+VERIFY_S_PER_UAV = 0.004
+VERIFY_S_PER_PAIR = 1.0e-4
+
+
+def after_planning_s(n_uavs: int) -> float:
+    """Seconds kept back from ``--time-limit`` for what follows planning (see ``AFTER_PLANNING_S``)."""
+    return AFTER_PLANNING_S + VERIFY_S_PER_UAV * n_uavs + VERIFY_S_PER_PAIR * n_uavs * (n_uavs - 1) / 2
+
+
+def timeout_reason(sol, time_limit_s: float, max_ct_nodes: int, spent_s: float | None = None) -> str:
+    """Which limit ran out (``stats['ran_out']``), with the option that sets it; ``spent_s``: the
+    command's seconds so far (start-up included), else the planning time."""
     what = sol.stats.get("ran_out", "")
     stage = sol.stats.get("timeout_stage", "the search")
     parts = []
     for w in what.split(","):
         if w == "time":
-            parts.append(f"the time limit ran out ({sol.planning_time_s:.1f} s of {time_limit_s:g} s, --time-limit)")
+            spent = f"{spent_s:.1f} s with start-up" if spent_s is not None else f"{sol.planning_time_s:.1f} s"
+            parts.append(f"the time limit ran out ({spent} of {time_limit_s:g} s, --time-limit)")
         elif w == "ct_nodes":
             parts.append(f"the constraint-tree node limit ran out ({sol.stats.get('ct_nodes')} of {max_ct_nodes} "
                          f"nodes, --max-ct-nodes)")
@@ -118,13 +136,21 @@ def timeout_reason(sol, time_limit_s: float, max_ct_nodes: int) -> str:
 
 
 def run_plan(args) -> int:
+    """``--time-limit`` counts from the command's start (``args.started``: the process start when
+    run as ``python -m planner``): start-up, loading the files, planning and verifying. Planning
+    gets what is left after start-up less ``after_planning_s`` for verifying and printing; a
+    first run's compile of the kernels (a minute, said on stderr) restarts the count."""
+    started = getattr(args, "started", None)
+    started = time.perf_counter() if started is None else started
     # the input files first (numpy, YAML, OpenCV: a bad file is said in well under a second), then
-    # the planner: its imports and compiled kernels, compiled once on a first run, outside the deadline
+    # the planner: its imports and compiled kernels, compiled once on a first run
     grid = load_map(args.map, args.resolution)
     task = load_task(args.task)
     config = PlannerConfig(lam=args.lam, seed=args.seed, shortcut_embedding=not args.no_shortcuts,
                            post_processing=not args.no_post, max_ct_nodes=args.max_ct_nodes)
     warm_up(compile_line())
+    if api.compiled_at_warm_up:
+        started = time.perf_counter()  # a one-off compile is not the planner's time
     from .verify import verify
     mode = getattr(args, "progress", "auto")
     if mode == "auto":  # -v logs every stage on its own line; a status line rewritten in place would garble them
@@ -132,18 +158,23 @@ def run_plan(args) -> int:
     else:
         enabled = mode == "always"
     progress = TerminalProgress(enabled=enabled)
+    start_up_s = time.perf_counter() - started
+    budget_s = max(0.0, args.time_limit - start_up_s - after_planning_s(len(task.uavs)))
     try:
-        sol = plan(grid, task, config, deadline_s=args.time_limit, progress=progress,
+        sol = plan(grid, task, config, deadline_s=budget_s, progress=progress,
                    anytime=getattr(args, "anytime", False))
     finally:
         progress.close()
     print(f"status: {sol.status}" + (f" ({sol.message})" if sol.message else ""))
     if sol.status == "timeout":
-        print(f"timeout: {timeout_reason(sol, args.time_limit, args.max_ct_nodes)}")
+        print(f"timeout: {timeout_reason(sol, args.time_limit, args.max_ct_nodes, time.perf_counter() - started)}")
     print(f"planning time: {sol.planning_time_s:.3f} s")
     code = 0 if sol.status == "solved" else 1
+    verify_s = None
     if sol.paths:
+        t0 = time.perf_counter()
         report = verify(grid, task, sol)
+        verify_s = time.perf_counter() - t0
         print(f"sum of arrival times: {sol.sum_of_arrival_times_s:.2f} s")
         if "anytime_first_cost_s" in sol.stats:
             print(f"anytime: first plan {sol.stats['anytime_first_cost_s']:.2f} s, "
@@ -154,6 +185,9 @@ def run_plan(args) -> int:
             code = 1
         for p in sol.paths:
             print(f"  {p.name}: arrives at {p.arrival_s:.2f} s, path {p.length_m:.2f} m")
+    checked = f", verification {verify_s:.2f} s" if verify_s is not None else ""
+    print(f"wall time: {time.perf_counter() - started:.2f} s of --time-limit {args.time_limit:g} s "
+          f"(start-up {start_up_s:.2f} s, planning {sol.planning_time_s:.2f} s{checked})")
     if args.out:
         sol.save(args.out, task)
         print(f"wrote {args.out}")

@@ -17,11 +17,12 @@ def main(argv=None) -> int:
         plan = None
     if plan is not None:
         plan.add_parser(sub)
-    from . import maze, paper, scale
+    from . import maze, packed, paper, scale
 
     paper.add_parser(sub)
     scale.add_parser(sub)
     maze.add_parser(sub)
+    packed.add_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -74,6 +74,10 @@ class Family:
             self._maps[map_seed] = (grid, env, ReferencePlanner(grid, UAV_RADIUS_M))
         return self._maps[map_seed]
 
+    def task(self, env: Environment, n: int, k: int) -> Task:
+        """Instance k of n UAVs on ``env``."""
+        return scale_task(env, n, seed=1000 * n + k)
+
     def bound_s(self, map_seed: int, task: Task) -> float:
         ref = self.get(map_seed)[2]
         total = 0.0
@@ -89,17 +93,20 @@ def run_one(family: Family, n: int, k: int, deadline_s: float, config: PlannerCo
             **plan_kw) -> dict:
     map_seed = k % family.maps
     grid, env, _ = family.get(map_seed)
-    task = scale_task(env, n, seed=1000 * n + k)
+    task = family.task(env, n, k)
     t0 = time.perf_counter()
     sol = plan(grid, task, config, deadline_s=deadline_s, env=env, **plan_kw)
     wall = time.perf_counter() - t0
     row = {"uavs": n, "instance": k, "map_seed": map_seed, "status": sol.status, "time_s": sol.planning_time_s,
            "wall_s": wall, "ct_nodes": sol.stats.get("ct_nodes"), "message": sol.message}
-    for key in ("ran_out", "anytime_first_cost_s", "anytime_rounds", "fallback", "fallback_rounds"):
+    for key in ("ran_out", "timeout_stage", "anytime_first_cost_s", "anytime_rounds", "anytime_improved_rounds",
+                "fallback", "fallback_rounds", "shortcut_s", "hcbs_s", "cdps_s", "anytime_s", "straighten_s"):
         if key in sol.stats:
             row[key] = sol.stats[key]
     if sol.paths:
+        t1 = time.perf_counter()
         rep = verify(grid, task, sol)
+        row["verify_s"] = time.perf_counter() - t1
         lb = family.bound_s(map_seed, task)
         wps = [len(merge_straight(p, speed_m_s=task.speed_m_s).t_s) for p in sol.paths]
         row.update(verified=rep.ok, cost_s=sol.sum_of_arrival_times_s, bound_s=lb,

@@ -22,7 +22,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
-from ..errors import TaskError
+from ..errors import PreparationStopped, TaskError
 from ..maps.field import ClearanceField
 from ..task import Task
 from .refine import Move
@@ -95,11 +95,22 @@ class Roadmap:
         return np.stack([self.points[g.row[keep]], self.points[g.col[keep]]], axis=1)
 
 
-def _certified_pairs(field: ClearanceField, points: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-    """The pairs (i, j) whose straight segment is certified free."""
+#: pairs certified at once between two looks at ``should_stop`` (about 30 ms of sphere tracing)
+CERTIFY_CHUNK = 65536
+
+
+def _certified_pairs(field: ClearanceField, points: np.ndarray, pairs: np.ndarray, should_stop=None) -> np.ndarray:
+    """The pairs (i, j) whose straight segment is certified free. With ``should_stop``, it is
+    asked before each ``CERTIFY_CHUNK`` pairs (a 256 x 256 map's lattice has 2 M of them, about
+    a second); ``PreparationStopped`` when it says stop."""
     if len(pairs) == 0:
         return pairs.reshape(0, 2)
-    ok = field.certify_segments(points[pairs[:, 0]], points[pairs[:, 1]])
+    ok = np.zeros(len(pairs), dtype=bool)
+    for lo in range(0, len(pairs), CERTIFY_CHUNK):
+        if should_stop is not None and should_stop():
+            raise PreparationStopped("the free-space lattice")
+        part = pairs[lo:lo + CERTIFY_CHUNK]
+        ok[lo:lo + len(part)] = field.certify_segments(points[part[:, 0]], points[part[:, 1]])
     return pairs[ok]
 
 
@@ -133,7 +144,7 @@ KNIGHT_MOVES = ((1, 2), (2, 1), (2, -1), (1, -2))
 
 
 def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float,
-                 knight_moves: bool = False) -> tuple[Roadmap, list[int], list[int]]:
+                 knight_moves: bool = False, should_stop=None) -> tuple[Roadmap, list[int], list[int]]:
     """The 8-connected lattice of the free space at ``spacing_m``, with the task's starts and goals
     (16-connected with ``knight_moves``: also the (1, 2) steps, so that a path's heading is off
     the straight line by at most 13 degrees instead of 22.5, and its length by 2.7 % instead of
@@ -142,7 +153,8 @@ def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float,
     Lattice points are cell centres of a grid of ``spacing_m`` over the map; a point is a vertex
     when r_M > 0 there (certified free after inflation), a move to one of its 8 (or 16)
     neighbours is an edge when its segment is certified. Starts and goals are extra vertices
-    joined to the lattice points they see within 1.5 spacings.
+    joined to the lattice points they see within 1.5 spacings. ``should_stop``: asked while the
+    edges are certified (``_certified_pairs``).
     """
     x0, y0, x1, y1 = field.grid.bounds_m
     nx, ny = max(1, int((x1 - x0) / spacing_m)), max(1, int((y1 - y0) / spacing_m))
@@ -160,7 +172,7 @@ def grid_roadmap(field: ClearanceField, task: Task, spacing_m: float,
         ok = (r2 < ny) & (c2 >= 0) & (c2 < nx)
         ok[ok] = free[r2[ok], c2[ok]]
         pairs.append(np.stack([ids[rows[ok], cols[ok]], ids[r2[ok], c2[ok]]], axis=1))
-    edges = _certified_pairs(field, points, np.vstack(pairs))
+    edges = _certified_pairs(field, points, np.vstack(pairs), should_stop)
     reach = 1.5 * spacing_m * math.sqrt(2)
     pts, e, starts, goals = _with_task_points(field, points, edges, task, reach, "grid")
     return Roadmap(pts, e, f"grid:{spacing_m}:{16 if knight_moves else 8}:{id(field)}"), starts, goals

@@ -93,6 +93,35 @@ class FreeSpaceChecker:
         bound[inside] = -self.radius
         return bound - 1e-9
 
+    def segment_clearance_piece_bounds(self, a, b, piece_m: float | None = None) -> np.ndarray:
+        """For many segments a[i]-b[i], a number no larger than each one's ``segment_clearance``
+        and within about ``piece_m`` + 1.5 cells of it: points every ``piece_m`` (default two
+        cells) along the segment, ends included, are each at least (nearest border-cell centre
+        - half a diagonal) from every square, and no point of the segment is further than half
+        a piece from one of them. Tighter than ``segment_clearance_lower_bounds`` on long
+        segments (that bound loses half the segment's length), for a caller that needs the
+        exact value only where it can matter."""
+        a = np.atleast_2d(np.asarray(a, dtype=float))
+        b = np.atleast_2d(np.asarray(b, dtype=float))
+        if self._tree is None:
+            return np.full(len(a), math.inf)
+        piece = float(piece_m) if piece_m is not None else 4.0 * self._half
+        length = np.hypot(*(b - a).T)
+        pieces = np.maximum(1, np.ceil(length / piece).astype(np.int64))
+        owner = np.repeat(np.arange(len(a)), pieces + 1)
+        first = np.concatenate([[0], np.cumsum(pieces + 1)[:-1]])
+        frac = (np.arange(len(owner)) - first[owner]) / pieces[owner]
+        pts = a[owner] + frac[:, None] * (b - a)[owner]
+        d, _ = self._tree.query(pts)
+        nearest = np.full(len(a), np.inf)
+        np.minimum.at(nearest, owner, d)
+        bound = np.maximum(nearest - self._half * math.sqrt(2.0) - 0.5 * length / pieces, 0.0) - self.radius
+        # the nearest border cell bounds the distance to the obstacles only from a free point
+        inside = np.zeros(len(a), dtype=bool)
+        np.logical_or.at(inside, owner, self.grid.is_occupied_at(pts))
+        bound[inside] = -self.radius
+        return bound - 1e-9
+
     def segment_is_free(self, a, b, tol: float = 1e-9) -> bool:
         """Whether every point of segment a-b is free."""
         return self.segment_clearance(a, b) >= -tol

@@ -107,10 +107,29 @@ def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, bud
     return best
 
 
+def stalled(rounds_since_gain: int, since_gain_s: float, stall_rounds: int | None, stall: tuple | None) -> bool:
+    """The stopping rule of a bounded improvement (outside anytime mode): the stage stops once it
+    stops finding gains, that is once ``stall_rounds`` rounds in a row found no better plan, or,
+    with ``stall = (min_rounds, budget_s)``, once at least ``min_rounds`` rounds in a row found
+    none and those rounds have taken ``budget_s`` (``PlannerConfig.improve_stall_share`` of the
+    time the first plan took). The round count keeps cheap rounds of small fleets going (the
+    paper's 8-UAV tasks gain after a gap of up to 7 rounds); the time keeps a large fleet, whose
+    rounds cost 0.1 s each, from paying a second or more for rounds that gain nothing (issue 26:
+    at 32 UAVs the stage was 32 % of planning with no gain in 16 of 16 rounds)."""
+    if stall_rounds is not None and rounds_since_gain >= stall_rounds:
+        return True
+    if stall is not None:
+        min_rounds, budget_s = stall
+        return rounds_since_gain >= min_rounds and since_gain_s >= budget_s
+    return False
+
+
 def improve(paths: list[TimedPath], search, result, task, config, seeds: list, deadline: float,
-            stats: dict, max_rounds: int | None = None, stall_rounds: int | None = None) -> list[TimedPath]:
-    """The best plan found by deadline (or after ``max_rounds`` rounds, or once ``stall_rounds``
-    rounds in a row found nothing better), starting from ``paths`` (see the module docstring)."""
+            stats: dict, max_rounds: int | None = None, stall_rounds: int | None = None,
+            stall: tuple[int, float] | None = None) -> list[TimedPath]:
+    """The best plan found by deadline (or after ``max_rounds`` rounds, or once it stops finding
+    gains: ``stalled`` with ``stall_rounds`` and ``stall``), starting from ``paths`` (see the
+    module docstring)."""
     paths = list(paths)
     n = len(paths)
     rng = np.random.default_rng(config.seed + 7)
@@ -126,8 +145,10 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
     # is counted and skipped, not run again. It leaves every plan as it was and the rounds as
     # many; it takes 6 of the 8 rounds of the paper's 2-UAV tasks, 5-9 of the 16 of its 4-UAV ones
     failed: set[tuple[int, ...]] = set()
+    gained_at = time.perf_counter()  # when the last gain was found (the stage's start at first)
     while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
-        if stall_rounds is not None and rounds - last_better >= stall_rounds:
+        if stalled(rounds - last_better, time.perf_counter() - gained_at, stall_rounds, stall):
+            stats["anytime_stopped"] = "no gain"
             break
         rounds += 1
         delay = np.array([p.arrival_s - f for p, f in zip(paths, free)])
@@ -177,6 +198,7 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
             paths = trial
             better += 1
             last_better = rounds
+            gained_at = time.perf_counter()
             failed.clear()
         else:
             tabu[lead] = rounds + 3  # let others lead for a few rounds

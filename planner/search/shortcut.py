@@ -28,6 +28,7 @@ from numba import njit
 from ..geometry import polyline_length
 from ..graph.lrcg import LRCG
 from .cdps import disc_chain, shortest_through
+from .stop import flag_set, stop_flag
 
 PENALTY = 1.6
 
@@ -143,11 +144,19 @@ GRID_MOVES = np.array([(dr, dc) for dr in range(-2, 3) for dc in range(-2, 3)
                        if (abs(dr), abs(dc)) in ((0, 1), (1, 0), (1, 1), (1, 2), (2, 1))], dtype=np.int64)
 
 
-@njit("int64[:, :](boolean[:, :], int64, int64, int64, int64, float64, int64[:, :])", cache=True, nogil=True)
-def _grid_astar(mask, r0, c0, r1, c1, limit, moves):
+def _grid_astar(mask, r0, c0, r1, c1, limit, moves, stop=None):
+    """``_grid_astar_kernel`` (below), with no stop flag unless one is given."""
+    from .stop import NEVER
+
+    return _grid_astar_kernel(mask, r0, c0, r1, c1, float(limit), moves, NEVER if stop is None else stop)
+
+
+@njit("int64[:, :](boolean[:, :], int64, int64, int64, int64, float64, int64[:, :], int64[:])", cache=True, nogil=True)
+def _grid_astar_kernel(mask, r0, c0, r1, c1, limit, moves, stop):
     """The shortest 16-connected path of mask cells from (r0, c0) to (r1, c1), lengths in cells,
-    as an array of (row, col) from start to goal; empty when it is longer than ``limit`` cells
-    or there is none. A* with the straight-line distance.
+    as an array of (row, col) from start to goal; empty when it is longer than ``limit`` cells,
+    when there is none, or when the ``stop`` flag (``search.stop``) is set (read every 256
+    cells taken from the heap). A* with the straight-line distance.
 
     The segment between two 8-neighbours of the mask is certified free (``ClearanceField``); a
     knight move is too when the two cells it passes through are mask cells (each of its points
@@ -166,8 +175,12 @@ def _grid_astar(mask, r0, c0, r1, c1, limit, moves):
     g[start] = 0.0
     heap = [(math.hypot(r1 - r0, c1 - c0), start)]
     found = False
+    popped = 0
     while len(heap) > 0:
         _f, v = heapq.heappop(heap)
+        popped += 1
+        if (popped & 255) == 0 and flag_set(stop) != 0:
+            break
         if closed[v]:
             continue
         closed[v] = True
@@ -208,38 +221,111 @@ def _grid_astar(mask, r0, c0, r1, c1, limit, moves):
     return out
 
 
-def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float) -> np.ndarray | None:
+#: the grid shortcut searches a grid of at most this many cells: a map whose field has more
+#: (a 256 x 256 Moving AI map read at 1 m per cell has a 5122 x 5122 field at 5 cm) is searched
+#: on blocks of k x k field cells. The A* over the whole 26 M-cell field took 1.45 s per UAV on
+#: Berlin_1_256 at 1 m per cell (8 UAVs: 10.4 s of a 10 s budget); on blocks (k = 6) ... see
+#: ``SearchGrid``. Maps of the paper's size (300 x 300 field cells) are searched cell by cell.
+GRID_SHORTCUT_MAX_CELLS = 1_000_000
+
+
+class SearchGrid:
+    """The mask the grid shortcut searches: the field's own (``k == 1``) or, on a big map, blocks
+    of k x k field cells, k the least that keeps the grid under ``GRID_SHORTCUT_MAX_CELLS``.
+
+    A block is a search cell when the field certifies a free margin of S / sqrt(2) (S = k
+    field cells, plus a micrometre) at its centre: every point of the segment to an 8-neighbour
+    block, and of a knight move over two search cells, is within S / sqrt(2) of a centre, so the
+    search's moves stay free, as the field's own mask promises for its cells. It loses passages
+    narrower than about 1.4 S + 2 r that the field's mask keeps (the channel paths still offer
+    them: the grid path only replaces a channel path when it is shorter)."""
+
+    def __init__(self, field_, max_cells: int = GRID_SHORTCUT_MAX_CELLS):
+        self.field = field_
+        h, w = field_.mask.shape
+        self.k = k = max(1, math.ceil(math.sqrt(h * w / max_cells)))
+        self.cell_m = k * field_.cell_m
+        if k == 1:
+            self.mask = np.ascontiguousarray(field_.mask, dtype=np.bool_)
+            return
+        rows = np.arange(math.ceil(h / k)) * k + 0.5 * (k - 1)
+        cols = np.arange(math.ceil(w / k)) * k + 0.5 * (k - 1)
+        rr, cc = np.meshgrid(rows, cols, indexing="ij")
+        xy = field_.pixel_to_xy(rr, cc).reshape(-1, 2)
+        margin = np.asarray(field_.radius_at(xy)).reshape(len(rows), len(cols))
+        self.mask = np.ascontiguousarray(margin >= self.cell_m / math.sqrt(2.0) + 1e-6)
+
+    def centres(self, rows, cols) -> np.ndarray:
+        """Map-frame centres of search cells."""
+        k = self.k
+        return self.field.pixel_to_xy(np.asarray(rows) * k + 0.5 * (k - 1), np.asarray(cols) * k + 0.5 * (k - 1))
+
+    def cell_of(self, p: np.ndarray) -> tuple[int, int] | None:
+        """The search cell nearest p whose centre p sees along a certified segment: the cell of
+        p or, on blocks, one of its 8 neighbours (a point near a wall lies in a block that is
+        not a search cell); None when there is none."""
+        row, col = self.field.xy_to_pixel_float(p[None, :])
+        k, (h, w) = self.k, self.mask.shape
+        r0 = int(math.floor((float(row[0]) - 0.5 * (k - 1)) / k + 0.5))
+        c0 = int(math.floor((float(col[0]) - 0.5 * (k - 1)) / k + 0.5))
+        ring = ((0, 0),) if k == 1 else tuple((dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1))
+        cand = [(r0 + dr, c0 + dc) for dr, dc in ring
+                if 0 <= r0 + dr < h and 0 <= c0 + dc < w and self.mask[r0 + dr, c0 + dc]]
+        if not cand:
+            return None
+        xy = self.centres([r for r, _ in cand], [c for _, c in cand])
+        ok = self.field.certify_segments(np.repeat(p[None, :], len(cand), axis=0), xy)
+        order = np.argsort(np.hypot(*(xy - p).T))
+        for i in order:
+            if ok[i]:
+                return cand[int(i)]
+        return None
+
+
+_SEARCH_GRIDS: dict[int, tuple] = {}
+
+
+def search_grid(field_) -> SearchGrid:
+    """The field's ``SearchGrid``, built once per field (a few of them live at a time)."""
+    hit = _SEARCH_GRIDS.get(id(field_))
+    if hit is not None and hit[0] is field_:
+        return hit[1]
+    grid = SearchGrid(field_)
+    if len(_SEARCH_GRIDS) >= 4:
+        _SEARCH_GRIDS.pop(next(iter(_SEARCH_GRIDS)))
+    _SEARCH_GRIDS[id(field_)] = (field_, grid)
+    return grid
+
+
+def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float, deadline: float = math.inf) -> np.ndarray | None:
     """A certified any-angle path from a to b no longer than ``limit_m``, or None: the shortest
-    16-connected path over the field's certified cells (from the cell a sees to the one b sees,
-    ``_grid_astar``), then certified string pulling and the elastic band. It finds the way round
+    16-connected path over the search grid's cells (``SearchGrid``: the field's certified cells,
+    or blocks of them on a big map), from the cell a sees to the one b sees (``_grid_astar``),
+    then certified string pulling and the elastic band. It finds the way round
     the blocks that the LRCG's channels may miss (a gap the GVD pruning left out), which the
     channel paths cannot offer. (The cell path searched on the mask at twice the cell size, a
     quarter of the cells, was 3x faster but its paths pulled tight worse: the scale bench's
     single-UAV task 10.93 m instead of 10.85 m, the paper's 8-UAV scenario1 task 125.36 s
-    instead of 124.55 s.)"""
-    if limit_m < float(np.hypot(*(np.asarray(b, dtype=float) - np.asarray(a, dtype=float)))):
+    instead of 124.55 s; so blocks are only for maps too big to search cell by cell.) None too
+    when the deadline passes during the search."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if limit_m < float(np.hypot(*(b - a))):
         return None  # no path is shorter than the straight line (the channel path may be it)
-    mask = field_.mask
-    ends = []
-    for p in (a, b):
-        p = np.asarray(p, dtype=float)
-        r, c = field_.xy_to_pixel(p[None, :])
-        r, c = int(r[0]), int(c[0])
-        inside = 0 <= r < mask.shape[0] and 0 <= c < mask.shape[1] and mask[r, c]
-        if not inside or not field_.certify_segments(p[None, :], field_.pixel_to_xy(r, c)[None, :])[0]:
-            return None
-        ends.append((r, c))
+    sg = search_grid(field_)
+    ends = [sg.cell_of(p) for p in (a, b)]
+    if ends[0] is None or ends[1] is None:
+        return None
     # a 16-connected path is at most 1.0274 times the any-angle one (8-connected: 1.0824)
-    limit_cells = (1.04 * limit_m + 2 * field_.cell_m) / field_.cell_m if math.isfinite(limit_m) else np.inf
-    rc = _grid_astar(np.ascontiguousarray(mask, dtype=np.bool_), *ends[0], *ends[1], float(limit_cells), GRID_MOVES)
+    limit_cells = (1.04 * limit_m + 2 * sg.cell_m) / sg.cell_m if math.isfinite(limit_m) else np.inf
+    rc = _grid_astar(sg.mask, *ends[0], *ends[1], float(limit_cells), GRID_MOVES, stop_flag(deadline))
     if len(rc) == 0:
         return None
-    pts = np.vstack([a, field_.pixel_to_xy(rc[:, 0], rc[:, 1]), b])
+    pts = np.vstack([a, sg.centres(rc[:, 0], rc[:, 1]), b])
     pts = tighten(field_, string_pull(field_, pts, reach=len(pts)))
     return pts if polyline_length(pts) <= limit_m else None
 
 
-def shortcut_path(g: LRCG, s: int, t: int, config, on_grid: bool = False) -> tuple:
+def shortcut_path(g: LRCG, s: int, t: int, config, on_grid: bool = False, deadline: float = math.inf) -> tuple:
     """The shortest unconstrained CDPS path over the bounded-suboptimal channel paths, pulled
     tight with certified straight segments (the elastic band only on the winner: it is the
     costly part and does not change which candidate is shortest by much); with ``on_grid``,
@@ -254,7 +340,7 @@ def shortcut_path(g: LRCG, s: int, t: int, config, on_grid: bool = False) -> tup
     best = tighten(g.field, best) if best is not None else None
     if on_grid:
         limit = polyline_length(best) if best is not None else math.inf
-        other = grid_shortcut(g.field, g.points[s], g.points[t], limit - 1e-6)
+        other = grid_shortcut(g.field, g.points[s], g.points[t], limit - 1e-6, deadline)
         if other is not None:
             return other, best
     return best, None
@@ -299,7 +385,7 @@ def embed_shortcuts(g: LRCG, starts: list[int], goals: list[int], config, deadli
     paths, replaced = [], []
     on_grid = len(starts) <= config.grid_shortcut_uavs
     for s, t in zip(starts, goals):
-        best, other = shortcut_path(g, s, t, config, on_grid) if time.perf_counter() <= deadline else (None, None)
+        best, other = shortcut_path(g, s, t, config, on_grid, deadline) if time.perf_counter() <= deadline else (None, None)
         paths.append(best)
         replaced.append(other)
     # a channel path that a grid path replaced is embedded too: another way round, for when the

@@ -17,7 +17,7 @@ from ..maps.freespace import FreeSpaceChecker
 from ..maps.grid import OccupancyGrid
 from ..solution import SOLVED, Solution
 from ..task import Task
-from .separation import min_separation
+from .separation import min_separation, pair_lower_bounds
 
 POS_TOL_M = 1e-6
 SPEED_TOL = 1e-6
@@ -80,62 +80,108 @@ def verify(grid: OccupancyGrid, task: Task, solution: Solution, checker: FreeSpa
         rep.violations.append(Violation("paths", "-", f"paths for {sorted(by_name)}, task has {sorted(names)}"))
         return rep
     checker = checker or FreeSpaceChecker(grid, task.uav_radius_m)
-    for u in task.uavs:
-        _check_one(rep, checker, task, u, by_name[u.name], endpoint_tol_m)
     paths = [by_name[n] for n in names]
-    for i in range(len(paths)):
-        for j in range(i + 1, len(paths)):
-            a, b = paths[i], paths[j]
-            t_to = min(a.arrival_s, b.arrival_s) if task.land_at_goal else None
-            d, t, pa, pb = min_separation(a.t_s, a.xy_m, b.t_s, b.xy_m, 0.0, t_to)
-            if d < rep.min_separation_m:
-                mid = (pa + pb) / 2
-                rep.min_separation_m, rep.min_separation_pair = d, (a.name, b.name)
-                rep.min_separation_t_s, rep.min_separation_xy_m = t, (float(mid[0]), float(mid[1]))
-            if d < task.d_min_m - POS_TOL_M:
-                rep.violations.append(Violation("separation", a.name, f"{d:.4f} m apart, d_min is {task.d_min_m} m",
-                                                t, (float(pa[0]), float(pa[1])), b.name, task.d_min_m - d))
+    own = [_check_one(rep, checker, task, u, p, endpoint_tol_m) for u, p in zip(task.uavs, paths)]
+    hits = _check_obstacles(rep, checker, paths)
+    for found, segs in zip(own, hits):
+        rep.violations.extend(found + sorted(segs, key=lambda x: x.t_s))
+    _check_separation(rep, task, paths)
     return rep
 
 
-def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path, endpoint_tol_m: float) -> None:
+def _check_obstacles(rep: VerifyReport, checker: FreeSpaceChecker, paths) -> list[list[Violation]]:
+    """Every segment's exact clearance where it can matter, per UAV the obstacle violations;
+    sets ``rep.min_clearance_m``. A segment whose lower bound (``segment_clearance_piece_bounds``)
+    is at least both 0 and the smallest clearance found so far can neither violate nor be the
+    minimum: the segments of all UAVs are judged together, smallest bound first, so that the
+    minimum is found early (judged UAV by UAV with the half-length bound, a 64-UAV plan took
+    1.8 s here, most of it on long segments far from any wall)."""
+    found: list[list[Violation]] = [[] for _ in paths]
+    owner, first, a, b = [], [], [], []
+    for u, p in enumerate(paths):
+        xy = p.xy_m
+        step = np.hypot(*np.diff(xy, axis=0).T) if len(xy) > 1 else np.zeros(0)
+        segs = [k for k in range(len(xy) - 1) if not (step[k] == 0 and k > 0)]
+        owner += [u] * len(segs)
+        first += segs
+        a.append(xy[segs])
+        b.append(xy[[k + 1 for k in segs]])
+    if not owner:
+        return found
+    a, b = np.vstack(a), np.vstack(b)
+    bounds = checker.segment_clearance_piece_bounds(a, b)
+    best_u = None
+    for j in np.lexsort((np.arange(len(bounds)), bounds)):
+        if bounds[j] >= max(0.0, rep.min_clearance_m):
+            break
+        u, k = owner[j], first[j]
+        c = checker.segment_clearance(a[j], b[j])
+        # ties go to the UAV listed first, as when the UAVs were judged one after another
+        if c < rep.min_clearance_m or (c == rep.min_clearance_m and best_u is not None and u < best_u):
+            rep.min_clearance_m, rep.min_clearance_uav, best_u = float(c), paths[u].name, u
+        if c < -1e-9:
+            p = paths[u]
+            found[u].append(Violation("obstacle", p.name, f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
+                                      float(p.t_s[k]), tuple(map(float, p.xy_m[k])), None, -c))
+    return found
+
+
+def _check_separation(rep: VerifyReport, task: Task, paths) -> None:
+    """The exact closest approach of every pair where it can matter: pairs in the order of a
+    lower bound of their distance (``separation.pair_lower_bounds``), until the bound is at least
+    both d_min and the closest approach found so far. Sets ``rep.min_separation_*`` (ties go to
+    the pair first in the task's order, as when every pair was judged in turn) and adds the
+    separation violations in that order."""
+    n = len(paths)
+    if n < 2:
+        return
+    lb = pair_lower_bounds([(p.t_s, p.xy_m) for p in paths], task.land_at_goal)
+    iu, ju = np.triu_indices(n, 1)
+    bound = lb[iu, ju]
+    found = []
+    best = None
+    for idx in np.lexsort((ju, iu, bound)):
+        if bound[idx] >= task.d_min_m and bound[idx] > rep.min_separation_m:
+            break
+        i, j = int(iu[idx]), int(ju[idx])
+        a, b = paths[i], paths[j]
+        t_to = min(a.arrival_s, b.arrival_s) if task.land_at_goal else None
+        d, t, pa, pb = min_separation(a.t_s, a.xy_m, b.t_s, b.xy_m, 0.0, t_to)
+        if d < rep.min_separation_m or (d == rep.min_separation_m and best is not None and (i, j) < best):
+            mid = (pa + pb) / 2
+            best = (i, j)
+            rep.min_separation_m, rep.min_separation_pair = d, (a.name, b.name)
+            rep.min_separation_t_s, rep.min_separation_xy_m = t, (float(mid[0]), float(mid[1]))
+        if d < task.d_min_m - POS_TOL_M:
+            found.append(((i, j), Violation("separation", a.name, f"{d:.4f} m apart, d_min is {task.d_min_m} m",
+                                            t, (float(pa[0]), float(pa[1])), b.name, task.d_min_m - d)))
+    rep.violations.extend(v for _, v in sorted(found, key=lambda x: x[0]))
+
+
+def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path, endpoint_tol_m: float) -> list[Violation]:
+    """One UAV's start, goal, time, speed and (a path of one point) standing place; its
+    segments are judged with every other UAV's (``_check_obstacles``)."""
+    out: list[Violation] = []
     t, xy = path.t_s, path.xy_m
     if abs(t[0]) > 1e-9:
-        rep.violations.append(Violation("start", u.name, f"path starts at t={t[0]:.3f} s, not 0", float(t[0])))
+        out.append(Violation("start", u.name, f"path starts at t={t[0]:.3f} s, not 0", float(t[0])))
     if math.dist(xy[0], u.start) > endpoint_tol_m:
-        rep.violations.append(Violation("start", u.name, f"starts {math.dist(xy[0], u.start):.4f} m from its start",
-                                        0.0, tuple(map(float, xy[0]))))
+        out.append(Violation("start", u.name, f"starts {math.dist(xy[0], u.start):.4f} m from its start",
+                           0.0, tuple(map(float, xy[0]))))
     if math.dist(xy[-1], u.goal) > endpoint_tol_m:
-        rep.violations.append(Violation("goal", u.name, f"ends {math.dist(xy[-1], u.goal):.4f} m from its goal",
-                                        float(t[-1]), tuple(map(float, xy[-1]))))
+        out.append(Violation("goal", u.name, f"ends {math.dist(xy[-1], u.goal):.4f} m from its goal",
+                           float(t[-1]), tuple(map(float, xy[-1]))))
     dt = np.diff(t)
     step = np.hypot(*np.diff(xy, axis=0).T) if len(t) > 1 else np.zeros(0)
     for k in np.nonzero(dt <= 0)[0]:
         if dt[k] < 0 or step[k] > POS_TOL_M:
-            rep.violations.append(Violation("time", u.name, f"time does not run forward between points {k} and {k + 1}",
+            out.append(Violation("time", u.name, f"time does not run forward between points {k} and {k + 1}",
                                             float(t[k]), tuple(map(float, xy[k]))))
     with np.errstate(divide="ignore", invalid="ignore"):
         speed = np.where(dt > 0, step / dt, 0.0)
     for k in np.nonzero(speed > task.speed_m_s * (1 + SPEED_TOL) + 1e-9)[0]:
-        rep.violations.append(Violation("speed", u.name, f"{speed[k]:.3f} m/s, limit {task.speed_m_s} m/s",
-                                        float(t[k]), tuple(map(float, xy[k]))))
+        out.append(Violation("speed", u.name, f"{speed[k]:.3f} m/s, limit {task.speed_m_s} m/s",
+                           float(t[k]), tuple(map(float, xy[k]))))
     if len(xy) == 1 and checker.point_clearance(xy)[0] < -1e-9:
-        rep.violations.append(Violation("obstacle", u.name, "stands in an obstacle", 0.0, tuple(map(float, xy[0]))))
-    # exact clearances only where they can matter: a segment whose lower bound is above both 0
-    # and the smallest clearance found so far can neither violate nor be the minimum
-    segs = [k for k in range(len(xy) - 1) if not (step[k] == 0 and k > 0)]
-    if not segs:
-        return
-    bounds = checker.segment_clearance_lower_bounds(xy[segs], xy[[k + 1 for k in segs]])
-    found = []
-    for j in np.argsort(bounds, kind="stable"):
-        if bounds[j] >= max(0.0, rep.min_clearance_m):
-            break
-        k = segs[j]
-        c = checker.segment_clearance(xy[k], xy[k + 1])
-        if c < rep.min_clearance_m:
-            rep.min_clearance_m, rep.min_clearance_uav = float(c), u.name
-        if c < -1e-9:
-            found.append(Violation("obstacle", u.name, f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
-                                   float(t[k]), tuple(map(float, xy[k])), None, -c))
-    rep.violations.extend(sorted(found, key=lambda x: x.t_s))
+        out.append(Violation("obstacle", u.name, "stands in an obstacle", 0.0, tuple(map(float, xy[0]))))
+    return out

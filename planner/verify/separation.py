@@ -84,3 +84,45 @@ def violation_intervals(ta, xa, tb, xb, d_min: float, t_from: float = 0.0, t_to:
         else:
             out.append((lo, hi))
     return out
+
+
+def window_boxes(t, xy, edges: np.ndarray) -> np.ndarray:
+    """(K, 4) boxes (x lo, y lo, x hi, y hi) holding the trajectory over each time window
+    [edges[k], edges[k + 1]] (it holds its last point after its end). Between breakpoints it
+    moves on a straight line, so the box of its positions at the window's ends and at the
+    breakpoints inside holds the whole piece."""
+    t = np.asarray(t, dtype=float)
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    pe = np.stack([np.interp(edges, t, xy[:, 0]), np.interp(edges, t, xy[:, 1])], axis=1)
+    lo = np.minimum(pe[:-1], pe[1:])
+    hi = np.maximum(pe[:-1], pe[1:])
+    inner = (t > edges[0]) & (t < edges[-1])
+    k = np.clip(np.searchsorted(edges, t[inner], side="right") - 1, 0, len(edges) - 2)
+    np.minimum.at(lo, k, xy[inner])
+    np.maximum.at(hi, k, xy[inner])
+    return np.concatenate([lo, hi], axis=1)
+
+
+def pair_lower_bounds(trajectories: list, until_first_arrival: bool = False, windows: int = 64) -> np.ndarray:
+    """(n, n) numbers no larger than ``min_separation`` of each pair of trajectories (t, xy),
+    for a caller that needs the exact distance only where it can matter: the least gap between
+    the two boxes of one time window (``window_boxes``), over ``windows`` windows spanning every
+    trajectory. With ``until_first_arrival``, the distance only up to the earlier of the two end
+    times counts (``min_separation``'s ``t_to``), so only the windows that begin by then. The
+    diagonal is infinite."""
+    n = len(trajectories)
+    windows = max(4, min(windows, 4_000_000 // max(1, n * n)))  # (n, n, windows) arrays: bounded memory
+    end = max([float(np.asarray(t, dtype=float)[-1]) for t, _ in trajectories] + [0.0])
+    edges = np.linspace(0.0, end, windows + 1) if end > 0 else np.array([0.0, 0.0])
+    boxes = np.stack([window_boxes(t, xy, edges) for t, xy in trajectories]) if n else np.zeros((0, 1, 4))
+    lo, hi = boxes[:, None, :, :2], boxes[:, None, :, 2:]
+    lo2, hi2 = boxes[None, :, :, :2], boxes[None, :, :, 2:]
+    gap = np.maximum(np.maximum(lo - hi2, lo2 - hi), 0.0)  # (n, n, K, 2)
+    dist = np.hypot(gap[..., 0], gap[..., 1])
+    if until_first_arrival:
+        ends = np.array([float(np.asarray(t, dtype=float)[-1]) for t, _ in trajectories])
+        first = np.minimum(ends[:, None], ends[None, :])
+        dist = np.where(edges[None, None, :-1] <= first[:, :, None], dist, np.inf)
+    out = dist.min(axis=2) - 1e-9 * (1.0 + np.abs(boxes).max()) if n else np.zeros((0, 0))
+    np.fill_diagonal(out, np.inf)
+    return out
