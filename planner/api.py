@@ -225,6 +225,38 @@ class PlannerConfig:
             raise PlannerError(f"wait_s must be > 0, got {self.wait_s}")
 
 
+def radius_words(task: Task) -> str:
+    """The UAV radius a task plans with, and what it is made of when a caller says so."""
+    r, m = task.uav_radius_m, task.obstacle_margin_m
+    if m > 0:
+        return f"the UAV radius {r:g} m (the vehicle's {r - m:g} m plus an obstacle margin of {m:g} m)"
+    return f"the UAV radius {r:g} m"
+
+
+def too_close_message(field: ClearanceField, checker: FreeSpaceChecker, task: Task, p, where: str) -> str | None:
+    """Why the point cannot be planned from, naming the real limit, or None when it can be as far
+    as the free space goes: closer to an obstacle than the UAV radius (the exact judge), or free
+    but not certified free by the planner's distance field, whose bound is up to about a cell
+    below the true clearance: then it says the largest UAV radius the field certifies there."""
+    import numpy as np
+
+    p = np.asarray(p, dtype=float)
+    clearance = float(checker.point_clearance(p)[0])
+    away = clearance + task.uav_radius_m  # from the nearest obstacle
+    if clearance < 0:
+        return (f"{where} is in an obstacle once obstacles are inflated by {radius_words(task)}: it is "
+                f"{max(away, 0.0):.3f} m from the nearest obstacle")
+    if field.radius_at(p) > 0:
+        return None
+    most = task.uav_radius_m + field.margin_at(p) - 1e-6
+    limit = (f"the field certifies this point only for a UAV radius under {most:.3f} m" if most > 0
+             else "the field certifies no clearance here for any radius")
+    return (f"{where} is {away:.3f} m from the nearest obstacle, {clearance:.3f} m beyond {radius_words(task)}, "
+            f"but the planner's distance field ({field.cell_m:g} m cells, a lower bound of the clearance that can "
+            f"be up to a cell short) certifies none of that margin, and a point is joined to the graph only by "
+            f"certified segments: {limit}; move it about {field.cell_m:g} m further from the obstacle")
+
+
 def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, checker: FreeSpaceChecker) -> None:
     """Every start and goal inside the map, free after inflation, certifiably clear."""
     import numpy as np
@@ -236,13 +268,22 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
             if not grid.contains(p):
                 x0, y0, x1, y1 = grid.bounds_m
                 raise TaskError(f"{where} is outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m")
-            clearance = float(checker.point_clearance(p)[0])
-            if clearance < 0:
-                raise TaskError(f"{where} is in an obstacle once obstacles are inflated by the UAV radius "
-                                f"{task.uav_radius_m} m")
-            if field.radius_at(p) <= 0:
-                raise TaskError(f"{where} is only {clearance:.3f} m clear of the inflated obstacles; "
-                                f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)")
+            why = too_close_message(field, checker, task, p, where)
+            if why is not None:
+                raise TaskError(why)
+
+
+def pocket_message(field: ClearanceField, checker: FreeSpaceChecker, task: Task, p, where: str) -> str:
+    """Why a point the field certifies free cannot be joined to the graph: it lies in a pocket of
+    certified free space that the field's resolution cuts off from the rest (a sliver along a
+    wall, a slot barely wider than the UAV)."""
+    import numpy as np
+
+    clearance = float(checker.point_clearance(np.asarray(p, dtype=float))[0])
+    return (f"{where} is {clearance + task.uav_radius_m:.3f} m from the nearest obstacle, {clearance:.3f} m beyond "
+            f"{radius_words(task)}, in a pocket of free space that the planner's distance field ({field.cell_m:g} m "
+            f"cells) cannot join to the rest of the map by certified segments; a point about {field.cell_m:g} m "
+            f"further from the obstacles, or a smaller radius, can be planned from")
 
 
 def improve_rounds(config: PlannerConfig, n: int) -> int:
@@ -362,14 +403,30 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     for u in task.uavs:
         if time.perf_counter() > deadline:
             return _timeout(stats, "attach", "time", t_begin)
-        try:
-            starts.append(attach_point(base, u.start, "start", index))
-            goals.append(attach_point(base, u.goal, "goal", index))
-        except PlannerError as exc:
-            raise TaskError(f"UAV {u.name!r}: {exc}") from None
+        for what, out in (("start", starts), ("goal", goals)):
+            p = getattr(u, what)
+            try:
+                out.append(attach_point(base, p, what, index))
+            except PlannerError:
+                raise TaskError(pocket_message(env.field, checker, task, p,
+                                               f"UAV {u.name!r}: {what} ({p[0]:.3f}, {p[1]:.3f})")) from None
+    import numpy as np
+
     comp = base.components()
+    sizes = {}
+    for c in comp:
+        sizes[c] = sizes.get(c, 0) + 1
     for u, s, g in zip(task.uavs, starts, goals):
         if comp[s] != comp[g]:
+            # a point in a few-vertex part of the graph is in a pocket the field cut off, not
+            # in another room: say so, with its clearance
+            small = [(w, v) for w, v in (("start", s), ("goal", g)) if sizes[comp[v]] <= 3
+                     and float(checker.point_clearance(np.asarray(getattr(u, w), dtype=float))[0]) < 2 * env.field.cell_m]
+            if small:
+                w = small[0][0]
+                p = getattr(u, w)
+                raise TaskError(pocket_message(env.field, checker, task, p,
+                                               f"UAV {u.name!r}: {w} ({p[0]:.3f}, {p[1]:.3f})"))
             raise TaskError(f"UAV {u.name!r}: goal ({u.goal[0]:.3f}, {u.goal[1]:.3f}) cannot be reached from "
                             f"start ({u.start[0]:.3f}, {u.start[1]:.3f}): they lie in different free regions")
     stats["attach_s"] = time.perf_counter() - t0

@@ -61,6 +61,10 @@ class Task:
     uav_radius_m: float = 0.15
     land_at_goal: bool = False  # if True a UAV stops occupying its goal once it has arrived
     source: str = "<task>"
+    #: how much of ``uav_radius_m`` is a margin the caller added beyond the vehicle's own radius
+    #: (a ground station plans with radius + obstacle margin): only for messages, which then name
+    #: the two apart
+    obstacle_margin_m: float = 0.0
 
     def __post_init__(self) -> None:
         for key, (lo, hi) in TASK_RANGES.items():

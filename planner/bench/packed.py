@@ -16,7 +16,7 @@ points on these maps, so 128 is about as many as fit.
 **bigmap**: 256 x 256 Moving AI maps (``/work/shared/maps/movingai``, those of
 ``BIG_MAPS`` that are there; a missing one is skipped with a line that says so) read at 0.5 and
 1 m per cell, with the fleet-scale family's seeded random starts and goals (``scale.scale_task``)
-for 2, 4, 8, 16 and 32 UAVs.
+for 2, 4, 8, 16 and 32 UAVs, in the largest connected part of the map (``largest_region``).
 
 Every plan is judged by ``verify``. The bound is the sum of each UAV's own shortest path time
 (``reference.ReferencePlanner``); on the big maps its grid is 0.25 m (the default 0.1 m grid of a
@@ -136,7 +136,31 @@ class BigMapFamily(Family):
         return self._maps[map_seed]
 
     def task(self, env: Environment, n: int, k: int) -> Task:
-        return scale_task(env, n, seed=1000 * n + k)
+        return scale_task(env, n, seed=1000 * n + k, region=largest_region(env))
+
+
+_REGIONS: dict = {}
+
+
+def largest_region(env: Environment):
+    """A point -> bool that accepts the points of the largest connected part of the field's
+    certified cells (a Moving AI map has closed-off parts: a start there could not reach a goal
+    elsewhere)."""
+    if id(env) not in _REGIONS:
+        from scipy import ndimage
+
+        labels, count = ndimage.label(env.field.mask, structure=np.ones((3, 3), dtype=bool))
+        biggest = int(np.argmax(np.bincount(labels.ravel())[1:]) + 1) if count else 0
+        inside = labels == biggest
+        _REGIONS.clear()
+        _REGIONS[id(env)] = (env, inside)
+    field, inside = env.field, _REGIONS[id(env)][1]
+
+    def accept(p) -> bool:
+        r, c = field.xy_to_pixel(np.asarray(p, dtype=float)[None, :])
+        return bool(0 <= r[0] < inside.shape[0] and 0 <= c[0] < inside.shape[1] and inside[r[0], c[0]])
+
+    return accept
 
 
 def big_map_paths(root: Path = SHARED / "movingai") -> list[Path]:

@@ -33,15 +33,16 @@ SPACING_M = 1.0
 MIN_TRIP_M = 5.0
 
 
-def scale_task(env: Environment, n: int, seed: int, margin_m: float = 0.1) -> Task:
-    """n UAVs with seeded random starts and goals (the family's spacing rules)."""
+def scale_task(env: Environment, n: int, seed: int, margin_m: float = 0.1, region=None) -> Task:
+    """n UAVs with seeded random starts and goals (the family's spacing rules); with ``region``
+    (a point -> bool), only points it accepts."""
     rng = np.random.default_rng(seed)
     x0, y0, x1, y1 = env.grid.bounds_m
     starts: list[np.ndarray] = []
     goals: list[np.ndarray] = []
 
     def ok(p, taken) -> bool:
-        if env.field.radius_at(p) < margin_m:
+        if env.field.radius_at(p) < margin_m or (region is not None and not region(p)):
             return False
         return not taken or float(np.min(np.hypot(*(np.array(taken) - p).T))) >= SPACING_M
 

@@ -112,32 +112,79 @@ def attach_point(g: LRCG, xy, kind: str, index: CentreIndex | None = None) -> in
     return v
 
 
+#: how far (pixels) the walk looks for its first pixel from the point it joins
+REACH_PIXELS = 2
+
+
+def _disc_march(field_, a: np.ndarray, b: np.ndarray, r_b: float, max_steps: int = 200) -> list | None:
+    """Points from a towards b, each the last one's certified radius further (sphere tracing),
+    until b's disc (radius ``r_b``) is reached: each point's disc meets the next one's, so the
+    chain a, points, b is certified like any other chain of the graph. None when the march stalls
+    (the segment grazes an obstacle) or takes more than ``max_steps``. It joins a point whose own
+    certified margin is a sliver (within a cell of a wall) to the mask, where one disc test to
+    the nearest pixels fails: about one such point in ten was refused ("cannot be joined to the
+    channel graph") on the warehouse map, though the planner certified it free."""
+    d = math.dist(a, b)
+    if d <= 0:
+        return []
+    u = (np.asarray(b, dtype=float) - a) / d
+    out = []
+    t = 0.0
+    for _ in range(max_steps):
+        r = float(field_.radius_at(a + t * u))
+        if r < 1e-6:
+            return None
+        if t + r + r_b >= d:
+            return out
+        t += r
+        out.append(a + t * u)
+    return None
+
+
 def _walk_to_visible(g: LRCG, xy: np.ndarray, index: CentreIndex, below: int, max_pixels: int = 200_000):
-    """Dijkstra on the free mask from xy to the first pixel that sees a channel centre or a
-    vertex u < ``below``: (string-pulled walk without its end, centre index or None, vertex or None)."""
+    """Dijkstra on the free pixels from xy to the first pixel that sees a channel centre or a
+    vertex u < ``below``: (string-pulled walk without its end, centre index or None, vertex or None).
+
+    It walks the conservative free mask, where every 8-neighbour step is certified, and also the
+    pixels of positive clearance off the mask (a sliver of free space along a wall, or a slot
+    just wider than the UAV): a step there is taken when the two discs cover it or a chain of
+    discs does (``_disc_march``, whose points join the walk). A start or goal within about a
+    cell of a wall lies among such pixels: walking the mask alone refused about one in ten of
+    the points the planner certifies free on the warehouse map."""
     field_ = g.field
     mask = field_.mask
+    clearance = field_.clearance
     r0, c0 = field_.xy_to_pixel(xy)
     r_xy = float(field_.radius_at(xy))
     h, w = mask.shape
-    # pixels next to xy that xy is certified to reach
-    starts = []
-    for dr in range(-2, 3):
-        for dc in range(-2, 3):
-            rr, cc = int(r0) + dr, int(c0) + dc
-            if 0 <= rr < h and 0 <= cc < w and mask[rr, cc]:
-                p = field_.pixel_to_xy(rr, cc)
-                if math.dist(p, xy) <= r_xy + field_.clearance[rr, cc]:
-                    starts.append((math.dist(p, xy), (rr, cc)))
-    if not starts:
-        return None
-    dist = {}
-    parent = {}
+
+    def step_chain(a, r_a, q) -> list | None:
+        """The points between a and pixel q's centre that certify the step, or None."""
+        b = field_.pixel_to_xy(*q)
+        r_b = max(float(clearance[q]), 0.0)
+        if math.dist(a, b) <= r_a + r_b:
+            return []
+        return _disc_march(field_, a, b, r_b)
+
+    dist: dict[tuple[int, int], float] = {}
+    parent: dict[tuple[int, int], tuple[int, int] | None] = {}
+    via: dict[tuple[int, int], list] = {}  # the march points before each pixel on its best walk
     heap = []
-    for d, p in starts:
-        dist[p] = d
-        parent[p] = None
-        heapq.heappush(heap, (d, p))
+    # pixels next to xy that xy is certified to reach
+    for dr in range(-REACH_PIXELS, REACH_PIXELS + 1):
+        for dc in range(-REACH_PIXELS, REACH_PIXELS + 1):
+            q = (int(r0) + dr, int(c0) + dc)
+            if not (0 <= q[0] < h and 0 <= q[1] < w and clearance[q] > 0):
+                continue
+            chain = step_chain(xy, r_xy, q)
+            if chain is None:
+                continue
+            d = math.dist(field_.pixel_to_xy(*q), xy)
+            if d < dist.get(q, math.inf):
+                dist[q], parent[q], via[q] = d, None, chain
+                heapq.heappush(heap, (d, q))
+    if not heap:
+        return None
     steps = [(dr, dc, math.hypot(dr, dc)) for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc]
     popped = 0
     while heap and popped < max_pixels:
@@ -146,8 +193,8 @@ def _walk_to_visible(g: LRCG, xy: np.ndarray, index: CentreIndex, below: int, ma
             continue
         popped += 1
         pxy = field_.pixel_to_xy(*p)
-        c = index.visible_from(pxy, float(field_.clearance[p]))
-        seen = [] if c is not None else index.near_vertices(g, pxy, float(field_.clearance[p]), below)
+        c = index.visible_from(pxy, float(clearance[p]))
+        seen = [] if c is not None else index.near_vertices(g, pxy, float(clearance[p]), below)
         if c is not None or seen:
             u = min(seen)[1] if seen else None
             chain = []
@@ -155,19 +202,25 @@ def _walk_to_visible(g: LRCG, xy: np.ndarray, index: CentreIndex, below: int, ma
             while node is not None:
                 chain.append(node)
                 node = parent[node]
-            chain = chain[::-1]
-            pts = field_.pixel_to_xy(np.array([q[0] for q in chain]), np.array([q[1] for q in chain]))
-            pts = np.vstack([xy, pts, index.points[c] if u is None else g.points[u]])
+            pts = [xy]
+            for q in chain[::-1]:
+                pts.extend(via[q])
+                pts.append(field_.pixel_to_xy(*q))
+            pts = np.vstack(pts + [index.points[c] if u is None else g.points[u]])
             pulled = string_pull(pts, field_.radius_at(pts))
             return pulled[:-1], c, u
         for dr, dc, cost in steps:
             q = (p[0] + dr, p[1] + dc)
-            if 0 <= q[0] < h and 0 <= q[1] < w and mask[q]:
-                nd = d + cost * field_.cell_m
-                if nd < dist.get(q, math.inf):
-                    dist[q] = nd
-                    parent[q] = p
-                    heapq.heappush(heap, (nd, q))
+            if not (0 <= q[0] < h and 0 <= q[1] < w and clearance[q] > 0):
+                continue
+            nd = d + cost * field_.cell_m
+            if nd >= dist.get(q, math.inf):
+                continue
+            chain = [] if mask[p] and mask[q] else step_chain(pxy, float(clearance[p]), q)
+            if chain is None:
+                continue
+            dist[q], parent[q], via[q] = nd, p, chain
+            heapq.heappush(heap, (nd, q))
     return None
 
 

@@ -74,6 +74,21 @@ class ClearanceField:
                          fine.origin_m[1], fine.resolution_m, float(fine.height))
         return out.reshape(xy.shape[:-1])[()]  # a numpy scalar for one point, as numpy gives
 
+    def margin_at(self, xy) -> float:
+        """``radius_at`` at one point before it is clipped at 0: how much more UAV radius the
+        field would certify there (negative: how much less it needs to certify any). -inf in an
+        obstacle's cells. For messages on points the field cannot certify."""
+        row, col = self.xy_to_pixel_float(np.asarray(xy, dtype=float).reshape(1, 2))
+        h, w = self.shape
+        row = min(max(float(row[0]), 0.0), h - 1.000001)
+        col = min(max(float(col[0]), 0.0), w - 1.000001)
+        r0, c0 = int(row), int(col)
+        best = -math.inf
+        for dr in (0, 1):
+            for dc in (0, 1):
+                best = max(best, float(self.clearance[r0 + dr, c0 + dc]) - math.hypot(row - r0 - dr, col - c0 - dc) * self.cell_m)
+        return best
+
     def radius_at_vectorised(self, xy) -> np.ndarray:
         """``radius_at`` in numpy: the formula as first written, kept as its reference."""
         xy = np.asarray(xy, dtype=float)

@@ -297,7 +297,8 @@ def search_grid(field_) -> SearchGrid:
     return grid
 
 
-def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float, deadline: float = math.inf) -> np.ndarray | None:
+def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float, deadline: float = math.inf,
+                  grid: SearchGrid | None = None) -> np.ndarray | None:
     """A certified any-angle path from a to b no longer than ``limit_m``, or None: the shortest
     16-connected path over the search grid's cells (``SearchGrid``: the field's certified cells,
     or blocks of them on a big map), from the cell a sees to the one b sees (``_grid_astar``),
@@ -307,11 +308,12 @@ def grid_shortcut(field_, a: np.ndarray, b: np.ndarray, limit_m: float, deadline
     quarter of the cells, was 3x faster but its paths pulled tight worse: the scale bench's
     single-UAV task 10.93 m instead of 10.85 m, the paper's 8-UAV scenario1 task 125.36 s
     instead of 124.55 s; so blocks are only for maps too big to search cell by cell.) None too
-    when the deadline passes during the search."""
+    when the deadline passes during the search. ``grid``: the search grid (default the field's
+    own, ``search_grid``)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
     if limit_m < float(np.hypot(*(b - a))):
         return None  # no path is shorter than the straight line (the channel path may be it)
-    sg = search_grid(field_)
+    sg = grid if grid is not None else search_grid(field_)
     ends = [sg.cell_of(p) for p in (a, b)]
     if ends[0] is None or ends[1] is None:
         return None
