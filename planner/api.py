@@ -201,9 +201,10 @@ class PlannerConfig:
     # improved (11.5 s instead of 3.5 s); measured, 16 keeps every median cost (fleet-scale
     # 8 and 32 UAVs, maze 32 UAVs, the paper's 8-UAV tasks: their longest gap is 7 rounds)
     improve_stall_rounds: int = 16
-    # ... or once at least ``improve_min_stall_rounds`` rounds in a row found none and they took
-    # ``improve_stall_share`` of the time the first plan took (``anytime.stalled``: the stage
-    # stops once it stops finding gains, whatever a round costs)
+    # ... or once at least ``improve_min_stall_rounds`` rounds in a row found none and they spent
+    # ``improve_stall_share`` of the low-level expansions the first plan took (``anytime.stalled``:
+    # the stage stops once it stops finding gains, whatever a round costs; work, not time, so
+    # that the plan stays the same on every machine)
     improve_min_stall_rounds: int = 4
     improve_stall_share: float = 0.25
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
@@ -509,10 +510,10 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
-        first_s = time.perf_counter() - t_begin
+        first = low.expansions  # the first plan's low-level work
         paths = improve(paths, search, result, task, config, seeds, until, stats, rounds,
                         None if anytime else config.improve_stall_rounds,
-                        None if anytime else (config.improve_min_stall_rounds, config.improve_stall_share * first_s))
+                        None if anytime else (config.improve_min_stall_rounds, config.improve_stall_share * first))
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if config.straighten:

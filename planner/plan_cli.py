@@ -85,8 +85,8 @@ def add_plan_parser(sub) -> None:
     p.add_argument("--resolution", type=float, default=0.5,
                    help="metres per cell of a Moving AI .map (ROS maps carry their own)")
     p.add_argument("--time-limit", type=float, default=30.0,
-                   help="seconds from the command's start to its answer: start-up, planning and verification "
-                        "(a first run's one-off compile is not counted; drawing --png is not either)")
+                   help="counted from the command's start to its answer, start-up and verification included "
+                        "(not a first run's one-off compile, not drawing --png): the planning deadline, seconds")
     p.add_argument("--max-ct-nodes", type=int, default=PlannerConfig.max_ct_nodes,
                    help="constraint-tree node limit of LRCG-HCBS")
     p.add_argument("--lam", type=float, default=0.6, help="simplification coefficient lambda of eq. (14), in (0, 1]")

@@ -115,7 +115,7 @@ def test_a_crowded_fleet_flies_shorter_with_the_free_space_lattice(family):
 def test_the_plan_goes_on_without_the_lattice_when_it_cannot_be_built(family, monkeypatch):
     import planner.graph.roadmap as roadmap_module
 
-    def no_lattice(field, task, spacing_m, knight_moves=False):
+    def no_lattice(field, task, spacing_m, knight_moves=False, should_stop=None):
         raise TaskError(f"UAV {task.uavs[0].name!r}: start sees no grid vertex within 0.42 m")
 
     monkeypatch.setattr(roadmap_module, "grid_roadmap", no_lattice)

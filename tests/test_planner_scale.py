@@ -133,7 +133,11 @@ def test_a_large_fleet_gets_fewer_rounds_per_uav_and_a_plan_no_longer_than_its_f
     assert verify(grid, task, sol).ok
     s = sol.stats
     assert improve_rounds(config, 16) < config.improve_rounds_per_uav * 16
-    assert s["anytime_rounds"] == min(improve_rounds(config, 16), s["anytime_last_improved_round"] + config.improve_stall_rounds)
+    stop = s["anytime_last_improved_round"] + config.improve_stall_rounds
+    if s.get("anytime_stopped") == "no gain" and s["anytime_rounds"] < stop:  # the work rule (``anytime.stalled``)
+        assert s["anytime_rounds"] - s["anytime_last_improved_round"] >= config.improve_min_stall_rounds
+    else:
+        assert s["anytime_rounds"] == min(improve_rounds(config, 16), stop)
     assert sol.stats["anytime_first_cost_s"] == pytest.approx(plain.sum_of_arrival_times_s)
     assert sol.sum_of_arrival_times_s <= plain.sum_of_arrival_times_s + 1e-6
 

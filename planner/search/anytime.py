@@ -107,20 +107,22 @@ def _replan(search, view, i: int, trial: list, waiting: list, free_s: float, bud
     return best
 
 
-def stalled(rounds_since_gain: int, since_gain_s: float, stall_rounds: int | None, stall: tuple | None) -> bool:
+def stalled(rounds_since_gain: int, spent_since_gain: float, stall_rounds: int | None, stall: tuple | None) -> bool:
     """The stopping rule of a bounded improvement (outside anytime mode): the stage stops once it
     stops finding gains, that is once ``stall_rounds`` rounds in a row found no better plan, or,
-    with ``stall = (min_rounds, budget_s)``, once at least ``min_rounds`` rounds in a row found
-    none and those rounds have taken ``budget_s`` (``PlannerConfig.improve_stall_share`` of the
-    time the first plan took). The round count keeps cheap rounds of small fleets going (the
-    paper's 8-UAV tasks gain after a gap of up to 7 rounds); the time keeps a large fleet, whose
-    rounds cost 0.1 s each, from paying a second or more for rounds that gain nothing (issue 26:
-    at 32 UAVs the stage was 32 % of planning with no gain in 16 of 16 rounds)."""
+    with ``stall = (min_rounds, budget)``, once at least ``min_rounds`` rounds in a row found none
+    and those rounds have spent ``budget`` low-level expansions
+    (``PlannerConfig.improve_stall_share`` of the expansions the first plan took). The round count
+    keeps cheap rounds of small fleets going (the paper's 8-UAV tasks gain after a gap of up to 7
+    rounds); the work keeps a large fleet, whose rounds cost 0.1 s each, from paying a second or
+    more for rounds that gain nothing (issue 26: at 32 UAVs the stage was 32 % of planning with
+    no gain in 16 of 16 rounds). Work, not seconds: the rounds stay seeded and counted, so the
+    plan is the same on every run and machine."""
     if stall_rounds is not None and rounds_since_gain >= stall_rounds:
         return True
     if stall is not None:
-        min_rounds, budget_s = stall
-        return rounds_since_gain >= min_rounds and since_gain_s >= budget_s
+        min_rounds, budget = stall
+        return rounds_since_gain >= min_rounds and spent_since_gain >= budget
     return False
 
 
@@ -144,10 +146,11 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
     # searches against the same paths fail the same way (they are deterministic), so such a round
     # is counted and skipped, not run again. It leaves every plan as it was and the rounds as
     # many; it takes 6 of the 8 rounds of the paper's 2-UAV tasks, 5-9 of the 16 of its 4-UAV ones
-    failed: set[tuple[int, ...]] = set()
-    gained_at = time.perf_counter()  # when the last gain was found (the stage's start at first)
+    # (with the expansions each spent: a skipped round counts them again, as if it had run)
+    failed: dict[tuple[int, ...], int] = {}
+    spent = 0  # low-level expansions of the rounds since the last gain
     while n > 0 and time.perf_counter() < deadline - MARGIN_S and (max_rounds is None or rounds < max_rounds):
-        if stalled(rounds - last_better, time.perf_counter() - gained_at, stall_rounds, stall):
+        if stalled(rounds - last_better, spent, stall_rounds, stall):
             stats["anytime_stopped"] = "no gain"
             break
         rounds += 1
@@ -168,12 +171,14 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
         group = _neighbourhood(lead, paths, ideal[lead], task, rng)
         if SKIP_REPEATS and tuple(group) in failed:
             tabu[lead] = rounds + 3
+            spent += failed[tuple(group)]
             skipped += 1
             in_a_row += 1
             if in_a_row >= REPEATS_TO_STOP:
                 break
             continue
         in_a_row = 0
+        before = search.low.expansions
         trial = list(paths)
         for i in group:
             trial[i] = None
@@ -198,12 +203,13 @@ def improve(paths: list[TimedPath], search, result, task, config, seeds: list, d
             paths = trial
             better += 1
             last_better = rounds
-            gained_at = time.perf_counter()
+            spent = 0
             failed.clear()
         else:
             tabu[lead] = rounds + 3  # let others lead for a few rounds
+            spent += search.low.expansions - before
             if time.perf_counter() <= deadline:  # not cut short by the deadline: it would fail again
-                failed.add(tuple(group))
+                failed[tuple(group)] = search.low.expansions - before
     stats["anytime_rounds"] = rounds
     stats["anytime_improved_rounds"] = better
     stats["anytime_last_improved_round"] = last_better

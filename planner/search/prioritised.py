@@ -45,6 +45,9 @@ import numpy as np
 #: scale family); a demotion changes less of the order (only the UAV in the way is planned again)
 #: and the blocker waits, which costs time at its goal
 DEMOTE_AFTER_ROUNDS = 4
+#: a demotion moves every UAV in the failed one's way (parked on its path, or passing through
+#: its start), not only the first: see ``promoted``
+DEMOTE_ALL = True
 #: how long after its current path leaves its start a UAV not planned yet is taken to stand
 #: there, in the first round (``hcbs.START_SLACK_S`` from the second round on): measured on the
 #: scale bench with the lattice, a first round without slack solved 16/16 instances of 48 UAVs
@@ -176,20 +179,22 @@ def promoted(h: Hcbs, node: CTNode, order: list[int], failed: int, timed: list,
     starting = [node.timed[j] if timed[j] is None else None for j in range(n)]
     r = h.plan_against(node.view, failed, node.constraints, timed, starting, h.fallback_expansions, parked=False)
     reach = h.d_min + 1e-6
-    target = None
-    if r is None:  # boxed in while still at its start: by the first UAV that passes through it
+    in_way: list[int] = []
+    if r is None:  # boxed in while still at its start: by the UAVs that pass through it
         start = node.timed[failed].xy_m[0]
-        target = next((k for k in range(pos) if timed[order[k]] is not None
-                       and _near_path(timed[order[k]], start, reach)), None)
-    if target is None:
+        in_way = [k for k in range(pos) if timed[order[k]] is not None and _near_path(timed[order[k]], start, reach)]
+    if not in_way:
         path = r[1] if r is not None else node.timed[failed]
-        target = next((k for k in range(pos) if _near_path(path, node.timed[order[k]].xy_m[-1], reach)), None)
-    if target is None:
+        in_way = [k for k in range(pos) if _near_path(path, node.timed[order[k]].xy_m[-1], reach)]
+    if not in_way:
         return [failed] + [j for j in order if j != failed], 0
+    target = in_way[0]
     if demote:
-        blocker = order[target]
-        rest = [j for j in order if j != blocker]
+        # every UAV in its way moves to just after it (one at a time took a UAV of a packed
+        # 128-UAV fleet 8 rounds to get past its blockers)
+        blockers = [order[k] for k in (in_way if DEMOTE_ALL else in_way[:1])]
+        rest = [j for j in order if j not in blockers]
         at = rest.index(failed) + 1
-        return rest[:at] + [blocker] + rest[at:], target
+        return rest[:at] + blockers + rest[at:], target
     rest = [j for j in order if j != failed]
     return rest[:target] + [failed] + rest[target:], target
