@@ -12,6 +12,12 @@ watchdog thread sets at the deadline: ``search.stop``), so a call returns within
 second of it whatever the number of UAVs; a timeout names what ran out in ``stats['ran_out']``
 (``time``, ``ct_nodes``, ``expansions``, ``horizon``) and the stage in ``stats['timeout_stage']``.
 
+Big maps (issue 26): the grid shortcut searches blocks of the field's cells on a map too big to
+search cell by cell (``shortcut.SearchGrid``) and stops at the deadline; the free-space lattice is
+built in chunks that look at it; the bounded improvement stops once it stops finding gains
+(``anytime.stalled``). ``python -m planner plan --time-limit T`` counts T from the process start
+and keeps time back for verifying (``plan_cli.after_planning_s``).
+
 Start-up (issue 24): ``import planner.api`` imports no numba, scipy or OpenCV; ``warm_up`` imports
 the planner and loads its compiled kernels (compiles them on the first run after an install,
 saying so), and ``plan`` calls it before its deadline starts: a deadline counts planning only.

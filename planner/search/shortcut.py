@@ -223,10 +223,13 @@ def _grid_astar_kernel(mask, r0, c0, r1, c1, limit, moves, stop):
 
 #: the grid shortcut searches a grid of at most this many cells: a map whose field has more
 #: (a 256 x 256 Moving AI map read at 1 m per cell has a 5122 x 5122 field at 5 cm) is searched
-#: on blocks of k x k field cells. The A* over the whole 26 M-cell field took 1.45 s per UAV on
-#: Berlin_1_256 at 1 m per cell (8 UAVs: 10.4 s of a 10 s budget); on blocks (k = 6) ... see
-#: ``SearchGrid``. Maps of the paper's size (300 x 300 field cells) are searched cell by cell.
-GRID_SHORTCUT_MAX_CELLS = 1_000_000
+#: on blocks of k x k field cells (``SearchGrid``). Measured on Berlin_1_256 at 1 m per cell, 8
+#: UAVs: the whole 26 M-cell field took 0.4-3.2 s per UAV (10.4 s for the 8, no deadline could
+#: stop it); blocks of 3 (2.9 M cells) 0.01-0.3 s, paths within 0.15 % of the field's once pulled
+#: tight; blocks of 6 (0.7 M) 0.004-0.05 s, but 0.05-0.7 % longer, and 4.5 % for one UAV whose
+#: shortest way takes a 1 m street that 0.3 m blocks lose. Maps of the paper's size (300 x 300
+#: field cells) are searched cell by cell.
+GRID_SHORTCUT_MAX_CELLS = 4_000_000
 
 
 class SearchGrid:
