@@ -210,9 +210,12 @@ class PlannerConfig:
     # ... or once at least ``improve_min_stall_rounds`` rounds in a row found none and they spent
     # ``improve_stall_share`` of the low-level expansions the first plan took (``anytime.stalled``:
     # the stage stops once it stops finding gains, whatever a round costs; work, not time, so
-    # that the plan stays the same on every machine)
-    improve_min_stall_rounds: int = 4
-    improve_stall_share: float = 0.25
+    # that the plan stays the same on every machine). Measured on the fleet-scale family (16
+    # instances, median cost/bound, median seconds of the stage): 16 rounds alone, 16 UAVs 1.050,
+    # 32 UAVs 1.100 / 1.3 s (load 2-3); (8, 0.5) 1.0505, 1.107 / 0.70 s; (6, 0.35) 1.0505, 1.115 /
+    # 0.55 s; (4, 0.25) 1.068, 1.133 / 0.25 s
+    improve_min_stall_rounds: int = 6
+    improve_stall_share: float = 0.35
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
