@@ -12,6 +12,12 @@ watchdog thread sets at the deadline: ``search.stop``), so a call returns within
 second of it whatever the number of UAVs; a timeout names what ran out in ``stats['ran_out']``
 (``time``, ``ct_nodes``, ``expansions``, ``horizon``) and the stage in ``stats['timeout_stage']``.
 
+Big maps (issue 26): the grid shortcut searches blocks of the field's cells on a map too big to
+search cell by cell (``shortcut.SearchGrid``) and stops at the deadline; the free-space lattice is
+built in chunks that look at it; the bounded improvement stops once it stops finding gains
+(``anytime.stalled``). ``python -m planner plan --time-limit T`` counts T from the process start
+and keeps time back for verifying (``plan_cli.after_planning_s``).
+
 Start-up (issue 24): ``import planner.api`` imports no numba, scipy or OpenCV; ``warm_up`` imports
 the planner and loads its compiled kernels (compiles them on the first run after an install,
 saying so), and ``plan`` calls it before its deadline starts: a deadline counts planning only.
@@ -55,6 +61,8 @@ COMPILE_ESTIMATE = "about 1-2 minutes"
 
 _warm_lock = threading.Lock()
 _warm_s: float | None = None
+#: how many functions the first ``warm_up`` of this process compiled (0: all from numba's cache)
+compiled_at_warm_up = 0
 
 
 def _compile_listener(say: Callable[[str], None] | None):
@@ -101,7 +109,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
     once more when it is done; without ``say`` the first line and the end go to the log
     (warning). Nothing is said when everything came from the cache.
     """
-    global _warm_s
+    global _warm_s, compiled_at_warm_up
     with _warm_lock:
         if _warm_s is not None:
             return 0.0
@@ -116,6 +124,7 @@ def warm_up(say: Callable[[str], None] | None = None) -> float:
 
             prepare_maps()
         _warm_s = time.perf_counter() - t0
+        compiled_at_warm_up = notice.compiled
         if notice.compiled:
             done = (f"compiled the planner's kernels in {_warm_s:.0f} s ({notice.compiled} functions); numba's cache "
                     f"keeps them for the next runs")
@@ -198,6 +207,15 @@ class PlannerConfig:
     # improved (11.5 s instead of 3.5 s); measured, 16 keeps every median cost (fleet-scale
     # 8 and 32 UAVs, maze 32 UAVs, the paper's 8-UAV tasks: their longest gap is 7 rounds)
     improve_stall_rounds: int = 16
+    # ... or once at least ``improve_min_stall_rounds`` rounds in a row found none and they spent
+    # ``improve_stall_share`` of the low-level expansions the first plan took (``anytime.stalled``:
+    # the stage stops once it stops finding gains, whatever a round costs; work, not time, so
+    # that the plan stays the same on every machine). Measured on the fleet-scale family (16
+    # instances, median cost/bound, median seconds of the stage): 16 rounds alone, 16 UAVs 1.050,
+    # 32 UAVs 1.100 / 1.3 s (load 2-3); (8, 0.5) 1.0505, 1.107 / 0.70 s; (6, 0.35) 1.0505, 1.115 /
+    # 0.55 s; (4, 0.25) 1.068, 1.133 / 0.25 s
+    improve_min_stall_rounds: int = 6
+    improve_stall_share: float = 0.35
     # pull every planned path straight where a steady leg keeps clear of obstacles and UAVs
     # (``search.straighten``: fewer waypoints, the same arrival times)
     straighten: bool = True
@@ -217,6 +235,36 @@ class PlannerConfig:
             raise PlannerError(f"wait_s must be > 0, got {self.wait_s}")
 
 
+def radius_words(task: Task) -> str:
+    """The UAV radius a task plans with, and what it is made of when a caller says so
+    (``Task.radius_parts``: 'the UAV radius 0.15 m + obstacle margin 0.1 m')."""
+    return task.describe_radius()
+
+
+def too_close_message(field: ClearanceField, checker: FreeSpaceChecker, task: Task, p, where: str) -> str | None:
+    """Why the point cannot be planned from, naming the real limit, or None when it can be as far
+    as the free space goes: closer to an obstacle than the UAV radius (the exact judge), or free
+    but not certified free by the planner's distance field, whose bound is up to about a cell
+    below the true clearance: then it says the largest UAV radius the field certifies there."""
+    import numpy as np
+
+    p = np.asarray(p, dtype=float)
+    clearance = float(checker.point_clearance(p)[0])
+    away = clearance + task.uav_radius_m  # from the nearest obstacle
+    if clearance < 0:
+        return (f"{where} is in an obstacle once obstacles are inflated by {radius_words(task)}: it is "
+                f"{max(away, 0.0):.3f} m from the nearest obstacle")
+    if field.radius_at(p) > 0:
+        return None
+    most = task.uav_radius_m + field.margin_at(p) - 1e-6
+    limit = (f"the field certifies this point only for a UAV radius under {most:.3f} m" if most > 0
+             else "the field certifies no clearance here for any radius")
+    return (f"{where} is {away:.3f} m from the nearest obstacle, {clearance:.3f} m beyond {radius_words(task)}, "
+            f"but the planner's distance field ({field.cell_m:g} m cells, a lower bound of the clearance that can "
+            f"be up to a cell short) certifies none of that margin, and a point is joined to the graph only by "
+            f"certified segments: {limit}; move it about {field.cell_m:g} m further from the obstacle")
+
+
 def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, checker: FreeSpaceChecker) -> None:
     """Every start and goal inside the map, free after inflation, certifiably clear."""
     import numpy as np
@@ -228,13 +276,22 @@ def validate_points(grid: OccupancyGrid, field: ClearanceField, task: Task, chec
             if not grid.contains(p):
                 x0, y0, x1, y1 = grid.bounds_m
                 raise TaskError(f"{where} is outside the map [{x0:g}, {x1:g}] x [{y0:g}, {y1:g}] m", uavs=(u.name,))
-            clearance = float(checker.point_clearance(p)[0])
-            if clearance < 0:
-                raise TaskError(f"{where} is in an obstacle once obstacles are inflated by {task.describe_radius()}",
-                                uavs=(u.name,))
-            if field.radius_at(p) <= 0:
-                raise TaskError(f"{where} is only {clearance:.3f} m clear of the inflated obstacles; "
-                                f"too close to plan from (needs about {1.5 * field.cell_m:.3f} m)", uavs=(u.name,))
+            why = too_close_message(field, checker, task, p, where)
+            if why is not None:
+                raise TaskError(why, uavs=(u.name,))
+
+
+def pocket_message(field: ClearanceField, checker: FreeSpaceChecker, task: Task, p, where: str) -> str:
+    """Why a point the field certifies free cannot be joined to the graph: it lies in a pocket of
+    certified free space that the field's resolution cuts off from the rest (a sliver along a
+    wall, a slot barely wider than the UAV)."""
+    import numpy as np
+
+    clearance = float(checker.point_clearance(np.asarray(p, dtype=float))[0])
+    return (f"{where} is {clearance + task.uav_radius_m:.3f} m from the nearest obstacle, {clearance:.3f} m beyond "
+            f"{radius_words(task)}, in a pocket of free space that the planner's distance field ({field.cell_m:g} m "
+            f"cells) cannot join to the rest of the map by certified segments; a point about {field.cell_m:g} m "
+            f"further from the obstacles, or a smaller radius, can be planned from")
 
 
 def improve_rounds(config: PlannerConfig, n: int) -> int:
@@ -251,10 +308,12 @@ STRAIGHTEN_S_PER_UAV = 0.005  # time an anytime plan keeps for ``straighten`` pe
 LATTICE_MAX_POINTS = 250_000
 
 
-def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict):
+def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stats: dict,
+                       deadline: float = math.inf):
     """The 16-connected lattice of the free space (``roadmap.grid_roadmap``) with every UAV's start
     and goal joined to it, for the prioritised fallback and the anytime search; None (logged, and
-    said in ``stats['lattice']``) when a start or goal sees no lattice point. Its spacing grows on
+    said in ``stats['lattice']``) when a start or goal sees no lattice point, or when the deadline
+    passes while it is built (on a 256 x 256 map that takes about a second). Its spacing grows on
     a large map so that the map holds at most ``LATTICE_MAX_POINTS`` lattice cells."""
     import numpy as np
 
@@ -264,7 +323,11 @@ def free_space_lattice(field: ClearanceField, task: Task, spacing_m: float, stat
     spacing = max(spacing_m, float(np.sqrt((x1 - x0) * (y1 - y0) / LATTICE_MAX_POINTS)))
     t0 = time.perf_counter()
     try:
-        lattice = grid_roadmap(field, task, spacing, knight_moves=True)
+        lattice = grid_roadmap(field, task, spacing, knight_moves=True,
+                               should_stop=lambda: time.perf_counter() > deadline)
+    except PreparationStopped:
+        stats["lattice"] = "off: the time limit ran out while it was built"
+        return None
     except TaskError as exc:
         log.warning("no free-space lattice: %s", exc)
         stats["lattice"] = f"off: {exc}"
@@ -348,14 +411,31 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
     for u in task.uavs:
         if time.perf_counter() > deadline:
             return _timeout(stats, "attach", "time", t_begin)
-        try:
-            starts.append(attach_point(base, u.start, "start", index))
-            goals.append(attach_point(base, u.goal, "goal", index))
-        except PlannerError as exc:
-            raise TaskError(f"UAV {u.name!r}: {exc}", uavs=(u.name,)) from None
+        for what, out in (("start", starts), ("goal", goals)):
+            p = getattr(u, what)
+            try:
+                out.append(attach_point(base, p, what, index))
+            except PlannerError:
+                raise TaskError(pocket_message(env.field, checker, task, p,
+                                               f"UAV {u.name!r}: {what} ({p[0]:.3f}, {p[1]:.3f})"),
+                                uavs=(u.name,)) from None
+    import numpy as np
+
     comp = base.components()
+    sizes = {}
+    for c in comp:
+        sizes[c] = sizes.get(c, 0) + 1
     for u, s, g in zip(task.uavs, starts, goals):
         if comp[s] != comp[g]:
+            # a point in a few-vertex part of the graph is in a pocket the field cut off, not
+            # in another room: say so, with its clearance
+            small = [(w, v) for w, v in (("start", s), ("goal", g)) if sizes[comp[v]] <= 3
+                     and float(checker.point_clearance(np.asarray(getattr(u, w), dtype=float))[0]) < 2 * env.field.cell_m]
+            if small:
+                w = small[0][0]
+                p = getattr(u, w)
+                raise TaskError(pocket_message(env.field, checker, task, p,
+                                               f"UAV {u.name!r}: {w} ({p[0]:.3f}, {p[1]:.3f})"))
             raise TaskError(f"UAV {u.name!r}: goal ({u.goal[0]:.3f}, {u.goal[1]:.3f}) cannot be reached from "
                             f"start ({u.start[0]:.3f}, {u.start[1]:.3f}): they lie in different free regions",
                             uavs=(u.name,))
@@ -394,7 +474,7 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
         prepared = PreparedSeeds(env.field, task, config, seeds)  # one set for CDPS and the polisher
         search.polish = polisher(env.field, task, config, prepared, search.free_s, deadline)
     if config.lattice_m > 0 and len(task.uavs) > 1:
-        search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats)
+        search.make_lattice = lambda: free_space_lattice(env.field, task, config.lattice_m, stats, deadline)
     result = search.run()
     stats["hcbs_s"] = time.perf_counter() - t0
     stats.update(result.stats)
@@ -439,8 +519,10 @@ def plan(grid: OccupancyGrid, task: Task, config: PlannerConfig | None = None, d
 
         stage("anytime", hcbs_detail)
         t0 = time.perf_counter()
+        first = low.expansions  # the first plan's low-level work
         paths = improve(paths, search, result, task, config, seeds, until, stats, rounds,
-                        None if anytime else config.improve_stall_rounds)
+                        None if anytime else config.improve_stall_rounds,
+                        None if anytime else (config.improve_min_stall_rounds, config.improve_stall_share * first))
         stats["anytime_s"] = time.perf_counter() - t0
         hcbs_detail = f"sum of arrival times {float(sum(p.arrival_s for p in paths)):.2f} s"
     if config.straighten:

@@ -33,15 +33,16 @@ SPACING_M = 1.0
 MIN_TRIP_M = 5.0
 
 
-def scale_task(env: Environment, n: int, seed: int, margin_m: float = 0.1) -> Task:
-    """n UAVs with seeded random starts and goals (the family's spacing rules)."""
+def scale_task(env: Environment, n: int, seed: int, margin_m: float = 0.1, region=None) -> Task:
+    """n UAVs with seeded random starts and goals (the family's spacing rules); with ``region``
+    (a point -> bool), only points it accepts."""
     rng = np.random.default_rng(seed)
     x0, y0, x1, y1 = env.grid.bounds_m
     starts: list[np.ndarray] = []
     goals: list[np.ndarray] = []
 
     def ok(p, taken) -> bool:
-        if env.field.radius_at(p) < margin_m:
+        if env.field.radius_at(p) < margin_m or (region is not None and not region(p)):
             return False
         return not taken or float(np.min(np.hypot(*(np.array(taken) - p).T))) >= SPACING_M
 
@@ -74,6 +75,10 @@ class Family:
             self._maps[map_seed] = (grid, env, ReferencePlanner(grid, UAV_RADIUS_M))
         return self._maps[map_seed]
 
+    def task(self, env: Environment, n: int, k: int) -> Task:
+        """Instance k of n UAVs on ``env``."""
+        return scale_task(env, n, seed=1000 * n + k)
+
     def bound_s(self, map_seed: int, task: Task) -> float:
         ref = self.get(map_seed)[2]
         total = 0.0
@@ -89,17 +94,20 @@ def run_one(family: Family, n: int, k: int, deadline_s: float, config: PlannerCo
             **plan_kw) -> dict:
     map_seed = k % family.maps
     grid, env, _ = family.get(map_seed)
-    task = scale_task(env, n, seed=1000 * n + k)
+    task = family.task(env, n, k)
     t0 = time.perf_counter()
     sol = plan(grid, task, config, deadline_s=deadline_s, env=env, **plan_kw)
     wall = time.perf_counter() - t0
     row = {"uavs": n, "instance": k, "map_seed": map_seed, "status": sol.status, "time_s": sol.planning_time_s,
            "wall_s": wall, "ct_nodes": sol.stats.get("ct_nodes"), "message": sol.message}
-    for key in ("ran_out", "anytime_first_cost_s", "anytime_rounds", "fallback", "fallback_rounds"):
+    for key in ("ran_out", "timeout_stage", "anytime_first_cost_s", "anytime_rounds", "anytime_improved_rounds",
+                "fallback", "fallback_rounds", "shortcut_s", "hcbs_s", "cdps_s", "anytime_s", "straighten_s"):
         if key in sol.stats:
             row[key] = sol.stats[key]
     if sol.paths:
+        t1 = time.perf_counter()
         rep = verify(grid, task, sol)
+        row["verify_s"] = time.perf_counter() - t1
         lb = family.bound_s(map_seed, task)
         wps = [len(merge_straight(p, speed_m_s=task.speed_m_s).t_s) for p in sol.paths]
         row.update(verified=rep.ok, cost_s=sol.sum_of_arrival_times_s, bound_s=lb,
