@@ -156,8 +156,8 @@ def test_a_start_in_an_obstacle_names_the_radius_and_the_margin_apart():
                 radius_parts=(("UAV radius", 0.15), ("obstacle margin", 0.1)))
     with pytest.raises(TaskError) as exc:
         plan(load_map(bundled_map_path("scenario1")), task)
-    assert str(exc.value).endswith("is in an obstacle once obstacles are inflated by 0.25 m (the UAV radius 0.15 m "
-                                   "+ obstacle margin 0.1 m)")
+    assert ("is in an obstacle once obstacles are inflated by 0.25 m (the UAV radius 0.15 m + obstacle margin 0.1 m): "
+            "it is 0.050 m from the nearest obstacle") in str(exc.value)
 
 
 def test_a_refused_job_is_one_log_line_and_a_bug_its_traceback(caplog):
