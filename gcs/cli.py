@@ -40,7 +40,7 @@ describe_start = _lazy("mission_io.start", "describe_start")
 parse_start_at = _lazy("mission_io.start", "parse_start_at")
 start_delay_arg = _lazy("mission_io.start", "start_delay_arg")
 plan_identity = _lazy("mission_io.mission_set", "plan_identity")
-FleetLinks = _lazy("gcs.operations", "FleetLinks")  # made by a call (annotations only name it)
+FleetService = _lazy("gcs.service", "FleetService")  # made by a call (annotations only name it)
 
 
 def _print_results(results, what: str) -> bool:
@@ -232,14 +232,11 @@ def cmd_plan_and_upload(args) -> int:
         steps = [("POST", "/plan", "plan"), ("POST", "/upload", "upload")]
         return _via_daemon(args, steps + ([("POST", "/start", "start")] if args.start else []))
     fleet = load_fleet(args.fleet)
-    with FleetLinks(fleet, args.tlog_dir, hold=True) as fl:
+    with FleetService(fleet, args.tlog_dir) as service:
         print(f"connecting to {len(fleet.vehicles)} vehicle(s)")
-        if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
+        if not _print_results(service.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
-        starts = _telemetry_starts(fl)
-        from .planning import plan_fleet
-
-        fp = _plan_with_progress(plan_fleet, fleet, args.map, starts)
+        fp = _plan_with_progress(service.make_plan, args.map, service.telemetry_starts())
         _print_plan(fp)
         # the fleet clock flies GUIDED (--start, gcs start): these missions carry no start NAV_DELAY
         print(NO_START_SAID)
@@ -249,13 +246,13 @@ def cmd_plan_and_upload(args) -> int:
                 print(f"wrote {p}")
         print("uploading and verifying")
         t0 = time.monotonic()
-        results = fl.upload_plan(fp, progress=_progress)
+        results = service.upload(progress=_progress)
         ok = _print_results(results, "holds the verified mission")
         print(f"upload and verify: {time.monotonic() - t0:.2f} s")
         if not ok:
             return 4
         if args.start:
-            return _fly(fl, fp)
+            return _fly(service)
     return 0
 
 
@@ -265,22 +262,20 @@ NO_START_SAID = ("start: none in the missions (no start NAV_DELAY): --start and 
                  "start in AUTO, write files with gcs export --start-at HH:MM:SS or --start-delay S)")
 
 
-def _fly(fl, fp) -> int:
-    """Fly the plan and stay attached until every vehicle has landed or hovers at its goal.
-    Ctrl-C holds the fleet (every vehicle stops on its path); a second Ctrl-C lands everyone
-    in place."""
+def _fly(service) -> int:
+    """Fly the service's plan and stay attached until every vehicle has landed or hovers at its
+    goal. Ctrl-C holds the fleet (every vehicle stops on its path); a second Ctrl-C lands
+    everyone in place."""
     from .demo import print_report, progress_line
-    from .flight import Flight, FlightFailed
 
-    flight = Flight(fl, fp, say=lambda text: print(text, flush=True))
+    fp = service.plan
+    flight = service.new_flight(say=lambda text: print(text, flush=True))
     outcome: dict = {}
     done = threading.Event()  # not Thread.join: a KeyboardInterrupt inside join() can leave is_alive() False
 
     def work():
         try:
-            outcome["report"] = flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
-        except FlightFailed as exc:
-            outcome["error"] = str(exc)
+            outcome["failed"] = service.fly(progress=lambda snap: print(progress_line(snap), flush=True))
         finally:
             done.set()
 
@@ -298,23 +293,24 @@ def _fly(fl, fp) -> int:
                 else:
                     flight.abort()
                     print(ABORT_SAID, flush=True)
-    if "error" in outcome:
-        print(f"flight {flight.state.value}: {outcome['error']}")
+    failed = outcome.get("failed")
+    if failed is not None:
+        print(f"flight {flight.state.value}: {failed}")
         from .preflight import Check
 
-        if f"{Check.MISSION.value}: FAILED" in outcome["error"]:  # on board, but not this plan's (another seed, map)
+        if Check.MISSION in failed.checks:  # on board, but not this plan's (another seed, map)
             print(f"the missions on board are not this plan's: upload it first: gcs plan-and-upload --fleet "
-                  f"{fl.fleet.source}")
+                  f"{service.fleet.source}")
     print_report(flight, fp)
-    return _telemetry_verdict(flight, fp)
+    return _telemetry_verdict(service)
 
 
-def _telemetry_verdict(flight, fp) -> int:
+def _telemetry_verdict(service) -> int:
     """What every vehicle's telemetry showed of the flight, judged by ``planner.verify``, and the
     verdict line, last (``gcs.verdict``); returns its exit code (0, 5 not finished, 6 a violation)."""
-    from .verdict import describe_judged, judge_telemetry, print_verdict
+    from .verdict import describe_judged, print_verdict
 
-    verdict = judge_telemetry(flight, fp)
+    verdict = service.judge()
     if verdict.report is not None:
         print(describe_judged(verdict.report, "seen in telemetry (judged by planner.verify)"))
     print_verdict(verdict, lambda text: print(text, flush=True))
@@ -325,27 +321,14 @@ def _flies(args) -> bool:
     return args.command in ("start", "demo") or (args.command == "plan-and-upload" and getattr(args, "start", False))
 
 
-def _telemetry_starts(fl: FleetLinks) -> dict:
-    starts = {}
-    for v in fl.fleet.vehicles:
-        if v.start is None:
-            tel = fl.links[v.name].telemetry
-            deadline = time.monotonic() + 5.0
-            while tel.lat_deg is None and time.monotonic() < deadline:
-                time.sleep(0.05)
-            if tel.lat_deg is None:
-                raise GcsError(f"vehicle {v.name!r} ({v.url}): start is 'telemetry' but no position arrived")
-            starts[v.name] = tuple(float(c) for c in fl.fleet.geo.to_map(tel.lat_deg, tel.lon_deg))
-    return starts
-
-
-def _plan_with_progress(plan_fleet, *args, **kwargs):
-    """plan_fleet with the planner's stage line on a terminal (stderr); silent off a terminal."""
+def _plan_with_progress(plan, *args, **kwargs):
+    """``plan`` (``plan_fleet``, ``FleetService.make_plan``) with the planner's stage line on a
+    terminal (stderr); silent off a terminal."""
     from planner.plan_cli import TerminalProgress
 
     progress = TerminalProgress()
     try:
-        return plan_fleet(*args, progress=progress, **kwargs)
+        return plan(*args, progress=progress, **kwargs)
     finally:
         progress.close()
 
@@ -394,12 +377,12 @@ def cmd_upload(args) -> int:
     if starts_differ:
         print(f"{starts_differ}; judged with these offsets (vehicles taking off together)")
     grid = load_map(args.map or fleet.map_path)
-    with FleetLinks(fleet, hold=True) as fl:
+    with FleetService(fleet) as service:
         starts = None
         if any(v.start is None for v in fleet.vehicles):  # starts from telemetry: connect first
-            if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
+            if not _print_results(service.connect(args.heartbeat_timeout), "heartbeat"):
                 return 3
-            starts = _telemetry_starts(fl)
+            starts = service.telemetry_starts()
         task = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.max_speed_m_s)
         returning = {v.name for v in fleet.vehicles if v.end == "rtl"}  # a planned return ends at the start
         task = dataclasses.replace(task, uavs=tuple(UavTask(u.name, u.start, u.start if u.name in returning else u.goal)
@@ -414,21 +397,21 @@ def cmd_upload(args) -> int:
               f"at the closest (d_min {task.d_min_m} m)")
         if starts is None:
             print(f"connecting to {len(fleet.vehicles)} vehicle(s)")
-            if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
+            if not _print_results(service.connect(args.heartbeat_timeout), "heartbeat"):
                 return 3
         print("uploading and verifying")
         t0 = time.monotonic()
-        ok = _print_results(fl.upload_and_verify(missions, progress=_progress), "holds the verified mission")
+        ok = _print_results(service.upload_missions(missions, progress=_progress), "holds the verified mission")
         print(f"upload and verify: {time.monotonic() - t0:.2f} s")
         return 0 if ok else 4
 
 
 def _status_rows_from_links(fleet, args) -> list[dict]:
-    with FleetLinks(fleet) as fl:
-        results = fl.connect(args.heartbeat_timeout)
+    with FleetService(fleet, hold=False) as service:  # not held: it only reads (``_status_rows_of_holder``)
+        results = service.connect(args.heartbeat_timeout)
         time.sleep(1.5)  # the streams the links asked for
-        on_board = fl.missions_on_board(fleet.flight.start_tolerance_m) if any(r.ok for r in results.values()) else {}
-        return fl.status_rows(results, on_board)
+        on_board = service.missions_on_board() if any(r.ok for r in results.values()) else {}
+        return [service.status_row(n, results[n], on_board) for n in service.names]
 
 
 #: the keys of a status row the daemon's ``GET /vehicles`` does not give (null there)
@@ -538,10 +521,10 @@ def cmd_abort(args) -> int:
     if holder is not None:  # an abort is never refused: landing in place is the safe end of any step
         print(f"note: the fleet is held by {holder.describe()}: landing every vehicle anyway (it will see "
               f"them land and end its flight)", flush=True)
-    with FleetLinks(fleet) as fl:
-        fl.connect(args.heartbeat_timeout)
+    with FleetService(fleet, hold=False) as service:  # never refused: not held
+        service.connect(args.heartbeat_timeout)
         time.sleep(1.0)  # the streams the links asked for (altitude, velocity)
-        results = fl.abort(landed_timeout_s=args.land_timeout)
+        results = service.land(landed_timeout_s=args.land_timeout)
         for name, r in results.items():  # each confirmed by the vehicle's own HEARTBEAT, or why not
             print(f"  {name}: {r.detail if r.ok else r.error}", flush=True)
         bad = [n for n, r in results.items() if not r.ok]
@@ -556,26 +539,23 @@ def cmd_start(args) -> int:
     if args.daemon:
         return _via_daemon(args, [("POST", "/start", "start")])
     fleet = load_fleet(args.fleet)
-    with FleetLinks(fleet, args.tlog_dir, hold=True) as fl:
-        if not _print_results(fl.connect(args.heartbeat_timeout), "heartbeat"):
+    with FleetService(fleet, args.tlog_dir) as service:
+        if not _print_results(service.connect(args.heartbeat_timeout), "heartbeat"):
             return 3
-        starts = _telemetry_starts(fl)
-        if not _missions_could_be_the_fleets(fl, starts, args.fleet):
+        starts = service.telemetry_starts()
+        if not _missions_could_be_the_fleets(service, starts, args.fleet):
             return 4
-        from .planning import plan_fleet
-
-        fp = plan_fleet(fleet, args.map, starts)
-        _print_plan(fp)
-        return _fly(fl, fp)
+        _print_plan(service.make_plan(args.map, starts))
+        return _fly(service)
 
 
-def _missions_could_be_the_fleets(fl, starts: dict, fleet_path) -> bool:
+def _missions_could_be_the_fleets(service, starts: dict | None, fleet_path) -> bool:
     """Before the plan is made again (tens of seconds): every vehicle's mission, downloaded, could
     be this fleet's (``operations.mission_problem``); else the vehicles that hold none or another
     are named, with the command that uploads them, and nothing is planned or armed."""
-    problems = {n: why for n, why in fl.missions_on_board(fl.fleet.flight.start_tolerance_m, starts).items() if why}
+    problems = {n: why for n, why in service.missions_on_board(starts).items() if why}
     if not problems:
-        print(f"missions on board: each of the {len(fl.specs)} takes off at its start and ends at its goal (compared "
+        print(f"missions on board: each of the {len(service.names)} takes off at its start and ends at its goal (compared "
               "item by item with the plan before anybody arms)", flush=True)
         return True
     for name, why in problems.items():

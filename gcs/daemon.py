@@ -140,8 +140,10 @@ def create_app(station: GroundStation, token: str | None = None, allow_hosts=())
 
     @app.exception_handler(Exception)
     def internal(_request, exc: Exception):  # never a bare 500: say what broke (the log has the traceback)
-        log.error("request failed", exc_info=exc)
-        return JSONResponse(status_code=500, content={"detail": station.failure_of(exc).detail})
+        failure = station.failure_of(exc)  # the service's refusals (no flight, a vehicle busy) have theirs
+        if failure.status_code == 500:
+            log.error("request failed", exc_info=exc)
+        return JSONResponse(status_code=failure.status_code, content={"detail": failure.detail})
 
     if guarded:  # the documentation behind the token as well
         @app.get("/openapi.json", include_in_schema=False)

@@ -32,9 +32,9 @@ from sim.server import SimServer
 from sim.vehicle import VehicleConfig
 
 from . import pace
-from .flight import Flight, FlightFailed
-from .operations import FleetLinks
-from .planning import FleetPlan, plan_fleet
+from .flight import Flight
+from .planning import FleetPlan
+from .service import FleetService
 from .verdict import describe_judged, flight_verdict, hold_positions, judge_tracks, picture, print_verdict
 
 DEMO_FLEET = DATA_DIR / "scenario1_fleet.toml"
@@ -123,49 +123,19 @@ def run(args) -> int:
     try:
         try:
             fleet = pointed_at(fleet, server.ports)
-            with FleetLinks(fleet, out / "tlogs", hold=True) as fl:
+            with FleetService(fleet, out / "tlogs") as service:
                 print(f"simulator: {len(fleet.vehicles)} vehicles on 127.0.0.1 ports {server.ports[0]}-"
                       f"{server.ports[-1]}, speed-up {speedup:g}x")
                 if getattr(args, "view", False):
-                    from .web import LiveView, ViewSource
+                    from .web import LiveView
 
-                    view = LiveView(ViewSource(fleet, fl)).start()
+                    view = LiveView(service).start()  # the page reads the service as the daemon's
                     print(f"live view: {view.url} (the flight waits up to {args.view_wait:g} s for a browser to open "
                           "it)", flush=True)
-                conn = fl.connect(10.0)
-                if not all(r.ok for r in conn.values()):
-                    for r in conn.values():
-                        if not r.ok:
-                            print(f"  {r.name}: {r.error}")
-                    return 3
-                fp = plan_fleet(fleet)
-                if view is not None:
-                    view.source.plan = fp
-                s = fp.solution
-                print(f"planning: {s.planning_time_s:.3f} s, sum of arrival times {s.sum_of_arrival_times_s:.2f} s; "
-                      f"verified: plan {fp.report.min_separation_m:.3f} m, flyable trajectories "
-                      f"{fp.flyable_report.min_separation_m:.3f} m, missions as encoded "
-                      f"{fp.encoded_min_separation_m:.3f} m (d_min {fp.task.d_min_m} m, tracking margin {fp.margin_m} m)")
-                t = time.monotonic()
-                up = fl.upload_plan(fp)
-                print(f"upload + verify of {len(up)} missions: {time.monotonic() - t:.2f} s, "
-                      f"{sum(r.ok for r in up.values())}/{len(up)} verified")
-                if not all(r.ok for r in up.values()):
-                    for r in up.values():
-                        if not r.ok:
-                            print(f"  {r.name}: {r.error}")
-                    return 4
-                flight = Flight(fl, fp, say=print)
-                if view is not None:
-                    view.source.flight = flight
-                    if not view.wait_for_browser(args.view_wait):
-                        print(f"live view: no browser within {args.view_wait:g} s, flying anyway")
-                try:
-                    flight.run(progress=lambda snap: print(progress_line(snap), flush=True))
-                except FlightFailed as exc:
-                    print(f"flight {flight.state.value}: {exc}")
-            if view is not None:
-                view.source.links_closed = True  # the page must not call a link this demo closed lost
+                code = _plan_upload_fly(service, view, args.view_wait)
+                if code:
+                    return code
+                flight, fp = service.flight, service.plan
             names = [v.name for v in fleet.vehicles]
             logs = [read_log(p) for p in server.write_logs(out / "logs")]
         finally:
@@ -186,6 +156,41 @@ def run(args) -> int:
     finally:
         if view is not None:
             view.stop()
+
+
+def _failed(results) -> bool:
+    """Print the vehicles that failed; True if any did."""
+    bad = [r for r in results.values() if not r.ok]
+    for r in bad:
+        print(f"  {r.name}: {r.error}")
+    return bool(bad)
+
+
+def _plan_upload_fly(service: FleetService, view, view_wait_s: float) -> int:
+    """The demo's fleet workflow, run by the service: connect, plan, upload and verify, fly.
+    Returns 3 (a vehicle did not answer) or 4 (an upload failed) before the flight, else 0
+    (the flight's verdict comes from its logs, ``finish``)."""
+    if _failed(service.connect(10.0)):
+        return 3
+    fp = service.make_plan()
+    s = fp.solution
+    print(f"planning: {s.planning_time_s:.3f} s, sum of arrival times {s.sum_of_arrival_times_s:.2f} s; "
+          f"verified: plan {fp.report.min_separation_m:.3f} m, flyable trajectories "
+          f"{fp.flyable_report.min_separation_m:.3f} m, missions as encoded "
+          f"{fp.encoded_min_separation_m:.3f} m (d_min {fp.task.d_min_m} m, tracking margin {fp.margin_m} m)")
+    t = time.monotonic()
+    up = service.upload()
+    print(f"upload + verify of {len(up)} missions: {time.monotonic() - t:.2f} s, "
+          f"{sum(r.ok for r in up.values())}/{len(up)} verified")
+    if _failed(up):
+        return 4
+    flight = service.new_flight(say=print)
+    if view is not None and not view.wait_for_browser(view_wait_s):
+        print(f"live view: no browser within {view_wait_s:g} s, flying anyway")
+    failed = service.fly(progress=lambda snap: print(progress_line(snap), flush=True))
+    if failed is not None:
+        print(f"flight {flight.state.value}: {failed}")
+    return 0
 
 
 def flown_xy(logs: list[FlightLog]) -> list[np.ndarray]:

@@ -31,7 +31,9 @@ from planner.flyable import MotionLimits
 
 from . import preflight, protocol
 from .errors import GcsError
-from .link import COPTER_MODES
+from mission_io.build import LANDS_AT_END
+
+from .link import FlightMode
 from .operations import FleetLinks, parallel
 from .planning import FleetPlan
 from .replan import lost_zone, replan
@@ -41,7 +43,6 @@ from .link import HEARTBEAT_PERIOD_S
 from .supervisor import SILENT_AFTER_S, STALL_LAND_S, FlightReport, Supervisor, SupervisorState
 
 log = logging.getLogger(__name__)
-MODES = COPTER_MODES
 PREFLIGHT_WAIT_S = 60.0  # real seconds to wait for checks that settle (a fresh ArduCopter needs ~40 s)
 ALT_TOL_M = 0.15
 STOPPED_M_S = 0.15
@@ -86,8 +87,19 @@ class FlightState(enum.Enum):
     FAILED = "failed"
 
 
+#: the supervisor flies the plan (or holds it): a flight in the air, which hold and resume act on
+FLYING = frozenset({FlightState.RUNNING, FlightState.HOLDING})
+#: a flight in these states has ended
+FINISHED = frozenset({FlightState.DONE, FlightState.ABORTED, FlightState.FAILED})
+
+
 class FlightFailed(GcsError):
-    """A step of the flight failed for the fleet; the message names the vehicles and checks."""
+    """A step of the flight failed for the fleet; the message names the vehicles and checks, and
+    ``checks`` holds the preflight checks that failed (``preflight.Check``)."""
+
+    def __init__(self, *args, vehicles=(), checks=()):
+        super().__init__(*args, vehicles=vehicles)
+        self.checks = frozenset(checks)
 
 
 @dataclass(frozen=True)
@@ -201,8 +213,9 @@ class Flight:
             results = {}
             for n in self.names:
                 link, _ = self._vehicle(n)
-                results[n] = preflight.check_vehicle(link, starts[n], self.plan.missions.get(n), self.fleet.geo,
-                                                     self.settings, passed[n])
+                with self.links.transaction(n):  # it reads the mission back
+                    results[n] = preflight.check_vehicle(link, starts[n], self.plan.missions.get(n), self.fleet.geo,
+                                                         self.settings, passed[n])
                 passed[n] = frozenset(r.check for r in results[n] if r.ok and r.check is preflight.Check.MISSION)
             bad = [r for n in self.names for r in preflight.failures(results[n])]
             if not bad:
@@ -210,7 +223,7 @@ class Flight:
                 return
             if all(preflight.settled(results[n]) for n in self.names) or time.monotonic() > deadline:
                 raise FlightFailed("preflight failed, nobody armed: " + "; ".join(str(r) for r in bad),
-                                   vehicles=sorted({r.vehicle for r in bad}))
+                                   vehicles=sorted({r.vehicle for r in bad}), checks={r.check for r in bad})
             time.sleep(0.5)
 
     def fly_on_s(self) -> float:
@@ -275,8 +288,9 @@ class Flight:
         def one(name):
             link, _ = self._vehicle(name)
             if fence:  # the polygon on board, read back, before the parameters that enable it
-                protocol.upload(link, fence, mission_type=FENCE)
-                protocol.verify(link, fence, mission_type=FENCE)
+                with self.links.transaction(name):
+                    protocol.upload(link, fence, mission_type=FENCE)
+                    protocol.verify(link, fence, mission_type=FENCE)
             for param, new in wanted.items():
                 old = protocol.get_param(link, param)
                 if abs(old - new) > 1e-3:
@@ -296,7 +310,7 @@ class Flight:
 
         def one(name):
             link, _ = self._vehicle(name)
-            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["GUIDED"], name="set mode GUIDED")
+            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, FlightMode.GUIDED, name="set mode GUIDED")
             protocol.command(link, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1, name="arm")
             self._armed.add(name)
         res = parallel(one, self.names)
@@ -359,7 +373,7 @@ class Flight:
             raise FlightFailed(f"the fleet held for {held_s:.0f} s without the trouble clearing ({why}; "
                                f"[flight] hold_limit_s = {self.settings.hold_limit_s:g} s): every vehicle lands in place")
         if self.report.stalled_s is not None:
-            self._set_mode(self.flying, "LAND")
+            self._set_mode(self.flying, FlightMode.LAND)
             self.say(f"the ground station stalled for {self.report.stalled_s:.1f} s (limit "
                      f"{self.supervisor.stall_land_s:g} s): every vehicle lands in place")
             raise FlightFailed(f"the ground station stalled for {self.report.stalled_s:.1f} s "
@@ -375,11 +389,11 @@ class Flight:
         while waiting and time.monotonic() < deadline:
             for n in list(waiting):
                 tel = self._vehicle(n)[0].telemetry
-                if not tel.armed or tel.mode == MODES["LAND"]:
+                if not tel.armed or tel.mode == FlightMode.LAND:
                     self.say(f"lost {n}: {'disarmed' if not tel.armed else 'landing'} (its telemetry says)")
                     waiting.remove(n)
                 elif not self._vehicle(n)[0].lost:
-                    self._set_mode([n], "LAND")
+                    self._set_mode([n], FlightMode.LAND)
             time.sleep(every_s)
 
     def _new_supervisor(self, plan: FleetPlan, names: list[str], previous: Supervisor | None = None) -> Supervisor:
@@ -459,14 +473,13 @@ class Flight:
 
         def one(name):
             link, spec = self._vehicle(name)
-            ends_in_landing = spec.end in ("land", "rtl")  # a planned return ends over home
-            mode = "LAND" if ends_in_landing else "LOITER"
-            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES[mode], name=f"set mode {mode}")
+            mode = FlightMode.LAND if spec.end in LANDS_AT_END else FlightMode.LOITER  # a planned return: over home
+            protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, mode, name=f"set mode {mode.name}")
         res = parallel(one, self.flying)
         bad = [r.error for r in res.values() if not r.ok]
         if bad:
             raise FlightFailed("end actions failed: " + "; ".join(bad))
-        self._wait_landed([n for n in self.flying if self.links.specs[n].end in ("land", "rtl")])
+        self._wait_landed([n for n in self.flying if self.links.specs[n].end in LANDS_AT_END])
         self.say("every vehicle has landed or hovers at its goal")
 
     def _wait_landed(self, names, timeout_s: float = 60.0) -> None:
@@ -490,12 +503,12 @@ class Flight:
                     protocol.command(self._vehicle(n)[0], mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, name="disarm")
                 except GcsError as exc:
                     log.warning("%s", exc)
-                    self._set_mode([n], "LAND")
+                    self._set_mode([n], FlightMode.LAND)
             return
         if self.cancel.is_set() or self.settings.land_if_takeoff_fails or self.supervisor is not None:
             self._hold_then_land(armed)
         else:
-            self._set_mode(armed, "LOITER")
+            self._set_mode(armed, FlightMode.LOITER)
 
     def _hold_then_land(self, names) -> None:
         if self.supervisor is not None and names:
@@ -506,9 +519,9 @@ class Flight:
                 time.sleep(0.02)
             self._wait_stopped(names)
         else:
-            self._set_mode(names, "LOITER")
+            self._set_mode(names, FlightMode.LOITER)
             self._wait_stopped(names)
-        self._set_mode(names, "LAND")
+        self._set_mode(names, FlightMode.LAND)
         self.say("holding, then landing in place: " + ", ".join(names) if names else "nobody was airborne")
 
     def _wait_stopped(self, names, timeout_s: float = 5.0) -> None:
@@ -519,9 +532,9 @@ class Flight:
                 return
             time.sleep(0.05)
 
-    def _set_mode(self, names, mode: str) -> None:
-        res = parallel(lambda n: protocol.command(self._vehicle(n)[0], mav.MAV_CMD_DO_SET_MODE, 1, MODES[mode],
-                                                  name=f"set mode {mode}"), list(names))
+    def _set_mode(self, names, mode: FlightMode) -> None:
+        res = parallel(lambda n: protocol.command(self._vehicle(n)[0], mav.MAV_CMD_DO_SET_MODE, 1, mode,
+                                                  name=f"set mode {mode.name}"), list(names))
         for r in res.values():
             if not r.ok:
                 log.warning("%s", r.error)

@@ -85,8 +85,19 @@ from .signing_state import SigningMemory, SigningStateError  # noqa: E402
 log = logging.getLogger(__name__)
 GCS_SYSID, GCS_COMPID = 255, 190
 HEARTBEAT_PERIOD_S = 1.0  # this ground station's heartbeat (real seconds), as MAVLink asks of a GCS
-#: ArduCopter's custom mode numbers by name, from pymavlink (GUIDED 4, LOITER 5, LAND 9, BRAKE 17, ...)
-COPTER_MODES = {name: number for number, name in mavutil.mode_mapping_acm.items()}
+#: ArduCopter's flight modes (custom mode numbers), from pymavlink's mapping (GUIDED 4, LOITER 5,
+#: LAND 9, BRAKE 17, ...): an IntEnum, so a HEARTBEAT's number compares equal to its mode
+FlightMode = enum.IntEnum("FlightMode", {name: number for number, name in mavutil.mode_mapping_acm.items()})
+COPTER_MODES = {mode.name: mode for mode in FlightMode}  # by name, as the fleet file and messages spell them
+
+
+def mode_name(number, unknown: str | None = "mode {}") -> str | None:
+    """The name of a HEARTBEAT's custom mode (``FlightMode``); one pymavlink does not know is
+    ``unknown`` formatted with its number (None: None)."""
+    try:
+        return FlightMode(number).name
+    except ValueError:
+        return None if unknown is None else unknown.format(number)
 LOST_AFTER_S = 3.0
 #: a detected reboot is shown as the link's state this long (real seconds)
 REBOOTED_SHOWN_S = 10.0
@@ -119,6 +130,11 @@ class LinkState(enum.Enum):
     CONNECTED = "connected"  # heartbeats arrive
     LOST = "lost"  # heard before, no HEARTBEAT for lost_after_s
     REBOOTED = "rebooted"  # heartbeats arrive, and the boot time went back within REBOOTED_SHOWN_S
+
+
+#: link states in which the vehicle can be commanded
+USABLE_LINK = frozenset({LinkState.CONNECTED, LinkState.REBOOTED})
+
 #: the MAVLink 2 signing link id of every GCS process on this machine (see
 #: ``VehicleLink._setup_signing``): one per host, because the processes of one host share its clock
 #: and a stream's timestamps must only go up, while another host's clock may be off by seconds

@@ -5,8 +5,11 @@ Flying a plan is ``gcs.flight`` (checks, arming, take-off, the supervisor on the
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
+import enum
 import logging
 import math
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,13 +22,11 @@ from mission_io.items import Mission
 
 from . import protocol
 from .errors import GcsError
-from .link import AUTOPILOT_COMPID, COPTER_MODES, VehicleLink, gps_fix_name, system_status_name
+from .link import AUTOPILOT_COMPID, FlightMode, VehicleLink, gps_fix_name, mode_name, system_status_name
 from .preflight import ekf_ok
 from .timeouts import HEARTBEAT_TIMEOUT_S
 
 log = logging.getLogger(__name__)
-MODES = COPTER_MODES
-MODE_NAMES = {number: name for name, number in COPTER_MODES.items()}
 #: real seconds for a vehicle's HEARTBEAT to show a mode or arming state after the command
 #: (ArduCopter sends one a second)
 MODE_CONFIRM_S = 5.0
@@ -38,6 +39,14 @@ STOPPED_M_S = 0.15
 BRAKE_S = 4.0  # real seconds LOITER may take to stop it before LAND
 
 
+class Outcome(str, enum.Enum):
+    """What an operation came to for one vehicle (a str: it goes into JSON as its value)."""
+
+    OK = "ok"
+    FAILED = "failed"
+    NOT_CONFIRMED = "not confirmed"  # an abort its telemetry did not confirm (``NotConfirmed``)
+
+
 @dataclass
 class VehicleResult:
     name: str
@@ -45,6 +54,11 @@ class VehicleResult:
     error: str | None = None
     seconds: float = 0.0
     detail: str | None = None  # what fn returned (e.g. what an abort confirmed)
+    outcome: Outcome | None = None  # OK or FAILED from ``ok`` unless given
+
+    def __post_init__(self):
+        if self.outcome is None:
+            self.outcome = Outcome.OK if self.ok else Outcome.FAILED
 
 
 def parallel(fn, names: list[str], max_workers: int = 32) -> dict[str, VehicleResult]:
@@ -57,7 +71,8 @@ def parallel(fn, names: list[str], max_workers: int = 32) -> dict[str, VehicleRe
             out = fn(name)
             return VehicleResult(name, True, None, time.monotonic() - t0, out if isinstance(out, str) else None)
         except GcsError as exc:
-            return VehicleResult(name, False, str(exc), time.monotonic() - t0)
+            outcome = Outcome.NOT_CONFIRMED if isinstance(exc, NotConfirmed) else Outcome.FAILED
+            return VehicleResult(name, False, str(exc), time.monotonic() - t0, outcome=outcome)
 
     with cf.ThreadPoolExecutor(max_workers=min(max_workers, max(1, len(names)))) as pool:
         for r in pool.map(run, names):
@@ -70,7 +85,10 @@ class FleetLinks:
 
     ``hold=True`` (every command that changes missions or flies): the fleet is held for this
     process first (``gcs.fleet_lock``: FleetHeld names the process that holds it) and its view of
-    the vehicles is published for read-only commands until ``close()``."""
+    the vehicles is published for read-only commands until ``close()``.
+
+    A vehicle's mission protocol is one transaction at a time (``transaction``): an upload, a
+    read-back and a flight's preflight read-back or fence upload never interleave on it."""
 
     def __init__(self, fleet: Fleet, tlog_dir=None, hold: bool = False):
         self.fleet = fleet
@@ -78,13 +96,32 @@ class FleetLinks:
         self.links: dict[str, VehicleLink] = {}
         self.specs: dict[str, VehicleSpec] = {v.name: v for v in fleet.vehicles}
         self._lock = None
+        self._rows_fn = self.status_rows  # what is published while held (``publish``)
+        self._transactions = {v.name: threading.Lock() for v in fleet.vehicles}
         #: items of the plan's mission each vehicle was verified to hold by this process (read back)
         self.verified_items: dict[str, int] = {}
         if hold:
             from .fleet_lock import FleetLock
 
             self._lock = FleetLock(fleet).acquire()
-            self._lock.publish(self.status_rows)
+            self._lock.publish(lambda: self._rows_fn())
+
+    def publish(self, rows_fn) -> None:
+        """Publish ``rows_fn()`` (a fuller view than ``status_rows``) for read-only commands instead."""
+        self._rows_fn = rows_fn
+
+    @contextlib.contextmanager
+    def transaction(self, name: str, wait: bool = True):
+        """The vehicle's mission protocol for this block alone; without ``wait``, MissionBusy at
+        once when another transaction has it."""
+        lock = self._transactions[name]
+        if not lock.acquire(blocking=wait):
+            raise MissionBusy(f"vehicle {name!r}: its mission is being uploaded or read back: ask again in a moment",
+                              vehicles=(name,))
+        try:
+            yield
+        finally:
+            lock.release()
 
     def open(self, name: str) -> VehicleLink:
         """Open one vehicle's link (its tlog, its signing key) without waiting for it to speak;
@@ -140,7 +177,7 @@ class FleetLinks:
         xy = None if at is None else self.fleet.geo.to_map(*at)
         vel = None if t is None else t.vel_ne_m_s
         off = None if xy is None or v.start is None else math.hypot(xy[0] - v.start[0], xy[1] - v.start[1])
-        return {"mode": None if not t else MODE_NAMES.get(t.mode, t.mode), "armed": bool(t and t.armed),
+        return {"mode": None if not t else mode_name(t.mode, None) or t.mode, "armed": bool(t and t.armed),
                 "system_status": None if not t else system_status_name(t.system_status),
                 "lat_deg": None if at is None else at[0], "lon_deg": None if at is None else at[1],
                 "x_m": None if xy is None else round(float(xy[0]), 3),
@@ -170,10 +207,11 @@ class FleetLinks:
         def one(name):
             link = self.links[name]
             items = missions[name].items
-            self.verified_items.pop(name, None)
-            protocol.upload(link, items, progress=(lambda k, n: progress(name, k, n)) if progress else None)
-            protocol.verify(link, items)
-            self.verified_items[name] = len(items)
+            with self.transaction(name):
+                self.verified_items.pop(name, None)
+                protocol.upload(link, items, progress=(lambda k, n: progress(name, k, n)) if progress else None)
+                protocol.verify(link, items)
+                self.verified_items[name] = len(items)
         return parallel(one, names or list(missions))
 
     def upload_plan(self, plan, names=None, progress=None) -> dict[str, VehicleResult]:
@@ -193,15 +231,21 @@ class FleetLinks:
         def one(name):
             start = (starts or {}).get(name)
             tol = ON_BOARD_TOL_M if start is None or start_tol_m is None else start_tol_m
-            out[name] = mission_problem(protocol.download(self.links[name]), self.specs[name], self.fleet.geo,
-                                        start, tol)
+            with self.transaction(name):
+                items = protocol.download(self.links[name])
+            out[name] = mission_problem(items, self.specs[name], self.fleet.geo, start, tol)
         for name, r in parallel(one, [n for n in self.specs if n in self.links]).items():
             if not r.ok:
                 out[name] = f"its mission could not be read: {r.error}"
         return {n: out[n] for n in self.specs if n in out}  # in the fleet's order, not the downloads
 
-    def holds_mission(self, name: str, mission: Mission) -> str | None:
-        """None if the vehicle holds the mission, else why not (e.g. after a reboot)."""
+    def holds_mission(self, name: str, mission: Mission, wait: bool = True) -> str | None:
+        """None if the vehicle holds the mission, else why not (e.g. after a reboot). Without
+        ``wait``, MissionBusy while another transaction has the vehicle's mission protocol."""
+        with self.transaction(name, wait):
+            return self._compare(name, mission)
+
+    def _compare(self, name: str, mission: Mission) -> str | None:
         try:
             return protocol.compare(mission.items, protocol.download(self.links[name]))
         except GcsError as exc:
@@ -273,6 +317,10 @@ def _finite_or_none(x: float) -> float | None:
     return round(x, 2) if math.isfinite(x) else None
 
 
+class MissionBusy(GcsError):
+    """Another mission transaction has the vehicle (an upload, a read-back, a flight's checks)."""
+
+
 class NotConfirmed(GcsError):
     """An abort that the vehicle's own telemetry did not confirm: ``NOT CONFIRMED (why)``."""
 
@@ -300,14 +348,10 @@ def _heartbeat_after(link: VehicleLink, since: float, ok, timeout_s: float) -> b
         time.sleep(0.05)
 
 
-def _mode_name(mode) -> str:
-    return MODE_NAMES.get(mode, f"mode {mode}")
-
-
 def _blind_land(link: VehicleLink) -> None:
     """LAND sent once, unanswered: a vehicle we cannot hear may still hear us."""
     try:
-        link.send("command_long", link.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_DO_SET_MODE, 0, 1, MODES["LAND"], 0, 0, 0, 0, 0)
+        link.send("command_long", link.sysid, AUTOPILOT_COMPID, mav.MAV_CMD_DO_SET_MODE, 0, 1, FlightMode.LAND, 0, 0, 0, 0, 0)
     except (GcsError, OSError) as exc:
         log.debug("%s: blind LAND not sent: %s", link.name, exc)
 
@@ -346,7 +390,7 @@ def confirm_abort(link: VehicleLink, mode_timeout_s: float = MODE_CONFIRM_S,
 def _land(link: VehicleLink, t0: float, rate: float, mode_timeout_s: float, landed_timeout_s: float | None) -> str:
     name = link.name
     try:
-        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["LOITER"], name="set mode LOITER")
+        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, FlightMode.LOITER, name="set mode LOITER")
         deadline = time.monotonic() + BRAKE_S
         while time.monotonic() < deadline:
             vn, ve = link.telemetry.vel_ne_m_s or (0.0, 0.0)
@@ -357,16 +401,16 @@ def _land(link: VehicleLink, t0: float, rate: float, mode_timeout_s: float, land
         log.warning("%s (landing at once)", exc)
     refused = None
     try:
-        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, MODES["LAND"], name="set mode LAND")
+        protocol.command(link, mav.MAV_CMD_DO_SET_MODE, 1, FlightMode.LAND, name="set mode LAND")
     except GcsError as exc:
         refused = str(exc)  # its HEARTBEAT may still show LAND (an answer lost): look
     sent = time.monotonic()
-    if not _heartbeat_after(link, sent, lambda t: t.mode == MODES["LAND"] or not t.armed, mode_timeout_s):
+    if not _heartbeat_after(link, sent, lambda t: t.mode == FlightMode.LAND or not t.armed, mode_timeout_s):
         tel = link.telemetry
         if link.lost:
             raise NotConfirmed(name, "no heartbeat", f"none for {link.age_s('HEARTBEAT'):.1f} s after LAND"
                                + (f" ({refused})" if refused else ""))
-        raise NotConfirmed(name, f"its HEARTBEAT says {_mode_name(tel.mode)}, not LAND",
+        raise NotConfirmed(name, f"its HEARTBEAT says {mode_name(tel.mode)}, not LAND",
                            refused or f"LAND was accepted, but not taken within {mode_timeout_s:g} s")
     in_land = time.monotonic() - t0
     if not link.telemetry.armed:
@@ -381,5 +425,5 @@ def _land(link: VehicleLink, t0: float, rate: float, mode_timeout_s: float, land
     if link.lost:
         raise NotConfirmed(name, "no heartbeat", f"LAND seen after {in_land:.1f} s, then none for "
                                                  f"{link.age_s('HEARTBEAT'):.1f} s (last at {alt})")
-    raise NotConfirmed(name, "not landed", f"in {_mode_name(tel.mode)}, still armed at {alt} after "
+    raise NotConfirmed(name, "not landed", f"in {mode_name(tel.mode)}, still armed at {alt} after "
                                            f"{landed_timeout_s:g} s of vehicle time")

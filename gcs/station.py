@@ -9,7 +9,6 @@ shown lost with the age of its last heartbeat.
 """
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import json
 import logging
@@ -24,19 +23,16 @@ from planner.errors import PlannerError
 
 from . import daemon_models as M
 from .errors import GcsError
-from .flight import Flight, FlightFailed, FlightState
+from .flight import FINISHED, Flight, FlightState
 from .jobs import Busy, Failure, Job, JobBoard, JobKind
-from .link import COPTER_MODES, VehicleLink
+from .link import VehicleLink, mode_name
 from .timeouts import HEARTBEAT_TIMEOUT_S
-from .operations import FleetLinks, VehicleResult
-from .planning import plan_fleet
-from .verdict import judge_telemetry
+from .operations import MissionBusy, VehicleResult
+from .service import FleetService, NoFlight, NoPlan
 
 log = logging.getLogger(__name__)
 REOPEN_EVERY_S = 2.0  # a link that could not be opened is tried again this often (when asked about)
 ABORT_ACK_S = 3.0  # POST /abort waits this long for the flight to take the abort
-MODE_NAMES = {number: name for name, number in COPTER_MODES.items()}
-FINISHED_FLIGHT = (FlightState.DONE, FlightState.ABORTED, FlightState.FAILED)
 
 
 class DaemonError(GcsError):
@@ -64,28 +60,33 @@ class VehicleFailed(DaemonError):
     status_code = 502
 
 
+def _of_service(name: str, doc: str) -> property:
+    """The service's attribute ``name``, read and set through the station (the live view and
+    tests read the station as they read ``gcs demo``'s service)."""
+    return property(lambda self: getattr(self.service, name), lambda self, value: setattr(self.service, name, value),
+                    doc=doc)
+
+
 class GroundStation:
-    """What the daemon holds: the fleet's links, the last plan, the flight, the jobs."""
+    """The daemon's face of the fleet service (``gcs.service.FleetService``): its operations as
+    jobs and HTTP answers, and links that could not be opened tried again when asked about."""
+
+    fleet = _of_service("fleet", "the fleet file's fleet")
+    links = _of_service("links", "the fleet's links (``FleetLinks``)")
+    plan = _of_service("plan", "the last plan")
+    flight = _of_service("flight", "the flight, flying or ended")
+    uploaded_plan = _of_service("uploaded_plan", "the plan whose missions every vehicle holds")
+    verdict = _of_service("verdict", "the verdict of the last flight that ended (``gcs.verdict``)")
 
     def __init__(self, fleet: Fleet, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S, tlog_dir=None):
-        self.fleet = fleet
         self.names = [v.name for v in fleet.vehicles]
-        self.links = FleetLinks(fleet, tlog_dir, hold=True)
+        self.service = FleetService(fleet, tlog_dir)
         #: the first wait for heartbeats, for the daemon's start-up lines only: never shown as the state
-        self.startup = self.links.connect(heartbeat_timeout_s)
-        self.plan = None
-        self.flight: Flight | None = None
-        #: the plan whose missions every vehicle holds (uploaded and read back); the verdict of the
-        #: last flight that ended (``gcs.verdict``): what the live view offers and shows
-        self.uploaded_plan = None
-        self.verdict = None
+        self.startup = self.service.connect(heartbeat_timeout_s)
         self.jobs = JobBoard(self.failure_of)
         self._open_errors = {n: r.error for n, r in self.startup.items() if n not in self.links.links}
         self._open_tried = dict.fromkeys(self._open_errors, time.monotonic())
         self._open_lock = threading.Lock()
-        #: the mission protocol is one transaction at a time per vehicle: an upload and a read-back
-        #: (GET /mission) never interleave
-        self._mission_lock = threading.Lock()
 
     # --- links, live ----------------------------------------------------------------------
     def link_of(self, name: str) -> VehicleLink | None:
@@ -135,22 +136,18 @@ class GroundStation:
         return M.VehicleOut(
             x_m=None if xy is None else round(float(xy[0]), 3), y_m=None if xy is None else round(float(xy[1]), 3),
             schedule_error_m=self.schedule_error_m(name), signing=None if link is None else link.signing_problem(),
-            status=self.links.status_row(name),
+            status=self.service.status_row(name),
             name=name, url=spec.url, sysid=spec.sysid, state=state, connected=state in M.USABLE,
             heartbeat_age_s=None if age is None else round(age, 2), error=why, reboots=0 if t is None else t.reboots,
             dropped_packets={} if link is None else dict(link.dropped),
             peer=None if link is None or link.peer is None else f"{link.peer[0]}:{link.peer[1]}",
             telemetry=None if t is None else M.TelemetryOut(
                 lat_deg=t.lat_deg, lon_deg=t.lon_deg, alt_rel_m=M.finite(t.alt_rel_m), mode=t.mode,
-                mode_name=MODE_NAMES.get(t.mode), armed=t.armed, mission_seq=t.mission_seq, gps_fix=t.gps_fix,
+                mode_name=mode_name(t.mode, None), armed=t.armed, mission_seq=t.mission_seq, gps_fix=t.gps_fix,
                 satellites=t.satellites, battery_pct=t.battery_pct, vehicle_utc_s=M.finite(link.vehicle_utc_now())))
 
     def schedule_error_m(self, name: str) -> float | None:
-        """How far the vehicle is from its place on the plan at the fleet clock, as the
-        supervisor saw it at its last step; None without a flight."""
-        supervisor = None if self.flight is None else self.flight.supervisor
-        view = None if supervisor is None else supervisor.views.get(name)
-        return None if view is None else M.finite(view.error_m)
+        return self.service.schedule_error_m(name)
 
     def vehicles(self) -> list[M.VehicleOut]:
         return [self.vehicle(n) for n in self.names]
@@ -169,8 +166,8 @@ class GroundStation:
         named = tuple(getattr(exc, "vehicles", ()) or getattr(exc, "uavs", ()))
         if isinstance(exc, DaemonError):
             return Failure(exc.status_code, detail, named)
-        if isinstance(exc, Busy):
-            return Failure(409, detail)
+        if isinstance(exc, (Busy, NoPlan, NoFlight, MissionBusy)):
+            return Failure(409, detail, named)
         if isinstance(exc, (PlannerError, MissionFormatError)):  # the task, map or fleet the planner refused
             return Failure(422, detail, named)
         if isinstance(exc, GcsError):  # planning found no plan (422); anything of vehicles: one failed (502)
@@ -194,12 +191,7 @@ class GroundStation:
         return self.plan
 
     def do_plan(self, req: M.PlanRequest) -> Job:
-        planner = dict(self.fleet.planner)
-        if req.seed is not None:
-            planner["seed"] = req.seed
-        if req.time_limit_s is not None:
-            planner["time_limit_s"] = req.time_limit_s
-        fleet = dataclasses.replace(self.fleet, planner=planner)
+        planner = {k: v for k, v in (("seed", req.seed), ("time_limit_s", req.time_limit_s)) if v is not None}
         starts = {}
 
         def check():
@@ -215,8 +207,7 @@ class GroundStation:
                 job.progress = {"stage": name, "stages": list(stages), "detail": detail or None, "round": rounds[0],
                                 "elapsed_s": round(time.monotonic() - t0, 3)}
             job.progress = {"stage": "starting", "stages": list(stages), "elapsed_s": 0.0}
-            plan = plan_fleet(fleet, starts=starts["of"], progress=stage)
-            self.plan = plan
+            plan = self.service.make_plan(starts=starts["of"], progress=stage, planner=planner)
             s = plan.solution
             stages.append("done")
             job.progress = {**job.progress, "stage": "done", "stages": list(stages), "detail": None,
@@ -231,16 +222,11 @@ class GroundStation:
 
     def _telemetry_starts(self) -> dict | None:
         """Where vehicles whose start is ``"telemetry"`` stand now (502 for one without a position)."""
-        starts = {}
-        for v in self.fleet.vehicles:
-            if v.start is None:
-                self._admit([v.name], "planning from telemetry")
-                t = self.link_of(v.name).telemetry
-                if t.lat_deg is None:
-                    raise VehicleFailed(f"vehicle {v.name!r} ({v.url}): its start is 'telemetry' but no position "
-                                        "has arrived", [v.name])
-                starts[v.name] = tuple(float(c) for c in self.fleet.geo.to_map(t.lat_deg, t.lon_deg))
-        return starts or None
+        self._admit([v.name for v in self.fleet.vehicles if v.start is None], "planning from telemetry")
+        try:
+            return self.service.telemetry_starts(wait_s=0.0)
+        except GcsError as exc:
+            raise VehicleFailed(str(exc), exc.vehicles) from None
 
     def do_upload(self, req: M.UploadRequest) -> Job:
         chosen = {}
@@ -252,9 +238,9 @@ class GroundStation:
             if unknown:
                 raise NotFound(f"no such vehicle in the plan: {', '.join(map(repr, unknown))} (it has "
                                f"{', '.join(plan.missions)})", unknown)
-            why = plan.missions_refusal()
+            why = self.service.upload_refusal()
             if why:
-                raise BadInput(f"upload refused: {why}")
+                raise BadInput(why)
             self._admit(names, "upload")
             chosen.update(plan=plan, names=names)
 
@@ -265,8 +251,7 @@ class GroundStation:
 
             def progress(name, k, n):
                 vehicles[name] = M.VehicleProgress(state="verifying" if k >= n else "uploading", items_sent=k, items=n)
-            with self._mission_lock:
-                results = self.links.upload_plan(plan, names, progress)
+            results = self.service.upload(names, progress)
             for n, r in results.items():
                 p = vehicles[n]
                 vehicles[n] = p.model_copy(update={"state": "verified" if r.ok else "failed", "error": r.error})
@@ -274,8 +259,6 @@ class GroundStation:
             bad = {n: r.error for n, r in results.items() if not r.ok}
             if bad:
                 raise VehicleFailed("upload failed: " + "; ".join(bad.values()), bad)
-            if set(names) == set(plan.missions):
-                self.uploaded_plan = plan
             return M.UploadResult(vehicles={n: _result(r) for n, r in results.items()})
         return self._submit(JobKind.UPLOAD, work, check)
 
@@ -285,26 +268,24 @@ class GroundStation:
         def check():
             plan = self._need_plan()
             self._admit(list(plan.missions), "start")
-            self.flight = Flight(self.links, plan, say=lambda text: said.append(text))
-            self.verdict = None
+            self.service.new_flight(say=lambda text: said.append(text))
 
         def work(job: Job):
             flight = self.flight
             job.live = lambda: {"stage": flight.state.value, "flight": self.flight_status(flight),
                                 "messages": said[-20:]}
-            try:
-                flight.run()
-            except FlightFailed as exc:
+            failed = self.service.fly()
+            if failed is not None:
                 # judged all the same: the page shows what flew of a flight that did not finish (a
                 # judgement that fails must not hide why the flight did)
                 try:
-                    self.verdict = judge_telemetry(flight, flight.plan)
+                    self.service.judge()
                 except Exception:  # noqa: BLE001
                     log.exception("the flight that %s could not be judged", flight.state.value)
                 if flight.state is FlightState.ABORTED:
-                    raise Conflict(str(exc)) from None  # the operator's abort ended it
-                raise VehicleFailed(str(exc)) from None
-            verdict = self.verdict = judge_telemetry(flight, flight.plan)  # what the telemetry showed of it
+                    raise Conflict(str(failed)) from None  # the operator's abort ended it
+                raise VehicleFailed(str(failed)) from None
+            verdict = self.service.judge()  # what the telemetry showed of it
             said.append(verdict.line)
             if not verdict.ok:
                 raise VehicleFailed(verdict.line)
@@ -335,32 +316,26 @@ class GroundStation:
             flying=list(f.flying), lost=[M.LostOut(vehicle=n, tau_s=t, trouble=why) for n, (t, why) in f.lost.items()],
             replans=[M.ReplanOut(tau_s=t, lost=list(who), seconds=s) for t, who, s in f.replans])
 
-    def _running_flight(self, what: str) -> Flight:
-        f = self.flight
-        if f is None or f.supervisor is None or f.state not in (FlightState.RUNNING, FlightState.HOLDING):
-            state = "no flight" if f is None else f"the flight is {f.state.value}"
-            raise Conflict(f"no flight is running ({state}): nothing to {what}")
-        return f
-
     def do_hold(self) -> M.FlightStatus:
-        self._running_flight("hold").hold()
+        self.service.hold()
         return self.flight_status()
 
     def do_resume(self) -> M.FlightStatus:
-        self._running_flight("resume").resume()
+        self.service.resume()
         return self.flight_status()
 
     def do_abort(self) -> M.AbortOut:
         """Cancel the flight (or its start) in progress: hold, then land in place; with no flight,
         every vehicle stops and lands where it is."""
-        f, active = self.flight, self.jobs.active()
-        if f is not None and active is not None and active.kind is JobKind.START:
-            f.abort()
-            deadline = time.monotonic() + ABORT_ACK_S
-            while f.state not in FINISHED_FLIGHT and time.monotonic() < deadline:
-                time.sleep(0.05)
-            return M.AbortOut(flight=self.flight_status(f), vehicles={})
-        res = self.links.abort(landed_timeout_s=None)  # LAND confirmed; the landing is not waited for
+        active = self.jobs.active()
+        if active is not None and active.kind is JobKind.START:
+            f = self.service.abort_flight()
+            if f is not None:
+                deadline = time.monotonic() + ABORT_ACK_S
+                while f.state not in FINISHED and time.monotonic() < deadline:
+                    time.sleep(0.05)
+                return M.AbortOut(flight=self.flight_status(f), vehicles={})
+        res = self.service.land(landed_timeout_s=None)  # LAND confirmed; the landing is not waited for
         bad = {n: r.error for n, r in res.items() if not r.ok}
         if bad:
             raise VehicleFailed("abort failed: " + "; ".join(bad.values()), bad)
@@ -368,24 +343,12 @@ class GroundStation:
 
     def mission_status(self) -> dict[str, M.MissionHeld]:
         """Read every vehicle's mission back (all at once) and compare it with the plan's."""
-        plan = self._need_plan()
+        self._need_plan()
         active = self.jobs.active()
         checking = self.flight is not None and self.flight.state is FlightState.CHECKING  # preflight reads them back
         if active is not None and (active.kind is JobKind.UPLOAD or (active.kind is JobKind.START and checking)):
             raise Conflict(f"job {active.id} is using the mission protocol: ask again when it is done")
-
-        def one(name):
-            state, _, why = self.link_state(name)
-            if state not in M.USABLE:
-                return why
-            return self.links.holds_mission(name, plan.missions[name])
-        if not self._mission_lock.acquire(blocking=False):
-            raise Conflict("the missions are being uploaded or read back: ask again in a moment")
-        try:
-            with cf.ThreadPoolExecutor(max_workers=max(1, min(16, len(plan.missions)))) as pool:
-                whys = dict(zip(plan.missions, pool.map(one, plan.missions)))
-        finally:
-            self._mission_lock.release()
+        whys = self.service.verify(wait=False, why_not=lambda name: self.link_state(name)[2])
         return {n: M.MissionHeld(holds_mission=why is None, detail=why) for n, why in whys.items()}
 
     def file(self, name: str, fmt: str) -> str:
@@ -402,7 +365,7 @@ class GroundStation:
             deadline = time.monotonic() + 30.0
             while active.active and time.monotonic() < deadline:
                 time.sleep(0.05)
-        self.links.close()
+        self.service.close()
 
 
 def _result(r: VehicleResult) -> M.VehicleResultOut:

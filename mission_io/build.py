@@ -56,7 +56,18 @@ from .items import (
     deg_to_e7,
 )
 
-END_ACTIONS = ("hover", "land", "rtl")
+class EndAction(enum.StrEnum):
+    """What a vehicle does at the end of its mission (a fleet file's ``end``; a str, so files and
+    JSON keep the word)."""
+
+    HOVER = "hover"  # LOITER at the goal
+    LAND = "land"  # LAND at the goal
+    RTL = "rtl"  # a planned return to the start, landed there
+
+
+END_ACTIONS = tuple(a.value for a in EndAction)
+#: end actions that end on the ground (a planned return lands over home)
+LANDS_AT_END = frozenset({EndAction.LAND, EndAction.RTL})
 TIME_TOL_S = 1e-3  # a leg flown at the previous speed may miss its time by this much
 QUANTISATION_TOL_M = 0.01  # a waypoint stays this close to the planned point
 STRAIGHT_TOL_M = 0.01  # breakpoints this close to a straight, steady motion are merged

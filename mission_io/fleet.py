@@ -45,7 +45,7 @@ from pathlib import Path
 from planner.files import SIGNING_KEY_CAP_BYTES, TEXT_CAP_BYTES, UnreadableFile, read_capped
 from planner.task import bodies_overlap_message, is_number, name_problem, unknown_key_message
 
-from .build import END_ACTIONS
+from .build import END_ACTIONS, EndAction
 from .errors import MissionFormatError
 from .geo import GeoFrame
 
@@ -377,7 +377,7 @@ def load_fleet(path) -> Fleet:
         if not isinstance(end, str) or end not in END_ACTIONS:
             raise MissionFormatError(src, where + "end", f"must be one of {END_ACTIONS}, got {end!r}")
         key, key_file = _signing_key(u, path, where, src)
-        vehicles.append(VehicleSpec(name, url, sysid, alt, start, goal, end, key, key_file))
+        vehicles.append(VehicleSpec(name, url, sysid, alt, start, goal, EndAction(end), key, key_file))
     speed = _number(data, "speed_m_s", "", src, 1.0, positive=True, high=100.0)
     max_speed = _number(data, "max_speed_m_s", "", src, max(1.05, speed), positive=True, high=100.0)
     if max_speed < speed:

@@ -14,6 +14,7 @@ import pytest
 import gcs.daemon
 import gcs.web.access
 import gcs.station
+import gcs.planning
 from gcs.cli import main
 from gcs.daemon import (
     DaemonThread,
@@ -187,7 +188,7 @@ def test_a_planner_crash_is_a_failed_job_that_says_what_broke(offline, monkeypat
 
     def crash(*_args, **_kw):
         raise ZeroDivisionError("division by zero")
-    monkeypatch.setattr(gcs.station, "plan_fleet", crash)
+    monkeypatch.setattr(gcs.planning, "plan_fleet", crash)  # what the service plans with
     job = finished(url, request(url, "POST", "/plan")[1])
     assert job["error"] == {"status_code": 500, "vehicles": [],
                             "detail": "internal error in the plan job: ZeroDivisionError: division by zero"}
