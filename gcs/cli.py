@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 import importlib
 import logging
 import signal
@@ -106,14 +105,16 @@ def _print_result(result) -> None:
 
 def _job_lines(job: dict, last: dict) -> list[str]:
     """What changed in a job's progress since ``last`` (updated), as lines to print."""
-    p, kind = job["progress"], job["kind"]
-    if kind == "plan":  # every stage passed since the last answer, the newest with its detail
+    from .jobs import JobKind
+
+    p, kind = job["progress"], JobKind(job["kind"])
+    if kind is JobKind.PLAN:  # every stage passed since the last answer, the newest with its detail
         stages = p.get("stages", [])
         new = stages[len(last.get("stages", [])):]
         last["stages"] = stages
         return [f"  planning: {s}" + (f" ({p['detail']})" if p.get("detail") and k == len(new) - 1 else "")
                 for k, s in enumerate(new)]
-    if kind == "upload":
+    if kind is JobKind.UPLOAD:
         line = "  upload: " + ", ".join(f"{n} {v['items_sent']}/{v['items']} {v['state']}"
                                         for n, v in p.get("vehicles", {}).items())
         if line == last.get("line"):
@@ -189,6 +190,7 @@ def _via_daemon(args, steps) -> int:
     answer with a job, followed (``GET /jobs/{id}``) until it ends, its progress printed. The
     token comes from $GCS_DAEMON_TOKEN or --token-file, as for the daemon."""
     from .daemon import DaemonRefused, call, read_token
+    from .jobs import JobState
 
     token = read_token(args.token_file)
     for method, path, label in steps:
@@ -202,7 +204,7 @@ def _via_daemon(args, steps) -> int:
         if isinstance(result, dict) and "job" in result and "progress" in result:
             print(f"{label}: job {result['job']}", flush=True)
             job = _follow(args, result, token, label)
-            if job["state"] == "failed":
+            if JobState(job["state"]) is JobState.FAILED:
                 err = job["error"]
                 print(f"{label} FAILED ({err['status_code']}): {err['detail']}")
                 code = 2 if err["status_code"] in (400, 404, 409, 422) else _DAEMON_FAILED.get(label, 4)
@@ -362,12 +364,8 @@ def cmd_upload(args) -> int:
     them, as encoded, against the fleet's task; refused with the reason when they fail it, and
     refused at once when the folder's files are not all of one exported set (its manifest)."""
     from mission_io.build import describe_starts
-    from mission_io.fleet import fleet_task
     from mission_io.mission_set import read_set
     from planner.maps.mapio import load_map
-    from planner.task import UavTask
-
-    from .planning import judge_missions
 
     fleet = load_fleet(args.fleet)
     mission_set = read_set(args.plan_dir, fleet, "plan", edited=args.edited)
@@ -383,11 +381,7 @@ def cmd_upload(args) -> int:
             if not _print_results(service.connect(args.heartbeat_timeout), "heartbeat"):
                 return 3
             starts = service.telemetry_starts()
-        task = dataclasses.replace(fleet_task(fleet, starts), speed_m_s=fleet.max_speed_m_s)
-        returning = {v.name for v in fleet.vehicles if v.end == "rtl"}  # a planned return ends at the start
-        task = dataclasses.replace(task, uavs=tuple(UavTask(u.name, u.start, u.start if u.name in returning else u.goal)
-                                                    for u in task.uavs))
-        report = judge_missions(grid, task, missions, fleet)
+        task, report = service.judge_missions(missions, grid, starts)
         if not report.ok:
             print(f"upload refused: the missions in {args.plan_dir} do not keep the fleet's task "
                   f"(d_min {task.d_min_m} m, UAV radius {task.uav_radius_m} m, speed {task.speed_m_s} m/s): "

@@ -13,6 +13,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from .flight import FlightState
 from .jobs import JobKind, JobState
+from .operations import Outcome
 
 
 def finite(x: float | None) -> float | None:
@@ -112,6 +113,7 @@ class VehicleResultOut(BaseModel):
     ok: bool
     error: str | None
     seconds: float
+    outcome: Outcome  # "ok", "failed", "not confirmed" (an abort its telemetry did not confirm)
 
 
 class UploadResult(BaseModel):

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mission_io.build import trajectories_of
+from mission_io.build import EndAction, trajectories_of
 from mission_io.convert import fleet_missions
 from mission_io.fleet import Fleet, fleet_task
 from mission_io.items import Mission
@@ -136,7 +136,7 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
     else:
         raise GcsError(f"after {FLYABLE_ROUNDS} rounds the flyable trajectories still miss the tracking margin "
                        f"{m} m: {flyable_report.summary()}")
-    ends = {v.name: "land" for v in fleet.vehicles if v.end == "rtl"}
+    ends = {v.name: EndAction.LAND for v in fleet.vehicles if v.end == EndAction.RTL}  # a return lands at home
     missions = fleet_missions(sol, fleet, start_utc_s=start_utc_s, start_delay_s=start_delay_s,
                               straight_tol_m=STRAIGHT_TOL_M, ends=ends)
     required_whole = dataclasses.replace(whole, d_min_m=required.d_min_m, uav_radius_m=required.uav_radius_m,
@@ -185,6 +185,14 @@ def judge_missions(grid: OccupancyGrid, task: Task, missions: dict[str, Mission]
     return verify(grid, task, Solution(SOLVED, paths, planner="missions"), endpoint_tol_m=ENCODED_TOL_M)
 
 
+def whole_flight_task(task: Task, fleet: Fleet) -> Task:
+    """The task of the whole flight: a vehicle ending with ``rtl`` ends at its start (its planned
+    return), the others at their goals."""
+    returning = {v.name for v in fleet.vehicles if v.end == EndAction.RTL}
+    return dataclasses.replace(task, uavs=tuple(UavTask(u.name, u.start, u.start if u.name in returning else u.goal)
+                                                for u in task.uavs))
+
+
 def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet, progress=None):
     """The plan (verified against ``task``) and, for vehicles ending with ``rtl``, the planned
     return appended; returns (solution, report, the task the whole flight keeps)."""
@@ -192,7 +200,7 @@ def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet, pro
     report = verify(grid, task, sol)
     if not report.ok:
         raise GcsError(f"planning failed: the plan does not verify: {report.summary()}")
-    returning = {v.name for v in fleet.vehicles if v.end == "rtl"}
+    returning = {v.name for v in fleet.vehicles if v.end == EndAction.RTL}
     if not returning:
         return sol, report, task
     back = dataclasses.replace(task, uavs=tuple(UavTask(u.name, u.goal, u.start if u.name in returning else u.goal)
@@ -208,8 +216,7 @@ def _plan_with_returns(grid, task: Task, cfg, deadline: float, fleet: Fleet, pro
         t = np.concatenate([p.t_s, [t_back] if t_back > p.arrival_s else [], r.t_s[1:] + t_back])
         xy = np.vstack([p.xy_m, p.xy_m[-1:] if t_back > p.arrival_s else np.zeros((0, 2)), r.xy_m[1:]])
         paths.append(TimedPath(p.name, t, xy))
-    whole = dataclasses.replace(task, uavs=tuple(
-        UavTask(u.name, u.start, u.start if u.name in returning else u.goal) for u in task.uavs))
+    whole = whole_flight_task(task, fleet)
     combined = Solution(SOLVED, paths, sol.planning_time_s + sol_back.planning_time_s,
                         {"outbound": sol.stats, "return": sol_back.stats})
     report = verify(grid, whole, combined)

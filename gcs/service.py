@@ -152,25 +152,39 @@ class FleetService:
             self.uploaded_plan = plan
         return results
 
+    def judge_missions(self, missions: dict[str, Mission], grid, starts=None):
+        """The verifier's judgement of missions not planned here (edited files), as encoded,
+        against the fleet's task at its top speed, over the whole flight (a planned return ends
+        at its start): (the task, ``planner.verify``'s report)."""
+        from mission_io.fleet import fleet_task
+
+        from .planning import judge_missions, whole_flight_task
+
+        task = dataclasses.replace(fleet_task(self.fleet, starts), speed_m_s=self.fleet.max_speed_m_s)
+        task = whole_flight_task(task, self.fleet)
+        return task, judge_missions(grid, task, missions, self.fleet)
+
     def upload_missions(self, missions: dict[str, Mission], progress=None) -> dict[str, VehicleResult]:
         """Upload missions that are not the service's plan (edited files the verifier judged)."""
         self.uploaded_plan = None
         return self.links.upload_and_verify(missions, list(missions), progress)
 
-    def verify(self, wait: bool = True, why_not=None) -> dict[str, str | None]:
-        """Every vehicle's mission read back and compared with the plan's: None where it holds
-        it, else why not. ``why_not(name)``: why a vehicle cannot be asked now (None: it can);
-        by default, a link not open or not heard. Without ``wait``, MissionBusy when another
-        transaction has a vehicle's mission protocol."""
+    def verify(self, wait: bool = True, why_not=None) -> dict[str, VehicleResult]:
+        """Every vehicle's mission read back and compared with the plan's: ``ok`` where it holds
+        it, else ``error`` says why not. ``why_not(name)``: why a vehicle cannot be asked now
+        (None: it can); by default, a link not open or not heard. Without ``wait``, MissionBusy
+        when another transaction has a vehicle's mission protocol."""
         import concurrent.futures as cf
 
         plan = self.need_plan()
         why_not = why_not or self._why_not_connected
 
         def one(name):
-            return why_not(name) or self.links.holds_mission(name, plan.missions[name], wait)
+            t0 = time.monotonic()
+            why = why_not(name) or self.links.holds_mission(name, plan.missions[name], wait)
+            return VehicleResult(name, why is None, why, time.monotonic() - t0)
         with cf.ThreadPoolExecutor(max_workers=max(1, min(16, len(plan.missions)))) as pool:
-            return dict(zip(plan.missions, pool.map(one, plan.missions)))
+            return {r.name: r for r in pool.map(one, plan.missions)}
 
     def _why_not_connected(self, name: str) -> str | None:
         link = self.links.links.get(name)
@@ -210,12 +224,6 @@ class FleetService:
         self.verdict = judge_telemetry(self.flight, self.flight.plan)
         return self.verdict
 
-    def flying(self) -> bool:
-        """A flight of this service has started and not ended."""
-        from .flight import FINISHED, FlightState
-
-        return self.flight is not None and self.flight.state not in FINISHED and self.flight.state is not FlightState.IDLE
-
     def running_flight(self, what: str) -> Flight:
         """The flight in the air (its supervisor flying, or holding), else NoFlight."""
         from .flight import FLYING
@@ -237,13 +245,17 @@ class FleetService:
         f.resume()
         return f
 
-    def abort_flight(self) -> Flight | None:
-        """Cancel the flight in progress (its step's own safe end: hold then land in place, or
-        disarm on the ground); None when there is none."""
-        if not self.flying():
-            return None
-        self.flight.abort()
-        return self.flight
+    def abort(self, landed_timeout_s: float | None = LANDED_CONFIRM_S) -> tuple[Flight | None, dict[str, VehicleResult]]:
+        """Abort: a flight of this service that has not ended is cancelled (its step's own safe
+        end: in the air hold, then land in place; on the ground disarm) and returned, with no
+        per-vehicle results; without one every vehicle lands in place (``land``)."""
+        from .flight import FINISHED
+
+        f = self.flight
+        if f is not None and f.state not in FINISHED:
+            f.abort()
+            return f, {}
+        return None, self.land(landed_timeout_s)
 
     def land(self, landed_timeout_s: float | None = LANDED_CONFIRM_S) -> dict[str, VehicleResult]:
         """With no flight of this service: every vehicle stops and lands in place (on the ground:

@@ -327,15 +327,12 @@ class GroundStation:
     def do_abort(self) -> M.AbortOut:
         """Cancel the flight (or its start) in progress: hold, then land in place; with no flight,
         every vehicle stops and lands where it is."""
-        active = self.jobs.active()
-        if active is not None and active.kind is JobKind.START:
-            f = self.service.abort_flight()
-            if f is not None:
-                deadline = time.monotonic() + ABORT_ACK_S
-                while f.state not in FINISHED and time.monotonic() < deadline:
-                    time.sleep(0.05)
-                return M.AbortOut(flight=self.flight_status(f), vehicles={})
-        res = self.service.land(landed_timeout_s=None)  # LAND confirmed; the landing is not waited for
+        f, res = self.service.abort(landed_timeout_s=None)  # LAND confirmed; the landing is not waited for
+        if f is not None:
+            deadline = time.monotonic() + ABORT_ACK_S
+            while f.state not in FINISHED and time.monotonic() < deadline:
+                time.sleep(0.05)
+            return M.AbortOut(flight=self.flight_status(f), vehicles={})
         bad = {n: r.error for n, r in res.items() if not r.ok}
         if bad:
             raise VehicleFailed("abort failed: " + "; ".join(bad.values()), bad)
@@ -348,8 +345,8 @@ class GroundStation:
         checking = self.flight is not None and self.flight.state is FlightState.CHECKING  # preflight reads them back
         if active is not None and (active.kind is JobKind.UPLOAD or (active.kind is JobKind.START and checking)):
             raise Conflict(f"job {active.id} is using the mission protocol: ask again when it is done")
-        whys = self.service.verify(wait=False, why_not=lambda name: self.link_state(name)[2])
-        return {n: M.MissionHeld(holds_mission=why is None, detail=why) for n, why in whys.items()}
+        held = self.service.verify(wait=False, why_not=lambda name: self.link_state(name)[2])
+        return {n: M.MissionHeld(holds_mission=r.ok, detail=r.error) for n, r in held.items()}
 
     def file(self, name: str, fmt: str) -> str:
         plan = self._need_plan()
@@ -369,4 +366,4 @@ class GroundStation:
 
 
 def _result(r: VehicleResult) -> M.VehicleResultOut:
-    return M.VehicleResultOut(ok=r.ok, error=r.error, seconds=round(r.seconds, 3))
+    return M.VehicleResultOut(ok=r.ok, error=r.error, seconds=round(r.seconds, 3), outcome=r.outcome)

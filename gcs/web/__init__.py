@@ -132,9 +132,10 @@ def install(app: FastAPI, station, auth=None) -> ViewState:
 
 @dataclass
 class ViewSource:
-    """A station for the view where there is no daemon (``gcs demo --view``): the demo's fleet,
-    links, plan and flight, set as they come; after the flight its verdict (``gcs.verdict``) and
-    the flight logs' tracks (name: map xy, N x 2)."""
+    """A station for the view made of parts (tests): fleet, links, plan and flight, set as they
+    come; after the flight its verdict (``gcs.verdict``) and the flight logs' tracks (name: map
+    xy, N x 2). ``gcs demo --view`` shows its ``gcs.service.FleetService``, which has the same
+    attributes."""
 
     fleet: object
     links: object
@@ -178,7 +179,8 @@ def demo_app(source: ViewSource) -> tuple[FastAPI, ViewState]:
 
 
 class LiveView:
-    """The view of a ``ViewSource`` served on a free loopback port in a background thread."""
+    """The view of a station (``gcs.service.FleetService``, ``ViewSource``) served on a free
+    loopback port in a background thread."""
 
     def __init__(self, source: ViewSource):
         # the daemon's app imports this package: not at import time

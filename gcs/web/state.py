@@ -3,7 +3,8 @@
 A *station* is anything with ``fleet`` (``mission_io.fleet.Fleet``), ``links``
 (``gcs.operations.FleetLinks``), ``plan`` (``gcs.planning.FleetPlan`` or None) and ``flight``
 (``gcs.flight.Flight`` or None), and optionally ``connected`` (name -> result with ``ok`` and
-``error``): the daemon's ``GroundStation`` and the demo's ``ViewSource`` both are. Nothing here
+``error``): the fleet service (``gcs.service.FleetService``, what ``gcs demo`` shows), the daemon's
+``GroundStation`` over it, and ``ViewSource`` (for tests) all are. Nothing here
 changes the station. Positions are put in the map frame with ``fleet.geo.to_map``; the
 separations shown are for people to read, the judge of safety stays ``planner.verify`` and the
 supervisor.
@@ -19,15 +20,14 @@ from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
-from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from planner.draw import palette
 from planner.maps.grid import OccupancyGrid
 from planner.maps.mapio import load_map
 
-from ..flight import FlightState
-from ..link import gps_fix_name
+from ..flight import FINISHED, FLYING, FlightState
+from ..link import FlightMode, gps_fix_name, mode_name
 from ..planning import plan_fleet
 from ..supervisor import SupervisorState
 
@@ -38,14 +38,16 @@ TRACK_STEP_M = 0.05
 TRACK_MAX_POINTS = 2000
 STOPPED_M_S = 0.15  # as gcs.flight: a vehicle slower than this counts as stopped
 LOW_BATTERY_PCT = 25
-GUIDED = "GUIDED"
-#: flight states in which the fleet is in the air on its paths
-FLYING_STATES = frozenset({FlightState.RUNNING, FlightState.HOLDING})
+GUIDED = FlightMode.GUIDED.name
+#: modes in which a vehicle hovers where it is
+HOVERING_MODES = frozenset(m.name for m in (FlightMode.LOITER, FlightMode.BRAKE, FlightMode.POSHOLD))
+#: flight states in which the fleet is in the air on its paths (the service's hold and resume act on them)
+FLYING_STATES = FLYING
 #: a flight in one of these is under way (no plan, upload or start meanwhile)
 UNDER_WAY_STATES = frozenset({FlightState.CHECKING, FlightState.ARMING, FlightState.TAKING_OFF, FlightState.RUNNING,
                               FlightState.HOLDING, FlightState.ENDING})
 #: a flight in one of these has ended: the page shows its summary
-ENDED_STATES = frozenset({FlightState.DONE, FlightState.ABORTED, FlightState.FAILED})
+ENDED_STATES = FINISHED
 
 
 def _finite(x) -> float | None:
@@ -196,7 +198,7 @@ def _activity(flight_state: FlightState, mode: str | None, armed: bool, speed: f
     """One word for what the vehicle does now, as an operator would say it."""
     if not armed:
         return "on ground"
-    if mode == "LAND":
+    if mode == FlightMode.LAND.name:
         return "landing"
     if flight_state is FlightState.HOLDING and mode == GUIDED:
         return "holding" if speed is not None and speed < STOPPED_M_S else "braking"
@@ -204,7 +206,7 @@ def _activity(flight_state: FlightState, mode: str | None, armed: bool, speed: f
         return "taking off"
     if mode == GUIDED and flight_state is FlightState.RUNNING:
         return "flying"
-    if mode in ("LOITER", "BRAKE", "POSHOLD"):
+    if mode in HOVERING_MODES:
         return "hovering"
     return "armed" if (alt or 0.0) < 0.3 else "airborne"
 
@@ -342,7 +344,7 @@ def frame(station) -> dict:
             shown = LinkShown.CLOSED
         elif shown is LinkShown.LOST and state in ENDED_STATES and not tel.armed and tel.last_heartbeat is not None:
             shown = LinkShown.QUIET
-        mode = mavutil.mode_mapping_acm.get(tel.mode) if tel.mode is not None else None
+        mode = mode_name(tel.mode, None)
         speed = None if tel.vel_ne_m_s is None else math.hypot(*tel.vel_ne_m_s)
         xy = None
         if tel.position_deg() is not None:
