@@ -304,15 +304,15 @@ def _fly(service) -> int:
             print(f"the missions on board are not this plan's: upload it first: gcs plan-and-upload --fleet "
                   f"{service.fleet.source}")
     print_report(flight, fp)
-    return _telemetry_verdict(service)
+    return _telemetry_verdict(service.judge())
 
 
-def _telemetry_verdict(service) -> int:
-    """What every vehicle's telemetry showed of the flight, judged by ``planner.verify``, and the
-    verdict line, last (``gcs.verdict``); returns its exit code (0, 5 not finished, 6 a violation)."""
+def _telemetry_verdict(verdict) -> int:
+    """What every vehicle's telemetry showed of the flight (``FleetService.judge``: judged by
+    ``planner.verify``), and the verdict line, last (``gcs.verdict``); returns its exit code (0, 5
+    not finished, 6 a violation)."""
     from .verdict import describe_judged, print_verdict
 
-    verdict = service.judge()
     if verdict.report is not None:
         print(describe_judged(verdict.report, "seen in telemetry (judged by planner.verify)"))
     print_verdict(verdict, lambda text: print(text, flush=True))

@@ -93,7 +93,7 @@ def test_a_violation_seen_in_telemetry_is_the_last_line_and_exit_6(capsys):
     from gcs.cli import _telemetry_verdict
 
     flight, plan = fake(crossing())
-    code = _telemetry_verdict(flight, plan)
+    code = _telemetry_verdict(V.judge_telemetry(flight, plan))  # as FleetService.judge makes it
     lines = capsys.readouterr().out.strip().splitlines()
     assert code == V.EXIT_VIOLATION == 6
     assert lines[-1] == "FLIGHT FAILED: uav1 and uav2 0.000 m apart at t 3.0 s, d_min is 0.5 m (telemetry)"
