@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 import time
 from typing import TYPE_CHECKING
 
@@ -113,7 +114,7 @@ class FleetService:
         supervisor = None if self.flight is None else self.flight.supervisor
         view = None if supervisor is None else supervisor.views.get(name)
         error = None if view is None else view.error_m
-        return None if error is None or error != error or abs(error) == float("inf") else error
+        return None if error is None or not math.isfinite(error) else float(error)  # JSON has no NaN
 
     # --- plan and missions ------------------------------------------------------------------
     def make_plan(self, map_path=None, starts=None, progress=None, planner: dict | None = None) -> FleetPlan:
