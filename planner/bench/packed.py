@@ -181,6 +181,8 @@ def add_parser(sub) -> None:
     p.add_argument("--instances", type=int, default=16, help="instances per UAV count")
     p.add_argument("--deadline", type=float, default=60.0, help="planning deadline per instance (s)")
     p.add_argument("--json", type=Path, default=None)
+    p.add_argument("--profile", type=Path, default=None,
+                   help="profile every plan with cProfile into this file and print where the time went")
     p.set_defaults(func=run_packed)
     b = sub.add_parser("bigmap", help="issue 26: 256 x 256 Moving AI maps at 0.5 and 1 m per cell, 2-32 UAVs")
     b.add_argument("--counts", default=BIG_COUNTS, help="UAV counts")
@@ -195,14 +197,29 @@ def run_packed(args) -> int:
     counts = [int(c) for c in args.counts.split(",") if c]
     family = PackedFamily()
     rows = []
+    profiler = None
+    if getattr(args, "profile", None) is not None:
+        import cProfile
+
+        profiler = cProfile.Profile()
     for n in counts:
         for k in range(args.instances):
+            family.get(k % family.maps)  # the map's environment is not planning
+            if profiler is not None:
+                profiler.enable()
             r = run_one(family, n, k, args.deadline)
+            if profiler is not None:
+                profiler.disable()
             rows.append(r)
             print_row(r)
     print()
     print_summary(rows)
     write_json(args.json, "packed", rows)
+    if profiler is not None:
+        import pstats
+
+        profiler.dump_stats(args.profile)
+        pstats.Stats(profiler).sort_stats("cumulative").print_stats(r"planner/(api|search|graph)", 30)
     return 0
 
 
