@@ -34,7 +34,6 @@ import ipaddress
 import json
 import logging
 import os
-import threading
 import time
 from pathlib import Path
 
@@ -50,6 +49,7 @@ from . import daemon_models as M
 from .errors import GcsError
 from .timeouts import HEARTBEAT_TIMEOUT_S
 from .jobs import JobState
+from .web.server import DaemonThread  # noqa: F401 (gcs.daemon.DaemonThread: where tests and users find it)
 from .station import DaemonError, GroundStation, NotFound
 
 log = logging.getLogger(__name__)
@@ -225,35 +225,6 @@ def create_app(station: GroundStation, token: str | None = None, allow_hosts=())
 
 
 # --- serving and calling -------------------------------------------------------------------------
-class DaemonThread:
-    """The API served by uvicorn in a background thread (for tests and ``gcs demo``)."""
-
-    def __init__(self, app, host: str = "127.0.0.1", port: int = 0):
-        import socket
-
-        import uvicorn
-
-        if port == 0:
-            s = socket.socket()
-            s.bind((host, 0))
-            port = s.getsockname()[1]
-            s.close()
-        self.url = f"http://{host}:{port}"
-        self.server = uvicorn.Server(uvicorn.Config(app, host=host, port=port, log_level="warning"))
-        self.thread = threading.Thread(target=self.server.run, daemon=True)
-
-    def start(self) -> DaemonThread:
-        self.thread.start()
-        deadline = time.monotonic() + 10
-        while not self.server.started and time.monotonic() < deadline:
-            time.sleep(0.02)
-        return self
-
-    def stop(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(5)
-
-
 def serve(fleet: Fleet, host: str, port: int, token: str | None, heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S,
           tlog_dir=None, allow_hosts=()) -> int:
     """Serve until Ctrl-C. ``allow_hosts``: the operator's ``--allow-host`` (name, port or None)

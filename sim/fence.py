@@ -16,6 +16,8 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from .modes import Mode
+
 VERTEX_INCLUSION = mav.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 FENCE = mav.MAV_MISSION_TYPE_FENCE
 ALT_MAX, CIRCLE, POLYGON = 1, 2, 4
@@ -120,6 +122,4 @@ class FenceStore:
         action = int(v.params["FENCE_ACTION"])
         if action == 0:
             return
-        from .vehicle import BRAKE, LAND, RTL
-
-        v.set_mode({1: RTL, 2: LAND, 3: RTL, 4: BRAKE, 5: RTL}.get(action, LAND))
+        v.set_mode({1: Mode.RTL, 2: Mode.LAND, 3: Mode.RTL, 4: Mode.BRAKE, 5: Mode.RTL}.get(action, Mode.LAND))

@@ -183,8 +183,7 @@ class LiveView:
     loopback port in a background thread."""
 
     def __init__(self, source: ViewSource):
-        # the daemon's app imports this package: not at import time
-        from ..daemon import DaemonThread
+        from .server import DaemonThread
 
         self.source = source
         app, self.state = demo_app(source)
