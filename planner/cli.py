@@ -8,17 +8,8 @@ import sys
 import time
 from pathlib import Path
 
+from .cli_help import HelpFormatter  # noqa: F401 (planner.cli.HelpFormatter: the gcs CLI uses it too)
 from .errors import PlannerError
-
-
-class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Option help ends with "(default: ...)" where there is a default worth saying (not for
-    required options, flags or options that are off unless given)."""
-
-    def _get_help_string(self, action):
-        if any(action.default is v for v in (None, False, argparse.SUPPRESS)) or action.required or "default" in (action.help or ""):
-            return action.help
-        return super()._get_help_string(action)
 
 
 def _cmd_show(args) -> int:

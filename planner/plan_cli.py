@@ -8,7 +8,7 @@ from pathlib import Path
 
 from . import api
 from .api import PlannerConfig, compile_line, plan, warm_up
-from .cli import HelpFormatter
+from .cli_help import HelpFormatter
 from .maps.mapio import load_map
 from .task import load_task
 
