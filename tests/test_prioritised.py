@@ -82,8 +82,8 @@ def test_the_first_round_plans_without_start_slack_and_later_rounds_with_it():
     h = SimpleNamespace(d_min=D_MIN, fallback_expansions=100, fallback_lanes=1, fallback_rounds=5,
                         stats={}, rng=np.random.default_rng(0), start_slack_s=hcbs.START_SLACK_S,
                         check_time=lambda: None, plan_against=plan_against,
-                        _repair_order=lambda conflicts, timed: list(range(len(timed))),
-                        _all_conflicts=lambda p, t: {}, _conflict=lambda i, j, p, t: None)
+                        repair_order=lambda conflicts, timed: list(range(len(timed))),
+                        all_conflicts=lambda p, t: {}, conflict_between=lambda i, j, p, t: None)
     node = SimpleNamespace(view=None, constraints=(), timed=paths, paths=[None] * 3, conflicts={})
     found = prioritised.plan_in_order(h, node)
     assert found is not None and h.stats["fallback_rounds"] == 2

@@ -65,19 +65,11 @@ import numpy as np
 from ..graph.refine import GraphView, Vertex
 from ..solution import TimedPath
 from ..verify.separation import violation_intervals
+from .ctnode import START_SLACK_S, Conflict, Constraint, CTNode  # noqa: F401 (their old home)
 from .lowlevel import GraphPath, LowLevel, SearchEnd, to_timed_path
 from .spacetime import FOREVER_S, SegmentSet
 from .stkernels import trajectories_clear
 
-# a UAV not planned yet is taken to stand at its start this much longer than its current path
-# does: it may well leave later once replanned, and one that cannot leave before an earlier UAV
-# sweeps past its start would fail (measured on the bench scale family: fewer promotions). A
-# shorter stand holds up less the UAVs planned earlier that pass its start (1 s: median
-# cost/bound of 8 instances of 32 UAVs 1.383 against 1.437), but then 1 of 16 instances of 48
-# UAVs found no plan in 20 s (2 s: 2.8 s): completeness first. (Measured before the free-space
-# lattice; the prioritised fallback's first round now uses ``prioritised.FIRST_ROUND_SLACK_S``,
-# and this slack from its second round on.)
-START_SLACK_S = 2.0
 _UNBUILT = object()
 
 
@@ -85,42 +77,6 @@ class OutOfTime(Exception):
     """The deadline passed inside a step that cannot return a partial answer."""
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class Conflict:
-    """Two UAVs closer than d_min over [t_from, t_to], and the base edges they were on (eq. 34)."""
-
-    a: int
-    b: int
-    t_from: float
-    t_to: float
-    edges: tuple[int, ...]
-
-
-@dataclass(frozen=True)
-class Constraint:
-    """UAV ``agent`` must keep d_min from this trajectory between t_from and t_to (eq. 35)."""
-
-    agent: int
-    t_s: np.ndarray
-    xy_m: np.ndarray
-    t_from: float
-    t_to: float
-
-
-@dataclass
-class CTNode:
-    view: GraphView
-    constraints: tuple[Constraint, ...]
-    paths: list[GraphPath]
-    timed: list[TimedPath]
-    conflicts: dict[tuple[int, int], Conflict]
-    refined_at_expansion: bool = False
-
-    @property
-    def cost(self) -> float:
-        return float(sum(p.arrival_s for p in self.timed))
 
 
 @dataclass
@@ -278,7 +234,7 @@ class Hcbs:
             self._lattice = self.make_lattice() if self.make_lattice is not None else None
         return self._lattice
 
-    def _conflict(self, i: int, j: int, paths: list[GraphPath], timed: list[TimedPath]) -> Conflict | None:
+    def conflict_between(self, i: int, j: int, paths: list[GraphPath], timed: list[TimedPath]) -> Conflict | None:
         a, b = timed[i], timed[j]
         t_to = min(a.arrival_s, b.arrival_s) if self.land_at_goal else None
         if trajectories_clear(a.t_s, a.xy_m, b.t_s, b.xy_m, self.d_min, -1.0 if t_to is None else t_to):
@@ -290,12 +246,12 @@ class Hcbs:
         edges = tuple(e for gp in (paths[i], paths[j]) for e, s, f in gp.base_edges() if s <= t1 and f >= t0)
         return Conflict(i, j, t0, t1, edges)
 
-    def _all_conflicts(self, paths, timed) -> dict:
+    def all_conflicts(self, paths, timed) -> dict:
         out = {}
         for i in range(len(timed)):
             self.check_time()
             for j in range(i + 1, len(timed)):
-                c = self._conflict(i, j, paths, timed)
+                c = self.conflict_between(i, j, paths, timed)
                 if c is not None:
                     out[(i, j)] = c
         return out
@@ -305,7 +261,7 @@ class Hcbs:
         out = {k: v for k, v in conflicts.items() if i not in k}
         for j in range(len(timed)):
             if j != i:
-                c = self._conflict(min(i, j), max(i, j), paths, timed)
+                c = self.conflict_between(min(i, j), max(i, j), paths, timed)
                 if c is not None:
                     out[(min(i, j), max(i, j))] = c
         return out
@@ -347,7 +303,7 @@ class Hcbs:
                 return self._timeout(reason.value)
             paths.append(r[0])
             timed.append(r[1])
-        root = CTNode(self.root_view, (), paths, timed, self._all_conflicts(paths, timed))
+        root = CTNode(self.root_view, (), paths, timed, self.all_conflicts(paths, timed))
         self.stats["root_conflicts"] = len(root.conflicts)
         tie = itertools.count()
         open_ = [(root.cost, len(root.conflicts), next(tie), root)]
@@ -409,7 +365,7 @@ class Hcbs:
         # have only two orders)
         if not repair:
             return CTNode(view, node.constraints, node.paths, node.timed, node.conflicts, refined_at_expansion=True)
-        first = self._repair_order(node.conflicts, node.timed)
+        first = self.repair_order(node.conflicts, node.timed)
         orders = [first]
         for _ in range(self.repair_orders - 1):
             order = [int(i) for i in self.rng.permutation(first)]
@@ -418,7 +374,7 @@ class Hcbs:
         best = None
         for order in orders:
             paths, timed = self._repair(node, view, order)
-            conflicts = self._all_conflicts(paths, timed)
+            conflicts = self.all_conflicts(paths, timed)
             cand = CTNode(view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
             if best is None or (len(cand.conflicts), cand.cost) < (len(best.conflicts), best.cost):
                 best = cand
@@ -443,7 +399,7 @@ class Hcbs:
             paths[i], timed[i] = r
         return paths, timed
 
-    def _repair_order(self, conflicts: dict, timed: list[TimedPath]) -> list[int]:
+    def repair_order(self, conflicts: dict, timed: list[TimedPath]) -> list[int]:
         """UAVs in conflicts, those whose goal others still need to pass last (they are the ones
         that can wait before arriving), the most conflicted first among equals."""
         agents = _by_conflict_count(conflicts)

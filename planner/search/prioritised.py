@@ -12,7 +12,7 @@ CDPS (``Hcbs.polish``) as soon as it is planned, against the same obstacles, so 
 later fly round the shorter paths, not the graph ones.
 
 Order: the UAVs in no conflict first (they keep their paths), then the conflicted ones with
-those whose goal the others pass later planned last (``Hcbs._repair_order``). A UAV that finds
+those whose goal the others pass later planned last (``Hcbs.repair_order``). A UAV that finds
 no path within the budget is moved in front of the first UAV planned before it that is in its
 way (``promoted``): when even with the arrived UAVs gone it finds no path, it is boxed in at its
 start, and the first UAV whose path passes through its start is in its way; otherwise the first
@@ -55,8 +55,10 @@ DEMOTE_ALL = True
 #: a plan that fails it falls back to the slack that keeps crowded fleets complete
 FIRST_ROUND_SLACK_S = 0.0
 
-if TYPE_CHECKING:
-    from .hcbs import CTNode, Hcbs
+from .ctnode import START_SLACK_S, CTNode
+
+if TYPE_CHECKING:  # annotations only: hcbs imports this module when its search falls back to it
+    from .hcbs import Hcbs
 
 
 def initial_order(h: Hcbs, node: CTNode) -> list[int]:
@@ -65,7 +67,7 @@ def initial_order(h: Hcbs, node: CTNode) -> list[int]:
     (Kahn's topological order of that relation; on a cycle, the UAV with the fewest UAVs
     still to go before it is taken next). Ties: the current repair order."""
     n = len(node.timed)
-    rank = {a: k for k, a in enumerate(h._repair_order(node.conflicts, node.timed))}
+    rank = {a: k for k, a in enumerate(h.repair_order(node.conflicts, node.timed))}
     r = h.d_min + 1e-6
     before: list[set[int]] = [set() for _ in range(n)]  # before[j]: UAVs that must precede j
     for i in range(n):
@@ -85,8 +87,6 @@ def initial_order(h: Hcbs, node: CTNode) -> list[int]:
 
 def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
     """A conflict-free node from prioritised planning with promotion, or None."""
-    from .hcbs import START_SLACK_S
-
     try:
         return _plan_in_order(h, node, START_SLACK_S)
     finally:
@@ -94,8 +94,6 @@ def plan_in_order(h: Hcbs, node: CTNode) -> CTNode | None:
 
 
 def _plan_in_order(h: Hcbs, node: CTNode, later_slack_s: float) -> CTNode | None:
-    from .hcbs import CTNode
-
     n = len(node.timed)
     order = initial_order(h, node)
     if h.fallback_lanes > 1:  # every refinable edge refined: lanes to pass and wait beside each other
@@ -127,10 +125,10 @@ def _plan_in_order(h: Hcbs, node: CTNode, later_slack_s: float) -> CTNode | None
                 break
             paths[i], timed[i] = r
         if failed is None:
-            conflicts = h._all_conflicts(paths, timed)
+            conflicts = h.all_conflicts(paths, timed)
             if not conflicts:
                 return CTNode(node.view, node.constraints, paths, timed, conflicts, refined_at_expansion=True)
-            failed = h._repair_order(conflicts, timed)[0]
+            failed = h.repair_order(conflicts, timed)[0]
         if order[0] == failed:
             return None  # it finds no path even when planned first: priorities cannot help
         # the UAVs after the failed one keep the path of their last round
@@ -151,7 +149,7 @@ def _still_stands(h: Hcbs, i: int, before: list[int], last_paths, last_timed, pa
     every UAV planned before it (then it need not be planned again: a promotion changes few)."""
     trial_paths, trial_timed = list(paths), list(timed)
     trial_paths[i], trial_timed[i] = last_paths[i], last_timed[i]
-    return all(h._conflict(min(i, j), max(i, j), trial_paths, trial_timed) is None for j in before)
+    return all(h.conflict_between(min(i, j), max(i, j), trial_paths, trial_timed) is None for j in before)
 
 
 def _near_path(p, xy, r: float) -> bool:
