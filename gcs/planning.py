@@ -39,6 +39,7 @@ from planner.maps.mapio import load_map
 from planner.solution import SOLVED, Solution, TimedPath
 from planner.task import Task, UavTask
 from planner.verify import VerifyReport, verify
+from planner.verify_kinds import ViolationKind
 
 from .errors import GcsError
 
@@ -122,17 +123,17 @@ def plan_fleet(fleet: Fleet, map_path: Path | None = None, starts=None, start_ut
         if flyable_report.ok:
             break
         short = {k: max([v.shortfall_m for v in flyable_report.violations if v.kind == k], default=0.0)
-                 for k in ("obstacle", "separation")}
+                 for k in (ViolationKind.OBSTACLE, ViolationKind.SEPARATION)}
         if not any(short.values()):
             raise GcsError(f"the flyable trajectories fail: {flyable_report.summary()}")
-        if short["obstacle"] and extra_obstacle >= room:
+        if short[ViolationKind.OBSTACLE] and extra_obstacle >= room:
             raise GcsError(f"the flyable trajectories come closer to obstacles than the obstacle margin {m_o} m "
                            f"({flyable_report.summary()}), and a start or goal is too close to an obstacle to plan "
                            f"with more room: lower [planner] obstacle_margin_m or move it")
-        extra_obstacle = min(room, extra_obstacle + short["obstacle"] + 0.02) if short["obstacle"] else extra_obstacle
+        extra_obstacle = min(room, extra_obstacle + short[ViolationKind.OBSTACLE] + 0.02) if short[ViolationKind.OBSTACLE] else extra_obstacle
         extra_separation += short["separation"] + 0.02 if short["separation"] else 0.0
         log.info("flyable trajectories miss the margins by %.4f m (obstacles) / %.4f m (separation): planning "
-                 "again with more room", short["obstacle"], short["separation"])
+                 "again with more room", short[ViolationKind.OBSTACLE], short["separation"])
     else:
         raise GcsError(f"after {FLYABLE_ROUNDS} rounds the flyable trajectories still miss the tracking margin "
                        f"{m} m: {flyable_report.summary()}")
@@ -169,7 +170,7 @@ def _judge_tightening(grid, judge: Task, flyable: FlyablePlan, rounds: int = 6) 
     for _ in range(rounds):
         where: dict[str, list[float]] = {}
         for v in report.violations:
-            if v.kind == "obstacle" and v.t_s is not None:
+            if v.kind == ViolationKind.OBSTACLE and v.t_s is not None:
                 where.setdefault(v.uav, []).append(v.t_s)
         if report.ok or not where or not flyable.tighten(where):
             return report

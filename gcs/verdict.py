@@ -27,6 +27,8 @@ import threading
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
+from planner.verify_kinds import ViolationKind
+
 if TYPE_CHECKING:  # the planner is imported where it is used: ``gcs`` starts without it
     from planner.maps.freespace import FreeSpaceChecker
     from planner.solution import TimedPath
@@ -36,7 +38,7 @@ EXIT_OK = 0
 EXIT_NOT_FINISHED = 5
 EXIT_VIOLATION = 6
 #: what a flight can break (the rest of ``planner.verify``'s checks are about plans)
-JUDGED_KINDS = ("separation", "obstacle")
+JUDGED_KINDS = (ViolationKind.SEPARATION, ViolationKind.OBSTACLE)
 SOURCES = ("(flight logs)", "(telemetry)")  # what a violation was seen in, at the end of its problem
 FLOWN_SPEED_M_S = 100.0  # the flown speed is not the question here (and a task must have a finite one)
 
@@ -87,7 +89,7 @@ def judge_tracks(grid, task, paths: list[TimedPath], checker: FreeSpaceChecker |
         return rep
     for n, p in by_name.items():
         rep = judge([n], [_window(p, float(p.t_s[0]), float(p.t_s[-1]))])
-        out.violations += [_shifted(v, float(p.t_s[0])) for v in rep.violations if v.kind == "obstacle"]
+        out.violations += [_shifted(v, float(p.t_s[0])) for v in rep.violations if v.kind == ViolationKind.OBSTACLE]
         if rep.min_clearance_m < out.min_clearance_m:
             out.min_clearance_m, out.min_clearance_uav = rep.min_clearance_m, rep.min_clearance_uav
     names = list(by_name)
@@ -98,7 +100,7 @@ def judge_tracks(grid, task, paths: list[TimedPath], checker: FreeSpaceChecker |
             if t_to < t_from:
                 continue  # never both seen at once: nothing to judge
             rep = judge([a, b], [_window(pa, t_from, t_to), _window(pb, t_from, t_to)])
-            out.violations += [_shifted(v, t_from) for v in rep.violations if v.kind == "separation"]
+            out.violations += [_shifted(v, t_from) for v in rep.violations if v.kind == ViolationKind.SEPARATION]
             if rep.min_separation_m < out.min_separation_m:
                 out.min_separation_m, out.min_separation_pair = rep.min_separation_m, rep.min_separation_pair
                 out.min_separation_t_s = None if rep.min_separation_t_s is None else rep.min_separation_t_s + t_from
@@ -110,9 +112,9 @@ def judge_tracks(grid, task, paths: list[TimedPath], checker: FreeSpaceChecker |
 def describe(v: Violation, task) -> str:
     """A violation in words: 'uav6 and uav8 0.407 m apart at t 12.3 s, d_min is 0.5 m'."""
     when = "" if v.t_s is None else f" at t {v.t_s:.1f} s"
-    if v.kind == "separation":
+    if v.kind == ViolationKind.SEPARATION:
         return f"{v.uav} and {v.other} {task.d_min_m - v.shortfall_m:.3f} m apart{when}, d_min is {task.d_min_m:g} m"
-    if v.kind == "obstacle":
+    if v.kind == ViolationKind.OBSTACLE:
         where = "" if v.xy_m is None else f" near ({v.xy_m[0]:.2f}, {v.xy_m[1]:.2f}) m"
         return (f"{v.uav} {task.uav_radius_m - v.shortfall_m:.3f} m from an obstacle{when}{where}, its radius is "
                 f"{task.uav_radius_m:g} m")
@@ -186,7 +188,7 @@ def flight_verdict(flight, task, judged: VerifyReport | None, paths: list[TimedP
 
 
 def _mark(x: Violation, task, paths: dict[str, TimedPath]) -> Mark:
-    if x.kind == "separation" and x.t_s is not None:
+    if x.kind == ViolationKind.SEPARATION and x.t_s is not None:
         pts = [tuple(map(float, paths[n].position(x.t_s))) for n in (x.uav, x.other) if n in paths]
         d = task.d_min_m - x.shortfall_m
         return Mark(f"{x.uav}-{x.other} {d:.3f} m at t {x.t_s:.1f} s", pts or ([x.xy_m] if x.xy_m else []))

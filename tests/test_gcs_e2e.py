@@ -306,9 +306,9 @@ def test_missions_that_fail_the_verifier_are_not_uploaded(fleet4, plan4):
 
 
 def _separation_violation():
-    from planner.verify import Violation
+    from planner.verify import Violation, ViolationKind
 
-    return Violation("separation", "uav1", "0.4000 m apart, d_min is 0.5 m", 3.0, (1.0, 1.0), "uav2", 0.1)
+    return Violation(ViolationKind.SEPARATION, "uav1", "0.4000 m apart, d_min is 0.5 m", 3.0, (1.0, 1.0), "uav2", 0.1)
 
 
 def test_uploads_verify_through_lossy_duplicating_links(fleet, plan):

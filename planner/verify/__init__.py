@@ -8,6 +8,7 @@ time (``separation``). It uses nothing of the planner's graph, field or search.
 """
 from __future__ import annotations
 
+
 import math
 from dataclasses import dataclass, field
 
@@ -17,6 +18,7 @@ from ..maps.freespace import FreeSpaceChecker
 from ..maps.grid import OccupancyGrid
 from ..solution import SOLVED, Solution
 from ..task import Task
+from ..verify_kinds import ViolationKind
 from .separation import min_separation, pair_lower_bounds
 
 POS_TOL_M = 1e-6
@@ -27,7 +29,7 @@ SPEED_TOL = 1e-6
 class Violation:
     """One way the plan is wrong, with where and when."""
 
-    kind: str  # start, goal, time, speed, obstacle, separation, paths, status
+    kind: ViolationKind
     uav: str
     detail: str
     t_s: float | None = None
@@ -72,12 +74,12 @@ def verify(grid: OccupancyGrid, task: Task, solution: Solution, checker: FreeSpa
     and goal a path may begin and end (missions as encoded are quantised to about 1 cm)."""
     rep = VerifyReport()
     if solution.status != SOLVED:
-        rep.violations.append(Violation("status", "-", f"status is {solution.status!r}, not 'solved'"))
+        rep.violations.append(Violation(ViolationKind.STATUS, "-", f"status is {solution.status!r}, not 'solved'"))
         return rep
     names = [u.name for u in task.uavs]
     by_name = {p.name: p for p in solution.paths}
     if sorted(by_name) != sorted(names) or len(solution.paths) != len(names):
-        rep.violations.append(Violation("paths", "-", f"paths for {sorted(by_name)}, task has {sorted(names)}"))
+        rep.violations.append(Violation(ViolationKind.PATHS, "-", f"paths for {sorted(by_name)}, task has {sorted(names)}"))
         return rep
     checker = checker or FreeSpaceChecker(grid, task.uav_radius_m)
     paths = [by_name[n] for n in names]
@@ -121,7 +123,7 @@ def _check_obstacles(rep: VerifyReport, checker: FreeSpaceChecker, paths) -> lis
             rep.min_clearance_m, rep.min_clearance_uav, best_u = float(c), paths[u].name, u
         if c < -1e-9:
             p = paths[u]
-            found[u].append(Violation("obstacle", p.name, f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
+            found[u].append(Violation(ViolationKind.OBSTACLE, p.name, f"segment {k} comes {-c:.4f} m inside the inflated obstacles",
                                       float(p.t_s[k]), tuple(map(float, p.xy_m[k])), None, -c))
     return found
 
@@ -153,7 +155,7 @@ def _check_separation(rep: VerifyReport, task: Task, paths) -> None:
             rep.min_separation_m, rep.min_separation_pair = d, (a.name, b.name)
             rep.min_separation_t_s, rep.min_separation_xy_m = t, (float(mid[0]), float(mid[1]))
         if d < task.d_min_m - POS_TOL_M:
-            found.append(((i, j), Violation("separation", a.name, f"{d:.4f} m apart, d_min is {task.d_min_m} m",
+            found.append(((i, j), Violation(ViolationKind.SEPARATION, a.name, f"{d:.4f} m apart, d_min is {task.d_min_m} m",
                                             t, (float(pa[0]), float(pa[1])), b.name, task.d_min_m - d)))
     rep.violations.extend(v for _, v in sorted(found, key=lambda x: x[0]))
 
@@ -164,24 +166,24 @@ def _check_one(rep: VerifyReport, checker: FreeSpaceChecker, task: Task, u, path
     out: list[Violation] = []
     t, xy = path.t_s, path.xy_m
     if abs(t[0]) > 1e-9:
-        out.append(Violation("start", u.name, f"path starts at t={t[0]:.3f} s, not 0", float(t[0])))
+        out.append(Violation(ViolationKind.START, u.name, f"path starts at t={t[0]:.3f} s, not 0", float(t[0])))
     if math.dist(xy[0], u.start) > endpoint_tol_m:
-        out.append(Violation("start", u.name, f"starts {math.dist(xy[0], u.start):.4f} m from its start",
+        out.append(Violation(ViolationKind.START, u.name, f"starts {math.dist(xy[0], u.start):.4f} m from its start",
                            0.0, tuple(map(float, xy[0]))))
     if math.dist(xy[-1], u.goal) > endpoint_tol_m:
-        out.append(Violation("goal", u.name, f"ends {math.dist(xy[-1], u.goal):.4f} m from its goal",
+        out.append(Violation(ViolationKind.GOAL, u.name, f"ends {math.dist(xy[-1], u.goal):.4f} m from its goal",
                            float(t[-1]), tuple(map(float, xy[-1]))))
     dt = np.diff(t)
     step = np.hypot(*np.diff(xy, axis=0).T) if len(t) > 1 else np.zeros(0)
     for k in np.nonzero(dt <= 0)[0]:
         if dt[k] < 0 or step[k] > POS_TOL_M:
-            out.append(Violation("time", u.name, f"time does not run forward between points {k} and {k + 1}",
+            out.append(Violation(ViolationKind.TIME, u.name, f"time does not run forward between points {k} and {k + 1}",
                                             float(t[k]), tuple(map(float, xy[k]))))
     with np.errstate(divide="ignore", invalid="ignore"):
         speed = np.where(dt > 0, step / dt, 0.0)
     for k in np.nonzero(speed > task.speed_m_s * (1 + SPEED_TOL) + 1e-9)[0]:
-        out.append(Violation("speed", u.name, f"{speed[k]:.3f} m/s, limit {task.speed_m_s} m/s",
+        out.append(Violation(ViolationKind.SPEED, u.name, f"{speed[k]:.3f} m/s, limit {task.speed_m_s} m/s",
                            float(t[k]), tuple(map(float, xy[k]))))
     if len(xy) == 1 and checker.point_clearance(xy)[0] < -1e-9:
-        out.append(Violation("obstacle", u.name, "stands in an obstacle", 0.0, tuple(map(float, xy[0]))))
+        out.append(Violation(ViolationKind.OBSTACLE, u.name, "stands in an obstacle", 0.0, tuple(map(float, xy[0]))))
     return out
