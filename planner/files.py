@@ -77,15 +77,6 @@ def read_capped(path, max_bytes: int, what: str = "file", head_only: bool = Fals
         os.close(fd)
 
 
-def read_capped_text(path, max_bytes: int = TEXT_CAP_BYTES, what: str = "file") -> str:
-    """:func:`read_capped`, decoded as UTF-8 (a file that is not text is an UnreadableFile)."""
-    data = read_capped(path, max_bytes, what)
-    try:
-        return data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise UnreadableFile(path, what, f"is not UTF-8 text (byte {exc.start})") from None
-
-
 def _size(n: int) -> str:
     return f"{n // MIB} MiB" if n >= MIB and n % MIB == 0 else f"{n // KIB} KiB" if n % KIB == 0 else f"{n} bytes"
 
